@@ -1,0 +1,1 @@
+"""Prompt templates (data, versioned, hashed into every trial)."""

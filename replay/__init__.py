@@ -1,0 +1,1 @@
+"""Exact, counterfactual and offline-perception replay of recorded trials."""

@@ -1,0 +1,1 @@
+"""Success/failure tables, comparisons and audit reviews."""

@@ -1,0 +1,1 @@
+"""Recording (MCAP), record schemas, SQLite index and integrity of trials."""

@@ -1,0 +1,1 @@
+"""The sufia command line (typer), one module per noun."""

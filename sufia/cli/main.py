@@ -1,0 +1,52 @@
+"""Entry point of the ``sufia`` command. Each noun lives in its own module with ``register(app)``."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from sufia.cli.common import err_console
+from sufia.errors import SufiaError
+
+app = typer.Typer(
+    name="sufia",
+    help="Record, replay, report and audit language-guided surgical robot trials (SuFIA on a simulated dVRK).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+# Modules that add commands; each exposes register(app: typer.Typer).
+COMMAND_MODULES = ("sim", "trial", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags")
+
+for _name in COMMAND_MODULES:
+    try:
+        _module = importlib.import_module(f"sufia.cli.{_name}")
+    except ModuleNotFoundError as exc:  # a noun not built yet must not break the others
+        if exc.name != f"sufia.cli.{_name}":
+            raise
+        continue
+    _module.register(app)
+
+
+def main() -> None:
+    """Run the CLI; SufiaError becomes a one-line message on stderr and its exit code."""
+    try:
+        app(standalone_mode=False)
+    except SufiaError as exc:
+        err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
+        sys.exit(exc.exit_code)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        err_console.print("aborted")
+        sys.exit(130)
+    except Exception as exc:  # click usage errors arrive here in non-standalone mode
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise

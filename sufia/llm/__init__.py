@@ -1,0 +1,1 @@
+"""LLM backends: reference planner, OpenAI-compatible, Anthropic; model registry."""

@@ -1,0 +1,1 @@
+"""Perception modules: RGB-D frames to object poses."""

@@ -1,0 +1,1 @@
+"""The SuFIA planner loop: prompt, LLM, code extraction, sandboxed execution, re-planning."""

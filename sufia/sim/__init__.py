@@ -1,0 +1,1 @@
+"""Simulated dVRK workspace in MuJoCo: arms, scene, camera, controller, grasping."""

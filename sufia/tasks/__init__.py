@@ -1,0 +1,1 @@
+"""The four SuFIA surgical sub-tasks, one module each, registered by name."""
