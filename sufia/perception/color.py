@@ -1,0 +1,103 @@
+"""`color`: objects found from the RGB image alone (HSV thresholds), located with depth.
+
+No simulator ground truth is used: the segmentation image and labels of the frame are never
+read. Each object class has HSV ranges (OpenCV scale: H 0-179, S and V 0-255) matching the
+scene palette; a class mask is cleaned with morphology and split into connected components,
+one detection per component.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sufia.errors import UnknownName
+from sufia.perception.base import Detection, PerceptionModule, register_perception
+from sufia.perception.pipeline import detect_from_masks, normalise_object_name
+from sufia.sim.types import CameraFrame
+
+
+@dataclass(frozen=True)
+class HsvRange:
+    hue: tuple[int, int]
+    saturation: tuple[int, int]
+    value: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class ColorClass:
+    ranges: tuple[HsvRange, ...]
+    thin: bool  # sub-pixel-wide objects: no opening, it would erase them
+    min_pixels: int
+
+
+# Tuned on rendered frames of the scene palette (table dark grey-green, tissue pad red/pink,
+# needle near-white, vessel yellow, shunt blue, tube light green, arms dark grey-black).
+COLOR_CLASSES: dict[str, ColorClass] = {
+    "needle": ColorClass((HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15),
+    "vessel": ColorClass((HsvRange((15, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
+    "shunt": ColorClass((HsvRange((95, 135), (80, 255), (50, 255)),), thin=False, min_pixels=40),
+    "tube": ColorClass((HsvRange((40, 85), (50, 255), (120, 255)),), thin=False, min_pixels=40),
+    "tissue_pad": ColorClass(
+        (HsvRange((0, 10), (60, 255), (80, 255)), HsvRange((165, 179), (60, 255), (80, 255))), thin=False, min_pixels=200
+    ),
+}
+# Specular highlights on coloured objects are near-white too; needle pixels this close to a
+# strongly coloured object are taken to be such highlights.
+HIGHLIGHT_MARGIN_PX = 3
+_COLOURED_OBJECTS = ("vessel", "shunt", "tube")
+
+
+def class_mask(hsv: np.ndarray, color_class: ColorClass) -> np.ndarray:
+    mask = np.zeros(hsv.shape[:2], dtype=np.uint8)
+    for r in color_class.ranges:
+        low = np.array([r.hue[0], r.saturation[0], r.value[0]], dtype=np.uint8)
+        high = np.array([r.hue[1], r.saturation[1], r.value[1]], dtype=np.uint8)
+        mask |= cv2.inRange(hsv, low, high)
+    return mask
+
+
+def _clean(mask: np.ndarray, thin: bool) -> np.ndarray:
+    small = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    if thin:
+        # Bridge one-pixel breaks along a thin wire; never open (that would delete it).
+        return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, small)
+    opened = cv2.morphologyEx(mask, cv2.MORPH_OPEN, small)
+    return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+
+
+def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
+    """Boolean masks, one per connected component of ``object_class`` in the RGB image."""
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    spec = COLOR_CLASSES[object_class]
+    raw = class_mask(hsv, spec)
+    if object_class == "needle":
+        coloured = np.zeros_like(raw)
+        for other in _COLOURED_OBJECTS:
+            coloured |= class_mask(hsv, COLOR_CLASSES[other])
+        size = 2 * HIGHLIGHT_MARGIN_PX + 1
+        near_coloured = cv2.dilate(coloured, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+        raw &= cv2.bitwise_not(near_coloured)
+    cleaned = _clean(raw, spec.thin)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(cleaned, connectivity=8)
+    # Component 0 is the background; the original (uncleaned) pixels of each component are kept
+    # so closing does not add pixels that are not of the object's colour.
+    return [
+        (labels == index) & (raw > 0)
+        for index in range(1, count)
+        if stats[index, cv2.CC_STAT_AREA] >= spec.min_pixels
+    ]
+
+
+@register_perception
+class ColorPerception(PerceptionModule):
+    name = "color"
+    uses_ground_truth_masks = False
+
+    def detect(self, frame: CameraFrame, object_name: str) -> list[Detection]:
+        wanted = normalise_object_name(object_name)
+        if wanted not in COLOR_CLASSES:
+            raise UnknownName("object for the color perception module", object_name, sorted(COLOR_CLASSES))
+        return detect_from_masks(frame, segment_class(frame.rgb, wanted), wanted)

@@ -1,0 +1,104 @@
+"""From a pixel mask and a depth image to world points, and from world points to an oriented box.
+
+Camera convention (see :class:`sufia.sim.types.CameraFrame`): OpenCV pinhole, x right, y down,
+z forward; ``depth`` is metric z-depth, so a pixel (u, v) with depth d is the camera point
+``d * K^-1 [u, v, 1]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sufia.sim.types import CameraFrame
+
+# A pixel whose depth lies this much behind the nearest depth of the same mask in its 3x3
+# neighbourhood straddles the silhouette (foreground mixed with what lies behind); it is dropped.
+SILHOUETTE_DEPTH_STEP_M = 0.003
+
+
+@dataclass(frozen=True)
+class OrientedBox:
+    centre: np.ndarray  # (3,)
+    rotation: np.ndarray  # (3, 3) columns are the box axes, longest extent first, det = +1
+    dimensions: np.ndarray  # (3,) extents along the columns of ``rotation``
+
+
+def valid_depth_mask(frame: CameraFrame) -> np.ndarray:
+    depth = frame.depth
+    return np.isfinite(depth) & (depth > 0.0)
+
+
+def drop_silhouette_pixels(depth: np.ndarray, mask: np.ndarray, step_m: float = SILHOUETTE_DEPTH_STEP_M) -> np.ndarray:
+    """``mask`` without the pixels whose depth jumps behind their masked neighbours.
+
+    Thin objects (a sub-millimetre needle wire) are one or two pixels wide, so eroding the mask
+    would delete them; comparing each pixel with the nearest masked depth around it keeps the
+    wire and drops only pixels that really see the background.
+    """
+    masked_depth = np.where(mask, depth, np.inf).astype(np.float32)
+    nearest_around = cv2.erode(masked_depth, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    return mask & (depth <= nearest_around + step_m)
+
+
+def back_project(frame: CameraFrame, mask: np.ndarray) -> np.ndarray:
+    """World points (N, 3) of the masked pixels that have a valid depth."""
+    rows, cols = np.nonzero(mask & valid_depth_mask(frame))
+    z = frame.depth[rows, cols].astype(np.float64)
+    k = frame.intrinsics
+    camera_points = np.column_stack(((cols - k.cx) * z / k.fx, (rows - k.cy) * z / k.fy, z))
+    rotation = frame.world_from_camera[:3, :3]
+    translation = frame.world_from_camera[:3, 3]
+    return camera_points @ rotation.T + translation
+
+
+def principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean, axes as columns sorted by decreasing variance, singular values)."""
+    mean = points.mean(axis=0)
+    _, singular_values, vt = np.linalg.svd(points - mean, full_matrices=False)
+    axes = vt.T
+    if axes.shape[1] < 3:  # fewer than three points: complete the basis
+        axes = np.linalg.qr(np.column_stack((axes, np.eye(3))))[0][:, :3]
+        singular_values = np.concatenate((singular_values, np.zeros(3 - len(singular_values))))
+    return mean, axes, singular_values
+
+
+def _canonical_right_handed(axes: np.ndarray) -> np.ndarray:
+    """Same axes with deterministic signs: the first axis's largest component positive, the third
+    axis pointing up (z >= 0, or its largest component positive when horizontal), det = +1."""
+    first, third = axes[:, 0].copy(), axes[:, 2].copy()
+    if first[np.argmax(np.abs(first))] < 0:
+        first = -first
+    if third[2] < -1e-9 or (abs(third[2]) <= 1e-9 and third[np.argmax(np.abs(third))] < 0):
+        third = -third
+    second = np.cross(third, first)
+    return np.column_stack((first, second, third))
+
+
+def oriented_box(points: np.ndarray) -> OrientedBox:
+    """Tight box around ``points``, axes sorted by extent (longest first).
+
+    The thinnest principal axis (PCA) is the box's normal; within the plane across it the box is
+    OpenCV's minimum-area rectangle, which, unlike PCA alone, is also tight for square footprints.
+    """
+    if len(points) == 0:
+        raise ValueError("oriented_box needs at least one point")
+    mean, axes, _ = principal_axes(points)
+    local = (points - mean) @ axes
+    # minAreaRect works in float32 pixels; millimetres keep sub-micrometre resolution.
+    (cx, cy), _, angle_deg = cv2.minAreaRect((local[:, :2] * 1000.0).astype(np.float32))
+    angle = np.radians(angle_deg)
+    in_plane = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    axes = np.column_stack((axes[:, :2] @ in_plane, axes[:, 2]))
+    local = (points - mean) @ axes
+    low, high = local.min(axis=0), local.max(axis=0)
+    order = np.argsort(-(high - low), kind="stable")
+    axes, low, high = axes[:, order], low[order], high[order]
+    canonical = _canonical_right_handed(axes)
+    # Re-express the bounds along the sign-fixed axes.
+    signs = np.sign(np.einsum("ij,ij->j", canonical, axes))
+    low, high = np.minimum(low * signs, high * signs), np.maximum(low * signs, high * signs)
+    centre = mean + canonical @ ((low + high) / 2.0)
+    return OrientedBox(centre=centre, rotation=canonical, dimensions=high - low)

@@ -1,0 +1,175 @@
+"""A small stand-alone MuJoCo scene for exercising perception with known ground truth.
+
+Table, red tissue pad, needles built from capsules along a circular arc, optional coloured
+cylinders (vessel, shunt, tube) and an optional dark cover hiding part of the scene, seen by a
+512x512 overhead camera. Colours follow the project palette in words (table dark grey-green,
+pad red, needle near-white, vessel yellow, shunt blue, tube light green, arms dark grey).
+Tests and the benchmark use it where the full workspace is not needed (two needles, hidden
+objects); accuracy against the real task scenes is tested separately.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from sufia.sim.types import CameraFrame, CameraIntrinsics
+
+IMAGE_SIZE = 512
+CAMERA_HEIGHT_M = 0.25
+CAMERA_FOVY_DEG = 45.0
+PAD_TOP_Z = 0.004
+
+RGBA = {
+    "table": "0.22 0.27 0.23 1",
+    "tissue_pad": "0.78 0.30 0.32 1",
+    "needle": "0.88 0.88 0.86 1",
+    "vessel": "0.90 0.80 0.20 1",
+    "shunt": "0.20 0.35 0.85 1",
+    "tube": "0.55 0.85 0.55 1",
+    "cover": "0.12 0.12 0.13 1",
+}
+
+
+@dataclass(frozen=True)
+class ArcNeedle:
+    """A needle lying flat: wire along an arc of ``arc_deg`` about ``centre`` (x, y) at height z."""
+
+    centre: tuple[float, float]
+    yaw: float = 0.0  # direction from the circle centre to the middle of the arc, about +z
+    radius: float = 0.02
+    wire_radius: float = 0.0005
+    arc_deg: float = 180.0
+    segments: int = 18
+
+    def centreline(self, samples: int) -> np.ndarray:
+        half = math.radians(self.arc_deg) / 2
+        angles = self.yaw + np.linspace(-half, half, samples)
+        z = PAD_TOP_Z + self.wire_radius
+        return np.column_stack(
+            (self.centre[0] + self.radius * np.cos(angles), self.centre[1] + self.radius * np.sin(angles), np.full(samples, z))
+        )
+
+    @property
+    def circle_centre(self) -> np.ndarray:
+        return np.array([self.centre[0], self.centre[1], PAD_TOP_Z + self.wire_radius])
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """A cylinder lying on the pad along ``yaw`` (vessel, shunt or tube)."""
+
+    label: str
+    centre: tuple[float, float]
+    yaw: float = 0.0
+    radius: float = 0.004
+    half_length: float = 0.02
+
+    @property
+    def axis_centre(self) -> np.ndarray:
+        return np.array([self.centre[0], self.centre[1], PAD_TOP_Z + self.radius])
+
+
+@dataclass(frozen=True)
+class SyntheticScene:
+    needles: tuple[ArcNeedle, ...] = ()
+    cylinders: tuple[Cylinder, ...] = ()
+    cover: tuple[float, float, float, float] | None = None  # x, y, half_x, half_y of a plate at 3 cm
+    labels: dict[str, str] = field(default_factory=dict)  # body name -> class, filled by to_xml
+
+    def to_xml(self) -> str:
+        bodies = []
+        for index, needle in enumerate(self.needles):
+            points = needle.centreline(needle.segments + 1)
+            geoms = "".join(
+                f'<geom type="capsule" size="{needle.wire_radius}" rgba="{RGBA["needle"]}" '
+                f'fromto="{a[0]} {a[1]} {a[2]} {b[0]} {b[1]} {b[2]}"/>'
+                for a, b in zip(points[:-1], points[1:])
+            )
+            bodies.append(f'<body name="needle_{index}">{geoms}</body>')
+        for index, cylinder in enumerate(self.cylinders):
+            c = cylinder.axis_centre
+            quat = _quat_lying_along(cylinder.yaw)
+            bodies.append(
+                f'<body name="{cylinder.label}_{index}" pos="{c[0]} {c[1]} {c[2]}" quat="{quat}">'
+                f'<geom type="cylinder" size="{cylinder.radius} {cylinder.half_length}" rgba="{RGBA[cylinder.label]}"/></body>'
+            )
+        if self.cover is not None:
+            x, y, hx, hy = self.cover
+            bodies.append(f'<body name="cover_0" pos="{x} {y} 0.03"><geom type="box" size="{hx} {hy} 0.001" rgba="{RGBA["cover"]}"/></body>')
+        return f"""
+<mujoco model="perception_synthetic">
+  <visual><global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/><quality shadowsize="0"/></visual>
+  <worldbody>
+    <light pos="0.05 -0.05 0.6" dir="-0.1 0.1 -1" directional="true" castshadow="false" diffuse="0.6 0.6 0.6"/>
+    <body name="table_0"><geom type="box" pos="0 0 -0.01" size="0.3 0.3 0.01" rgba="{RGBA["table"]}"/></body>
+    <body name="tissue_pad_0"><geom type="box" pos="0 0 {PAD_TOP_Z / 2}" size="0.09 0.09 {PAD_TOP_Z / 2}" rgba="{RGBA["tissue_pad"]}"/></body>
+    {"".join(bodies)}
+    <camera name="endoscope" pos="0 0 {CAMERA_HEIGHT_M}" fovy="{CAMERA_FOVY_DEG}"/>
+  </worldbody>
+</mujoco>"""
+
+
+def _quat_lying_along(yaw: float) -> str:
+    """Quaternion turning a cylinder's z axis onto the horizontal direction ``yaw``."""
+    quat = np.zeros(4)
+    # Rotate z onto x (pitch +90 deg about y), then yaw about world z.
+    pitch = np.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])
+    turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    mujoco.mju_mulQuat(quat, turn, pitch)
+    return " ".join(f"{v:.9f}" for v in quat)
+
+
+def body_class(body_name: str) -> str:
+    """'needle_1' -> 'needle', 'tissue_pad_0' -> 'tissue_pad'."""
+    return body_name.rsplit("_", 1)[0]
+
+
+def render_frame(model: mujoco.MjModel, data: mujoco.MjData, renderer: mujoco.Renderer, camera: str = "endoscope") -> CameraFrame:
+    """RGB, metric depth and per-body instance segmentation from one MuJoCo camera."""
+    mujoco.mj_forward(model, data)
+    renderer.update_scene(data, camera=camera)
+    rgb = renderer.render().copy()
+    renderer.enable_depth_rendering()
+    renderer.update_scene(data, camera=camera)
+    depth = renderer.render().astype(np.float32)
+    renderer.disable_depth_rendering()
+    renderer.enable_segmentation_rendering()
+    renderer.update_scene(data, camera=camera)
+    ids = renderer.render()
+    renderer.disable_segmentation_rendering()
+    geom_ids, object_types = ids[..., 0], ids[..., 1]
+    is_geom = (object_types == mujoco.mjtObj.mjOBJ_GEOM) & (geom_ids >= 0)
+    segmentation = np.full(geom_ids.shape, -1, dtype=np.int32)
+    segmentation[is_geom] = model.geom_bodyid[geom_ids[is_geom]]
+    labels = {b: body_class(model.body(b).name) for b in range(1, model.nbody)}
+
+    camera_id = model.camera(camera).id
+    height, width = depth.shape
+    # Pixel centres sit at integer coordinates in the OpenCV model, hence (size - 1) / 2.
+    focal = 0.5 * height / math.tan(math.radians(model.cam_fovy[camera_id]) / 2)
+    intrinsics = CameraIntrinsics(width=width, height=height, fx=focal, fy=focal, cx=(width - 1) / 2, cy=(height - 1) / 2)
+    world_from_camera = np.eye(4)
+    # MuJoCo cameras look along -z with y up; OpenCV looks along +z with y down.
+    world_from_camera[:3, :3] = data.cam_xmat[camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+    world_from_camera[:3, 3] = data.cam_xpos[camera_id]
+    return CameraFrame(
+        rgb=rgb,
+        depth=depth,
+        segmentation=segmentation,
+        labels=labels,
+        intrinsics=intrinsics,
+        world_from_camera=world_from_camera,
+        sim_time_s=float(data.time),
+        camera_name=camera,
+    )
+
+
+def render_scene(scene: SyntheticScene) -> CameraFrame:
+    model = mujoco.MjModel.from_xml_string(scene.to_xml())
+    data = mujoco.MjData(model)
+    with mujoco.Renderer(model, IMAGE_SIZE, IMAGE_SIZE) as renderer:
+        return render_frame(model, data, renderer)
