@@ -31,12 +31,19 @@ class ColorClass:
     ranges: tuple[HsvRange, ...]
     thin: bool  # sub-pixel-wide objects: no opening, it would erase them
     min_pixels: int
+    # For thin bright objects: pixels must also be brighter than their surroundings (white
+    # top-hat of the darkest RGB channel, this kernel size, at least this much). This tells a
+    # wire from broad grey or white surfaces (an arm, a cover, a specular patch).
+    tophat_kernel_px: int = 0
+    tophat_min: int = 0
 
 
 # Tuned on rendered frames of the scene palette (table dark grey-green, tissue pad red/pink,
 # needle near-white, vessel yellow, shunt blue, tube light green, arms dark grey-black).
 COLOR_CLASSES: dict[str, ColorClass] = {
-    "needle": ColorClass((HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15),
+    "needle": ColorClass(
+        (HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15, tophat_kernel_px=11, tophat_min=25
+    ),
     "vessel": ColorClass((HsvRange((15, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
     "shunt": ColorClass((HsvRange((95, 135), (80, 255), (50, 255)),), thin=False, min_pixels=40),
     "tube": ColorClass((HsvRange((40, 85), (50, 255), (120, 255)),), thin=False, min_pixels=40),
@@ -73,6 +80,10 @@ def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     spec = COLOR_CLASSES[object_class]
     raw = class_mask(hsv, spec)
+    if spec.tophat_kernel_px:
+        darkest = rgb.min(axis=2)
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (spec.tophat_kernel_px, spec.tophat_kernel_px))
+        raw &= np.where(cv2.morphologyEx(darkest, cv2.MORPH_TOPHAT, kernel) >= spec.tophat_min, 255, 0).astype(np.uint8)
     if object_class == "needle":
         coloured = np.zeros_like(raw)
         for other in _COLOURED_OBJECTS:

@@ -17,6 +17,8 @@ from sufia.sim.types import CameraFrame
 # A pixel whose depth lies this much behind the nearest depth of the same mask in its 3x3
 # neighbourhood straddles the silhouette (foreground mixed with what lies behind); it is dropped.
 SILHOUETTE_DEPTH_STEP_M = 0.003
+MAX_BOX_SEARCH_POINTS = 5000
+BOX_REFINEMENT_ROUNDS = 8  # at most; stops earlier once the box no longer shrinks
 
 
 @dataclass(frozen=True)
@@ -77,21 +79,36 @@ def _canonical_right_handed(axes: np.ndarray) -> np.ndarray:
     return np.column_stack((first, second, third))
 
 
+def _box_volume(centred: np.ndarray, axes: np.ndarray) -> float:
+    local = centred @ axes
+    return float(np.prod(local.max(axis=0) - local.min(axis=0)))
+
+
 def oriented_box(points: np.ndarray) -> OrientedBox:
     """Tight box around ``points``, axes sorted by extent (longest first).
 
-    The thinnest principal axis (PCA) is the box's normal; within the plane across it the box is
-    OpenCV's minimum-area rectangle, which, unlike PCA alone, is also tight for square footprints.
+    Starts from the principal axes (PCA) and tightens the box with OpenCV's minimum-area
+    rectangle in each pair of axes in turn; unlike PCA alone this is also tight for square
+    footprints and for boxes whose points are not spread evenly.
     """
     if len(points) == 0:
         raise ValueError("oriented_box needs at least one point")
     mean, axes, _ = principal_axes(points)
-    local = (points - mean) @ axes
-    # minAreaRect works in float32 pixels; millimetres keep sub-micrometre resolution.
-    (cx, cy), _, angle_deg = cv2.minAreaRect((local[:, :2] * 1000.0).astype(np.float32))
-    angle = np.radians(angle_deg)
-    in_plane = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-    axes = np.column_stack((axes[:, :2] @ in_plane, axes[:, 2]))
+    # Large masks (the tissue pad) are thinned for the search; the final bounds use every point.
+    centred = (points - mean)[:: max(1, len(points) // MAX_BOX_SEARCH_POINTS)]
+    volume = _box_volume(centred, axes)
+    for _ in range(BOX_REFINEMENT_ROUNDS):
+        for first, second in ((0, 1), (0, 2), (1, 2)):
+            local = centred @ axes[:, [first, second]]
+            # minAreaRect works in float32; millimetres keep sub-micrometre resolution.
+            _, _, angle_deg = cv2.minAreaRect((local * 1000.0).astype(np.float32))
+            # The same rectangle is described by angle +- 90; the smallest turn keeps the axes in place.
+            angle = np.radians((angle_deg + 45.0) % 90.0 - 45.0)
+            turn = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+            axes[:, [first, second]] = axes[:, [first, second]] @ turn
+        previous, volume = volume, _box_volume(centred, axes)
+        if volume >= previous * (1 - 1e-6):
+            break
     local = (points - mean) @ axes
     low, high = local.min(axis=0), local.max(axis=0)
     order = np.argsort(-(high - low), kind="stable")

@@ -1,0 +1,167 @@
+"""Both perception modules on frames rendered by MuJoCo from a small scene with known geometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sufia.errors import UnknownName
+from sufia.perception.base import get_perception, perception_names
+from sufia.perception.needle import wrap_yaw
+from sufia.perception.synthetic import ArcNeedle, Cylinder, SyntheticScene, render_scene
+from sufia.sim.types import CameraFrame
+
+MODULES = ("sim-segmentation", "color")
+# Needle position tolerance per module (the project's accuracy requirement).
+TOLERANCE_M = {"sim-segmentation": 0.002, "color": 0.004}
+
+
+def _random_needle(seed: int) -> ArcNeedle:
+    rng = np.random.default_rng(seed)
+    return ArcNeedle(
+        centre=(float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.05, 0.05))),
+        yaw=float(rng.uniform(-math.pi, math.pi)),
+        wire_radius=float(rng.uniform(0.0004, 0.0008)),
+        arc_deg=float(rng.choice([150.0, 180.0])),
+    )
+
+
+def _box_centre_truth(needle: ArcNeedle) -> np.ndarray:
+    """Centre of the chord-aligned bounding box of the arc's centre line."""
+    half = math.radians(needle.arc_deg) / 2
+    offset = needle.radius * (1 + math.cos(half)) / 2
+    return needle.circle_centre + offset * np.array([math.cos(needle.yaw), math.sin(needle.yaw), 0.0])
+
+
+@pytest.fixture(scope="module")
+def single_needle_frames() -> list[tuple[ArcNeedle, CameraFrame]]:
+    needles = [_random_needle(seed) for seed in range(5)]
+    return [(needle, render_scene(SyntheticScene(needles=(needle,)))) for needle in needles]
+
+
+@pytest.fixture(scope="module")
+def busy_scene() -> tuple[SyntheticScene, CameraFrame]:
+    scene = SyntheticScene(
+        needles=(ArcNeedle((0.01, -0.02), yaw=0.7), ArcNeedle((-0.04, 0.03), yaw=2.5, wire_radius=0.0004)),
+        cylinders=(
+            Cylinder("vessel", (0.04, 0.05), yaw=0.3, radius=0.004),
+            Cylinder("shunt", (-0.05, -0.05), yaw=1.2, radius=0.002),
+            Cylinder("tube", (0.06, -0.06), yaw=-0.4, radius=0.003),
+        ),
+    )
+    return scene, render_scene(scene)
+
+
+def test_both_modules_are_registered():
+    assert {"sim-segmentation", "color"} <= set(perception_names())
+    assert get_perception("sim-segmentation").uses_ground_truth_masks is True
+    assert get_perception("color").uses_ground_truth_masks is False
+    with pytest.raises(UnknownName, match="sim-seg"):
+        get_perception("sim-seg")
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_needle_position_and_circle_match_ground_truth(module_name, single_needle_frames):
+    module = get_perception(module_name)
+    tolerance = TOLERANCE_M[module_name]
+    for needle, frame in single_needle_frames:
+        (detection,) = module.detect(frame, "needle")
+        assert np.linalg.norm(detection.position - _box_centre_truth(needle)) < tolerance, needle
+        circle = detection.circle
+        assert circle is not None
+        assert np.linalg.norm(circle.centre - needle.circle_centre) < tolerance, needle
+        assert circle.radius == pytest.approx(needle.radius, abs=tolerance / 2)
+        assert circle.normal[2] > 0.98
+        assert circle.inlier_ratio > 0.9
+        # The box lies flat with the chord as its long axis.
+        assert detection.orientation[2, 2] == pytest.approx(1.0, abs=0.02)
+        chord = needle.yaw + math.pi / 2  # the chord is perpendicular to the arc's middle direction
+        assert abs(wrap_yaw(math.atan2(detection.orientation[1, 0], detection.orientation[0, 0]) - chord)) < math.radians(3)
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_grasp_candidates_are_on_the_wire_and_close_across_it(module_name, single_needle_frames):
+    module = get_perception(module_name)
+    for needle, frame in single_needle_frames:
+        (detection,) = module.detect(frame, "needle")
+        assert len(detection.grasp_candidates) >= 2
+        line = needle.centreline(2000)
+        for grasp in detection.grasp_candidates:
+            distances = np.linalg.norm(line - grasp.position, axis=1)
+            assert distances.min() < 0.001  # on the wire
+            nearest = int(np.argmin(distances))
+            assert 0.15 * len(line) < nearest < 0.85 * len(line)  # away from the tips
+            radial = line[nearest, :2] - needle.circle_centre[:2]
+            assert abs(wrap_yaw(grasp.yaw - math.atan2(radial[1], radial[0]))) < math.radians(8)
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_two_needles_give_two_detections(module_name, busy_scene):
+    scene, frame = busy_scene
+    detections = get_perception(module_name).detect(frame, "needle")
+    assert len(detections) == 2
+    found = sorted(tuple(np.round(d.circle.centre[:2], 3)) for d in detections)
+    truth = sorted(tuple(np.round(n.circle_centre[:2], 3)) for n in scene.needles)
+    np.testing.assert_allclose(found, truth, atol=TOLERANCE_M[module_name])
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+@pytest.mark.parametrize("label", ["vessel", "shunt", "tube"])
+def test_cylinders_are_found_with_their_axis(module_name, label, busy_scene):
+    scene, frame = busy_scene
+    (cylinder,) = [c for c in scene.cylinders if c.label == label]
+    (detection,) = get_perception(module_name).detect(frame, label)
+    assert detection.circle is None and detection.grasp_candidates == ()
+    # Only the top of a cylinder is visible: x, y are exact, z lies between its axis and its top.
+    np.testing.assert_allclose(detection.position[:2], cylinder.axis_centre[:2], atol=0.001)
+    assert cylinder.axis_centre[2] - 0.001 < detection.position[2] < cylinder.axis_centre[2] + cylinder.radius + 0.001
+    assert detection.dimensions[0] == pytest.approx(2 * cylinder.half_length, abs=0.002)
+    long_axis = detection.orientation[:, 0]
+    assert abs(abs(long_axis @ [math.cos(cylinder.yaw), math.sin(cylinder.yaw), 0.0]) - 1) < 0.01
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_hidden_or_absent_objects_are_not_found(module_name, busy_scene):
+    needle = ArcNeedle((0.0, 0.0), yaw=0.3)
+    hidden = render_scene(SyntheticScene(needles=(needle,), cover=(0.0, 0.0, 0.03, 0.03)))
+    empty = render_scene(SyntheticScene())
+    module = get_perception(module_name)
+    assert module.detect(hidden, "needle") == []
+    assert module.detect(empty, "needle") == []
+    assert module.detect(empty, "vessel") == []
+    assert module.detect(busy_scene[1], "Needle") != []  # names are matched case-insensitively
+
+
+def test_color_never_reads_ground_truth_segmentation(busy_scene):
+    _, frame = busy_scene
+    blind = CameraFrame(
+        rgb=frame.rgb,
+        depth=frame.depth,
+        segmentation=np.full_like(frame.segmentation, -1),
+        labels={},
+        intrinsics=frame.intrinsics,
+        world_from_camera=frame.world_from_camera,
+        sim_time_s=frame.sim_time_s,
+    )
+    color = get_perception("color")
+    with_truth, without = color.detect(frame, "needle"), color.detect(blind, "needle")
+    assert len(without) == 2
+    for a, b in zip(with_truth, without):
+        assert np.array_equal(a.position, b.position)
+    assert get_perception("sim-segmentation").detect(blind, "needle") == []
+
+
+def test_color_rejects_classes_it_cannot_see(busy_scene):
+    with pytest.raises(UnknownName, match="scalpel"):
+        get_perception("color").detect(busy_scene[1], "scalpel")
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_detection_is_deterministic(module_name, busy_scene):
+    _, frame = busy_scene
+    module = get_perception(module_name)
+    first, second = module.detect(frame, "needle"), module.detect(frame, "needle")
+    for a, b in zip(first, second, strict=True):
+        assert np.array_equal(a.position, b.position) and np.array_equal(a.orientation, b.orientation)
+        assert np.array_equal(a.circle.centre, b.circle.centre)
+        assert [g.yaw for g in a.grasp_candidates] == [g.yaw for g in b.grasp_candidates]
