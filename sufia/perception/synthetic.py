@@ -23,14 +23,16 @@ CAMERA_HEIGHT_M = 0.25
 CAMERA_FOVY_DEG = 45.0
 PAD_TOP_Z = 0.004
 
+# The project palette's values (sufia/sim/palette.py on branch sim), so colour thresholds tuned
+# here carry over to the task scenes.
 RGBA = {
-    "table": "0.22 0.27 0.23 1",
-    "tissue_pad": "0.78 0.30 0.32 1",
-    "needle": "0.88 0.88 0.86 1",
-    "vessel": "0.90 0.80 0.20 1",
-    "shunt": "0.20 0.35 0.85 1",
-    "tube": "0.55 0.85 0.55 1",
-    "cover": "0.12 0.12 0.13 1",
+    "table": "0.22 0.30 0.25 1",
+    "tissue_pad": "0.86 0.42 0.48 1",
+    "needle": "0.92 0.92 0.94 1",
+    "vessel": "0.95 0.85 0.20 1",
+    "shunt": "0.15 0.30 0.90 1",
+    "tube": "0.60 0.92 0.60 1",
+    "cover": "0.10 0.10 0.11 1",  # instrument dark grey-black
 }
 
 

@@ -1,0 +1,83 @@
+"""Milliseconds per detect_object call for each perception module (median), as JSON on stdout.
+
+    python bench/perception.py [--repeats 30]
+
+Frames: the synthetic perception scene (two needles, vessel, shunt, tube on a pad) and, when the
+task scenes are installed, the needle_lift workspace for seed 0. Rendering is not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+from sufia.perception.base import get_perception, perception_names
+from sufia.perception.synthetic import ArcNeedle, Cylinder, SyntheticScene, render_scene
+from sufia.sim.types import CameraFrame
+
+
+def synthetic_frame() -> CameraFrame:
+    return render_scene(
+        SyntheticScene(
+            needles=(ArcNeedle((0.01, -0.02), yaw=0.7), ArcNeedle((-0.04, 0.03), yaw=2.5, wire_radius=0.0004)),
+            cylinders=(
+                Cylinder("vessel", (0.04, 0.05), yaw=0.3),
+                Cylinder("shunt", (-0.05, -0.05), yaw=1.2, radius=0.002),
+                Cylinder("tube", (0.06, -0.06), yaw=-0.4, radius=0.003),
+            ),
+        )
+    )
+
+
+def task_frame() -> CameraFrame | None:
+    """A frame of the real needle_lift scene, or None where the task is not installed."""
+    try:
+        from sufia.tasks.base import get_task
+
+        task = get_task("needle_lift")
+        return task.build(task.sample_scenario(0)).render()
+    except (ImportError, AttributeError) as missing:
+        print(f"needle_lift scene not available ({missing}); synthetic frames only", file=sys.stderr)
+        return None
+
+
+def median_ms(module, frame: CameraFrame, object_name: str, repeats: int) -> tuple[float, int]:
+    module.detect(frame, object_name)  # warm-up (imports, caches)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        found = module.detect(frame, object_name)
+        times.append((time.perf_counter() - start) * 1000.0)
+    return statistics.median(times), len(found)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=30)
+    args = parser.parse_args()
+    frames = {"synthetic": synthetic_frame()}
+    real = task_frame()
+    if real is not None:
+        frames["needle_lift_seed0"] = real
+    results = []
+    for frame_name, frame in frames.items():
+        objects = ("needle", "vessel", "shunt", "tube") if frame_name == "synthetic" else ("needle",)
+        for module_name in perception_names():
+            module = get_perception(module_name)
+            for object_name in objects:
+                ms, count = median_ms(module, frame, object_name, args.repeats)
+                results.append(
+                    {"frame": frame_name, "module": module_name, "object": object_name, "median_ms": round(ms, 3), "instances": count}
+                )
+    per_module = {
+        name: round(statistics.median(r["median_ms"] for r in results if r["module"] == name and r["object"] == "needle"), 3)
+        for name in perception_names()
+    }
+    print(json.dumps({"repeats": args.repeats, "median_ms_needle_by_module": per_module, "results": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
