@@ -7,6 +7,7 @@ import pytest
 
 from sufia.errors import UnknownName
 from sufia.perception.base import get_perception, perception_names
+from sufia.perception.geometry import oriented_box
 from sufia.perception.needle import wrap_yaw
 from sufia.perception.synthetic import ArcNeedle, Cylinder, SyntheticScene, render_scene
 from sufia.sim.types import CameraFrame
@@ -165,3 +166,36 @@ def test_detection_is_deterministic(module_name, busy_scene):
         assert np.array_equal(a.position, b.position) and np.array_equal(a.orientation, b.orientation)
         assert np.array_equal(a.circle.centre, b.circle.centre)
         assert [g.yaw for g in a.grasp_candidates] == [g.yaw for g in b.grasp_candidates]
+
+
+IRREGULAR_NEEDLES = (
+    ArcNeedle((0.02, 0.01), yaw=-0.8, arc_deg=200.0, ellipse_ratio=0.6),  # squashed, like N4
+    ArcNeedle((-0.03, -0.01), yaw=1.9, arc_deg=140.0, tail_m=0.012),  # hooked, like N5
+)
+
+
+@pytest.fixture(scope="module")
+def irregular_frames() -> list[tuple[ArcNeedle, CameraFrame]]:
+    return [(needle, render_scene(SyntheticScene(needles=(needle,)))) for needle in IRREGULAR_NEEDLES]
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_irregular_needles_are_located_and_graspable(module_name, irregular_frames):
+    module = get_perception(module_name)
+    for needle, frame in irregular_frames:
+        (detection,) = module.detect(frame, "needle")
+        truth = oriented_box(needle.centreline(2000))
+        assert np.linalg.norm(detection.position - truth.centre) < TOLERANCE_M[module_name]
+        np.testing.assert_allclose(detection.dimensions[:2], truth.dimensions[:2], atol=0.0025)
+        # The circle is only an approximation here, but it is reported and honest about it.
+        assert detection.circle is not None and detection.circle.inlier_ratio < 0.95
+        line = needle.centreline(2000)
+        assert detection.grasp_candidates
+        for grasp in detection.grasp_candidates:
+            distances = np.linalg.norm(line - grasp.position, axis=1)
+            assert distances.min() < 0.001
+            # Jaws close perpendicular to the wire's local tangent.
+            nearest = int(np.clip(np.argmin(distances), 1, len(line) - 2))
+            tangent = line[nearest + 1, :2] - line[nearest - 1, :2]
+            closing = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+            assert abs(closing @ tangent) / np.linalg.norm(tangent) < math.sin(math.radians(10))

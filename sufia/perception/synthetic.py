@@ -38,7 +38,12 @@ RGBA = {
 
 @dataclass(frozen=True)
 class ArcNeedle:
-    """A needle lying flat: wire along an arc of ``arc_deg`` about ``centre`` (x, y) at height z."""
+    """A needle lying flat on the pad: wire along an arc of ``arc_deg`` about ``centre`` (x, y).
+
+    ``ellipse_ratio`` < 1 squashes the arc across its middle direction and ``tail_m`` adds a
+    straight piece at one end; either makes an irregular needle (like the paper's N4 and N5)
+    that a circle fits only roughly.
+    """
 
     centre: tuple[float, float]
     yaw: float = 0.0  # direction from the circle centre to the middle of the arc, about +z
@@ -46,14 +51,22 @@ class ArcNeedle:
     wire_radius: float = 0.0005
     arc_deg: float = 180.0
     segments: int = 18
+    ellipse_ratio: float = 1.0
+    tail_m: float = 0.0
 
     def centreline(self, samples: int) -> np.ndarray:
         half = math.radians(self.arc_deg) / 2
-        angles = self.yaw + np.linspace(-half, half, samples)
-        z = PAD_TOP_Z + self.wire_radius
-        return np.column_stack(
-            (self.centre[0] + self.radius * np.cos(angles), self.centre[1] + self.radius * np.sin(angles), np.full(samples, z))
-        )
+        phi = np.linspace(-half, half, samples)
+        local = np.column_stack((self.radius * np.cos(phi), self.ellipse_ratio * self.radius * np.sin(phi)))
+        if self.tail_m > 0:
+            end, before = local[-1], local[-2]
+            direction = (end - before) / np.linalg.norm(end - before)
+            tail_samples = max(2, int(samples * self.tail_m / (self.radius * 2 * half)))
+            steps = np.linspace(0, self.tail_m, tail_samples + 1)[1:, None]
+            local = np.vstack((local, end + steps * direction))
+        turn = np.array([[math.cos(self.yaw), -math.sin(self.yaw)], [math.sin(self.yaw), math.cos(self.yaw)]])
+        planar = local @ turn.T + np.asarray(self.centre)
+        return np.column_stack((planar, np.full(len(planar), PAD_TOP_Z + self.wire_radius)))
 
     @property
     def circle_centre(self) -> np.ndarray:
