@@ -49,6 +49,7 @@ def busy_scene() -> tuple[SyntheticScene, CameraFrame]:
             Cylinder("shunt", (-0.05, -0.05), yaw=1.2, radius=0.002),
             Cylinder("tube", (0.06, -0.06), yaw=-0.4, radius=0.003),
         ),
+        cover=(-0.05, 0.065, 0.02, 0.01),  # a dark instrument-like plate, hiding nothing
     )
     return scene, render_scene(scene)
 
@@ -113,9 +114,11 @@ def test_cylinders_are_found_with_their_axis(module_name, label, busy_scene):
     (cylinder,) = [c for c in scene.cylinders if c.label == label]
     (detection,) = get_perception(module_name).detect(frame, label)
     assert detection.circle is None and detection.grasp_candidates == ()
-    # Only the top of a cylinder is visible: x, y are exact, z lies between its axis and its top.
-    np.testing.assert_allclose(detection.position[:2], cylinder.axis_centre[:2], atol=0.001)
-    assert cylinder.axis_centre[2] - 0.001 < detection.position[2] < cylinder.axis_centre[2] + cylinder.radius + 0.001
+    # Only the upper side of a cylinder is visible: the box centre lies between its axis and its
+    # top. Colour loses the silhouette pixels blended with the pad, which shifts the box a little.
+    tolerance = TOLERANCE_M[module_name] / 2
+    np.testing.assert_allclose(detection.position[:2], cylinder.axis_centre[:2], atol=tolerance)
+    assert cylinder.axis_centre[2] - tolerance < detection.position[2] < cylinder.axis_centre[2] + cylinder.radius + tolerance
     assert detection.dimensions[0] == pytest.approx(2 * cylinder.half_length, abs=0.002)
     long_axis = detection.orientation[:, 0]
     assert abs(abs(long_axis @ [math.cos(cylinder.yaw), math.sin(cylinder.yaw), 0.0]) - 1) < 0.01

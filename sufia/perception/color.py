@@ -44,9 +44,11 @@ COLOR_CLASSES: dict[str, ColorClass] = {
     "needle": ColorClass(
         (HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15, tophat_kernel_px=11, tophat_min=25
     ),
-    "vessel": ColorClass((HsvRange((15, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
+    # Hue 21+: the vessel's bronze spring clamps sit at hue ~16.
+    "vessel": ColorClass((HsvRange((21, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
     "shunt": ColorClass((HsvRange((95, 135), (80, 255), (50, 255)),), thin=False, min_pixels=40),
-    "tube": ColorClass((HsvRange((40, 85), (50, 255), (120, 255)),), thin=False, min_pixels=40),
+    # The table is grey-green too (hue ~71, dimmer): hue and brightness keep them apart.
+    "tube": ColorClass((HsvRange((35, 66), (25, 255), (120, 255)),), thin=False, min_pixels=40),
     "tissue_pad": ColorClass(
         (HsvRange((0, 10), (60, 255), (80, 255)), HsvRange((165, 179), (60, 255), (80, 255))), thin=False, min_pixels=200
     ),
@@ -54,6 +56,7 @@ COLOR_CLASSES: dict[str, ColorClass] = {
 # Specular highlights on coloured objects are near-white too; needle pixels this close to a
 # strongly coloured object are taken to be such highlights.
 HIGHLIGHT_MARGIN_PX = 3
+CLOSING_PX = 9
 _COLOURED_OBJECTS = ("vessel", "shunt", "tube")
 
 
@@ -72,7 +75,9 @@ def _clean(mask: np.ndarray, thin: bool) -> np.ndarray:
         # Bridge one-pixel breaks along a thin wire; never open (that would delete it).
         return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, small)
     opened = cv2.morphologyEx(mask, cv2.MORPH_OPEN, small)
-    return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    # Closing fills the desaturated specular stripe along a lit cylinder, which would otherwise
+    # split one object into two components.
+    return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (CLOSING_PX, CLOSING_PX)))
 
 
 def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
@@ -93,10 +98,11 @@ def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
         raw &= cv2.bitwise_not(near_coloured)
     cleaned = _clean(raw, spec.thin)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(cleaned, connectivity=8)
-    # Component 0 is the background; the original (uncleaned) pixels of each component are kept
-    # so closing does not add pixels that are not of the object's colour.
+    # Component 0 is the background. A wire keeps only its own-coloured pixels; a solid object
+    # keeps its closed mask, highlight stripe included (depth there is the object's own).
+    own_pixels = raw > 0 if spec.thin else cleaned > 0
     return [
-        (labels == index) & (raw > 0)
+        (labels == index) & own_pixels
         for index in range(1, count)
         if stats[index, cv2.CC_STAT_AREA] >= spec.min_pixels
     ]

@@ -19,7 +19,9 @@ import numpy as np
 from sufia.sim.types import CameraFrame, CameraIntrinsics
 
 IMAGE_SIZE = 512
-CAMERA_HEIGHT_M = 0.25
+# Camera and lights as in the task workspace (sufia/sim/scene.py): an endoscope-like oblique view
+# from 12 cm in front of and 27 cm above the pad centre, looking at the pad centre.
+CAMERA_POS = (0.0, -0.12, 0.27)
 CAMERA_FOVY_DEG = 45.0
 PAD_TOP_Z = 0.004
 
@@ -115,15 +117,20 @@ class SyntheticScene:
         if self.cover is not None:
             x, y, hx, hy = self.cover
             bodies.append(f'<body name="cover_0" pos="{x} {y} 0.03"><geom type="box" size="{hx} {hy} 0.001" rgba="{RGBA["cover"]}"/></body>')
+        x, y, z = CAMERA_POS
         return f"""
 <mujoco model="perception_synthetic">
-  <visual><global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/><quality shadowsize="0"/></visual>
+  <visual>
+    <global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/><quality shadowsize="0"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>
+  </visual>
   <worldbody>
-    <light pos="0.05 -0.05 0.6" dir="-0.1 0.1 -1" directional="true" castshadow="false" diffuse="0.6 0.6 0.6"/>
+    <light pos="0 0 0.6" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.6 0.6 0.6" specular="0.2 0.2 0.2"/>
+    <light pos="0.3 -0.3 0.5" dir="-0.5 0.5 -0.8" castshadow="false" diffuse="0.25 0.25 0.25"/>
     <body name="table_0"><geom type="box" pos="0 0 -0.01" size="0.3 0.3 0.01" rgba="{RGBA["table"]}"/></body>
     <body name="tissue_pad_0"><geom type="box" pos="0 0 {PAD_TOP_Z / 2}" size="0.09 0.09 {PAD_TOP_Z / 2}" rgba="{RGBA["tissue_pad"]}"/></body>
     {"".join(bodies)}
-    <camera name="endoscope" pos="0 0 {CAMERA_HEIGHT_M}" fovy="{CAMERA_FOVY_DEG}"/>
+    <camera name="endoscope" pos="{x} {y} {z}" xyaxes="1 0 0 0 {z} {-y}" fovy="{CAMERA_FOVY_DEG}"/>
   </worldbody>
 </mujoco>"""
 
