@@ -9,7 +9,7 @@ from sufia.errors import UnknownName
 from sufia.perception.base import get_perception, perception_names
 from sufia.perception.geometry import oriented_box
 from sufia.perception.needle import wrap_yaw
-from sufia.perception.synthetic import ArcNeedle, Cylinder, SyntheticScene, render_scene
+from sufia.perception.synthetic import PAD_TOP_Z, ArcNeedle, Cover, Cylinder, SyntheticScene, render_scene
 from sufia.sim.types import CameraFrame
 
 MODULES = ("sim-segmentation", "color")
@@ -49,7 +49,7 @@ def busy_scene() -> tuple[SyntheticScene, CameraFrame]:
             Cylinder("shunt", (-0.05, -0.05), yaw=1.2, radius=0.002),
             Cylinder("tube", (0.06, -0.06), yaw=-0.4, radius=0.003),
         ),
-        cover=(-0.05, 0.065, 0.02, 0.01),  # a dark instrument-like plate, hiding nothing
+        covers=(Cover((-0.05, 0.065), (0.02, 0.01)),),  # a dark instrument-like plate, hiding nothing
     )
     return scene, render_scene(scene)
 
@@ -127,13 +127,24 @@ def test_cylinders_are_found_with_their_axis(module_name, label, busy_scene):
 @pytest.mark.parametrize("module_name", MODULES)
 def test_hidden_or_absent_objects_are_not_found(module_name, busy_scene):
     needle = ArcNeedle((0.0, 0.0), yaw=0.3)
-    hidden = render_scene(SyntheticScene(needles=(needle,), cover=(0.0, 0.0, 0.03, 0.03)))
+    hidden = render_scene(SyntheticScene(needles=(needle,), covers=(Cover((0.0, 0.0), (0.035, 0.035)),)))
     empty = render_scene(SyntheticScene())
     module = get_perception(module_name)
     assert module.detect(hidden, "needle") == []
     assert module.detect(empty, "needle") == []
     assert module.detect(empty, "vessel") == []
     assert module.detect(busy_scene[1], "Needle") != []  # names are matched case-insensitively
+
+
+@pytest.mark.parametrize("module_name", MODULES)
+def test_a_needle_cut_in_two_by_an_instrument_is_one_detection(module_name):
+    needle = ArcNeedle((0.0, 0.0), yaw=math.pi / 2)
+    # A 3 mm wide bar (a jaw seen from above) across the middle of the arc.
+    frame = render_scene(SyntheticScene(needles=(needle,), covers=(Cover((0.0, 0.02), (0.0015, 0.004), height=PAD_TOP_Z + 0.002),)))
+    (detection,) = get_perception(module_name).detect(frame, "needle")
+    assert np.linalg.norm(detection.circle.centre - needle.circle_centre) < TOLERANCE_M[module_name]
+    for grasp in detection.grasp_candidates:  # no grasp point on the covered part
+        assert np.linalg.norm(needle.centreline(2000) - grasp.position, axis=1).min() < 0.001
 
 
 def test_color_never_reads_ground_truth_segmentation(busy_scene):

@@ -57,6 +57,7 @@ COLOR_CLASSES: dict[str, ColorClass] = {
 # strongly coloured object are taken to be such highlights.
 HIGHLIGHT_MARGIN_PX = 3
 CLOSING_PX = 9
+THIN_GROUPING_PX = 15  # ~6 mm on the pad at the workspace camera's distance
 _COLOURED_OBJECTS = ("vessel", "shunt", "tube")
 
 
@@ -97,15 +98,18 @@ def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
         near_coloured = cv2.dilate(coloured, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
         raw &= cv2.bitwise_not(near_coloured)
     cleaned = _clean(raw, spec.thin)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(cleaned, connectivity=8)
-    # Component 0 is the background. A wire keeps only its own-coloured pixels; a solid object
-    # keeps its closed mask, highlight stripe included (depth there is the object's own).
+    if spec.thin:
+        # A jaw lying across a needle cuts it into pieces; pieces this close are one needle.
+        grouping = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (THIN_GROUPING_PX, THIN_GROUPING_PX))
+        groups = cv2.dilate(cleaned, grouping)
+    else:
+        groups = cleaned
+    count, labels = cv2.connectedComponents(groups, connectivity=8)
+    # Label 0 is the background. A wire keeps only its own-coloured pixels; a solid object keeps
+    # its closed mask, highlight stripe included (depth there is the object's own).
     own_pixels = raw > 0 if spec.thin else cleaned > 0
-    return [
-        (labels == index) & own_pixels
-        for index in range(1, count)
-        if stats[index, cv2.CC_STAT_AREA] >= spec.min_pixels
-    ]
+    masks = ((labels == index) & own_pixels for index in range(1, count))
+    return [mask for mask in masks if np.count_nonzero(mask) >= spec.min_pixels]
 
 
 @register_perception

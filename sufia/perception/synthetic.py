@@ -91,10 +91,19 @@ class Cylinder:
 
 
 @dataclass(frozen=True)
+class Cover:
+    """A thin dark plate (instrument-coloured) hiding what lies under it."""
+
+    centre: tuple[float, float]
+    half_size: tuple[float, float]
+    height: float = 0.03
+
+
+@dataclass(frozen=True)
 class SyntheticScene:
     needles: tuple[ArcNeedle, ...] = ()
     cylinders: tuple[Cylinder, ...] = ()
-    cover: tuple[float, float, float, float] | None = None  # x, y, half_x, half_y of a plate at 3 cm
+    covers: tuple["Cover", ...] = ()
     labels: dict[str, str] = field(default_factory=dict)  # body name -> class, filled by to_xml
 
     def to_xml(self) -> str:
@@ -114,9 +123,11 @@ class SyntheticScene:
                 f'<body name="{cylinder.label}_{index}" pos="{c[0]} {c[1]} {c[2]}" quat="{quat}">'
                 f'<geom type="cylinder" size="{cylinder.radius} {cylinder.half_length}" rgba="{RGBA[cylinder.label]}"/></body>'
             )
-        if self.cover is not None:
-            x, y, hx, hy = self.cover
-            bodies.append(f'<body name="cover_0" pos="{x} {y} 0.03"><geom type="box" size="{hx} {hy} 0.001" rgba="{RGBA["cover"]}"/></body>')
+        for index, c in enumerate(self.covers):
+            bodies.append(
+                f'<body name="cover_{index}" pos="{c.centre[0]} {c.centre[1]} {c.height}">'
+                f'<geom type="box" size="{c.half_size[0]} {c.half_size[1]} 0.001" rgba="{RGBA["cover"]}"/></body>'
+            )
         x, y, z = CAMERA_POS
         return f"""
 <mujoco model="perception_synthetic">
