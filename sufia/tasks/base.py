@@ -91,9 +91,21 @@ def register_task(cls: type[Task]) -> type[Task]:
     return cls
 
 
+TASK_MODULES = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
+
+
 def _load_task_modules() -> None:
-    # Importing the modules runs their @register_task decorators.
-    from sufia.tasks import needle_lift, needle_handover, vessel_dilation, shunt_insertion  # noqa: F401
+    # Importing the modules runs their @register_task decorators. A task module that does not
+    # exist yet is skipped; an import error inside an existing module is raised as it is.
+    import importlib
+
+    for name in TASK_MODULES:
+        module = f"sufia.tasks.{name}"
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
 
 
 def task_names() -> list[str]:

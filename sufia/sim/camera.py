@@ -1,0 +1,125 @@
+"""The endoscope: RGB, metric depth and instance segmentation from one reused MuJoCo Renderer.
+
+Instance ids are the indices of the scene's objects (``Scene.objects``); ``labels`` maps them to
+the semantic class. Pixels that show no object (or a hidden one) are -1 in the segmentation.
+``world_from_camera`` follows the OpenCV convention (x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
+from sufia.sim.types import CameraFrame, CameraIntrinsics
+
+# Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
+HIDDEN_GROUP = 5
+# MuJoCo camera looks along -z with y up; OpenCV looks along +z with y down.
+_MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+
+
+def _subtree_bodies(model: mujoco.MjModel, root: int) -> set[int]:
+    bodies = {root}
+    for body in range(model.nbody):
+        parent = body
+        while parent != 0:
+            if parent == root:
+                bodies.add(body)
+                break
+            parent = int(model.body_parentid[parent])
+    return bodies
+
+
+class Endoscope:
+    def __init__(self, model: mujoco.MjModel, scene: Scene, hidden: set[str] = frozenset(), camera: str = CAMERA_NAME):
+        self.model = model
+        self.camera = camera
+        self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if self.camera_id < 0:
+            raise ValueError(f"scene has no camera {camera!r}")
+        self.width, self.height = int(model.vis.global_.offwidth), int(model.vis.global_.offheight)
+        fovy = math.radians(float(model.cam_fovy[self.camera_id]))
+        f = 0.5 * self.height / math.tan(fovy / 2)
+        self.intrinsics = CameraIntrinsics(self.width, self.height, f, f, self.width / 2, self.height / 2)
+        self.labels = {index: obj.label for index, obj in enumerate(scene.objects)}
+        # Lookup tables from MuJoCo (object type, id) to instance id; -1 where no object owns it.
+        self._geom_instance = np.full(model.ngeom + 1, -1, dtype=np.int32)
+        self._flex_instance = np.full(max(model.nflex, 0) + 1, -1, dtype=np.int32)
+        for index, obj in enumerate(scene.objects):
+            self._assign(index, obj, hidden)
+        self._renderer: mujoco.Renderer | None = None
+        self._option = mujoco.MjvOption()
+
+    def _assign(self, index: int, obj: SceneObject, hidden: set[str]) -> None:
+        model = self.model
+        if obj.body is not None:
+            root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.body)
+            if root < 0:
+                raise ValueError(f"scene object {obj.name!r} names a missing body {obj.body!r}")
+            bodies = _subtree_bodies(model, root)
+            for gid in range(model.ngeom):
+                if int(model.geom_bodyid[gid]) in bodies:
+                    self._geom_instance[gid] = index
+                    if obj.name in hidden:
+                        model.geom_group[gid] = HIDDEN_GROUP
+        for flex in obj.flexes:
+            fid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, flex)
+            if fid < 0:
+                raise ValueError(f"scene object {obj.name!r} names a missing flex {flex!r}")
+            self._flex_instance[fid] = index
+            if obj.name in hidden:
+                model.flex_group[fid] = HIDDEN_GROUP
+
+    @property
+    def renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        return self._renderer
+
+    def world_from_camera(self, data: mujoco.MjData) -> np.ndarray:
+        transform = np.eye(4)
+        transform[:3, :3] = data.cam_xmat[self.camera_id].reshape(3, 3) @ _MUJOCO_TO_OPENCV
+        transform[:3, 3] = data.cam_xpos[self.camera_id]
+        return transform
+
+    def render(self, data: mujoco.MjData, sim_time: float) -> CameraFrame:
+        renderer = self.renderer
+        renderer.update_scene(data, camera=self.camera_id, scene_option=self._option)
+        rgb = renderer.render().copy()
+        renderer.enable_depth_rendering()
+        depth = renderer.render().astype(np.float32, copy=True)
+        renderer.disable_depth_rendering()
+        renderer.enable_segmentation_rendering()
+        raw = renderer.render()
+        renderer.disable_segmentation_rendering()
+        segmentation = self._instances(raw)
+        # Where nothing is drawn the depth buffer holds the far plane; report it as 0 (no data).
+        depth[raw[..., 0] < 0] = 0.0
+        return CameraFrame(
+            rgb=rgb,
+            depth=depth,
+            segmentation=segmentation,
+            labels=dict(self.labels),
+            intrinsics=self.intrinsics,
+            world_from_camera=self.world_from_camera(data),
+            sim_time_s=sim_time,
+            camera_name=self.camera,
+        )
+
+    def _instances(self, raw: np.ndarray) -> np.ndarray:
+        ids, types = raw[..., 0], raw[..., 1]
+        out = np.full(ids.shape, -1, dtype=np.int32)
+        geom = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)
+        out[geom] = self._geom_instance[ids[geom]]
+        flex = (types == int(mujoco.mjtObj.mjOBJ_FLEX)) & (ids >= 0)
+        if flex.any():
+            out[flex] = self._flex_instance[np.clip(ids[flex], 0, len(self._flex_instance) - 1)]
+        return out
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,169 @@
+"""Inverse kinematics of one PSM for a tool-tip position and gripper orientation.
+
+The solution is analytic (the RCM makes the shaft direction a function of the wrist position; the
+wrist offsets are resolved by a short fixed-point iteration), then checked against MuJoCo's own
+forward kinematics on a scratch MjData and polished by damped Newton steps if needed, so what the
+solver returns is exactly what the simulated arm reaches. A target outside the workspace or past a
+joint limit raises ReachError naming the arm and the target; nothing is ever clamped silently.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from sufia.errors import ReachError
+from sufia.sim.psm import (
+    ARM_LIMITS,
+    WRIST_PITCH_FROM_RCM,
+    WRIST_PITCH_TO_YAW,
+    WRIST_YAW_TO_TIP,
+    joint_names,
+    tip_site,
+)
+
+POSITION_TOLERANCE = 1e-6  # metres: what a returned solution reaches in MuJoCo's kinematics
+ORIENTATION_TOLERANCE = 1e-5  # radians
+_SITE_FROM_TOOL = np.diag([1.0, -1.0, -1.0])  # the tip site is the tool body turned by pi about x
+_TWO_PI = 2 * math.pi
+
+
+def down_rotation(yaw: float) -> np.ndarray:
+    """Tip-site rotation for the gripper pointing straight down, jaws closing along
+    (cos yaw, sin yaw, 0) (sufia's grasp-yaw convention)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+
+def _rot_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_y(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def format_target(position, yaw: float | None = None) -> str:
+    x, y, z = (float(v) for v in position)
+    text = f"({x:.4f}, {y:.4f}, {z:.4f}) m"
+    return text if yaw is None else f"{text} yaw {yaw:.3f} rad"
+
+
+class ArmIK:
+    """IK for one arm of a compiled scene."""
+
+    def __init__(self, model: mujoco.MjModel, arm: str):
+        self.model, self.arm = model, arm
+        self.scratch = mujoco.MjData(model)
+        names = joint_names(arm)
+        jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+        if min(jids) < 0:
+            raise ValueError(f"scene has no arm {arm!r}")
+        self.qpos_adr = np.array([model.jnt_qposadr[j] for j in jids])
+        self.dof_adr = np.array([model.jnt_dofadr[j] for j in jids])
+        self.site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, tip_site(arm))
+        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{arm}_base")
+        mujoco.mj_kinematics(model, self.scratch)
+        self.rcm = self.scratch.xpos[base].copy()
+        self.base_rotation = self.scratch.xmat[base].reshape(3, 3).copy()
+        self.limits = ARM_LIMITS.copy()
+
+    # --- forward kinematics through MuJoCo -------------------------------------------------
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tip position and site rotation for arm joints ``q`` (other joints at qpos0)."""
+        d = self.scratch
+        d.qpos[self.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, d)
+        return d.site_xpos[self.site_id].copy(), d.site_xmat[self.site_id].reshape(3, 3).copy()
+
+    # --- inverse kinematics -----------------------------------------------------------------
+    def solve(self, position, rotation: np.ndarray, seed: np.ndarray | None = None) -> np.ndarray:
+        """Joint vector reaching tip ``position`` with site ``rotation``; ReachError if none."""
+        target = np.asarray(position, dtype=float)
+        q = self._analytic(target, rotation, seed)
+        q = self._polish(q, target, rotation)
+        self._check_limits(q, target, rotation)
+        return q
+
+    def solve_down(self, position, yaw: float, seed: np.ndarray | None = None) -> np.ndarray:
+        return self.solve(position, down_rotation(yaw), seed)
+
+    def _analytic(self, target: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None) -> np.ndarray:
+        tool = rotation @ _SITE_FROM_TOOL  # rotation of the wrist-yaw body
+        approach = -tool[:, 2]  # tool bodies point along local -z
+        yaw_point = target - WRIST_YAW_TO_TIP * approach
+        link = -approach  # from the wrist-yaw axis back to the wrist-pitch axis, first guess
+        for _ in range(30):
+            pitch_point = yaw_point + WRIST_PITCH_TO_YAW * link
+            offset = pitch_point - self.rcm
+            distance = float(np.linalg.norm(offset))
+            if distance < 1e-9:
+                raise ReachError(f"{self.arm}: target {format_target(target)} puts the wrist on the remote centre of motion")
+            d_base = self.base_rotation.T @ (offset / distance)
+            pitch = math.asin(max(-1.0, min(1.0, -d_base[0])))
+            yaw = math.atan2(d_base[1], -d_base[2])
+            shaft = self.base_rotation @ _rot_x(yaw) @ _rot_y(pitch)
+            m = shaft.T @ tool
+            wrist_pitch = math.asin(max(-1.0, min(1.0, m[2, 1])))
+            wrist_yaw = math.atan2(-m[2, 0], m[2, 2])
+            roll = math.atan2(-m[0, 1], m[1, 1])
+            new_link = shaft @ _rot_z(roll) @ _rot_x(wrist_pitch) @ np.array([0.0, 0.0, 1.0])
+            converged = np.linalg.norm(new_link - link) < 1e-12
+            link = new_link
+            if converged:
+                break
+        insertion = distance - WRIST_PITCH_FROM_RCM
+        roll = self._nearest_roll(roll, None if seed is None else float(seed[3]))
+        return np.array([yaw, pitch, insertion, roll, wrist_pitch, wrist_yaw])
+
+    def _nearest_roll(self, roll: float, seed_roll: float | None) -> float:
+        lo, hi = self.limits[3]
+        options = [roll + k * _TWO_PI for k in (-1, 0, 1) if lo <= roll + k * _TWO_PI <= hi]
+        if not options:
+            return roll
+        reference = 0.0 if seed_roll is None else seed_roll
+        return min(options, key=lambda r: abs(r - reference))
+
+    def _errors(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        position, current = self.forward(q)
+        e_pos = target - position
+        e_rot = 0.5 * sum(np.cross(current[:, i], rotation[:, i]) for i in range(3))
+        return e_pos, e_rot
+
+    def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        jacp, jacr = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
+        for _ in range(20):
+            e_pos, e_rot = self._errors(q, target, rotation)
+            if np.linalg.norm(e_pos) < POSITION_TOLERANCE and np.linalg.norm(e_rot) < ORIENTATION_TOLERANCE:
+                return q
+            mujoco.mj_comPos(self.model, self.scratch)
+            mujoco.mj_jacSite(self.model, self.scratch, jacp, jacr, self.site_id)
+            jac = np.vstack([jacp[:, self.dof_adr], jacr[:, self.dof_adr]])
+            error = np.concatenate([e_pos, e_rot])
+            q = q + np.linalg.solve(jac.T @ jac + 1e-10 * np.eye(6), jac.T @ error)
+        e_pos, e_rot = self._errors(q, target, rotation)
+        if np.linalg.norm(e_pos) > 1e-5 or np.linalg.norm(e_rot) > 1e-4:
+            raise ReachError(
+                f"{self.arm}: no joint solution reaches target {format_target(target)} "
+                f"(residual {np.linalg.norm(e_pos) * 1000:.3f} mm)"
+            )
+        return q
+
+    def _check_limits(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> None:
+        names = joint_names(self.arm)
+        for index, (value, (lo, hi)) in enumerate(zip(q, self.limits)):
+            if not lo <= value <= hi:
+                kind = "outside the workspace" if index == 2 else "past a joint limit"
+                raise ReachError(
+                    f"{self.arm} cannot reach target {format_target(target)}: {kind} "
+                    f"({names[index]} would be {value:.4f}, limits {lo:g} .. {hi:g})"
+                )
