@@ -1,0 +1,99 @@
+"""Needle Handover: the arm closest to the needle picks it up and carries it to a handover
+location between the two arms; the other arm grasps it, then the first releases it.
+
+Two arms: PSM1 on the right (+x), PSM2 on the left (-x). The needle (variant N1-N5, default N1)
+starts flat on the pad within +/-30 mm in x and y of the point midway between the arms, with a
+random yaw, all drawn from the seed.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from sufia.sim.types import CheckResult
+from sufia.sim.workspace import Workspace
+from sufia.tasks.base import Scenario, Task, register_task
+from sufia.tasks.needle_scene import NEEDLE, build_needle_workspace, grasp_target, needle_lowest_point, pick, sample_needle_params
+from sufia.tasks.needles import VARIANTS, needle_spec
+
+OFF_TABLE_THRESHOLD = 0.010  # m: lowest needle point above the table for "off the table"
+NOMINAL_POSITION = (0.0, 0.0)
+HANDOVER_LOCATION = (0.0, 0.0, 0.045)  # where the first arm brings the needle's centre
+HOME = {"PSM1": (0.05, 0.0, 0.06, 0.0), "PSM2": (-0.05, 0.0, 0.06, 0.0)}
+SIDE = {"PSM1": 1.0, "PSM2": -1.0}  # +x is PSM1's (right) side
+GRASP_FRACTIONS = (0.1, 0.3, 0.5, 0.7, 0.9)
+
+
+@register_task
+class NeedleHandover(Task):
+    name = "needle_handover"
+    arms: ClassVar[tuple[str, ...]] = ("PSM1", "PSM2")
+    variants = VARIANTS
+    default_variant = "N1"
+    instruction = (
+        "Pick up the needle with the arm closest to it, move it directly to the handover location between the two "
+        "arms, and keep holding the needle. Grasp the right side of the needle with the other robot arm, then right "
+        "after that, release the needle from the first robot and stay put."
+    )
+    success_criteria = (
+        "At the end of the trial the needle is held by exactly one arm, which is not the arm closest to the needle at "
+        f"the start, and its lowest point is at least {OFF_TABLE_THRESHOLD * 1000:.0f} mm above the table surface."
+    )
+    tags = frozenset({"needle", "two-arm"})
+
+    def sample_scenario(self, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> Scenario:
+        variant = self.resolve_variant(variant)
+        params = sample_needle_params(seed, NOMINAL_POSITION)
+        params["first_arm"] = first_arm_for(params["needle_position"])
+        return Scenario(self.name, int(seed), variant, params, tuple(perturbations))
+
+    def build(self, scenario: Scenario) -> Workspace:
+        return build_needle_workspace(scenario, self.arms, HOME)
+
+    def check(self, workspace: Workspace) -> CheckResult:
+        spec = needle_spec(workspace.scenario.variant)
+        first = workspace.scenario.params["first_arm"]
+        holders = workspace.holders(NEEDLE)
+        lowest = needle_lowest_point(workspace, spec)
+        metrics = {"needle_lowest_point_m": lowest, "holders": float(len(holders))}
+        if not holders:
+            return CheckResult(False, f"needle is not held by any arm (lowest point {lowest * 1000:.1f} mm)", metrics)
+        if len(holders) > 1:
+            return CheckResult(False, f"needle still held by both arms ({', '.join(holders)}); the first arm did not release", metrics)
+        if holders[0] == first:
+            return CheckResult(False, f"needle still held only by the first arm {first}; it was not handed over", metrics)
+        if lowest < OFF_TABLE_THRESHOLD:
+            return CheckResult(False, f"needle held by {holders[0]} but only {lowest * 1000:.1f} mm above the table", metrics)
+        return CheckResult(True, f"needle handed over from {first} to {holders[0]}, {lowest * 1000:.1f} mm above the table", metrics)
+
+    def expert(self, workspace: Workspace) -> None:
+        c = workspace.controller
+        spec = needle_spec(workspace.scenario.variant)
+        first = workspace.scenario.params["first_arm"]
+        second = next(a for a in self.arms if a != first)
+        # First arm: the grasp point furthest towards its own side.
+        candidates = [grasp_target(workspace, spec, f) for f in GRASP_FRACTIONS]
+        point, yaw = max(candidates, key=lambda cand: SIDE[first] * cand[0][0])
+        pick(workspace, first, point, yaw)
+        centre = workspace.object_pose(NEEDLE).position
+        tip = workspace.tip_pose(first).position
+        lift = (tip[0], tip[1], HANDOVER_LOCATION[2])
+        handover = np.asarray(HANDOVER_LOCATION) + np.array([tip[0] - centre[0], tip[1] - centre[1], 0.0])
+        c.move_through(first, [lift, tuple(handover)])
+        c.hold(0.2)
+        # Second arm: the grasp point furthest from the first arm's grip.
+        held_tip = workspace.tip_pose(first).position
+        candidates = [grasp_target(workspace, spec, f) for f in GRASP_FRACTIONS]
+        point, yaw = max(candidates, key=lambda cand: np.linalg.norm(cand[0][:2] - held_tip[:2]))
+        pick(workspace, second, point, yaw)
+        c.open_jaw(first)
+        tip = workspace.tip_pose(first).position
+        c.move_to(first, (tip[0], tip[1], tip[2] + 0.01))
+        c.hold(0.5)
+
+
+def first_arm_for(needle_xy) -> str:
+    """The arm closest to the needle: the RCMs are mirror images about x = 0."""
+    return "PSM1" if needle_xy[0] >= 0 else "PSM2"
