@@ -57,6 +57,7 @@ COLOR_CLASSES: dict[str, ColorClass] = {
 # strongly coloured object are taken to be such highlights.
 HIGHLIGHT_MARGIN_PX = 3
 CLOSING_PX = 9
+MIN_FRAGMENT_PX = 5  # a piece of a needle cut by a jaw is longer than this
 THIN_GROUPING_PX = 15  # ~6 mm on the pad at the workspace camera's distance
 _COLOURED_OBJECTS = ("vessel", "shunt", "tube")
 
@@ -81,6 +82,14 @@ def _clean(mask: np.ndarray, thin: bool) -> np.ndarray:
     return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (CLOSING_PX, CLOSING_PX)))
 
 
+def _without_specks(mask: np.ndarray) -> np.ndarray:
+    """``mask`` without components of fewer than MIN_FRAGMENT_PX pixels (lone highlight pixels)."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    keep = np.zeros(count, dtype=bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= MIN_FRAGMENT_PX
+    return np.where(keep[labels], mask, 0).astype(np.uint8)
+
+
 def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
     """Boolean masks, one per connected component of ``object_class`` in the RGB image."""
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
@@ -99,6 +108,7 @@ def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
         raw &= cv2.bitwise_not(near_coloured)
     cleaned = _clean(raw, spec.thin)
     if spec.thin:
+        cleaned = _without_specks(cleaned)
         # A jaw lying across a needle cuts it into pieces; pieces this close are one needle.
         grouping = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (THIN_GROUPING_PX, THIN_GROUPING_PX))
         groups = cv2.dilate(cleaned, grouping)

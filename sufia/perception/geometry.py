@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from sufia.sim.types import CameraFrame
 
@@ -18,6 +19,10 @@ from sufia.sim.types import CameraFrame
 # neighbourhood straddles the silhouette (foreground mixed with what lies behind); it is dropped.
 SILHOUETTE_DEPTH_STEP_M = 0.003
 MAX_BOX_SEARCH_POINTS = 5000
+# A point of a thin object with fewer than this many other points within this distance is a
+# stray pixel (a highlight on an instrument above, a speck of table beside it), not the object.
+ISOLATION_RADIUS_M = 0.002
+MIN_NEIGHBOURS = 3
 BOX_REFINEMENT_ROUNDS = 8  # at most; stops earlier once the box no longer shrinks
 
 
@@ -54,6 +59,18 @@ def back_project(frame: CameraFrame, mask: np.ndarray) -> np.ndarray:
     rotation = frame.world_from_camera[:3, :3]
     translation = frame.world_from_camera[:3, 3]
     return camera_points @ rotation.T + translation
+
+
+def drop_isolated_points(points: np.ndarray, radius: float = ISOLATION_RADIUS_M, min_neighbours: int = MIN_NEIGHBOURS) -> np.ndarray:
+    """``points`` without those that have fewer than ``min_neighbours`` others within ``radius``.
+
+    Meant for thin objects (hundreds of points): a handful of stray pixels centimetres away in
+    depth would otherwise stretch the box by centimetres.
+    """
+    if len(points) == 0:
+        return points
+    counts = cKDTree(points).query_ball_point(points, radius, return_length=True)
+    return points[counts > min_neighbours]  # the count includes the point itself
 
 
 def principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from sufia.perception.base import Detection
-from sufia.perception.geometry import back_project, drop_silhouette_pixels, oriented_box
+from sufia.perception.geometry import back_project, drop_isolated_points, drop_silhouette_pixels, oriented_box
 from sufia.perception.needle import fit_needle_circle, grasp_candidates
 from sufia.sim.types import CameraFrame
 
@@ -32,6 +32,8 @@ def detect_from_mask(frame: CameraFrame, mask: np.ndarray, object_class: str) ->
     """One detection from one instance's pixel mask; None when too little of it has depth."""
     kept = drop_silhouette_pixels(frame.depth, mask)
     points = back_project(frame, kept)
+    if object_class in CIRCULAR_CLASSES:
+        points = drop_isolated_points(points)
     if len(points) < MIN_OBJECT_PIXELS:
         return None
     box = oriented_box(points)
