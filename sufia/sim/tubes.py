@@ -91,7 +91,8 @@ def large_tube_piece(geo: LargeTubeGeometry) -> MjcfPiece:
     for k in range(geo.n_wall):
         a = 2 * math.pi * (k + 0.5) / geo.n_wall  # angle about the tube axis (x), 0 = +y
         pos = (0.0, mid * math.cos(a), mid * math.sin(a))
-        quat = (math.cos(a / 2), math.sin(a / 2), 0.0, 0.0)
+        # rotate about x so the box's local z (its thickness) points radially
+        quat = (math.cos((a - math.pi / 2) / 2), math.sin((a - math.pi / 2) / 2), 0.0, 0.0)
         walls.append(
             f'<geom name="large_tube_wall{k}" type="box" pos="{fmt(*pos)}" quat="{fmt(*quat)}"'
             f' size="{fmt(geo.length / 2, half_width, geo.wall_thickness / 2)}" rgba="{rgba}" friction="1 0.02 0.002"/>'

@@ -44,6 +44,7 @@ class VesselGeometry:
     tangential_stiffness: float = 30.0
     vertical_stiffness: float = 200.0
     hoop_stiffness: float = 25.0  # N/m per neighbour tendon
+    clearance: float = 0.0003  # gap under the wall so it does not rub on the surface
     damping: float = 0.3  # N s/m on every slide joint (about critical for the stave mass)
 
     @property
@@ -52,7 +53,7 @@ class VesselGeometry:
 
     @property
     def top_z(self) -> float:
-        return self.base_z + self.height
+        return self.base_z + self.clearance + self.height
 
     def segment_angle(self, index: int) -> float:
         return 2.0 * math.pi * index / self.n_segments
@@ -61,7 +62,7 @@ class VesselGeometry:
         """Centre of stave ``index`` (mid-wall, mid-height) at rest, world frame."""
         a = self.segment_angle(index)
         return np.array(
-            [self.centre[0] + self.radius * math.cos(a), self.centre[1] + self.radius * math.sin(a), self.base_z + self.height / 2]
+            [self.centre[0] + self.radius * math.cos(a), self.centre[1] + self.radius * math.sin(a), self.base_z + self.clearance + self.height / 2]
         )
 
 
@@ -78,12 +79,11 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
     n = geo.n_segments
     chord = 2.0 * geo.radius * math.sin(math.pi / n)
     half = (geo.wall_thickness / 2, 0.8 * chord / 2, geo.height / 2)  # 20% gaps between staves
-    lift = 0.0003  # clear of the surface so the wall does not rub on the pad
     rgba = fmt(*VESSEL_RGBA)
     bodies = []
     for i in range(n):
         a = geo.segment_angle(i)
-        pos = (geo.radius * math.cos(a), geo.radius * math.sin(a), lift + geo.height / 2)
+        pos = (geo.radius * math.cos(a), geo.radius * math.sin(a), geo.clearance + geo.height / 2)
         quat = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))
         geom = (
             f'<geom name="vessel_seg{i}_geom" type="box" size="{fmt(*half)}" rgba="{rgba}" mass="{geo.stave_mass}"'
