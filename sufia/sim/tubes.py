@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sufia.sim.mjcf_pieces import MjcfPiece, fmt
+from sufia.sim.mjcf_pieces import OBJECT_COLLISION, MjcfPiece, fmt
 
 SHUNT_RGBA = (0.10, 0.30, 0.90, 1.0)  # blue
 TUBE_RGBA = (0.60, 0.92, 0.60, 1.0)  # light green
@@ -74,7 +74,7 @@ def shunt_piece(geo: ShuntGeometry) -> MjcfPiece:
         f'<body name="{SHUNT_BODY}" pos="{fmt(geo.position[0], geo.position[1], geo.rest_centre_z)}" quat="{fmt(*quat)}">'
         f'<freejoint name="shunt_free"/>'
         f'<geom name="shunt_geom" type="cylinder" fromto="{fmt(-h, 0, 0, h, 0, 0)}" size="{fmt(geo.radius)}"'
-        f' rgba="{fmt(*SHUNT_RGBA)}" mass="{geo.mass}" friction="1.2 0.02 0.002" condim="4"/>'
+        f' rgba="{fmt(*SHUNT_RGBA)}" mass="{geo.mass}" friction="1.2 0.02 0.002" condim="4" {OBJECT_COLLISION}/>'
         f'<site name="shunt_end_a" pos="{fmt(-h, 0, 0)}" size="0.0003" rgba="{fmt(*SHUNT_RGBA)}"/>'
         f'<site name="shunt_end_b" pos="{fmt(h, 0, 0)}" size="0.0003" rgba="{fmt(*SHUNT_RGBA)}"/>'
         "</body>"
@@ -95,13 +95,13 @@ def large_tube_piece(geo: LargeTubeGeometry) -> MjcfPiece:
         quat = (math.cos((a - math.pi / 2) / 2), math.sin((a - math.pi / 2) / 2), 0.0, 0.0)
         walls.append(
             f'<geom name="large_tube_wall{k}" type="box" pos="{fmt(*pos)}" quat="{fmt(*quat)}"'
-            f' size="{fmt(geo.length / 2, half_width, geo.wall_thickness / 2)}" rgba="{rgba}" friction="1 0.02 0.002"/>'
+            f' size="{fmt(geo.length / 2, half_width, geo.wall_thickness / 2)}" rgba="{rgba}" friction="1 0.02 0.002" {OBJECT_COLLISION}/>'
         )
     # Two saddles carry the tube off the pad (its axis must sit LIFT_HEIGHT above the lying shunt).
     saddle_h = max(geo.axis_height - geo.outer_radius, 0.0) / 2 + 0.002
     saddles = "".join(
         f'<geom name="large_tube_saddle{s}" type="box" pos="{fmt(x, 0, -geo.axis_height + saddle_h)}"'
-        f' size="{fmt(0.003, 0.5 * geo.outer_radius, saddle_h)}" rgba="{rgba}"/>'
+        f' size="{fmt(0.003, 0.5 * geo.outer_radius, saddle_h)}" rgba="{rgba}" {OBJECT_COLLISION}/>'
         for s, x in enumerate((-0.3 * geo.length, 0.3 * geo.length))
     )
     body = (

@@ -21,11 +21,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sufia.sim.mjcf_pieces import MjcfPiece, fmt
+from sufia.sim.mjcf_pieces import OBJECT_COLLISION, MjcfPiece, fmt
 
 VESSEL_RGBA = (0.93, 0.80, 0.12, 1.0)  # yellow
 CLAMP_RGBA = (0.42, 0.30, 0.16, 1.0)  # bronze-brown spring clamps, distinct from every other class
 VESSEL_BODY = "vessel"
+CLAMPS_BODY = "vessel_clamps"
 
 
 @dataclass(frozen=True)
@@ -87,12 +88,11 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
         quat = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))
         geom = (
             f'<geom name="vessel_seg{i}_geom" type="box" size="{fmt(*half)}" rgba="{rgba}" mass="{geo.stave_mass}"'
-            f' friction="1.5 0.02 0.002" contype="2" conaffinity="1"/>'
+            f' friction="1.5 0.02 0.002" {OBJECT_COLLISION}/>'
         )
         site = f'<site name="vessel_seg{i}_site" size="0.0004" rgba="{rgba}"/>'
         if i in geo.clamp_segments:
-            bodies.append(f'<body name="{segment_body(i)}" pos="{fmt(*pos)}" quat="{fmt(*quat)}">{geom}{site}'
-                          + _clamp_geoms(i, geo) + "</body>")
+            bodies.append(f'<body name="{segment_body(i)}" pos="{fmt(*pos)}" quat="{fmt(*quat)}">{geom}{site}</body>')
             continue
         radial, tangential, vertical = segment_joints(i)
         joint_common = f'type="slide" damping="{geo.damping}" springref="0" limited="true"'
@@ -105,7 +105,11 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
         bodies.append(
             f'<body name="{segment_body(i)}" pos="{fmt(*pos)}" quat="{fmt(*quat)}" gravcomp="1">{joints}{geom}{site}</body>'
         )
-    worldbody = f'<body name="{VESSEL_BODY}" pos="{fmt(geo.centre[0], geo.centre[1], geo.base_z)}">' + "".join(bodies) + "</body>"
+    centre = fmt(geo.centre[0], geo.centre[1], geo.base_z)
+    worldbody = (
+        f'<body name="{VESSEL_BODY}" pos="{centre}">' + "".join(bodies) + "</body>"
+        f'<body name="{CLAMPS_BODY}" pos="{centre}">' + "".join(_clamp_geoms(i, geo) for i in geo.clamp_segments) + "</body>"
+    )
     tendons = "".join(
         f'<spatial name="vessel_hoop{i}" stiffness="{geo.hoop_stiffness}" springlength="{fmt(chord)}" damping="0.05"'
         f' width="0.0003" rgba="{rgba}"><site site="vessel_seg{i}_site"/><site site="vessel_seg{(i + 1) % n}_site"/></spatial>'
@@ -120,15 +124,18 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
 
 
 def _clamp_geoms(index: int, geo: VesselGeometry) -> str:
-    """A spring clamp gripping the stave from outside, on a post standing on the surface."""
+    """A spring clamp gripping stave ``index`` from outside, on a post standing on the surface
+    (visual only: the clamped staves are fixed to the world)."""
     t = geo.wall_thickness
+    a = geo.segment_angle(index)
     jaw = f'type="box" rgba="{fmt(*CLAMP_RGBA)}" contype="0" conaffinity="0" mass="0.001"'
-    return (
+    frame = f'<frame pos="{fmt(geo.radius * math.cos(a), geo.radius * math.sin(a), geo.clearance + geo.height / 2)}" quat="{fmt(math.cos(a / 2), 0, 0, math.sin(a / 2))}">'
+    return frame + (
         f'<geom name="vessel_clamp{index}_jaw" {jaw} pos="{fmt(t / 2 + 0.0015, 0, 0.004)}" size="{fmt(0.0015, 0.003, 0.004)}"/>'
         f'<geom name="vessel_clamp{index}_spring" {jaw} pos="{fmt(t / 2 + 0.004, 0, 0.004)}" size="{fmt(0.001, 0.0015, 0.0025)}"/>'
         f'<geom name="vessel_clamp{index}_post" {jaw} pos="{fmt(t / 2 + 0.0055, 0, -geo.height / 4)}"'
         f' size="{fmt(0.0012, 0.0012, geo.height / 4 + 0.004)}"/>'
-    )
+    ) + "</frame>"
 
 
 class VesselState:

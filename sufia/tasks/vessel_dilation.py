@@ -1,0 +1,108 @@
+"""vessel_dilation: grasp the rim of an upright, clamped vessel phantom and pull it open.
+
+The phantom (sufia/sim/vessel.py) is a ring of spring-loaded staves held by two clamps on its
+right side; PSM1 grasps the leftmost stave 15 mm below its top ("the left point") and pulls it
+5 mm to the left (-x, outward), which dilates the opening against the staves' springs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sufia.sim.types import CheckResult
+from sufia.sim.vessel import VESSEL_BODY, VesselGeometry, VesselState, segment_body
+from sufia.tasks.base import Scenario, Task, register_task
+
+ARM = "PSM1"
+GRASP_BELOW_LEFT_POINT = 0.015  # the instruction's "15 millimeters below the left point"
+PULL_DISTANCE = 0.005  # the instruction's "by 5 millimeters"
+MIN_RIM_DISPLACEMENT = 0.004  # success: grasped stave at least this far outward from rest
+MIN_WIDTH_INCREASE = 0.004  # success: opening at least this much wider along the pull axis
+POSITION_JITTER = 0.008  # +- metres in x and y around the nominal centre
+HEIGHT_RANGE = (0.022, 0.028)  # vessel wall height, metres
+
+
+def vessel_geometry(scenario: Scenario, base_z: float) -> VesselGeometry:
+    p = scenario.params
+    return VesselGeometry(centre=(p["centre"][0], p["centre"][1]), base_z=base_z, height=p["height"])
+
+
+def sample_vessel_params(seed: int, nominal_xy: tuple[float, float]) -> dict:
+    rng = np.random.default_rng(seed)
+    dx, dy = rng.uniform(-POSITION_JITTER, POSITION_JITTER, size=2)
+    height = rng.uniform(*HEIGHT_RANGE)
+    return {"centre": [round(nominal_xy[0] + dx, 6), round(nominal_xy[1] + dy, 6)], "height": round(float(height), 6)}
+
+
+def check_vessel(state: VesselState, held_by_arm: bool) -> CheckResult:
+    """The documented success test on a measured end state (see VesselDilation.success_criteria)."""
+    geo = state.geo
+    rim = float(state.radial_displacements()[geo.leftmost_segment])
+    width_gain = state.opening_width_x() - state.rest_opening_width_x()
+    area_gain = state.opening_area() / state.rest_opening_area() - 1.0
+    metrics = {
+        "rim_displacement_mm": round(rim * 1e3, 3),
+        "width_increase_mm": round(width_gain * 1e3, 3),
+        "area_increase_pct": round(area_gain * 100, 2),
+        "held": float(held_by_arm),
+    }
+    if rim < MIN_RIM_DISPLACEMENT:
+        return CheckResult(False, f"vessel not stretched: rim moved {rim * 1e3:.2f} mm outward (< {MIN_RIM_DISPLACEMENT * 1e3:.0f} mm)", metrics)
+    if width_gain < MIN_WIDTH_INCREASE:
+        return CheckResult(False, f"opening widened only {width_gain * 1e3:.2f} mm (< {MIN_WIDTH_INCREASE * 1e3:.0f} mm)", metrics)
+    if not held_by_arm:
+        return CheckResult(False, f"vessel rim not held by {ARM} at the end", metrics)
+    return CheckResult(True, f"vessel dilated: rim {rim * 1e3:.2f} mm outward, opening {width_gain * 1e3:.2f} mm wider, held", metrics)
+
+
+@register_task
+class VesselDilation(Task):
+    name = "vessel_dilation"
+    arms = (ARM,)
+    instruction = (
+        "Grasp the vessel from its leftmost side with robot 0 and pull it backward to the left by 5 millimeters "
+        "while holding on to it to dilate. When grasping the vessel, grasp it 15 millimeters below the left point."
+    )
+    success_criteria = (
+        f"Fully dilated at the end of the trial: the grasped leftmost rim point is displaced at least "
+        f"{MIN_RIM_DISPLACEMENT * 1e3:.0f} mm outward from its rest radius, the opening's width along the pull axis "
+        f"(world x) has grown by at least {MIN_WIDTH_INCREASE * 1e3:.0f} mm, and {ARM} still holds the vessel."
+    )
+    tags = frozenset({"deformable", "one-arm"})
+
+    def sample_scenario(self, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> Scenario:
+        self.resolve_variant(variant)
+        from sufia.sim.phantoms import nominal_object_xy
+
+        return Scenario(self.name, seed, None, sample_vessel_params(seed, nominal_object_xy(self.arms)), tuple(perturbations))
+
+    def build(self, scenario: Scenario):
+        from sufia.sim.phantoms import build_workspace, surface_z
+        from sufia.sim.vessel import vessel_piece
+
+        geo = vessel_geometry(scenario, surface_z())
+        return build_workspace(scenario, self.arms, [vessel_piece(geo)], objects={"vessel": [segment_body(i) for i in range(geo.n_segments)]})
+
+    def state(self, workspace) -> VesselState:
+        from sufia.sim.phantoms import surface_z
+
+        return VesselState(workspace.model, workspace.data, vessel_geometry(workspace.scenario, surface_z()))
+
+    def check(self, workspace) -> CheckResult:
+        return check_vessel(self.state(workspace), workspace.grasped_object(ARM) == "vessel")
+
+    def expert(self, workspace) -> None:
+        """approach above the left point -> rotate -> descend 15 mm below it -> close -> pull 5 mm left -> hold."""
+        from sufia.sim.phantoms import yaw_closing_along
+
+        ctl = workspace.controller
+        left = self.state(workspace).left_point()
+        grasp = left - np.array([0.0, 0.0, GRASP_BELOW_LEFT_POINT])
+        yaw = yaw_closing_along(np.array([1.0, 0.0]))  # the jaws close across the wall, i.e. along x
+        ctl.open_jaw(ARM)
+        ctl.move_to(ARM, (grasp[0], grasp[1], left[2] + 0.012), yaw=yaw)
+        ctl.rotate(ARM, yaw)
+        ctl.move_to(ARM, tuple(grasp), yaw=yaw)
+        ctl.close_jaw(ARM)
+        ctl.move_to(ARM, (grasp[0] - PULL_DISTANCE, grasp[1], grasp[2]), yaw=yaw)
+        ctl.hold(0.5)
