@@ -30,7 +30,7 @@ class ShuntGeometry:
     yaw: float  # angle of the shunt axis from world x, radians
     base_z: float
     radius: float = 0.0015
-    length: float = 0.026
+    length: float = 0.030
     mass: float = 0.002
 
     @property

@@ -23,7 +23,7 @@ SHUNT_JITTER = 0.006  # +- metres in x and y
 YAW_JITTER = 0.35  # +- radians about the bore's direction
 SHUNT_OFFSET = (-0.045, -0.004)  # nominal shunt centre relative to the tube centre
 APPROACH_GAP = 0.005  # the shunt's tip stops this far left of the opening before insertion
-JAW_CLEARANCE = 0.003  # the jaws stop this far short of the opening's face
+JAW_CLEARANCE = 0.002  # the jaws stop this far short of the opening's face
 
 
 def geometries(scenario: Scenario, base_z: float) -> tuple[ShuntGeometry, LargeTubeGeometry]:

@@ -1,0 +1,126 @@
+"""vessel_dilation in the full simulated workspace: the expert through the controller, the checker on real end states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sufia.tasks.base import get_task, task_names
+from sufia.tasks.vessel_dilation import ARM, GRASP_BELOW_LEFT_POINT, MIN_RIM_DISPLACEMENT
+
+TASK = "vessel_dilation"
+SEEDS = range(10)
+
+
+@pytest.fixture(scope="module")
+def task():
+    return get_task(TASK)
+
+
+def test_registered_with_the_papers_instruction(task):
+    assert TASK in task_names()
+    assert task.arms == ("PSM1",)
+    assert task.instruction.startswith("Grasp the vessel from its leftmost side with robot 0")
+    assert "15 millimeters below the left point" in task.instruction
+    assert "4 mm" in task.success_criteria
+
+
+def test_scenario_is_a_function_of_the_seed(task):
+    a, b, c = task.sample_scenario(3), task.sample_scenario(3), task.sample_scenario(4)
+    assert a == b
+    assert a.params != c.params
+
+
+@pytest.fixture(scope="module")
+def expert_results(task):
+    results = {}
+    for seed in SEEDS:
+        ws = task.build(task.sample_scenario(seed))
+        try:
+            task.expert(ws)
+            results[seed] = task.check(ws)
+        finally:
+            ws.close()
+    return results
+
+
+def test_expert_dilates_the_vessel_on_at_least_9_of_10_seeds(expert_results):
+    solved = [seed for seed, result in expert_results.items() if result.success]
+    assert len(solved) >= 9, {seed: r.reason for seed, r in expert_results.items()}
+    for seed in solved:
+        m = expert_results[seed].metrics
+        assert m["rim_displacement_mm"] >= MIN_RIM_DISPLACEMENT * 1e3
+        assert m["area_increase_pct"] > 3.0  # the opening really grew
+        assert m["held"] == 1.0
+
+
+def test_untouched_vessel_is_not_dilated(task):
+    ws = task.build(task.sample_scenario(1))
+    try:
+        ws.controller.hold(0.3)
+        result = task.check(ws)
+    finally:
+        ws.close()
+    assert not result.success
+    assert "not stretched" in result.reason
+    assert abs(result.metrics["rim_displacement_mm"]) < 0.2
+
+
+def grasp_vessel(task, ws):
+    """The expert's first steps: grasp the leftmost stave 15 mm below the left point."""
+    ctl = ws.controller
+    left = task.state(ws).left_point()
+    grasp = left - np.array([0.0, 0.0, GRASP_BELOW_LEFT_POINT])
+    ctl.open_jaw(ARM)
+    ctl.move_to(ARM, (grasp[0], grasp[1], left[2] + 0.012), yaw=0.0)
+    ctl.move_to(ARM, tuple(grasp), yaw=0.0)
+    ctl.close_jaw(ARM)
+    return grasp
+
+
+def test_a_short_pull_is_not_a_full_dilation(task):
+    ws = task.build(task.sample_scenario(2))
+    try:
+        grasp = grasp_vessel(task, ws)
+        assert ws.grasped_object(ARM) == "vessel"
+        ws.controller.move_to(ARM, (grasp[0] - 0.002, grasp[1], grasp[2]), yaw=0.0)
+        ws.controller.hold(0.3)
+        result = task.check(ws)
+    finally:
+        ws.close()
+    assert not result.success
+    assert 1.0 < result.metrics["rim_displacement_mm"] < 3.0
+
+
+def test_letting_go_after_pulling_fails_and_the_vessel_springs_back(task):
+    ws = task.build(task.sample_scenario(5))
+    try:
+        grasp = grasp_vessel(task, ws)
+        ws.controller.move_to(ARM, (grasp[0] - 0.005, grasp[1], grasp[2]), yaw=0.0)
+        stretched = task.check(ws)
+        ws.controller.open_jaw(ARM)
+        ws.controller.move_to(ARM, (grasp[0] - 0.005, grasp[1], grasp[2] + 0.03), yaw=0.0)
+        ws.controller.hold(0.5)
+        released = task.check(ws)
+    finally:
+        ws.close()
+    assert stretched.success, stretched.reason
+    assert not released.success
+    assert released.metrics["rim_displacement_mm"] < 0.5  # elastic: it springs back
+
+
+def test_grasping_beside_the_rim_grasps_nothing(task):
+    ws = task.build(task.sample_scenario(6))
+    try:
+        left = task.state(ws).left_point()
+        ctl = ws.controller
+        ctl.open_jaw(ARM)
+        ctl.move_to(ARM, (left[0] - 0.012, left[1], left[2] - GRASP_BELOW_LEFT_POINT), yaw=0.0)
+        ctl.close_jaw(ARM)
+        ctl.move_to(ARM, (left[0] - 0.017, left[1], left[2] - GRASP_BELOW_LEFT_POINT), yaw=0.0)
+        held = ws.grasped_object(ARM)
+        result = task.check(ws)
+    finally:
+        ws.close()
+    assert held is None
+    assert not result.success
