@@ -115,6 +115,7 @@ def test_grasping_beside_the_rim_grasps_nothing(task):
         left = task.state(ws).left_point()
         ctl = ws.controller
         ctl.open_jaw(ARM)
+        ctl.move_to(ARM, (left[0] - 0.012, left[1], left[2] + 0.012), yaw=0.0)
         ctl.move_to(ARM, (left[0] - 0.012, left[1], left[2] - GRASP_BELOW_LEFT_POINT), yaw=0.0)
         ctl.close_jaw(ARM)
         ctl.move_to(ARM, (left[0] - 0.017, left[1], left[2] - GRASP_BELOW_LEFT_POINT), yaw=0.0)

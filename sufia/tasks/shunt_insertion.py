@@ -99,12 +99,12 @@ class ShuntInsertion(Task):
 
     def build(self, scenario: Scenario):
         from sufia.sim.phantoms import build_workspace, surface_z
+        from sufia.sim.scene import SceneObject
         from sufia.sim.tubes import TUBE_BODY, large_tube_piece, shunt_piece
 
         shunt, tube = geometries(scenario, surface_z())
-        return build_workspace(
-            scenario, self.arms, [shunt_piece(shunt), large_tube_piece(tube)], objects={"shunt": [SHUNT_BODY], "tube": [TUBE_BODY]}
-        )
+        objects = [SceneObject("shunt", "shunt", body=SHUNT_BODY, graspable=True), SceneObject("tube", "tube", body=TUBE_BODY)]
+        return build_workspace(scenario, self.arms, [shunt_piece(shunt), large_tube_piece(tube)], objects)
 
     def geometries(self, workspace) -> tuple[ShuntGeometry, LargeTubeGeometry]:
         from sufia.sim.phantoms import surface_z

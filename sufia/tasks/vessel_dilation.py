@@ -78,10 +78,18 @@ class VesselDilation(Task):
 
     def build(self, scenario: Scenario):
         from sufia.sim.phantoms import build_workspace, surface_z
-        from sufia.sim.vessel import vessel_piece
+        from sufia.sim.scene import SceneObject
+        from sufia.sim.vessel import CLAMPS_BODY, vessel_piece
 
         geo = vessel_geometry(scenario, surface_z())
-        return build_workspace(scenario, self.arms, [vessel_piece(geo)], objects={"vessel": [segment_body(i) for i in range(geo.n_segments)]})
+        objects = [
+            # The graspable rim point: the leftmost stave. Listed before the whole wall, which
+            # re-labels its pixels, so the camera shows one "vessel" instance.
+            SceneObject("vessel", "vessel", body=segment_body(geo.leftmost_segment), graspable=True),
+            SceneObject("vessel_wall", "vessel", body=VESSEL_BODY),
+            SceneObject("vessel_clamps", "clamp", body=CLAMPS_BODY),
+        ]
+        return build_workspace(scenario, self.arms, [vessel_piece(geo)], objects)
 
     def state(self, workspace) -> VesselState:
         from sufia.sim.phantoms import surface_z

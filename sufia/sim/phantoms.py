@@ -1,0 +1,56 @@
+"""Glue between the phantom objects (vessel, shunt, large tube) and the sim's workspace.
+
+The phantoms are MJCF pieces (sufia/sim/vessel.py, sufia/sim/tubes.py); this module places them
+in the standard dVRK scene (sufia/sim/scene.py), declares them as scene objects (segmentation
+instances, graspable parts) and opens a Workspace on the result.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from sufia.sim.mjcf_pieces import MjcfPiece
+from sufia.tasks.base import Scenario
+
+# One-arm phantoms sit at the pad centre: inside PSM1's comfortable reach (scene.py: +-50 mm).
+NOMINAL_XY = (0.0, 0.0)
+# Each arm starts 45 mm above the pad, right of the phantoms, jaws closing along x.
+HOME = {"PSM1": (0.03, 0.0, 0.045, 0.0), "PSM2": (-0.03, 0.0, 0.045, 0.0)}
+
+
+def surface_z() -> float:
+    """Height of the tissue pad's top, where the phantoms stand."""
+    from sufia.sim.scene import PAD_TOP
+
+    return PAD_TOP
+
+
+def nominal_object_xy(arms: Sequence[str]) -> tuple[float, float]:
+    return NOMINAL_XY
+
+
+def yaw_closing_along(direction: np.ndarray) -> float:
+    """Gripper yaw whose jaws close along the horizontal ``direction`` (sufia's grasp-yaw convention)."""
+    return math.atan2(float(direction[1]), float(direction[0]))
+
+
+def jaw_half_width(arm: str) -> float:
+    """Half the jaws' extent across their closing direction (metres)."""
+    from sufia.sim.psm import JAW_HALF_WIDTH
+
+    return JAW_HALF_WIDTH
+
+
+def build_workspace(scenario: Scenario, arms: tuple[str, ...], pieces: Sequence[MjcfPiece], objects):
+    """A Workspace with the standard scene plus ``pieces``; ``objects`` are sim SceneObjects."""
+    from sufia.sim.scene import build_scene
+    from sufia.sim.workspace import Workspace
+
+    merged = MjcfPiece()
+    for piece in pieces:
+        merged = merged + piece
+    scene = build_scene(arms, objects, merged.sections)
+    return Workspace(scene, scenario, {arm: HOME[arm] for arm in scene.arms})
