@@ -13,10 +13,6 @@ from dataclasses import dataclass, field
 
 # Order of top-level sections when one has to be created; MuJoCo accepts any order, but a
 # stable one keeps the merged string (and so the scene hash) deterministic.
-# Collision bits of the sim scene (sufia/sim/scene.py): bit 1 scene and objects, bit 2 jaws;
-# objects answer both, so the jaws and the pad touch them.
-OBJECT_COLLISION = 'contype="1" conaffinity="3"'
-
 SECTIONS = ("default", "asset", "worldbody", "contact", "equality", "tendon", "actuator", "sensor")
 
 

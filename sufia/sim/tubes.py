@@ -15,10 +15,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sufia.sim.mjcf_pieces import OBJECT_COLLISION, MjcfPiece, fmt
+from sufia.sim.mjcf_pieces import MjcfPiece, fmt
+from sufia.sim.palette import PALETTE
+from sufia.sim.scene import OBJECT_COLLISION
 
-SHUNT_RGBA = (0.10, 0.30, 0.90, 1.0)  # blue
-TUBE_RGBA = (0.60, 0.92, 0.60, 1.0)  # light green
+SHUNT_RGBA = PALETTE["shunt"]  # blue
+TUBE_RGBA = PALETTE["tube"]  # light green
 SHUNT_BODY = "shunt"
 TUBE_BODY = "large_tube"
 LIFT_HEIGHT = 0.008  # the instruction's lift; the tube axis sits this far above the lying shunt

@@ -21,9 +21,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sufia.sim.mjcf_pieces import OBJECT_COLLISION, MjcfPiece, fmt
+from sufia.sim.mjcf_pieces import MjcfPiece, fmt
+from sufia.sim.palette import PALETTE
+from sufia.sim.scene import OBJECT_COLLISION
 
-VESSEL_RGBA = (0.93, 0.80, 0.12, 1.0)  # yellow
+VESSEL_RGBA = PALETTE["vessel"]  # yellow
 CLAMP_RGBA = (0.42, 0.30, 0.16, 1.0)  # bronze-brown spring clamps, distinct from every other class
 VESSEL_BODY = "vessel"
 CLAMPS_BODY = "vessel_clamps"
