@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -107,6 +109,27 @@ def test_letting_go_after_pulling_fails_and_the_vessel_springs_back(task):
     assert stretched.success, stretched.reason
     assert not released.success
     assert released.metrics["rim_displacement_mm"] < 0.5  # elastic: it springs back
+
+
+def test_jaws_not_turned_across_the_wall_do_not_dilate_it(task):
+    """The paper's vessel_dilation planning failure: the gripper is not rotated to the rim."""
+    ws = task.build(task.sample_scenario(7))
+    try:
+        ctl = ws.controller
+        unrotated = math.pi / 2  # the home yaw: jaws close along the wall instead of across it
+        left = task.state(ws).left_point()
+        grasp = left - np.array([0.0, 0.0, GRASP_BELOW_LEFT_POINT])
+        ctl.open_jaw(ARM)
+        ctl.move_to(ARM, (grasp[0], grasp[1], left[2] + 0.012), yaw=unrotated)
+        ctl.move_to(ARM, tuple(grasp), yaw=unrotated)
+        ctl.close_jaw(ARM)
+        ctl.move_to(ARM, (grasp[0] - 0.005, grasp[1], grasp[2]), yaw=unrotated)
+        ctl.hold(0.3)
+        result = task.check(ws)
+    finally:
+        ws.close()
+    assert not result.success
+    assert result.metrics["rim_displacement_mm"] < 3.5
 
 
 def test_grasping_beside_the_rim_grasps_nothing(task):

@@ -17,8 +17,10 @@ from sufia.tasks.base import Scenario
 
 # One-arm phantoms sit at the pad centre: inside PSM1's comfortable reach (scene.py: +-50 mm).
 NOMINAL_XY = (0.0, 0.0)
-# Each arm starts 45 mm above the pad, right of the phantoms, jaws closing along x.
-HOME = {"PSM1": (0.03, 0.0, 0.045, 0.0), "PSM2": (-0.03, 0.0, 0.045, 0.0)}
+# Each arm starts 45 mm above the pad, beside the phantoms, jaws closing along world y. The
+# vessel's leftmost wall runs along y, so a plan must turn the jaws (yaw 0) to pinch it: the
+# paper's most common vessel_dilation planning failure is not rotating the gripper.
+HOME = {"PSM1": (0.03, 0.0, 0.045, math.pi / 2), "PSM2": (-0.03, 0.0, 0.045, math.pi / 2)}
 
 
 def surface_z() -> float:

@@ -81,7 +81,9 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
     """MJCF for the phantom and its clamps, to merge into a scene."""
     n = geo.n_segments
     chord = 2.0 * geo.radius * math.sin(math.pi / n)
-    half = (geo.wall_thickness / 2, 0.8 * chord / 2, geo.height / 2)  # 20% gaps between staves
+    # Staves 15% wider than their chord overlap their neighbours (whose contacts are excluded),
+    # so the wall is closed: jaws can only pinch it across its thickness, not edge-on.
+    half = (geo.wall_thickness / 2, 1.15 * chord / 2, geo.height / 2)
     rgba = fmt(*VESSEL_RGBA)
     bodies = []
     for i in range(n):
