@@ -9,6 +9,7 @@ import pytest
 from sufia.sim.tubes import LIFT_HEIGHT, ShuntState
 from sufia.tasks.base import get_task, task_names
 from sufia.tasks.shunt_insertion import ARM, MIN_LENGTH_INSIDE, yaw_of
+from tasks2_helpers import trajectory_digest
 
 TASK = "shunt_insertion"
 SEEDS = range(10)
@@ -106,3 +107,9 @@ def test_shunt_still_held_is_not_a_success(task):
         ws.close()
     assert not result.success
     assert "still held" in result.reason
+
+
+def test_expert_trajectory_is_bitwise_identical_across_processes():
+    first, second = trajectory_digest(TASK, 3), trajectory_digest(TASK, 3)
+    assert len(first) == 64 and first == second
+    assert trajectory_digest(TASK, 4) != first

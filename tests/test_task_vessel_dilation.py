@@ -9,6 +9,7 @@ import pytest
 
 from sufia.tasks.base import get_task, task_names
 from sufia.tasks.vessel_dilation import ARM, GRASP_BELOW_LEFT_POINT, MIN_RIM_DISPLACEMENT
+from tasks2_helpers import trajectory_digest
 
 TASK = "vessel_dilation"
 SEEDS = range(10)
@@ -148,3 +149,9 @@ def test_grasping_beside_the_rim_grasps_nothing(task):
         ws.close()
     assert held is None
     assert not result.success
+
+
+def test_expert_trajectory_is_bitwise_identical_across_processes():
+    first, second = trajectory_digest(TASK, 3), trajectory_digest(TASK, 3)
+    assert len(first) == 64 and first == second
+    assert trajectory_digest(TASK, 4) != first
