@@ -15,6 +15,7 @@ import numpy as np
 
 from sufia.errors import UnknownName
 from sufia.perception.base import Detection, PerceptionModule, register_perception
+from sufia.perception.occlusion import merge_occluded_pieces
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
 from sufia.sim.types import CameraFrame
 
@@ -39,13 +40,15 @@ class ColorClass:
 
 
 # Tuned on rendered frames of the scene palette (table dark grey-green, tissue pad red/pink,
-# needle near-white, vessel yellow, shunt blue, tube light green, arms dark grey-black).
+# needle near-white, vessel yellow, shunt blue, tube light green, arms dark grey-black) and on
+# the task scenes (sufia/sim/palette.py; the vessel's clamps are bronze).
 COLOR_CLASSES: dict[str, ColorClass] = {
     "needle": ColorClass(
         (HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15, tophat_kernel_px=11, tophat_min=25
     ),
-    # Hue 21+: the vessel's bronze spring clamps sit at hue ~16.
-    "vessel": ColorClass((HsvRange((21, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
+    # The vessel (hue ~26) and its bronze spring clamps (hue ~16) are told apart by hue alone.
+    "vessel": ColorClass((HsvRange((20, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
+    "clamp": ColorClass((HsvRange((8, 18), (100, 255), (40, 255)),), thin=False, min_pixels=40),
     "shunt": ColorClass((HsvRange((95, 135), (80, 255), (50, 255)),), thin=False, min_pixels=40),
     # The table is grey-green too (hue ~71, dimmer): hue and brightness keep them apart.
     "tube": ColorClass((HsvRange((35, 66), (25, 255), (120, 255)),), thin=False, min_pixels=40),
@@ -53,8 +56,9 @@ COLOR_CLASSES: dict[str, ColorClass] = {
         (HsvRange((0, 10), (60, 255), (80, 255)), HsvRange((165, 179), (60, 255), (80, 255))), thin=False, min_pixels=200
     ),
 }
-# Specular highlights on coloured objects are near-white too; needle pixels this close to a
-# strongly coloured object are taken to be such highlights.
+# Specular highlights are near-white, like the needle. A near-white region touching a coloured
+# object (within this margin) is that object's highlight: it belongs to the object, never to a
+# needle. (So a needle lying against a vessel, shunt or tube is not reported by this module.)
 HIGHLIGHT_MARGIN_PX = 3
 CLOSING_PX = 9
 MIN_FRAGMENT_PX = 5  # a piece of a needle cut by a jaw is longer than this
@@ -90,22 +94,47 @@ def _without_specks(mask: np.ndarray) -> np.ndarray:
     return np.where(keep[labels], mask, 0).astype(np.uint8)
 
 
-def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
-    """Boolean masks, one per connected component of ``object_class`` in the RGB image."""
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+def _highlights_touching(hsv: np.ndarray, coloured: np.ndarray) -> np.ndarray:
+    """Near-white connected regions that touch ``coloured`` (uint8 mask, 0 or 255)."""
+    highlight = class_mask(hsv, COLOR_CLASSES["needle"])
+    count, labels = cv2.connectedComponents(highlight, connectivity=8)
+    size = 2 * HIGHLIGHT_MARGIN_PX + 1
+    near = cv2.dilate(coloured, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+    touching = np.zeros(count, dtype=bool)
+    touching[np.unique(labels[near & (highlight > 0)])] = True
+    touching[0] = False
+    return np.where(touching[labels], 255, 0).astype(np.uint8)
+
+
+def _thin_bright(rgb: np.ndarray, spec: ColorClass) -> np.ndarray:
+    darkest = rgb.min(axis=2)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (spec.tophat_kernel_px, spec.tophat_kernel_px))
+    return np.where(cv2.morphologyEx(darkest, cv2.MORPH_TOPHAT, kernel) >= spec.tophat_min, 255, 0).astype(np.uint8)
+
+
+def class_pixels(rgb: np.ndarray, hsv: np.ndarray, object_class: str) -> np.ndarray:
+    """Pixels of ``object_class`` (uint8 mask) before morphology."""
     spec = COLOR_CLASSES[object_class]
     raw = class_mask(hsv, spec)
     if spec.tophat_kernel_px:
-        darkest = rgb.min(axis=2)
-        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (spec.tophat_kernel_px, spec.tophat_kernel_px))
-        raw &= np.where(cv2.morphologyEx(darkest, cv2.MORPH_TOPHAT, kernel) >= spec.tophat_min, 255, 0).astype(np.uint8)
+        raw &= _thin_bright(rgb, spec)
     if object_class == "needle":
         coloured = np.zeros_like(raw)
         for other in _COLOURED_OBJECTS:
             coloured |= class_mask(hsv, COLOR_CLASSES[other])
-        size = 2 * HIGHLIGHT_MARGIN_PX + 1
-        near_coloured = cv2.dilate(coloured, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
-        raw &= cv2.bitwise_not(near_coloured)
+        raw &= cv2.bitwise_not(_highlights_touching(hsv, coloured))
+    elif object_class in _COLOURED_OBJECTS:
+        raw |= _highlights_touching(hsv, raw)
+    return raw
+
+
+def segment_class(frame: CameraFrame, object_class: str) -> list[np.ndarray]:
+    """Boolean masks, one per object of ``object_class``, from the frame's RGB (and, to re-join
+    a needle cut by an instrument, its depth); never its segmentation."""
+    rgb = frame.rgb
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    spec = COLOR_CLASSES[object_class]
+    raw = class_pixels(rgb, hsv, object_class)
     cleaned = _clean(raw, spec.thin)
     if spec.thin:
         cleaned = _without_specks(cleaned)
@@ -115,10 +144,10 @@ def segment_class(rgb: np.ndarray, object_class: str) -> list[np.ndarray]:
     else:
         groups = cleaned
     count, labels = cv2.connectedComponents(groups, connectivity=8)
-    # Label 0 is the background. A wire keeps only its own-coloured pixels; a solid object keeps
-    # its closed mask, highlight stripe included (depth there is the object's own).
-    own_pixels = raw > 0 if spec.thin else cleaned > 0
-    masks = ((labels == index) & own_pixels for index in range(1, count))
+    # Label 0 is the background; grouping only decides which pixels form one object.
+    masks = [(labels == index) & (cleaned > 0) for index in range(1, count)]
+    if spec.thin:
+        masks = merge_occluded_pieces(frame, masks)
     return [mask for mask in masks if np.count_nonzero(mask) >= spec.min_pixels]
 
 
@@ -131,4 +160,4 @@ class ColorPerception(PerceptionModule):
         wanted = normalise_object_name(object_name)
         if wanted not in COLOR_CLASSES:
             raise UnknownName("object for the color perception module", object_name, sorted(COLOR_CLASSES))
-        return detect_from_masks(frame, segment_class(frame.rgb, wanted), wanted)
+        return detect_from_masks(frame, segment_class(frame, wanted), wanted)
