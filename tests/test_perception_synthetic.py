@@ -147,6 +147,19 @@ def test_a_needle_cut_in_two_by_an_instrument_is_one_detection(module_name):
         assert np.linalg.norm(needle.centreline(2000) - grasp.position, axis=1).min() < 0.001
 
 
+@pytest.mark.parametrize("yaws", [(math.pi, 0.0), (0.0, math.pi)], ids=["bar-between", "bar-across-both"])
+def test_two_needles_and_an_instrument_bar_give_two_detections(yaws):
+    # Needles bulging away from a dark bar between them (their pieces are 5 cm apart), or
+    # towards it (the bar cuts each in two): either way two needles, never one or four.
+    needles = (ArcNeedle((-0.03, 0.0), yaw=yaws[0]), ArcNeedle((0.03, 0.0), yaw=yaws[1]))
+    bar = Cover((0.0, 0.0), (0.011 if yaws[0] == 0.0 else 0.025, 0.004), height=PAD_TOP_Z + 0.002)
+    frame = render_scene(SyntheticScene(needles=needles, covers=(bar,)))
+    detections = get_perception("color").detect(frame, "needle")
+    assert len(detections) == 2
+    for detection, needle in zip(detections, needles):
+        assert np.linalg.norm(detection.circle.centre - needle.circle_centre) < TOLERANCE_M["color"]
+
+
 def test_color_never_reads_ground_truth_segmentation(busy_scene):
     _, frame = busy_scene
     blind = CameraFrame(

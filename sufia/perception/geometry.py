@@ -53,6 +53,11 @@ def drop_silhouette_pixels(depth: np.ndarray, mask: np.ndarray, step_m: float = 
 def back_project(frame: CameraFrame, mask: np.ndarray) -> np.ndarray:
     """World points (N, 3) of the masked pixels that have a valid depth."""
     rows, cols = np.nonzero(mask & valid_depth_mask(frame))
+    return back_project_pixels(frame, rows, cols)
+
+
+def back_project_pixels(frame: CameraFrame, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """World points of the given pixels (row, column arrays), which must have a valid depth."""
     z = frame.depth[rows, cols].astype(np.float64)
     k = frame.intrinsics
     camera_points = np.column_stack(((cols - k.cx) * z / k.fx, (rows - k.cy) * z / k.fy, z))

@@ -11,39 +11,41 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sufia.perception.geometry import back_project
+from sufia.perception.geometry import back_project_pixels
 from sufia.sim.types import CameraFrame
 
 MAX_OCCLUDED_GAP_M = 0.02  # the 8 mm shaft and the jaws, seen obliquely, hide up to about this much
+MAX_GAP_PX = 120  # pieces further apart in the image are never joined (no depth lookups)
 MIN_OCCLUDER_FRACTION = 0.6  # of the gap's pixels that must show the instrument
 # Instrument pixels: dark and unsaturated (palette "instrument", "instrument_joint").
 INSTRUMENT_MAX_VALUE = 90
+OUTLINE_SLACK_PX = 3
 INSTRUMENT_MAX_SATURATION = 80
 
 
 def instrument_mask(rgb: np.ndarray) -> np.ndarray:
+    """Instrument pixels, grown by a few pixels: a cut end lies on the instrument's outline, so
+    the straight gap between two cut ends can run along that outline."""
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-    return (hsv[..., 2] <= INSTRUMENT_MAX_VALUE) & (hsv[..., 1] <= INSTRUMENT_MAX_SATURATION)
+    dark = (hsv[..., 2] <= INSTRUMENT_MAX_VALUE) & (hsv[..., 1] <= INSTRUMENT_MAX_SATURATION)
+    grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * OUTLINE_SLACK_PX + 1, 2 * OUTLINE_SLACK_PX + 1))
+    return cv2.dilate(dark.astype(np.uint8), grow) > 0
 
 
-def _closest_pixels(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    pixels_a, pixels_b = np.argwhere(a), np.argwhere(b)
-    distances, indices = cKDTree(pixels_b).query(pixels_a)
-    best = int(np.argmin(distances))
-    return pixels_a[best], pixels_b[indices[best]]
-
-
-def _occluded_between(frame: CameraFrame, occluder: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether pieces ``a`` and ``b`` (boolean masks) are one object hidden in between."""
-    pixel_a, pixel_b = _closest_pixels(a, b)
-    points = []
-    for pixel in (pixel_a, pixel_b):
-        single = np.zeros(a.shape, dtype=bool)
-        single[tuple(pixel)] = True
-        points.append(back_project(frame, single))
-    if any(len(p) == 0 for p in points) or np.linalg.norm(points[0][0] - points[1][0]) > MAX_OCCLUDED_GAP_M:
+def _occluded_between(frame: CameraFrame, occluder: np.ndarray, a: np.ndarray, b: np.ndarray, tree_b: cKDTree) -> bool:
+    """Whether pieces with pixels ``a`` and ``b`` ((N, 2) row, column) are one hidden object."""
+    distances, indices = tree_b.query(a, distance_upper_bound=MAX_GAP_PX)
+    if not np.isfinite(distances).any():
         return False
-    steps = int(np.ceil(np.abs(pixel_b - pixel_a).max()))
+    best = int(np.argmin(distances))
+    pixel_a, pixel_b = a[best], b[indices[best]]
+    ends = np.vstack((pixel_a, pixel_b))
+    if not (frame.depth[ends[:, 0], ends[:, 1]] > 0).all():
+        return False
+    world = back_project_pixels(frame, ends[:, 0], ends[:, 1])
+    if np.linalg.norm(world[0] - world[1]) > MAX_OCCLUDED_GAP_M:
+        return False
+    steps = int(np.abs(pixel_b - pixel_a).max())
     if steps < 2:
         return True
     line = np.round(np.linspace(pixel_a, pixel_b, steps + 1)[1:-1]).astype(int)
@@ -55,6 +57,8 @@ def merge_occluded_pieces(frame: CameraFrame, pieces: list[np.ndarray]) -> list[
     if len(pieces) < 2:
         return pieces
     occluder = instrument_mask(frame.rgb)
+    pixels = [np.argwhere(piece) for piece in pieces]
+    trees = [cKDTree(p) for p in pixels]
     parent = list(range(len(pieces)))
 
     def root(i: int) -> int:
@@ -64,7 +68,7 @@ def merge_occluded_pieces(frame: CameraFrame, pieces: list[np.ndarray]) -> list[
 
     for i in range(len(pieces)):
         for j in range(i + 1, len(pieces)):
-            if root(i) != root(j) and _occluded_between(frame, occluder, pieces[i], pieces[j]):
+            if root(i) != root(j) and _occluded_between(frame, occluder, pixels[i], pixels[j], trees[j]):
                 parent[root(j)] = root(i)
     merged: dict[int, np.ndarray] = {}
     for i, piece in enumerate(pieces):
