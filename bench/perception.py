@@ -2,8 +2,9 @@
 
     python bench/perception.py [--repeats 30]
 
-Frames: the synthetic perception scene (two needles, vessel, shunt, tube on a pad) and, when the
-task scenes are installed, the needle_lift workspace for seed 0. Rendering is not timed.
+Frames: the synthetic perception scene (two needles, vessel, shunt, tube on a pad) and the
+seed-0 frames of the needle_lift, vessel_dilation and shunt_insertion workspaces. Rendering is
+not timed. "median_ms_needle_by_module" is the median over the needle frames.
 """
 
 from __future__ import annotations
@@ -32,16 +33,23 @@ def synthetic_frame() -> CameraFrame:
     )
 
 
-def task_frame() -> CameraFrame | None:
-    """A frame of the real needle_lift scene, or None where the task is not installed."""
+# Task scenes and the objects queried in each.
+TASK_OBJECTS = {"needle_lift": ("needle",), "vessel_dilation": ("vessel",), "shunt_insertion": ("shunt", "tube")}
+
+
+def task_frames() -> dict[str, CameraFrame]:
+    """Seed-0 frames of the task scenes (empty where the tasks are not installed)."""
+    frames = {}
     try:
         from sufia.tasks.base import get_task
 
-        task = get_task("needle_lift")
-        return task.build(task.sample_scenario(0)).render()
+        for name in TASK_OBJECTS:
+            task = get_task(name)
+            with task.build(task.sample_scenario(0)) as workspace:
+                frames[name] = workspace.render()
     except (ImportError, AttributeError) as missing:
-        print(f"needle_lift scene not available ({missing}); synthetic frames only", file=sys.stderr)
-        return None
+        print(f"task scenes not available ({missing}); synthetic frames only", file=sys.stderr)
+    return frames
 
 
 def median_ms(module, frame: CameraFrame, object_name: str, repeats: int) -> tuple[float, int]:
@@ -58,13 +66,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=30)
     args = parser.parse_args()
-    frames = {"synthetic": synthetic_frame()}
-    real = task_frame()
-    if real is not None:
-        frames["needle_lift_seed0"] = real
+    frames = {"synthetic": synthetic_frame(), **task_frames()}
     results = []
     for frame_name, frame in frames.items():
-        objects = ("needle", "vessel", "shunt", "tube") if frame_name == "synthetic" else ("needle",)
+        objects = ("needle", "vessel", "shunt", "tube") if frame_name == "synthetic" else TASK_OBJECTS[frame_name]
         for module_name in perception_names():
             module = get_perception(module_name)
             for object_name in objects:
