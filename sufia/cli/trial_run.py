@@ -1,0 +1,148 @@
+"""`sufia trial run`: run batches of trials and record each one."""
+
+from __future__ import annotations
+
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sufia.cli.common import OutputFormat, console, err_console, print_json, resolve_store
+from sufia.errors import UsageError
+
+SUMMARY_FIELDS = (
+    "id", "task", "seed", "variant", "model", "success", "outcome", "failure_mode",
+    "planning_steps", "llm_calls", "sim_time_s", "wall_time_s",
+)
+
+
+def trial_json(summary) -> dict:
+    data = summary.model_dump()
+    return {key: data[key] for key in SUMMARY_FIELDS}
+
+
+def batch_summary(trials: list[dict]) -> dict:
+    n = len(trials)
+    successes = sum(1 for t in trials if t["success"])
+    outcomes: dict[str, int] = {}
+    for t in trials:
+        outcomes[t["outcome"]] = outcomes.get(t["outcome"], 0) + 1
+    return {
+        "n": n,
+        "successes": successes,
+        "success_rate": successes / n if n else None,
+        "outcomes": outcomes,
+        "planning_failures": sum(1 for t in trials if t["failure_mode"] == "planning"),
+        "execution_failures": sum(1 for t in trials if t["failure_mode"] == "execution"),
+    }
+
+
+def _ask_surgeon(reason: str) -> str:
+    err_console.print(f"[bold yellow]Control handed back to you:[/] {reason}")
+    err_console.print("Type a follow-up instruction for the assistant, or press Enter to end the trial: ", end="")
+    try:
+        return input()
+    except EOFError:
+        return ""
+
+
+def _run_one(spec, store_path: str) -> dict:
+    """Runs in a worker process (spawned, so MuJoCo's GL context is never shared)."""
+    from sufia.runner import run_trial
+    from sufia.store.store import Store
+
+    store = Store.open(Path(store_path), create=True)
+    return trial_json(run_trial(spec, store))
+
+
+def parse_perturbations(values: list[str]) -> tuple[dict, ...]:
+    perturbations = []
+    for value in values:
+        try:
+            item = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"--perturb must be a JSON object, e.g. '{{\"kind\": \"hide_object\", \"object\": \"needle\"}}'; got {value!r} ({exc})") from None
+        if not isinstance(item, dict) or "kind" not in item:
+            raise UsageError(f"--perturb must be a JSON object with a 'kind'; got {value!r}")
+        perturbations.append(item)
+    return tuple(perturbations)
+
+
+def run(
+    task: str = typer.Option("needle_lift", help="needle_lift, needle_handover, vessel_dilation or shunt_insertion."),
+    model: str = typer.Option("reference", help="Model registry name; 'reference' is the scripted baseline (offline)."),
+    trials: int = typer.Option(1, min=1, help="Number of trials; seeds are seed, seed+1, ..."),
+    seed: int = typer.Option(0, help="Seed of the first trial."),
+    variant: Optional[str] = typer.Option(None, help="Needle variant N1-N5 (needle tasks)."),
+    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation or color."),
+    prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
+    surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
+    perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
+    workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
+    store: Optional[Path] = typer.Option(None, help="Store directory (default $SUFIA_STORE or ./sufia-store)."),
+    format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+) -> None:
+    """Run trials of a task and record each one to the store."""
+    from sufia.llm.registry import get_model_spec
+    from sufia.perception.base import get_perception
+    from sufia.runner import TrialSpec
+    from sufia.store.store import Store
+    from sufia.tasks.base import get_task
+
+    if surgeon not in ("scripted", "interactive"):
+        raise UsageError(f"--surgeon must be 'scripted' or 'interactive', got {surgeon!r}")
+    if surgeon == "interactive" and workers > 1:
+        raise UsageError("--surgeon interactive needs --workers 1 (one person at one terminal)")
+    get_task(task).resolve_variant(variant)
+    get_model_spec(model)
+    get_perception(perception)
+    store_path = resolve_store(store)
+    opened = Store.open(store_path, create=True)
+    specs = [
+        TrialSpec(task=task, seed=seed + i, variant=variant, model=model, perception=perception, prompt_path=prompt,
+                  surgeon=surgeon, perturbations=parse_perturbations(perturb))
+        for i in range(trials)
+    ]
+    results: list[dict] = []
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console, transient=True) as progress:
+        bar = progress.add_task(f"{task} x{trials} ({model})", total=trials)
+        if workers == 1:
+            from sufia.runner import run_trial
+
+            for spec in specs:
+                ask = _ask_surgeon if surgeon == "interactive" else None
+                results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask)))
+                progress.advance(bar)
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                futures = [pool.submit(_run_one, spec, str(store_path)) for spec in specs]
+                for future in as_completed(futures):
+                    results.append(future.result())
+                    progress.advance(bar)
+    results.sort(key=lambda t: t["seed"])
+    document = {"trials": results, "summary": batch_summary(results)}
+    if format == OutputFormat.json:
+        print_json(document)
+        return
+    table = Table(title=f"{task} — model {model}" + (" (scripted baseline, not an LLM)" if model == "reference" else ""))
+    for column in ("id", "seed", "outcome", "failure_mode", "planning_steps", "llm_calls", "sim_time_s", "wall_time_s"):
+        table.add_column(column)
+    for t in results:
+        table.add_row(t["id"], str(t["seed"]), t["outcome"], t["failure_mode"] or "-", str(t["planning_steps"]),
+                      str(t["llm_calls"]), f"{t['sim_time_s']:.2f}", f"{t['wall_time_s']:.2f}")
+    console.print(table)
+    s = document["summary"]
+    console.print(f"{s['successes']}/{s['n']} succeeded; outcomes {s['outcomes']}; store {store_path}")
+
+
+def register(app: typer.Typer) -> None:
+    from sufia.cli.trial import trial_app
+
+    trial_app.command("run")(run)

@@ -1,0 +1,276 @@
+"""The SuFIA planner loop: prompt -> LLM -> code blocks -> sandbox -> API -> feedback.
+
+A trial ends when the LLM calls task_completed(), when control goes back to the surgeon, when
+the error budget is spent (5 errors, the paper's limit), when the turn limit is reached, or
+when the surgeon interrupts (Ctrl-C).
+
+Outcome and failure mode (applied automatically; reviewers may override by annotation):
+- success: the task's checker passes at the end and control was not handed back.
+- transferred: transfer_control() was called and the (scripted) surgeon took over.
+- interrupted: the surgeon pressed Ctrl-C.
+- failure, execution: the checker fails although the plan was carried out, and the record shows
+  the physics failed it: the target was grasped and the grasp was then lost without an
+  open_gripper command (slip or drop).
+- failure, planning: everything else: the error limit or turn limit was reached, the LLM never
+  finished, or it finished with the task not done (wrong target, missing step).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from sufia.llm.request_hash import request_sha256
+from sufia.planner.api import RobotAPI
+from sufia.planner.code_blocks import extract_code_blocks
+from sufia.planner.sandbox import run_code
+from sufia.store.records import ChatMessage, CodeBlock, Event, LLMRequest, LLMResponse, RecordSink, TrialOutcome
+
+MAX_ERRORS = 5
+MAX_TURNS = 15
+
+
+@dataclass
+class LoopResult:
+    outcome: TrialOutcome
+    messages: list[ChatMessage]
+
+
+class _GraspWatcher:
+    """Tees records to the real sink and notes grasps lost without an open_gripper command."""
+
+    def __init__(self, sink: RecordSink):
+        self.sink = sink
+        self.commanded_release = False
+        self.grasped: set[str] = set()
+        self.lost: list[str] = []
+
+    def emit(self, record) -> None:
+        kind = getattr(record, "kind", None)
+        if kind == "event" and record.event == "grasp":
+            self.grasped.add(str(record.detail.get("object", "")))
+        elif kind == "event" and record.event == "release" and not self.commanded_release:
+            self.lost.append(str(record.detail.get("object", "")))
+        elif kind == "api_call" and record.function == "open_gripper":
+            self.commanded_release = True
+        elif kind == "api_result" and record.function == "open_gripper":
+            self.commanded_release = False
+        self.sink.emit(record)
+
+
+@dataclass
+class PlannerLoop:
+    workspace: object
+    task: object
+    backend: object
+    perception: object
+    sink: RecordSink
+    system_prompt: str
+    instruction: str
+    parameters: dict
+    clock: Callable[[], float]
+    surgeon: str = "scripted"
+    ask_surgeon: Callable[[str], str] | None = None
+    max_errors: int = MAX_ERRORS
+    max_turns: int = MAX_TURNS
+    _errors: int = field(default=0, init=False)
+    _llm_calls: int = field(default=0, init=False)
+    _blocks: int = field(default=0, init=False)
+
+    def _event(self, event: str, message: str, **detail) -> None:
+        self.watcher.emit(
+            Event(event=event, message=message, detail=detail, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
+        )
+
+    def run(self) -> LoopResult:
+        self.watcher = _GraspWatcher(self.sink)
+        self.workspace.sink = self.watcher
+        self.api = RobotAPI(self.workspace, self.perception, self.watcher, self.clock)
+        namespace: dict = {}
+        messages = [ChatMessage(role="system", content=self.system_prompt), ChatMessage(role="user", content=self.instruction)]
+        end_reason = ""
+        try:
+            while True:
+                if self._llm_calls >= self.max_turns:
+                    end_reason = f"turn limit of {self.max_turns} LLM calls reached without task_completed()"
+                    self._event("error_limit", end_reason, limit="turns")
+                    break
+                reply_text = self._ask(messages)
+                if reply_text is None:
+                    if self._errors >= self.max_errors:
+                        end_reason = f"error limit of {self.max_errors} reached (LLM failures)"
+                        self._event("error_limit", end_reason, errors=self._errors)
+                        break
+                    continue
+                messages.append(ChatMessage(role="assistant", content=reply_text))
+                feedback = self._execute(reply_text, namespace)
+                if self.api.state.transferred:
+                    follow_up = self._surgeon_follow_up()
+                    if follow_up is None:
+                        end_reason = f"control transferred to the surgeon: {self.api.state.transfer_reason}"
+                        break
+                    self.api.state.transferred = False
+                    messages.append(ChatMessage(role="user", content=feedback + "\n\nThe surgeon says: " + follow_up))
+                    continue
+                if self.api.state.completed:
+                    end_reason = "task_completed() called"
+                    break
+                if self._errors >= self.max_errors:
+                    end_reason = f"error limit of {self.max_errors} reached"
+                    self._event("error_limit", end_reason, errors=self._errors)
+                    break
+                messages.append(ChatMessage(role="user", content=feedback))
+        except KeyboardInterrupt:
+            self._event("interrupted", "the surgeon took control (Ctrl-C)")
+            return LoopResult(self._outcome("interrupted", "the surgeon took control (Ctrl-C)"), messages)
+        return LoopResult(self._outcome(None, end_reason), messages)
+
+    # ---- one LLM turn --------------------------------------------------------------------
+    def _ask(self, messages: list[ChatMessage]) -> str | None:
+        from sufia.llm.base import LLMError
+
+        call_index = self._llm_calls
+        self._llm_calls += 1
+        plain = [m.model_dump() for m in messages]
+        model_id = self.backend.info.model_id
+        self.watcher.emit(
+            LLMRequest(
+                call_index=call_index,
+                model_id=model_id,
+                messages=list(messages),
+                parameters=dict(self.parameters),
+                request_sha256=request_sha256(model_id, plain, self.parameters),
+                sim_time_s=self.workspace.sim_time,
+                wall_time_s=self.clock(),
+            )
+        )
+        try:
+            reply = self.backend.complete(list(messages), dict(self.parameters))
+        except LLMError as exc:
+            self._errors += 1
+            self.watcher.emit(
+                LLMResponse(call_index=call_index, text="", error=str(exc), model_id=model_id,
+                            sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
+            )
+            self._event("error", f"LLM call failed: {exc}", errors=self._errors)
+            return None
+        self.watcher.emit(
+            LLMResponse(
+                call_index=call_index,
+                text=reply.text,
+                finish_reason=reply.finish_reason,
+                usage=reply.usage,
+                latency_s=reply.latency_s,
+                model_id=reply.model_id or model_id,
+                fingerprint=reply.fingerprint,
+                attempts=reply.attempts,
+                cache_hit=getattr(reply, "cache_hit", False),
+                raw=reply.raw,
+                sim_time_s=self.workspace.sim_time,
+                wall_time_s=self.clock(),
+            )
+        )
+        return reply.text
+
+    def _execute(self, text: str, namespace: dict) -> str:
+        """Run the answer's code blocks in order; return the feedback message for the LLM."""
+        blocks = extract_code_blocks(text)
+        if not blocks:
+            self._errors += 1
+            self._event("error", "answer contained no python code block", errors=self._errors)
+            return (
+                "Your answer contained no ```python code block, so nothing was executed. Answer with a short "
+                f"plan and the complete code in one ```python block. (error {self._errors} of {self.max_errors})"
+            )
+        outputs: list[str] = []
+        mismatches_before = self.api.state.verify_mismatches
+        for code in blocks:
+            block_index = self._blocks
+            self._blocks += 1
+            self.api.block_index = block_index
+            started = time.perf_counter()
+            result = run_code(code, self.api.functions(), namespace=namespace, printer=self._bind_printer)
+            self.watcher.emit(
+                CodeBlock(
+                    call_index=self._llm_calls - 1,
+                    block_index=block_index,
+                    code=code,
+                    accepted=result.accepted,
+                    rejection=result.rejection,
+                    stdout=result.stdout,
+                    exception=None if self.api.state.transferred else result.exception,
+                    duration_s=time.perf_counter() - started,
+                    sim_time_s=self.workspace.sim_time,
+                    wall_time_s=self.clock(),
+                )
+            )
+            if result.stdout:
+                outputs.append(result.stdout.rstrip("\n"))
+            if self.api.state.transferred:
+                break
+            if not result.accepted:
+                self._errors += 1
+                self._event("error", f"code rejected: {result.rejection}", errors=self._errors)
+                return self._error_feedback("Your code was rejected before it ran", result.rejection, outputs)
+            if result.exception:
+                self._errors += 1
+                self._event("error", "code raised an exception", errors=self._errors, exception=result.exception)
+                return self._error_feedback("Your code raised an error", result.exception, outputs)
+            if self.api.state.completed:
+                break
+        output_text = "\n".join(outputs) if outputs else "(no output)"
+        if self.api.state.verify_mismatches > mismatches_before and not self.api.state.completed:
+            self._event("replan", "verify_object found an object away from where the plan expected; asking for a new plan")
+            return (
+                f"Execution output:\n{output_text}\n\nverify_object reported a MISMATCH: the object is not where your plan "
+                "expected it. Make a new plan from new observations (call detect_object again) and write the complete code."
+            )
+        return f"Execution output:\n{output_text}\n\nContinue with the next step, or call task_completed() if the task is done."
+
+    def _bind_printer(self, printer: Callable[[str], None]) -> None:
+        """The sandbox hands over its print so that API output interleaves with the code's own."""
+        self.api.printer = printer
+
+    def _error_feedback(self, headline: str, detail: str | None, outputs: list[str]) -> str:
+        before = ("\nOutput before the error:\n" + "\n".join(outputs)) if outputs else ""
+        return (
+            f"{headline}:\n{detail}{before}\n\nFix the problem and answer with the complete corrected code. "
+            f"(error {self._errors} of {self.max_errors}; at {self.max_errors} the trial ends)"
+        )
+
+    def _surgeon_follow_up(self) -> str | None:
+        if self.surgeon != "interactive" or self.ask_surgeon is None:
+            self._event("surgeon", "scripted surgeon took over after transfer_control", mode=self.surgeon)
+            return None
+        answer = self.ask_surgeon(self.api.state.transfer_reason)
+        if not answer or not answer.strip():
+            self._event("surgeon", "surgeon took over and ended the trial", mode="interactive")
+            return None
+        self._event("surgeon", "surgeon gave a follow-up instruction", mode="interactive", instruction=answer.strip())
+        return answer.strip()
+
+    # ---- outcome -------------------------------------------------------------------------
+    def _outcome(self, forced: str | None, reason: str) -> TrialOutcome:
+        check = self.task.check(self.workspace)
+        checker = {"success": check.success, "reason": check.reason, "metrics": dict(check.metrics)}
+        state = self.api.state
+        common = dict(
+            planning_steps=state.planning_steps,
+            llm_calls=self._llm_calls,
+            errors=self._errors,
+            checker=checker,
+            sim_time_s=self.workspace.sim_time,
+            wall_time_s=self.clock(),
+        )
+        if forced == "interrupted":
+            return TrialOutcome(success=False, outcome="interrupted", reason=reason, **common)
+        if state.transferred:
+            return TrialOutcome(success=False, outcome="transferred", reason=reason, **common)
+        if check.success and state.completed:
+            return TrialOutcome(success=True, outcome="success", reason=f"{reason}; {check.reason}", **common)
+        if state.completed and self.watcher.lost:
+            mode, why = "execution", f"grasp on {', '.join(sorted(set(self.watcher.lost)))} lost without open_gripper"
+        else:
+            mode, why = "planning", reason if not state.completed else "task_completed() called but the task is not done"
+        return TrialOutcome(success=False, outcome="failure", failure_mode=mode, reason=f"{why}; checker: {check.reason}", **common)

@@ -1,0 +1,166 @@
+"""Running trials: scenario -> workspace -> planner loop -> recorded trial file + index row.
+
+This is the one place where the pieces are wired together; `sufia trial run` and replay call it.
+"""
+
+from __future__ import annotations
+
+import getpass
+import platform
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+from sufia import __version__
+
+DEFAULT_PARAMETERS = {"temperature": 0.0, "seed": 0, "max_tokens": 2048}
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What a user asks for; everything else is derived from it deterministically."""
+
+    task: str
+    seed: int
+    variant: str | None = None
+    model: str = "reference"
+    perception: str = "sim-segmentation"
+    prompt_path: Path | None = None
+    instruction: str | None = None
+    surgeon: str = "scripted"
+    perturbations: tuple[dict, ...] = ()
+    parameters: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_PARAMETERS))
+    operator: str | None = None
+    parent_trial_id: str | None = None
+    changes: dict[str, Any] = field(default_factory=dict)
+
+
+def software_versions() -> dict[str, str]:
+    import mujoco
+
+    return {"sufia": __version__, "mujoco": mujoco.__version__, "python": platform.python_version()}
+
+
+def _operator(given: str | None) -> str:
+    if given:
+        return given
+    try:
+        return getpass.getuser()
+    except Exception:  # no passwd entry in some containers
+        return "unknown"
+
+
+def build_trial(spec: TrialSpec, backend=None):
+    """Everything a trial needs, built but not run: task, scenario, workspace, backend, prompt."""
+    from sufia.llm.prompt import default_instruction, load_template, render_system_prompt
+    from sufia.llm.registry import make_backend
+    from sufia.perception.base import get_perception
+    from sufia.tasks.base import get_task
+
+    task = get_task(spec.task)
+    variant = task.resolve_variant(spec.variant)
+    perception = get_perception(spec.perception)
+    backend = backend or make_backend(spec.model)
+    template = load_template(spec.prompt_path)
+    scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
+    workspace = task.build(scenario)
+    instruction = spec.instruction or template.instruction_override or default_instruction(spec.task)
+    system_prompt = render_system_prompt(template, environment_info(workspace))
+    return task, scenario, workspace, backend, perception, template, instruction, system_prompt
+
+
+def environment_info(workspace) -> dict[str, Any]:
+    """The limited environment information the prompt gives: robots and their gripper poses."""
+    robots = []
+    for index, arm in enumerate(workspace.arms):
+        pose = workspace.tip_pose(arm)
+        robots.append(
+            {
+                "index": index,
+                "name": arm,
+                "position": [round(float(v), 4) for v in pose.position],
+                "yaw": round(float(workspace.controller.current_yaw(arm)), 4),
+                "jaw": "open" if workspace.jaw_angle(arm) > 0.2 else "closed",
+            }
+        )
+    return {"robots": robots}
+
+
+def run_trial(
+    spec: TrialSpec,
+    store,
+    *,
+    backend=None,
+    ask_surgeon: Callable[[str], str] | None = None,
+    extra_sink=None,
+):
+    """Run one trial and record it; returns the index summary."""
+    from sufia.planner.loop import PlannerLoop
+    from sufia.store.records import ModelInfo, PromptInfo, TrialHeader
+
+    task, scenario, workspace, backend, perception, template, instruction, system_prompt = build_trial(spec, backend)
+    trial_id = store.new_trial_id()
+    info: ModelInfo = backend.info
+    header = TrialHeader(
+        trial_id=trial_id,
+        task=spec.task,
+        seed=spec.seed,
+        variant=scenario.variant,
+        scenario=scenario.as_dict(),
+        model=info,
+        prompt=PromptInfo(
+            template_name=template.name,
+            template_version=str(template.version),
+            template_sha256=template.sha256,
+            instruction=instruction,
+            rendered_system=system_prompt,
+        ),
+        perception=spec.perception,
+        surgeon=spec.surgeon,
+        llm_parameters=dict(spec.parameters),
+        scene_sha256=workspace.scene_sha256,
+        versions=software_versions(),
+        host=socket.gethostname(),
+        operator=_operator(spec.operator),
+        started_at=datetime.now(timezone.utc).isoformat(),
+        parent_trial_id=spec.parent_trial_id,
+        changes=dict(spec.changes),
+        config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
+    )
+    attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode()}
+    started = time.perf_counter()
+    try:
+        with store.recorder(header, attachments) as recorder:
+            sink = recorder if extra_sink is None else _Tee(recorder, extra_sink)
+            loop = PlannerLoop(
+                workspace=workspace,
+                task=task,
+                backend=backend,
+                perception=perception,
+                sink=sink,
+                system_prompt=system_prompt,
+                instruction=instruction,
+                parameters=dict(spec.parameters),
+                clock=lambda: time.perf_counter() - started,
+                surgeon=spec.surgeon,
+                ask_surgeon=ask_surgeon,
+            )
+            sink.emit(workspace.checkpoint())
+            result = loop.run()
+            sink.emit(workspace.checkpoint())
+            return recorder.finish(result.outcome)
+    finally:
+        workspace.close()
+
+
+class _Tee:
+    def __init__(self, *sinks):
+        self.sinks = sinks
+
+    def emit(self, record) -> None:
+        for sink in self.sinks:
+            sink.emit(record)
