@@ -37,6 +37,9 @@ class TrialSpec:
     operator: str | None = None
     parent_trial_id: str | None = None
     changes: dict[str, Any] = field(default_factory=dict)
+    # Replay rebuilds from the recording itself: its scenario (with perturbations) and template.
+    scenario: dict[str, Any] | None = None
+    template: Any = None
 
 
 def software_versions() -> dict[str, str]:
@@ -59,14 +62,17 @@ def build_trial(spec: TrialSpec, backend=None):
     from sufia.llm.prompt import default_instruction, load_template, render_system_prompt
     from sufia.llm.registry import make_backend
     from sufia.perception.base import get_perception
-    from sufia.tasks.base import get_task
+    from sufia.tasks.base import Scenario, get_task
 
     task = get_task(spec.task)
     variant = task.resolve_variant(spec.variant)
     perception = get_perception(spec.perception)
     backend = backend or make_backend(spec.model)
-    template = load_template(spec.prompt_path)
-    scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
+    template = spec.template or load_template(spec.prompt_path)
+    if spec.scenario is not None:
+        scenario = Scenario.from_dict(spec.scenario)
+    else:
+        scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
     workspace = task.build(scenario)
     instruction = spec.instruction or template.instruction_override or default_instruction(spec.task)
     system_prompt = render_system_prompt(template, environment_info(workspace))

@@ -1,0 +1,153 @@
+"""Compare what a replay emits with what was recorded, record by record, bit for bit.
+
+Records are compared per stream (LLM requests, API calls, API results, code blocks, events,
+outcome, each arm's state, object poses, checkpoints, camera frames) in emission order. Fields
+that measure the host rather than the trial (wall-clock times, latencies) are not compared.
+The first difference found is the divergence reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sufia.store.records import ArmState, FrameRecord, ObjectPoses, SimCheckpoint
+
+# Host-dependent fields: never part of the trial's behaviour.
+IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint"})
+
+
+def stream_of(record: Any) -> str:
+    if isinstance(record, ArmState):
+        return f"arm_state/{record.arm}"
+    if isinstance(record, ObjectPoses):
+        return "object_poses"
+    if isinstance(record, SimCheckpoint):
+        return "sim_checkpoint"
+    if isinstance(record, FrameRecord):
+        return "camera_frame"
+    return str(getattr(record, "kind", type(record).__name__))
+
+
+def comparable(record: Any) -> dict[str, Any]:
+    """A record as a flat dict of comparable fields (numpy arrays kept as arrays)."""
+    if isinstance(record, FrameRecord):
+        frame = record.frame
+        return {
+            "rgb": frame.rgb,
+            "depth": frame.depth,
+            "segmentation": frame.segmentation,
+            "labels": {int(k): v for k, v in frame.labels.items()},
+            "world_from_camera": np.asarray(frame.world_from_camera),
+            "sim_time_s": frame.sim_time_s,
+            "query": record.meta.query,
+            "reason": record.meta.reason,
+        }
+    if hasattr(record, "model_dump"):
+        return {k: v for k, v in record.model_dump().items() if k not in IGNORED_FIELDS and k != "trial_id"}
+    fields = dict(vars(record))
+    if isinstance(record, ObjectPoses):
+        poses = fields.pop("poses")
+        for name in sorted(poses):
+            fields[f"poses.{name}.position"], fields[f"poses.{name}.quaternion"] = poses[name]
+    return fields
+
+
+@dataclass(frozen=True)
+class Divergence:
+    stream: str
+    index: int
+    field: str
+    recorded: Any
+    replayed: Any
+    sim_time_s: float | None
+
+    def describe(self) -> str:
+        at = f" at sim time {self.sim_time_s:.3f} s" if self.sim_time_s is not None else ""
+        return (
+            f"first divergence: {self.stream} #{self.index}{at}, field {self.field!r}: "
+            f"recorded {_short(self.recorded)} vs replayed {_short(self.replayed)}"
+        )
+
+
+def _short(value: Any, limit: int = 160) -> str:
+    if isinstance(value, np.ndarray):
+        return f"array{value.shape} {value.dtype} sha={_digest(value)[:12]}"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _digest(array: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
+
+
+def first_field_difference(recorded: dict[str, Any], replayed: dict[str, Any], prefix: str = "") -> tuple[str, Any, Any] | None:
+    for key in sorted(set(recorded) | set(replayed), key=str):
+        path = f"{prefix}{key}"
+        if key not in recorded or key not in replayed:
+            return path, recorded.get(key, "<absent>"), replayed.get(key, "<absent>")
+        a, b = recorded[key], replayed[key]
+        if isinstance(a, dict) and isinstance(b, dict):
+            found = first_field_difference(a, b, prefix=f"{path}.")
+            if found:
+                return found
+        elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            a_arr, b_arr = np.asarray(a), np.asarray(b)
+            if a_arr.shape != b_arr.shape or a_arr.dtype != b_arr.dtype or a_arr.tobytes() != b_arr.tobytes():
+                return path, a_arr, b_arr
+        elif isinstance(a, float) and isinstance(b, float):
+            if np.float64(a).tobytes() != np.float64(b).tobytes():
+                return path, a, b
+        elif a != b:
+            return path, a, b
+    return None
+
+
+class ReplayComparator:
+    """A RecordSink that checks each emitted record against the recording."""
+
+    def __init__(self, recorded_records: list[Any]):
+        self._recorded: dict[str, list[Any]] = {}
+        for record in recorded_records:
+            if getattr(record, "kind", None) == "trial":
+                continue
+            self._recorded.setdefault(stream_of(record), []).append(record)
+        self._seen: dict[str, int] = {}
+        self.divergence: Divergence | None = None
+        self.compared = 0
+        # Whether the replay started from the recorded initial state, whatever happened later.
+        self.first_checkpoint_identical: bool | None = None
+
+    def emit(self, record: Any) -> None:
+        stream = stream_of(record)
+        index = self._seen.get(stream, 0)
+        self._seen[stream] = index + 1
+        if stream == "sim_checkpoint" and index == 0:
+            recorded = self._recorded.get(stream, [])
+            self.first_checkpoint_identical = bool(recorded) and recorded[0].state.tobytes() == record.state.tobytes()
+        if self.divergence is not None:
+            return
+        self.compared += 1
+        sim_time = getattr(record, "sim_time_s", None)
+        recorded_stream = self._recorded.get(stream, [])
+        if index >= len(recorded_stream):
+            self.divergence = Divergence(stream, index, "<record>", "<absent>", "present", sim_time)
+            return
+        found = first_field_difference(comparable(recorded_stream[index]), comparable(record))
+        if found:
+            self.divergence = Divergence(stream, index, found[0], found[1], found[2], sim_time)
+
+    def finish(self) -> Divergence | None:
+        """After the run: records that were recorded but never replayed are a divergence too."""
+        if self.divergence is None:
+            for stream, records in sorted(self._recorded.items()):
+                seen = self._seen.get(stream, 0)
+                if seen < len(records):
+                    missing = records[seen]
+                    self.divergence = Divergence(stream, seen, "<record>", "present", "<absent>", getattr(missing, "sim_time_s", None))
+                    break
+        return self.divergence

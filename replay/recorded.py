@@ -1,0 +1,70 @@
+"""The `recorded` model: serves a trial's recorded LLM responses, in order, for exact replay.
+
+Before answering call i it compares the request it was sent with recorded request i (canonical
+hash of model id, messages and parameters). A different request is the divergence: the replay
+stops being exact there, and the difference is kept for the report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sufia.llm.base import LLMBackend, LLMError, LLMReply
+from sufia.llm.request_hash import request_sha256
+from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo
+
+
+@dataclass(frozen=True)
+class RequestDivergence:
+    call_index: int
+    message_index: int | None
+    recorded: str
+    replayed: str
+
+
+class RecordedModel(LLMBackend):
+    def __init__(self, original: ModelInfo, requests: list[LLMRequest], responses: list[LLMResponse]):
+        self.info = ModelInfo(
+            name="recorded",
+            provider="recorded",
+            model_id=original.model_id,
+            base_url=original.base_url,
+            fingerprint=original.fingerprint,
+            scripted=original.scripted,
+        )
+        self.requests = {r.call_index: r for r in requests}
+        self.responses = {r.call_index: r for r in responses}
+        self.calls = 0
+        self.divergence: RequestDivergence | None = None
+
+    def complete(self, messages: list[ChatMessage], parameters: dict) -> LLMReply:
+        index = self.calls
+        self.calls += 1
+        recorded_request = self.requests.get(index)
+        if recorded_request is None or index not in self.responses:
+            raise LLMError(f"the recording has no LLM response #{index}: the replayed trial asked more than the original")
+        replayed_hash = request_sha256(self.info.model_id, [m.model_dump() for m in messages], parameters)
+        if replayed_hash != recorded_request.request_sha256 and self.divergence is None:
+            self.divergence = _first_difference(index, recorded_request.messages, messages)
+        response = self.responses[index]
+        if response.error is not None:
+            raise LLMError(f"recorded failure replayed: {response.error}")
+        return LLMReply(
+            text=response.text,
+            finish_reason=response.finish_reason,
+            usage=response.usage,
+            latency_s=0.0,
+            model_id=response.model_id,
+            fingerprint=response.fingerprint,
+            attempts=response.attempts,
+            raw=response.raw,
+        )
+
+
+def _first_difference(call_index: int, recorded: list[ChatMessage], replayed: list[ChatMessage]) -> RequestDivergence:
+    for i, (a, b) in enumerate(zip(recorded, replayed)):
+        if a != b:
+            return RequestDivergence(call_index, i, f"{a.role}: {a.content}", f"{b.role}: {b.content}")
+    if len(recorded) != len(replayed):
+        return RequestDivergence(call_index, min(len(recorded), len(replayed)), f"{len(recorded)} messages", f"{len(replayed)} messages")
+    return RequestDivergence(call_index, None, "parameters or model id", "parameters or model id")

@@ -1,0 +1,195 @@
+"""Replaying recorded trials: exactly (recorded LLM, compared bit for bit) or counterfactually
+(same scenario and initial state, a new model, prompt or perception module)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sufia.errors import CheckFailed, UsageError
+from sufia.replay.compare import Divergence, ReplayComparator, first_field_difference, comparable
+from sufia.replay.recorded import RecordedModel
+from sufia.store.records import LLMRequest, LLMResponse, SimCheckpoint
+
+
+class ReplayRefused(CheckFailed):
+    """Strict replay of a trial recorded with another scene or software version."""
+
+
+@dataclass
+class ReplayReport:
+    original_id: str
+    replay_id: str | None
+    mode: str  # "exact" or "counterfactual"
+    changes: dict[str, Any]
+    warnings: list[str] = field(default_factory=list)
+    divergence: Divergence | None = None
+    initial_state_identical: bool | None = None
+    compared_records: int = 0
+    original_outcome: str | None = None
+    replay_outcome: str | None = None
+
+    @property
+    def identical(self) -> bool:
+        return self.mode == "exact" and self.divergence is None
+
+    def as_dict(self) -> dict[str, Any]:
+        divergence = None
+        if self.divergence is not None:
+            d = self.divergence
+            divergence = {"stream": d.stream, "index": d.index, "field": d.field, "recorded": _plain(d.recorded),
+                          "replayed": _plain(d.replayed), "sim_time_s": d.sim_time_s, "description": d.describe()}
+        return {
+            "original_id": self.original_id,
+            "replay_id": self.replay_id,
+            "mode": self.mode,
+            "changes": self.changes,
+            "identical": self.identical if self.mode == "exact" else None,
+            "divergence": divergence,
+            "initial_state_identical": self.initial_state_identical,
+            "compared_records": self.compared_records,
+            "original_outcome": self.original_outcome,
+            "replay_outcome": self.replay_outcome,
+            "warnings": self.warnings,
+        }
+
+
+def _plain(value: Any) -> Any:
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return f"array{value.shape} {value.dtype}"
+    try:
+        import json
+
+        json.dumps(value)
+        return value
+    except TypeError:
+        return repr(value)
+
+
+def provenance_warnings(header, task_scene_sha256: str) -> list[str]:
+    from sufia.runner import software_versions
+
+    warnings = []
+    now = software_versions()
+    for key in ("sufia", "mujoco"):
+        if header.versions.get(key) != now.get(key):
+            warnings.append(f"recorded with {key} {header.versions.get(key)}, replaying with {key} {now.get(key)}")
+    if header.scene_sha256 != task_scene_sha256:
+        warnings.append(
+            f"scene differs: recorded scene sha256 {header.scene_sha256[:12]}…, this software builds {task_scene_sha256[:12]}…"
+        )
+    return warnings
+
+
+def replay_trial(
+    store,
+    trial_id: str,
+    *,
+    model: str | None = None,
+    prompt_path=None,
+    perception: str | None = None,
+    strict: bool = False,
+    force: bool = False,
+    backend=None,
+) -> ReplayReport:
+    """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
+    from sufia.llm.prompt import load_template, template_from_text
+    from sufia.runner import TrialSpec, run_trial
+    from sufia.tasks.base import Scenario, get_task
+
+    summary = store.get(trial_id)
+    if summary.imported:
+        raise UsageError(f"trial {trial_id} was imported from a bag for review; it has no scenario to replay")
+    trial = store.read_trial(trial_id)
+    header = trial.header
+    records = trial.records
+    exact = (model in (None, "recorded")) and prompt_path is None and perception is None
+    changes: dict[str, Any] = {}
+    if model not in (None, "recorded"):
+        changes["model"] = {"from": header.model.name, "to": model}
+    if prompt_path is not None:
+        changes["prompt"] = {"from": header.prompt.template_name, "to": str(prompt_path)}
+    if perception is not None and perception != header.perception:
+        changes["perception"] = {"from": header.perception, "to": perception}
+    task = get_task(header.task)
+    scenario = Scenario.from_dict(header.scenario)
+    probe = task.build(scenario)
+    try:
+        warnings = provenance_warnings(header, probe.scene_sha256)
+    finally:
+        probe.close()
+    if warnings and strict and not force:
+        raise ReplayRefused(f"strict replay of {trial_id} refused: " + "; ".join(warnings) + " (use --force to replay anyway)")
+    if exact:
+        template_text = trial.attachments.get("prompt_template")
+        template = (
+            template_from_text(template_text.decode(), name=header.prompt.template_name)
+            if template_text is not None
+            else load_template(None)
+        )
+        backend = RecordedModel(
+            header.model,
+            [r for r in records if isinstance(r, LLMRequest)],
+            [r for r in records if isinstance(r, LLMResponse)],
+        )
+        changes = {"mode": "exact"}
+    else:
+        template = load_template(prompt_path) if prompt_path is not None else _recorded_template(trial, header)
+    spec = TrialSpec(
+        task=header.task,
+        seed=header.seed,
+        variant=header.variant,
+        model=header.model.name if exact else (model or header.model.name),
+        perception=perception or header.perception,
+        instruction=header.prompt.instruction if prompt_path is None else None,
+        surgeon="scripted" if header.surgeon == "interactive" else header.surgeon,
+        parameters=dict(header.llm_parameters),
+        parent_trial_id=trial_id,
+        changes=changes,
+        scenario=header.scenario,
+        template=template,
+    )
+    comparator = ReplayComparator(records) if exact else _InitialStateProbe(records)
+    report = ReplayReport(original_id=trial_id, replay_id=None, mode="exact" if exact else "counterfactual",
+                          changes=changes, warnings=warnings)
+    new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator)
+    report.replay_id = new_summary.id
+    report.replay_outcome = new_summary.outcome
+    report.original_outcome = summary.outcome
+    if exact:
+        request_divergence = backend.divergence
+        report.divergence = comparator.finish()
+        if request_divergence is not None and (report.divergence is None or report.divergence.stream != "llm_request"):
+            report.divergence = Divergence(
+                "llm_request", request_divergence.call_index, f"messages[{request_divergence.message_index}]",
+                request_divergence.recorded, request_divergence.replayed, None,
+            )
+        report.compared_records = comparator.compared
+        report.initial_state_identical = comparator.first_checkpoint_identical
+    else:
+        report.initial_state_identical = comparator.identical
+    return report
+
+
+def _recorded_template(trial, header):
+    from sufia.llm.prompt import load_template, template_from_text
+
+    text = trial.attachments.get("prompt_template")
+    if text is None:
+        return load_template(None)
+    return template_from_text(text.decode(), name=header.prompt.template_name)
+
+
+class _InitialStateProbe:
+    """Counterfactual replays only promise the same start: compare the first checkpoint."""
+
+    def __init__(self, records):
+        self.recorded = next((r for r in records if isinstance(r, SimCheckpoint)), None)
+        self.identical: bool | None = None
+
+    def emit(self, record) -> None:
+        if self.identical is None and isinstance(record, SimCheckpoint):
+            self.identical = self.recorded is not None and self.recorded.state.tobytes() == record.state.tobytes()
+
