@@ -1,0 +1,111 @@
+"""Offline perception replay: run a perception module on a trial's recorded frames, no simulation.
+
+For every perception query recorded in the trial (the frame detect_object or verify_object
+took), the new module's detections are compared with what was recorded (the text the LLM saw)
+and with the recorded ground truth (/tf poses at that sim time).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sufia.errors import UsageError
+from sufia.planner.detections_text import parse_detections
+from sufia.store.records import ApiResult, FrameRecord, ObjectPoses
+
+
+@dataclass
+class QueryComparison:
+    frame_index: int
+    sim_time_s: float
+    query: str
+    recorded: list[list[float]]
+    replayed: list[list[float]]
+    ground_truth: list[float] | None
+    recorded_error_m: float | None
+    replayed_error_m: float | None
+    shift_m: float | None  # nearest replayed detection vs nearest recorded detection
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(vars(self))
+
+
+@dataclass
+class OfflineReport:
+    trial_id: str
+    perception: str
+    recorded_perception: str
+    queries: list[QueryComparison] = field(default_factory=list)
+    frames_per_second: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        errors = [q.replayed_error_m for q in self.queries if q.replayed_error_m is not None]
+        return {
+            "trial_id": self.trial_id,
+            "perception": self.perception,
+            "recorded_perception": self.recorded_perception,
+            "queries": [q.as_dict() for q in self.queries],
+            "found": sum(1 for q in self.queries if q.replayed),
+            "not_found": sum(1 for q in self.queries if not q.replayed),
+            "median_error_m": float(np.median(errors)) if errors else None,
+            "frames_per_second": self.frames_per_second,
+        }
+
+
+def _nearest(points: list[np.ndarray], target: np.ndarray | None) -> float | None:
+    if target is None or not points:
+        return None
+    return float(min(np.linalg.norm(p - target) for p in points))
+
+
+def offline_perception_replay(store, trial_id: str, perception: str) -> OfflineReport:
+    from sufia.perception.base import get_perception
+
+    module = get_perception(perception)
+    trial = store.read_trial(trial_id)
+    frames = [r for r in trial.records if isinstance(r, FrameRecord) and r.meta.reason == "perception"]
+    if not frames:
+        raise UsageError(f"trial {trial_id} has no recorded perception frames to replay")
+    poses = [r for r in trial.records if isinstance(r, ObjectPoses)]
+    printed = [r for r in trial.records if isinstance(r, ApiResult) and r.function in ("detect_object", "verify_object")]
+    report = OfflineReport(trial_id=trial_id, perception=perception, recorded_perception=trial.header.perception)
+    started = time.perf_counter()
+    for index, record in enumerate(frames):
+        query = record.meta.query or ""
+        detections = module.detect(record.frame, query)
+        replayed = [d.position for d in detections]
+        recorded_text = printed[index].printed if index < len(printed) else ""
+        recorded = [d.position for d in parse_detections(recorded_text, query)]
+        truth = _ground_truth(poses, query, record.frame.sim_time_s)
+        shift = None
+        if replayed and recorded:
+            shift = float(min(np.linalg.norm(a - b) for a in replayed for b in recorded))
+        report.queries.append(
+            QueryComparison(
+                frame_index=record.meta.frame_index,
+                sim_time_s=record.frame.sim_time_s,
+                query=query,
+                recorded=[p.tolist() for p in recorded],
+                replayed=[p.tolist() for p in replayed],
+                ground_truth=None if truth is None else truth.tolist(),
+                recorded_error_m=_nearest(recorded, truth),
+                replayed_error_m=_nearest(replayed, truth),
+                shift_m=shift,
+            )
+        )
+    elapsed = time.perf_counter() - started
+    report.frames_per_second = len(frames) / elapsed if elapsed > 0 else float("inf")
+    return report
+
+
+def _ground_truth(poses: list[ObjectPoses], name: str, sim_time: float) -> np.ndarray | None:
+    """Ground-truth position of the object at the pose sample nearest in time to the frame."""
+    candidates = [p for p in poses if name in p.poses]
+    if not candidates:
+        return None
+    nearest = min(candidates, key=lambda p: abs(p.sim_time_s - sim_time))
+    return np.asarray(nearest.poses[name][0], dtype=float)
