@@ -40,7 +40,7 @@ def format_detections(name: str, detections: list[Detection]) -> str:
         if det.circle is not None:
             lines.append(f"  circle: centre {_vec(det.circle.centre)} m, radius {det.circle.radius:.4f} m")
         for g_index, grasp in enumerate(det.grasp_candidates):
-            lines.append(f"  grasp point {g_index}: position {_vec(grasp.position)} m, gripper yaw {grasp.yaw:.3f} rad")
+            lines.append(f"  grasp point {g_index}: position {_vec(grasp.position)} m, gripper yaw {grasp.yaw:.4f} rad")
     return "\n".join(lines)
 
 
