@@ -20,6 +20,8 @@ class RequestDivergence:
     message_index: int | None
     recorded: str
     replayed: str
+    stream: str = "llm_request"
+    field: str = "messages"
 
 
 class RecordedModel(LLMBackend):
@@ -47,6 +49,7 @@ class RecordedModel(LLMBackend):
         if replayed_hash != recorded_request.request_sha256 and self.divergence is None:
             self.divergence = _first_difference(index, recorded_request.messages, messages)
         response = self.responses[index]
+        self._check_consistent(index, response)
         if response.error is not None:
             raise LLMError(f"recorded failure replayed: {response.error}")
         return LLMReply(
@@ -59,6 +62,22 @@ class RecordedModel(LLMBackend):
             attempts=response.attempts,
             raw=response.raw,
         )
+
+
+    def _check_consistent(self, index: int, response: LLMResponse) -> None:
+        """The next recorded request repeats this response as its assistant message; an edited
+        response (or request) shows up as a disagreement between the two, at this record."""
+        this_request, next_request = self.requests.get(index), self.requests.get(index + 1)
+        if self.divergence is not None or this_request is None or next_request is None:
+            return
+        position = len(this_request.messages)
+        if position >= len(next_request.messages):
+            return
+        echoed = next_request.messages[position]
+        if echoed.role == "assistant" and echoed.content != response.text:
+            self.divergence = RequestDivergence(
+                index, None, echoed.content, response.text, stream="llm_response", field="text"
+            )
 
 
 def _first_difference(call_index: int, recorded: list[ChatMessage], replayed: list[ChatMessage]) -> RequestDivergence:

@@ -161,9 +161,14 @@ def replay_trial(
     if exact:
         request_divergence = backend.divergence
         report.divergence = comparator.finish()
-        if request_divergence is not None and (report.divergence is None or report.divergence.stream != "llm_request"):
+        if request_divergence is not None:
+            field = request_divergence.field
+            if request_divergence.message_index is not None:
+                field = f"messages[{request_divergence.message_index}]"
+            # The recorded conversation itself disagrees at this LLM record: that is where the
+            # trial stopped being the recorded one, before any downstream record could differ.
             report.divergence = Divergence(
-                "llm_request", request_divergence.call_index, f"messages[{request_divergence.message_index}]",
+                request_divergence.stream, request_divergence.call_index, field,
                 request_divergence.recorded, request_divergence.replayed, None,
             )
         report.compared_records = comparator.compared
