@@ -141,6 +141,14 @@ class ReplayComparator:
         if found:
             self.divergence = Divergence(stream, index, found[0], found[1], found[2], sim_time)
 
+    def note_llm_divergence(self, divergence) -> None:
+        """The recorded model found the conversation disagreeing with the recording (a changed
+        request, or a response that the next request does not repeat); first one wins."""
+        if self.divergence is None:
+            field = divergence.field if divergence.message_index is None else f"messages[{divergence.message_index}]"
+            self.divergence = Divergence(divergence.stream, divergence.call_index, field,
+                                         divergence.recorded, divergence.replayed, None)
+
     def finish(self) -> Divergence | None:
         """After the run: records that were recorded but never replayed are a divergence too."""
         if self.divergence is None:

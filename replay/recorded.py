@@ -25,7 +25,13 @@ class RequestDivergence:
 
 
 class RecordedModel(LLMBackend):
-    def __init__(self, original: ModelInfo, requests: list[LLMRequest], responses: list[LLMResponse]):
+    def __init__(
+        self,
+        original: ModelInfo,
+        requests: list[LLMRequest],
+        responses: list[LLMResponse],
+        on_divergence=None,
+    ):
         self.info = ModelInfo(
             name="recorded",
             provider="recorded",
@@ -38,6 +44,7 @@ class RecordedModel(LLMBackend):
         self.responses = {r.call_index: r for r in responses}
         self.calls = 0
         self.divergence: RequestDivergence | None = None
+        self.on_divergence = on_divergence
 
     def complete(self, messages: list[ChatMessage], parameters: dict) -> LLMReply:
         index = self.calls
@@ -47,7 +54,7 @@ class RecordedModel(LLMBackend):
             raise LLMError(f"the recording has no LLM response #{index}: the replayed trial asked more than the original")
         replayed_hash = request_sha256(self.info.model_id, [m.model_dump() for m in messages], parameters)
         if replayed_hash != recorded_request.request_sha256 and self.divergence is None:
-            self.divergence = _first_difference(index, recorded_request.messages, messages)
+            self._diverged(_first_difference(index, recorded_request.messages, messages))
         response = self.responses[index]
         self._check_consistent(index, response)
         if response.error is not None:
@@ -75,9 +82,12 @@ class RecordedModel(LLMBackend):
             return
         echoed = next_request.messages[position]
         if echoed.role == "assistant" and echoed.content != response.text:
-            self.divergence = RequestDivergence(
-                index, None, echoed.content, response.text, stream="llm_response", field="text"
-            )
+            self._diverged(RequestDivergence(index, None, echoed.content, response.text, stream="llm_response", field="text"))
+
+    def _diverged(self, divergence: RequestDivergence) -> None:
+        self.divergence = divergence
+        if self.on_divergence is not None:
+            self.on_divergence(divergence)
 
 
 def _first_difference(call_index: int, recorded: list[ChatMessage], replayed: list[ChatMessage]) -> RequestDivergence:

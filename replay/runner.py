@@ -95,7 +95,7 @@ def replay_trial(
     backend=None,
 ) -> ReplayReport:
     """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
-    from sufia.llm.prompt import load_template, template_from_text
+    from sufia.llm.prompt import load_template
     from sufia.runner import TrialSpec, run_trial
     from sufia.tasks.base import Scenario, get_task
 
@@ -123,16 +123,13 @@ def replay_trial(
     if warnings and strict and not force:
         raise ReplayRefused(f"strict replay of {trial_id} refused: " + "; ".join(warnings) + " (use --force to replay anyway)")
     if exact:
-        template_text = trial.attachments.get("prompt_template")
-        template = (
-            template_from_text(template_text.decode(), name=header.prompt.template_name)
-            if template_text is not None
-            else load_template(None)
-        )
+        template = _recorded_template(trial, header)
+        comparator = ReplayComparator(records)
         backend = RecordedModel(
             header.model,
             [r for r in records if isinstance(r, LLMRequest)],
             [r for r in records if isinstance(r, LLMResponse)],
+            on_divergence=comparator.note_llm_divergence,
         )
         changes = {"mode": "exact"}
     else:
@@ -151,7 +148,8 @@ def replay_trial(
         scenario=header.scenario,
         template=template,
     )
-    comparator = ReplayComparator(records) if exact else _InitialStateProbe(records)
+    if not exact:
+        comparator = _InitialStateProbe(records)
     report = ReplayReport(original_id=trial_id, replay_id=None, mode="exact" if exact else "counterfactual",
                           changes=changes, warnings=warnings)
     new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator)
@@ -159,18 +157,7 @@ def replay_trial(
     report.replay_outcome = new_summary.outcome
     report.original_outcome = summary.outcome
     if exact:
-        request_divergence = backend.divergence
         report.divergence = comparator.finish()
-        if request_divergence is not None:
-            field = request_divergence.field
-            if request_divergence.message_index is not None:
-                field = f"messages[{request_divergence.message_index}]"
-            # The recorded conversation itself disagrees at this LLM record: that is where the
-            # trial stopped being the recorded one, before any downstream record could differ.
-            report.divergence = Divergence(
-                request_divergence.stream, request_divergence.call_index, field,
-                request_divergence.recorded, request_divergence.replayed, None,
-            )
         report.compared_records = comparator.compared
         report.initial_state_identical = comparator.first_checkpoint_identical
     else:
