@@ -131,10 +131,7 @@ class Controller:
         return current + delta
 
     def _solve(self, arm: str, target: np.ndarray, yaw: float, seed: np.ndarray) -> np.ndarray:
-        try:
-            return self.ws.ik[arm].solve_down(target, yaw, seed)
-        except ReachError as exc:
-            raise ReachError(f"{arm} cannot reach target {format_target(target, yaw)}: {exc}") from None
+        return self.ws.ik[arm].solve_down(target, yaw, seed)
 
     def _plan_segment(self, arm, q0, start, start_yaw, target, target_yaw, speed) -> list[np.ndarray]:
         # The end point first, so an unreachable target is reported as such.

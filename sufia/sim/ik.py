@@ -24,6 +24,7 @@ from sufia.sim.psm import (
     tip_site,
 )
 
+TABLE_SURFACE = 0.0  # targets below it are inside the table
 POSITION_TOLERANCE = 1e-6  # metres: what a returned solution reaches in MuJoCo's kinematics
 ORIENTATION_TOLERANCE = 1e-5  # radians
 _SITE_FROM_TOOL = np.diag([1.0, -1.0, -1.0])  # the tip site is the tool body turned by pi about x
@@ -86,18 +87,23 @@ class ArmIK:
         return d.site_xpos[self.site_id].copy(), d.site_xmat[self.site_id].reshape(3, 3).copy()
 
     # --- inverse kinematics -----------------------------------------------------------------
-    def solve(self, position, rotation: np.ndarray, seed: np.ndarray | None = None) -> np.ndarray:
-        """Joint vector reaching tip ``position`` with site ``rotation``; ReachError if none."""
+    def solve(self, position, rotation: np.ndarray, seed: np.ndarray | None = None, yaw: float | None = None) -> np.ndarray:
+        """Joint vector reaching tip ``position`` with site ``rotation``; ReachError if none.
+        ``yaw`` only labels the target in error messages."""
         target = np.asarray(position, dtype=float)
-        q = self._analytic(target, rotation, seed)
-        q = self._polish(q, target, rotation)
-        self._check_limits(q, target, rotation)
+        label = format_target(target, yaw)
+        if target[2] < TABLE_SURFACE:
+            raise ReachError(f"{self.arm} cannot reach target {label}: it is inside the table (z < {TABLE_SURFACE:g} m)")
+        q = self._analytic(target, rotation, seed, label)
+        q = self._polish(q, target, rotation, label)
+        self._check_limits(q, label)
         return q
 
     def solve_down(self, position, yaw: float, seed: np.ndarray | None = None) -> np.ndarray:
-        return self.solve(position, down_rotation(yaw), seed)
+        """Gripper pointing straight down, jaws closing along (cos yaw, sin yaw, 0)."""
+        return self.solve(position, down_rotation(yaw), seed, yaw)
 
-    def _analytic(self, target: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None) -> np.ndarray:
+    def _analytic(self, target: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None, label: str) -> np.ndarray:
         tool = rotation @ _SITE_FROM_TOOL  # rotation of the wrist-yaw body
         approach = -tool[:, 2]  # tool bodies point along local -z
         yaw_point = target - WRIST_YAW_TO_TIP * approach
@@ -107,7 +113,7 @@ class ArmIK:
             offset = pitch_point - self.rcm
             distance = float(np.linalg.norm(offset))
             if distance < 1e-9:
-                raise ReachError(f"{self.arm}: target {format_target(target)} puts the wrist on the remote centre of motion")
+                raise ReachError(f"{self.arm} cannot reach target {label}: it puts the wrist on the remote centre of motion")
             d_base = self.base_rotation.T @ (offset / distance)
             pitch = math.asin(max(-1.0, min(1.0, -d_base[0])))
             yaw = math.atan2(d_base[1], -d_base[2])
@@ -139,7 +145,7 @@ class ArmIK:
         e_rot = 0.5 * sum(np.cross(current[:, i], rotation[:, i]) for i in range(3))
         return e_pos, e_rot
 
-    def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray, label: str) -> np.ndarray:
         jacp, jacr = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
         for _ in range(20):
             e_pos, e_rot = self._errors(q, target, rotation)
@@ -153,17 +159,19 @@ class ArmIK:
         e_pos, e_rot = self._errors(q, target, rotation)
         if np.linalg.norm(e_pos) > 1e-5 or np.linalg.norm(e_rot) > 1e-4:
             raise ReachError(
-                f"{self.arm}: no joint solution reaches target {format_target(target)} "
+                f"{self.arm} cannot reach target {label}: no joint solution reaches it "
                 f"(residual {np.linalg.norm(e_pos) * 1000:.3f} mm)"
             )
         return q
 
-    def _check_limits(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> None:
+    def _check_limits(self, q: np.ndarray, label: str) -> None:
         names = joint_names(self.arm)
-        for index, (value, (lo, hi)) in enumerate(zip(q, self.limits)):
+        # Insertion first: a target too far away is "outside the workspace" whatever else it breaks.
+        for index in (2, 0, 1, 3, 4, 5):
+            value, (lo, hi) = q[index], self.limits[index]
             if not lo <= value <= hi:
                 kind = "outside the workspace" if index == 2 else "past a joint limit"
                 raise ReachError(
-                    f"{self.arm} cannot reach target {format_target(target)}: {kind} "
+                    f"{self.arm} cannot reach target {label}: {kind} "
                     f"({names[index]} would be {value:.4f}, limits {lo:g} .. {hi:g})"
                 )

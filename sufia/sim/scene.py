@@ -116,7 +116,7 @@ def build_scene(
   <visual>
     <global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/>
     <quality shadowsize="0"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0.1 0.1 0.1"/>
     <map znear="0.01" zfar="20"/>
   </visual>
   <default>
@@ -127,8 +127,8 @@ def build_scene(
     {sections.get("asset", "")}
   </asset>
   <worldbody>
-    <light name="top" pos="0 0 0.6" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.6 0.6 0.6" specular="0.2 0.2 0.2"/>
-    <light name="side" pos="0.3 -0.3 0.5" dir="-0.5 0.5 -0.8" castshadow="false" diffuse="0.25 0.25 0.25"/>
+    <light name="top" pos="0 0 0.6" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.45 0.45 0.45" specular="0.2 0.2 0.2"/>
+    <light name="side" pos="0.3 -0.3 0.5" dir="-0.5 0.5 -0.8" castshadow="false" diffuse="0.15 0.15 0.15"/>
     <camera name="{CAMERA_NAME}" pos="{cam_x:g} {cam_y:g} {cam_z:g}" xyaxes="1 0 0 0 {cam_z:g} {-cam_y:g}" fovy="{CAMERA_FOVY:g}"/>
     <body name="table">
       <geom name="table_top" type="box" size="0.35 0.3 0.02" pos="0 0 -0.02" rgba="{rgba("table")}" contype="1" conaffinity="3"/>

@@ -1,0 +1,84 @@
+"""The endoscope frame: metric depth, instance segmentation, intrinsics and pose agree with the scene."""
+
+import numpy as np
+import pytest
+
+from sufia.sim.scene import PAD_TOP
+from sufia.tasks.base import get_task
+from sufia.tasks.needle_scene import NEEDLE, needle_world_points
+from sufia.tasks.needles import needle_spec
+
+
+@pytest.fixture(scope="module")
+def frame_and_workspace():
+    task = get_task("needle_handover")
+    with task.build(task.sample_scenario(3)) as ws:
+        yield ws.render(), ws
+
+
+def _back_project(frame, mask):
+    v, u = np.nonzero(mask)
+    z = frame.depth[v, u]
+    k = frame.intrinsics
+    camera = np.column_stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z])
+    return camera @ frame.world_from_camera[:3, :3].T + frame.world_from_camera[:3, 3]
+
+
+def test_frame_shapes_intrinsics_and_labels(frame_and_workspace):
+    frame, ws = frame_and_workspace
+    assert frame.rgb.shape == (512, 512, 3) and frame.rgb.dtype == np.uint8
+    assert frame.depth.shape == (512, 512) and frame.depth.dtype == np.float32
+    assert frame.segmentation.shape == (512, 512) and frame.segmentation.dtype == np.int32
+    assert frame.intrinsics.fx == pytest.approx(0.5 * 512 / np.tan(np.radians(45) / 2))
+    assert (frame.intrinsics.cx, frame.intrinsics.cy) == (256, 256)
+    rotation = frame.world_from_camera[:3, :3]
+    assert np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-9)
+    assert sorted(frame.labels.values()) == sorted(["table", "tissue_pad", "PSM1", "PSM2", "needle"])
+    visible = set(np.unique(frame.segmentation).tolist())
+    assert visible >= set(frame.labels)  # every object is in view at the start
+
+
+def test_depth_back_projects_onto_the_scene(frame_and_workspace):
+    frame, ws = frame_and_workspace
+    ids = {label: i for i, label in frame.labels.items()}
+    pad = _back_project(frame, frame.segmentation == ids["tissue_pad"])
+    # Most pad pixels are its top face; the rest its sides, between the table and the top.
+    assert np.mean(np.abs(pad[:, 2] - PAD_TOP) < 1e-4) > 0.95
+    assert pad[:, 2].min() > -1e-4 and pad[:, 2].max() < PAD_TOP + 1e-4
+    needle = _back_project(frame, frame.segmentation == ids["needle"])
+    assert needle[:, 2].min() > PAD_TOP - 1e-3 and needle[:, 2].max() < PAD_TOP + 0.003
+    # Every needle pixel lies on the true wire (within its radius plus half a millimetre).
+    spec = needle_spec("N1")
+    wire = needle_world_points(ws, spec)
+    dense = np.concatenate([a + np.linspace(0, 1, 20)[:, None] * (b - a) for a, b in zip(wire[:-1], wire[1:])])
+    nearest = np.min(np.linalg.norm(needle[:, None, :] - dense[None, :, :], axis=2), axis=1)
+    assert nearest.max() < spec.wire_radius + 5e-4
+
+
+def test_needle_is_near_white_and_the_pad_red(frame_and_workspace):
+    frame, _ = frame_and_workspace
+    ids = {label: i for i, label in frame.labels.items()}
+    needle_rgb = frame.rgb[frame.segmentation == ids["needle"]].astype(float).mean(axis=0)
+    pad_rgb = frame.rgb[frame.segmentation == ids["tissue_pad"]].astype(float).mean(axis=0)
+    arm_rgb = frame.rgb[frame.segmentation == ids["PSM1"]].astype(float).mean(axis=0)
+    assert needle_rgb.min() > 180
+    assert pad_rgb[0] > pad_rgb[1] + 60
+    assert arm_rgb.max() < 80
+
+
+def test_hidden_needle_is_absent_from_every_image_but_still_physical():
+    task = get_task("needle_lift")
+    scenario = task.sample_scenario(5)
+    with task.build(scenario) as shown, task.build(
+        task.sample_scenario(5, perturbations=({"kind": "hide_object", "object": "needle"},))
+    ) as hidden:
+        seen, unseen = shown.render(), hidden.render()
+        needle_id = next(i for i, label in seen.labels.items() if label == "needle")
+        mask = seen.segmentation == needle_id
+        assert mask.sum() > 50
+        assert not (unseen.segmentation == needle_id).any()
+        assert np.all(unseen.segmentation[mask] == next(i for i, l in unseen.labels.items() if l == "tissue_pad"))
+        assert np.all(unseen.depth[mask] > seen.depth[mask])
+        assert np.abs(unseen.rgb[mask].astype(int) - seen.rgb[mask].astype(int)).mean() > 40
+        hidden.step(200)
+        assert hidden.object_pose(NEEDLE).position[2] == pytest.approx(shown.object_pose(NEEDLE).position[2], abs=1e-4)
