@@ -86,18 +86,12 @@ class Endoscope:
         return transform
 
     def render(self, data: mujoco.MjData, sim_time: float) -> CameraFrame:
-        renderer = self.renderer
-        renderer.update_scene(data, camera=self.camera_id, scene_option=self._option)
-        rgb = renderer.render().copy()
-        renderer.enable_depth_rendering()
-        depth = renderer.render().astype(np.float32, copy=True)
-        renderer.disable_depth_rendering()
-        renderer.enable_segmentation_rendering()
-        raw = renderer.render()
-        renderer.disable_segmentation_rendering()
+        self.update(data)
+        rgb = self.rgb()
+        depth = self.depth()
+        raw = self._raw_segmentation()
         segmentation = self._instances(raw)
-        # Where nothing is drawn the depth buffer holds the far plane; report it as 0 (no data).
-        depth[raw[..., 0] < 0] = 0.0
+        depth[raw[..., 0] < 0] = 0.0  # nothing drawn: no depth (the buffer holds the far plane)
         return CameraFrame(
             rgb=rgb,
             depth=depth,
@@ -108,6 +102,32 @@ class Endoscope:
             sim_time_s=sim_time,
             camera_name=self.camera,
         )
+
+    # The three passes, also timed one by one by bench/sim.py. Call update() first.
+    def update(self, data: mujoco.MjData) -> None:
+        self.renderer.update_scene(data, camera=self.camera_id, scene_option=self._option)
+
+    def rgb(self) -> np.ndarray:
+        return self.renderer.render().copy()
+
+    def depth(self) -> np.ndarray:
+        renderer = self.renderer
+        renderer.enable_depth_rendering()
+        try:
+            return renderer.render().astype(np.float32, copy=True)
+        finally:
+            renderer.disable_depth_rendering()
+
+    def segmentation(self) -> np.ndarray:
+        return self._instances(self._raw_segmentation())
+
+    def _raw_segmentation(self) -> np.ndarray:
+        renderer = self.renderer
+        renderer.enable_segmentation_rendering()
+        try:
+            return renderer.render()
+        finally:
+            renderer.disable_segmentation_rendering()
 
     def _instances(self, raw: np.ndarray) -> np.ndarray:
         ids, types = raw[..., 0], raw[..., 1]
