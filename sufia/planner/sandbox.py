@@ -1,0 +1,300 @@
+"""Run the LLM's untrusted code against the API library.
+
+Three layers, each catching what the one before cannot:
+
+1. :func:`check_code` (sufia.planner.sandbox_policy): a syntax-tree check before anything runs:
+   imports only from math/numpy, no dunder names or attributes, no exec/eval/open/getattr...,
+   no frame or file attributes, no classes or async code.
+2. Restricted globals (sufia.planner.sandbox_modules): safe builtins, ``print`` captured,
+   math/numpy as read-only proxies, ``**``/``*``/``range`` guarded against huge results.
+3. A budget: the checked syntax tree is rewritten so that every loop iteration, function call
+   and comprehension item of the LLM's code counts one step (deterministic: the same code stops
+   at the same step on every machine), and a wall-clock limit backs it up. Time spent inside API
+   calls (which step the simulator) counts against neither, and library code runs untouched.
+   (``sys.settrace`` was tried first: CPython unsets the tracer when it raises, so a bare
+   ``except:`` inside ``while True`` escaped it.)
+
+A rejected block and a raised exception both come back as text for the LLM; a traceback is
+trimmed to the lines of the LLM's own code. Variables persist across the blocks of one trial
+through ``namespace``.
+
+Limits of this design, stated plainly: it runs in the calling process, so it guards against the
+mistakes and accidents of generated code, not a determined attacker with a CPython exploit; a
+single C-level call that never returns (a gigantic numpy allocation) cannot be interrupted.
+Stdout is captured with ``contextlib.redirect_stdout``, so run one trial per process or thread
+that does not print concurrently (the trial runner uses worker processes).
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import functools
+import io
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from sufia.planner.sandbox_modules import (
+    CHECK_HOOK,
+    MUL_HOOK,
+    POW_HOOK,
+    TICK_HOOK,
+    SAFE_MATH,
+    SAFE_NUMPY,
+    restricted_builtins,
+)
+from sufia.planner.sandbox_policy import SandboxRejected, check_code
+
+__all__ = [
+    "DEFAULT_MAX_STEPS",
+    "DEFAULT_TIME_LIMIT_S",
+    "ExecResult",
+    "SandboxRejected",
+    "check_code",
+    "new_namespace",
+    "run_code",
+]
+
+DEFAULT_MAX_STEPS = 1_000_000
+DEFAULT_TIME_LIMIT_S = 10.0
+MAX_STDOUT_CHARS = 20_000
+MAX_TRACEBACK_FRAMES = 20
+
+
+class BudgetExceeded(BaseException):
+    """Raised inside the LLM's code when the budget is spent.
+
+    A BaseException, so ``except Exception`` does not swallow it; and every except and finally
+    block of the code re-raises it on entry, so a bare ``except:`` cannot either.
+    """
+
+
+@dataclass
+class ExecResult:
+    """What happened when one code block ran; ``feedback()`` is the text the LLM gets back."""
+
+    accepted: bool
+    rejection: str | None = None
+    stdout: str = ""
+    exception: str | None = None
+    duration_s: float = 0.0
+    steps: int = 0
+    api_time_s: float = 0.0
+    stopped: str | None = None  # why the budget stopped the code, if it did
+
+    @property
+    def ok(self) -> bool:
+        return self.accepted and self.exception is None
+
+    def feedback(self) -> str:
+        """Printed output followed by the rejection or the trimmed traceback."""
+        parts = []
+        if self.stdout:
+            parts.append(self.stdout.rstrip("\n"))
+        if self.rejection:
+            parts.append(f"The code was rejected and did not run: {self.rejection}")
+        if self.exception:
+            parts.append(self.exception.rstrip("\n"))
+        return "\n".join(parts)
+
+
+def new_namespace() -> dict[str, Any]:
+    """A fresh namespace for one trial: math and numpy (as np) already imported."""
+    return {"__name__": "__main__", "math": SAFE_MATH, "np": SAFE_NUMPY, "numpy": SAFE_NUMPY}
+
+
+def run_code(
+    code: str,
+    api: dict[str, Callable[..., Any]],
+    *,
+    namespace: dict[str, Any] | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    time_limit_s: float = DEFAULT_TIME_LIMIT_S,
+    filename: str = "<plan>",
+) -> ExecResult:
+    """Check ``code`` and, if it passes, run it with ``api`` bound as global functions.
+
+    ``namespace`` (from :func:`new_namespace`) carries variables from block to block; the API
+    functions are bound into it again on every call, so code that overwrote one gets it back.
+    Exceptions raised by the API functions (bad arguments...) reach the code like any other,
+    and come back in ``exception`` if the code does not handle them.
+    """
+    started = time.perf_counter()
+    try:
+        tree = check_code(code, filename)
+    except SandboxRejected as rejected:
+        return ExecResult(accepted=False, rejection=str(rejected), duration_s=time.perf_counter() - started)
+
+    compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
+    namespace = new_namespace() if namespace is None else namespace
+    output = _CappedOutput()
+    budget = _Budget(max_steps, time_limit_s)
+    namespace.update({name: budget.wrap_api(function) for name, function in api.items()})
+    sandbox_builtins = restricted_builtins(_captured_print(output))
+    sandbox_builtins.update({TICK_HOOK: budget.tick, CHECK_HOOK: budget.check})
+    namespace["__builtins__"] = sandbox_builtins
+
+    exception = None
+    with contextlib.redirect_stdout(output):
+        try:
+            exec(compiled, namespace)
+        except BudgetExceeded:
+            exception = f"Stopped: the code exceeded its {budget.stopped}; look for an endless loop."
+        except Exception as error:  # the LLM's error, reported back to it
+            exception = _trimmed_traceback(error, filename, code)
+    return ExecResult(
+        accepted=True,
+        stdout=output.text(),
+        exception=exception,
+        duration_s=time.perf_counter() - started,
+        steps=budget.steps,
+        api_time_s=budget.api_time_s,
+        stopped=budget.stopped,
+    )
+
+
+class _Budget:
+    """Counts steps (loop iterations and function calls of the LLM's code) and watches a wall
+    clock that excludes the time spent inside API calls."""
+
+    CLOCK_EVERY_STEPS = 1000
+
+    def __init__(self, max_steps: int, time_limit_s: float):
+        self.max_steps, self.time_limit_s = max_steps, time_limit_s
+        self.steps = 0
+        self.api_time_s = 0.0
+        self.stopped: str | None = None
+        self._started = time.perf_counter()
+
+    def tick(self) -> bool:
+        """Called by the rewritten code at every loop iteration and function entry."""
+        if self.stopped is None:
+            self.steps += 1
+            if self.steps > self.max_steps:
+                self.stopped = f"step budget ({self.max_steps} loop iterations and function calls)"
+            elif self.steps % self.CLOCK_EVERY_STEPS == 0 and self._own_time() > self.time_limit_s:
+                self.stopped = f"time limit ({self.time_limit_s:g} s, not counting API calls)"
+        if self.stopped is not None:
+            raise BudgetExceeded(self.stopped)
+        return True
+
+    def check(self) -> None:
+        """Called at the start of every except and finally block, so neither can swallow the stop."""
+        if self.stopped is not None:
+            raise BudgetExceeded(self.stopped)
+
+    def _own_time(self) -> float:
+        return time.perf_counter() - self._started - self.api_time_s
+
+    def wrap_api(self, function: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(function)
+        def api_call(*args, **kwargs):
+            entered = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self.api_time_s += time.perf_counter() - entered
+
+        return api_call
+
+
+def _hook(name: str) -> ast.Call:
+    return ast.Call(func=ast.Name(id=name, ctx=ast.Load()), args=[], keywords=[])
+
+
+class _Instrument(ast.NodeTransformer):
+    """Insert the budget hooks and route ``**`` and ``*`` through their guarded versions.
+
+    Hook names start with a double underscore, which the policy forbids in the LLM's code, so
+    the code can neither call nor rebind them.
+    """
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
+        self.generic_visit(node)
+        hook = {ast.Pow: POW_HOOK, ast.Mult: MUL_HOOK}.get(type(node.op))
+        if hook is None:
+            return node
+        return ast.Call(func=ast.Name(id=hook, ctx=ast.Load()), args=[node.left, node.right], keywords=[])
+
+    def _tick_body(self, node):
+        self.generic_visit(node)
+        node.body.insert(0, ast.Expr(_hook(TICK_HOOK)))
+        return node
+
+    visit_For = visit_While = visit_FunctionDef = _tick_body
+
+    def visit_Lambda(self, node: ast.Lambda) -> ast.AST:
+        self.generic_visit(node)
+        node.body = ast.BoolOp(op=ast.And(), values=[_hook(TICK_HOOK), node.body])
+        return node
+
+    def visit_comprehension(self, node: ast.comprehension) -> ast.AST:
+        self.generic_visit(node)
+        node.ifs.insert(0, _hook(TICK_HOOK))
+        return node
+
+    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> ast.AST:
+        self.generic_visit(node)
+        node.body.insert(0, ast.Expr(_hook(CHECK_HOOK)))
+        return node
+
+    def visit_Try(self, node: ast.Try) -> ast.AST:
+        self.generic_visit(node)
+        if node.finalbody:
+            node.finalbody.insert(0, ast.Expr(_hook(CHECK_HOOK)))
+        return node
+
+    visit_TryStar = visit_Try
+
+
+class _CappedOutput(io.StringIO):
+    """Captured stdout, cut at MAX_STDOUT_CHARS so a chatty loop cannot flood the LLM's context."""
+
+    def __init__(self):
+        super().__init__()
+        self.truncated = False
+
+    def write(self, text: str) -> int:
+        room = MAX_STDOUT_CHARS - self.tell()
+        if room <= 0:
+            self.truncated = True
+            return len(text)
+        if len(text) > room:
+            self.truncated = True
+            text = text[:room]
+        return super().write(text)
+
+    def text(self) -> str:
+        value = self.getvalue()
+        if self.truncated:
+            value += f"\n[output truncated after {MAX_STDOUT_CHARS} characters]\n"
+        return value
+
+
+def _captured_print(output: _CappedOutput) -> Callable[..., None]:
+    def sandbox_print(*values: Any, sep: str | None = " ", end: str | None = "\n", **_ignored: Any) -> None:
+        # file= and flush= are ignored: everything printed goes to the LLM.
+        output.write((" " if sep is None else str(sep)).join(str(v) for v in values))
+        output.write("\n" if end is None else str(end))
+
+    return sandbox_print
+
+
+def _trimmed_traceback(error: BaseException, filename: str, code: str) -> str:
+    """Traceback showing only the LLM's own lines (with their source), then the error itself."""
+    source_lines = code.splitlines()
+    frames = []
+    for summary in traceback.extract_tb(error.__traceback__):
+        if summary.filename != filename:
+            continue
+        line = source_lines[summary.lineno - 1].strip() if summary.lineno and summary.lineno <= len(source_lines) else ""
+        frames.append(traceback.FrameSummary(filename, summary.lineno, summary.name, line=line))
+    text = "Traceback (most recent call last):\n" if frames else ""
+    # StackSummary.format folds repeated frames ("[Previous line repeated 990 more times]").
+    text += "".join(traceback.StackSummary.from_list(frames[-MAX_TRACEBACK_FRAMES:]).format())
+    message = str(error)
+    text += f"{type(error).__name__}: {message}\n" if message else f"{type(error).__name__}\n"
+    return text

@@ -1,0 +1,159 @@
+"""Static check of the LLM's code before it runs: what it may import, name and touch.
+
+The check is an allow-list for imports and a deny-list for names and attributes; it works on the
+syntax tree, so it sees what the code *says*. What the code can *reach* at run time is limited
+separately by the restricted builtins and the module proxies in :mod:`sufia.planner.sandbox_modules`
+(no real module object is ever handed to the code). Messages are written for the LLM: they say
+what was refused, on which line, and what to do instead.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+
+from sufia.errors import SufiaError
+
+ALLOWED_IMPORTS = frozenset({"math", "numpy", "numpy.linalg", "numpy.fft"})
+
+FORBIDDEN_NAMES = frozenset(
+    {
+        "exec", "eval", "compile", "open", "__import__", "globals", "locals", "vars", "dir",
+        "getattr", "setattr", "delattr", "hasattr", "input", "breakpoint", "help", "exit", "quit",
+        "memoryview", "type", "object", "super", "classmethod", "staticmethod", "property",
+        "os", "sys", "subprocess", "socket", "shutil", "pathlib", "importlib", "builtins",
+        "ctypes", "inspect", "signal", "threading", "multiprocessing", "pickle", "marshal",
+    }
+)
+
+# Attributes that lead to files, processes, frames, code objects or interpreter internals,
+# whatever object they are looked up on (numpy's and Python's own escape hatches).
+FORBIDDEN_ATTRIBUTES = frozenset(
+    {
+        # numpy file and foreign-memory access, global numpy state
+        "load", "save", "savez", "savez_compressed", "savetxt", "loadtxt", "genfromtxt",
+        "fromfile", "tofile", "fromregex", "memmap", "open_memmap", "DataSource", "dump", "dumps",
+        "ctypes", "ctypeslib", "lib", "distutils", "f2py", "testing", "core", "rec", "random",
+        "show_config", "show_runtime", "set_printoptions", "seterr", "seterrcall", "setbufsize",
+        "info", "get_include",
+        # frames, code objects, generators, tracebacks
+        "gi_frame", "gi_code", "gi_yieldfrom", "cr_frame", "cr_code", "cr_await", "ag_frame",
+        "ag_code", "f_globals", "f_locals", "f_builtins", "f_back", "f_code", "tb_frame", "tb_next",
+        "func_globals", "func_code", "mro",
+        # builtins and modules reached as attributes
+        "exec", "eval", "compile", "open", "system", "popen", "spawn", "fork", "modules",
+        "builtins", "import_module", "getattr_static",
+    }
+)
+
+# Only this dunder may be read: ``if __name__ == "__main__":`` is a habit of many models.
+ALLOWED_DUNDER_NAMES = frozenset({"__name__"})
+
+# "{0.__class__}".format(x) reads attributes the syntax tree never shows.
+_FORMAT_ATTRIBUTE = re.compile(r"\{[^{}]*[.\[]\s*_")
+
+
+class SandboxRejected(SufiaError):
+    """The code was refused before it ran; the message is meant for the LLM."""
+
+    def __init__(self, message: str, line: int | None = None):
+        self.line = line
+        super().__init__(f"line {line}: {message}" if line is not None else message)
+
+
+def check_code(code: str, filename: str = "<code>") -> ast.Module:
+    """Parse and check ``code``; raise :class:`SandboxRejected` naming the first violation.
+
+    Returns the parsed module so the caller compiles exactly what was checked.
+    """
+    try:
+        tree = ast.parse(code, filename=filename)
+    except SyntaxError as error:
+        raise SandboxRejected(f"SyntaxError: {error.msg}; the code did not run", error.lineno) from None
+    except ValueError as error:  # e.g. null bytes
+        raise SandboxRejected(f"the code could not be parsed: {error}") from None
+    _PolicyVisitor().visit(tree)
+    return tree
+
+
+class _PolicyVisitor(ast.NodeVisitor):
+    def _reject(self, node: ast.AST, message: str) -> None:
+        raise SandboxRejected(message, getattr(node, "lineno", None))
+
+    def visit_Import(self, node: ast.Import) -> None:
+        for alias in node.names:
+            self._check_module(node, alias.name)
+            self._check_binding(node, alias.asname or "")
+        self.generic_visit(node)
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        if node.level:
+            self._reject(node, "relative imports are not allowed")
+        module = node.module or ""
+        self._check_module(node, module)
+        for alias in node.names:
+            if alias.name == "*":
+                self._reject(node, f"'from {module} import *' is not allowed; import the names you need")
+            self._check_attribute_name(node, alias.name)
+            self._check_binding(node, alias.asname or "")
+        self.generic_visit(node)
+
+    def _check_module(self, node: ast.AST, module: str) -> None:
+        if module not in ALLOWED_IMPORTS:
+            self._reject(
+                node,
+                f"import of '{module}' is not allowed; only math and numpy (import numpy as np) can be "
+                "imported. Use the API functions to sense and move the robot.",
+            )
+
+    def visit_Name(self, node: ast.Name) -> None:
+        name = node.id
+        if name.startswith("__") and name not in ALLOWED_DUNDER_NAMES:
+            self._reject(node, f"names with double underscores such as '{name}' are not available")
+        if name in FORBIDDEN_NAMES:
+            self._reject(node, f"'{name}' is not available in this environment")
+        self.generic_visit(node)
+
+    def visit_Attribute(self, node: ast.Attribute) -> None:
+        self.generic_visit(node)  # report the first violation in reading order: a.__x__.y -> __x__
+        self._check_attribute_name(node, node.attr)
+        if node.attr in ("format", "format_map") and isinstance(node.value, ast.Constant):
+            if isinstance(node.value.value, str) and _FORMAT_ATTRIBUTE.search(node.value.value):
+                self._reject(node, "format fields may not read attributes starting with '_'")
+
+    def _check_attribute_name(self, node: ast.AST, attr: str) -> None:
+        if attr.startswith("_"):
+            self._reject(node, f"attributes starting with an underscore such as '{attr}' are not available")
+        if attr in FORBIDDEN_ATTRIBUTES:
+            self._reject(node, f"the attribute '{attr}' is not available in this environment")
+
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
+        self._check_binding(node, node.name)
+        self.generic_visit(node)
+
+    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> None:
+        self._check_binding(node, node.name or "")
+        self.generic_visit(node)
+
+    def visit_arg(self, node: ast.arg) -> None:
+        self._check_binding(node, node.arg)
+        self.generic_visit(node)
+
+    def _check_binding(self, node: ast.AST, name: str) -> None:
+        if name.startswith("__"):
+            self._reject(node, f"names with double underscores such as '{name}' are not available")
+
+    def visit_ClassDef(self, node: ast.ClassDef) -> None:
+        self._reject(node, "class definitions are not supported here; use functions, lists and dicts")
+
+    def visit_AsyncFunctionDef(self, node: ast.AsyncFunctionDef) -> None:
+        self._reject(node, "async code is not supported here; call the API functions directly")
+
+    def visit_Await(self, node: ast.Await) -> None:
+        self._reject(node, "async code is not supported here; call the API functions directly")
+
+    def visit_AsyncFor(self, node: ast.AsyncFor) -> None:
+        self._reject(node, "async code is not supported here; call the API functions directly")
+
+    def visit_AsyncWith(self, node: ast.AsyncWith) -> None:
+        self._reject(node, "async code is not supported here; call the API functions directly")
