@@ -1,0 +1,163 @@
+"""The interface every model speaks, its reply, its error, and the retry policy.
+
+Failure semantics (the planner loop relies on them):
+
+* :class:`LLMError` means no usable reply came back from the provider: timeouts, connection
+  failures, 429 and 5xx after the retries are spent, any other HTTP error status at once (401,
+  404: retrying does not help), and a malformed payload (not JSON, no ``choices``, no message).
+  Its ``kind`` is ``"timeout"``, ``"connection"``, ``"http_status"``, ``"malformed"`` or
+  ``"config"``.
+* A well-formed reply whose text is empty (``content`` null or ``""``, e.g. a content filter or
+  ``finish_reason == "length"`` before any text) is returned as an :class:`LLMReply` with
+  ``text == ""``; the loop tells the model its answer was empty and counts it as one of the
+  trial's errors, exactly like an answer without code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal, TypeVar
+
+from sufia.errors import SufiaError
+from sufia.store.records import ChatMessage, LLMResponse, ModelInfo, TokenUsage
+
+# Set explicitly on every request (and therefore recorded) unless the registry or caller says otherwise.
+DEFAULT_PARAMETERS: dict[str, Any] = {"temperature": 0.0, "seed": 0, "max_tokens": 2048}
+
+ErrorKind = Literal["timeout", "connection", "http_status", "malformed", "config"]
+
+
+class LLMError(SufiaError):
+    """No usable reply from the model provider; the message says why and after how many attempts."""
+
+    def __init__(self, message: str, *, kind: ErrorKind, attempts: int = 1, status: int | None = None):
+        self.kind, self.attempts, self.status = kind, attempts, status
+        super().__init__(message)
+
+
+@dataclass
+class LLMReply:
+    text: str
+    finish_reason: str | None
+    usage: TokenUsage
+    latency_s: float
+    model_id: str
+    fingerprint: str | None
+    attempts: int
+    raw: dict[str, Any]
+    parameters: dict[str, Any] = field(default_factory=dict)  # exactly what was sent
+    retry_errors: list[str] = field(default_factory=list)  # what failed before the answer came
+
+    def to_record(self, call_index: int, *, sim_time_s: float = 0.0, wall_time_s: float = 0.0) -> LLMResponse:
+        return LLMResponse(
+            call_index=call_index,
+            text=self.text,
+            finish_reason=self.finish_reason,
+            usage=self.usage,
+            latency_s=self.latency_s,
+            model_id=self.model_id,
+            fingerprint=self.fingerprint,
+            attempts=self.attempts,
+            raw=self.raw,
+            sim_time_s=sim_time_s,
+            wall_time_s=wall_time_s,
+        )
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """Bounded exponential backoff: delay_k = min(max_backoff_s, initial_backoff_s * multiplier**k).
+
+    No jitter, so a run with the same failures waits the same times. A 429's Retry-After header is
+    honoured when it is shorter than ``max_backoff_s``.
+    """
+
+    max_attempts: int = 4
+    initial_backoff_s: float = 1.0
+    multiplier: float = 2.0
+    max_backoff_s: float = 20.0
+    timeout_s: float = 120.0
+
+    def delay(self, retry_index: int) -> float:
+        return min(self.max_backoff_s, self.initial_backoff_s * self.multiplier**retry_index)
+
+
+class RetryableError(Exception):
+    """Raised by a provider's single attempt when trying again may help."""
+
+    def __init__(self, message: str, *, kind: ErrorKind, status: int | None = None, retry_after_s: float | None = None):
+        self.kind, self.status, self.retry_after_s = kind, status, retry_after_s
+        super().__init__(message)
+
+
+T = TypeVar("T")
+
+
+def with_retries(
+    attempt: Callable[[], T], policy: RetryPolicy, *, describe: str, sleep: Callable[[float], None] = time.sleep
+) -> tuple[T, int, list[str]]:
+    """Run ``attempt`` until it succeeds; returns (result, attempts, errors of the failed attempts).
+
+    ``attempt`` raises :class:`RetryableError` for what may pass (timeouts, 429, 5xx) and
+    :class:`LLMError` for what will not. After ``policy.max_attempts`` the last error becomes an
+    LLMError naming ``describe`` (the model and endpoint).
+    """
+    errors: list[str] = []
+    for index in range(policy.max_attempts):
+        try:
+            return attempt(), index + 1, errors
+        except RetryableError as error:
+            errors.append(str(error))
+            if index + 1 == policy.max_attempts:
+                raise LLMError(
+                    f"{describe}: {error} (gave up after {policy.max_attempts} attempts)",
+                    kind=error.kind,
+                    attempts=policy.max_attempts,
+                    status=error.status,
+                ) from None
+            delay = policy.delay(index)
+            if error.retry_after_s is not None:
+                delay = min(max(error.retry_after_s, 0.0), policy.max_backoff_s)
+            sleep(delay)
+        except LLMError as error:
+            error.attempts = index + 1
+            raise
+    raise AssertionError("unreachable")  # max_attempts >= 1
+
+
+class LLMBackend(ABC):
+    """A model: takes the conversation, returns the next assistant message."""
+
+    info: ModelInfo
+
+    @abstractmethod
+    def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:
+        """The reply to ``messages``; ``parameters`` override the model's defaults for this call.
+
+        Raises :class:`LLMError` when no usable reply came back.
+        """
+
+    def close(self) -> None:
+        """Release connections; backends are also context managers."""
+
+    def __enter__(self) -> "LLMBackend":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def request_sha256(model_id: str, messages: list[ChatMessage], parameters: dict[str, Any]) -> str:
+    """Canonical hash of a request (LLMRequest.request_sha256): replay looks answers up by it."""
+    document = {
+        "model_id": model_id,
+        "messages": [message.model_dump() for message in messages],
+        "parameters": parameters,
+    }
+    canonical = json.dumps(document, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()

@@ -1,0 +1,135 @@
+"""OpenAI-compatible chat completions through the official ``openai`` SDK.
+
+One backend for OpenAI itself and every server that speaks the protocol: Ollama, vLLM, llama.cpp
+server. The SDK's own retries are off (``max_retries=0``) so that every attempt is ours to count,
+time and record; the payload is parsed from the HTTP body here, so a malformed answer is reported
+as such instead of surfacing as an attribute error deep in the loop.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import openai
+
+from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, with_retries
+from sufia.store.records import ChatMessage, TokenUsage
+
+# Sent as named SDK arguments; anything else in the parameters goes into the JSON body as is
+# (e.g. Ollama's "num_ctx", vLLM's "top_k").
+_NAMED_PARAMETERS = frozenset(
+    {"temperature", "seed", "max_tokens", "top_p", "stop", "frequency_penalty", "presence_penalty"}
+)
+_RETRYABLE_STATUS = frozenset({408, 409, 429})
+LOCAL_SERVER_KEY = "not-needed"  # the SDK insists on a key; local servers ignore it
+
+
+class OpenAIBackend(LLMBackend):
+    def __init__(self, spec, *, api_key: str | None = None, retry: RetryPolicy | None = None, sleep=time.sleep):
+        self.spec = spec
+        self.retry = retry or RetryPolicy()
+        self.info = spec.model_info()
+        self._sleep = sleep
+        self._client = openai.OpenAI(
+            api_key=api_key or LOCAL_SERVER_KEY,
+            base_url=spec.base_url,
+            timeout=self.retry.timeout_s,
+            max_retries=0,
+        )
+
+    def close(self) -> None:
+        self._client.close()
+
+    def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:
+        sent = self.spec.request_parameters(parameters)
+        named = {key: value for key, value in sent.items() if key in _NAMED_PARAMETERS}
+        extra = {key: value for key, value in sent.items() if key not in _NAMED_PARAMETERS}
+        payload = [{"role": message.role, "content": message.content} for message in messages]
+        describe = f"model {self.spec.name!r} ({self.spec.model_id} at {self.spec.base_url})"
+
+        def attempt() -> tuple[dict[str, Any], float]:
+            started = time.perf_counter()
+            try:
+                response = self._client.chat.completions.with_raw_response.create(
+                    model=self.spec.model_id, messages=payload, extra_body=extra or None, **named
+                )
+            except openai.APITimeoutError:
+                raise RetryableError(f"timed out after {self.retry.timeout_s:g} s", kind="timeout") from None
+            except openai.APIConnectionError as error:
+                raise RetryableError(f"connection failed: {error}", kind="connection") from None
+            except openai.APIStatusError as error:
+                raise _status_error(error, describe) from None
+            latency = time.perf_counter() - started
+            return _parse_body(response.http_response.text, describe), latency
+
+        (body, latency), attempts, errors = with_retries(attempt, self.retry, describe=describe, sleep=self._sleep)
+        reply = _reply_from_body(body, describe)
+        reply.latency_s, reply.attempts, reply.parameters, reply.retry_errors = latency, attempts, sent, errors
+        if reply.fingerprint:
+            self.info = self.info.model_copy(update={"fingerprint": reply.fingerprint})
+        return reply
+
+
+def _status_error(error: openai.APIStatusError, describe: str) -> Exception:
+    status = error.status_code
+    detail = _error_detail(error)
+    if status in _RETRYABLE_STATUS or status >= 500:
+        return RetryableError(
+            f"HTTP {status}{detail}", kind="http_status", status=status, retry_after_s=_retry_after(error)
+        )
+    return LLMError(f"{describe}: HTTP {status}{detail}", kind="http_status", status=status)
+
+
+def _error_detail(error: openai.APIStatusError) -> str:
+    try:
+        text = error.response.text.strip()
+    except Exception:  # a body that cannot be read says nothing more
+        return ""
+    return f": {text[:300]}" if text else ""
+
+
+def _retry_after(error: openai.APIStatusError) -> float | None:
+    value = error.response.headers.get("retry-after")
+    try:
+        return float(value) if value is not None else None
+    except ValueError:
+        return None  # an HTTP date; the backoff policy decides instead
+
+
+def _parse_body(text: str, describe: str) -> dict[str, Any]:
+    try:
+        body = json.loads(text)
+    except json.JSONDecodeError:
+        raise LLMError(f"{describe}: malformed payload, not JSON: {text[:200]!r}", kind="malformed") from None
+    if not isinstance(body, dict):
+        raise LLMError(f"{describe}: malformed payload, expected a JSON object: {text[:200]!r}", kind="malformed")
+    return body
+
+
+def _reply_from_body(body: dict[str, Any], describe: str) -> LLMReply:
+    choices = body.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise LLMError(f"{describe}: malformed payload, no choices in {json.dumps(body)[:200]}", kind="malformed")
+    choice = choices[0]
+    message = choice.get("message") if isinstance(choice, dict) else None
+    if not isinstance(message, dict):
+        raise LLMError(f"{describe}: malformed payload, choice without a message: {choice!r:.200}", kind="malformed")
+    content = message.get("content")
+    if content is not None and not isinstance(content, str):
+        raise LLMError(f"{describe}: malformed payload, message content is {type(content).__name__}", kind="malformed")
+    usage = body.get("usage") if isinstance(body.get("usage"), dict) else {}
+    return LLMReply(
+        text=content or "",
+        finish_reason=choice.get("finish_reason"),
+        usage=TokenUsage(
+            prompt_tokens=int(usage.get("prompt_tokens") or 0),
+            completion_tokens=int(usage.get("completion_tokens") or 0),
+        ),
+        latency_s=0.0,
+        model_id=str(body.get("model") or ""),
+        fingerprint=body.get("system_fingerprint"),
+        attempts=1,
+        raw=body,
+    )
