@@ -39,6 +39,8 @@ from sufia.planner.sandbox import ExecResult, SandboxRejected, check_code, new_n
         ("async def f():\n    pass", "async"),
         ("def f(__x):\n    return __x", "'__x'"),
         ("x = = 1", "SyntaxError"),
+        ("match 1:\n    case int(__class__=c):\n        pass", "'__class__'"),
+        ("detect_object('needle')\nexit()", "call task_completed()"),
     ],
 )
 def test_rejects_escapes_before_running(code, expected):
@@ -186,3 +188,38 @@ def test_same_code_same_result():
     first, second = run_code(code, {}, max_steps=5000), run_code(code, {}, max_steps=5000)
     assert (first.stdout, first.exception, first.steps) == (second.stdout, second.exception, second.steps)
     assert isinstance(first, ExecResult)
+
+
+def test_ordinary_names_that_shadow_missing_builtins_are_fine():
+    result = run_code("for object in ['needle', 'vessel']:\n    type = object.upper()\n    print(type)", {})
+    assert result.ok and result.stdout == "NEEDLE\nVESSEL\n"
+    assert "NameError: name 'super' is not defined" in run_code("super()", {}).exception
+
+
+def test_memory_growth_is_stopped():
+    result = run_code("rows = []\nwhile True:\n    rows.append(bytearray(1_000_000))", {"bytearray": bytearray},
+                      memory_limit_mb=200)
+    assert result.stopped and "memory limit" in result.stopped
+    del result
+
+
+def test_surgeon_interrupt_cannot_be_swallowed_and_output_is_kept():
+    def move_gripper(robot, waypoints):
+        print("moving")
+        raise KeyboardInterrupt
+
+    code = (
+        "for attempt in range(3):\n"
+        "    try:\n"
+        "        move_gripper(0, [[0, 0, 0.02]])\n"
+        "    except:\n"
+        "        print('swallowed')\n"
+        "    finally:\n"
+        "        continue\n"
+        "print('after')\n"
+    )
+    result = run_code(code, {"move_gripper": move_gripper})
+    assert isinstance(result.signal, KeyboardInterrupt) and result.exception is None
+    assert result.stdout == "moving\n"
+    with pytest.raises(KeyboardInterrupt):
+        result.raise_signal()

@@ -20,7 +20,11 @@ through ``namespace``.
 
 Limits of this design, stated plainly: it runs in the calling process, so it guards against the
 mistakes and accidents of generated code, not a determined attacker with a CPython exploit; a
-single C-level call that never returns (a gigantic numpy allocation) cannot be interrupted.
+single C-level call that never returns cannot be interrupted, and memory is watched (growth of
+the process's resident memory, every 64 steps) rather than capped, so one huge numpy allocation in a
+single statement is caught only if the allocation itself fails. ``"{0.__class__}".format(x)``
+on a format string built at run time can still *read* attribute names into a string (the
+policy refuses it for literal format strings); no object is reachable that way.
 Stdout is captured with ``contextlib.redirect_stdout``, so run one trial per process or thread
 that does not print concurrently (the trial runner uses worker processes).
 """
@@ -31,6 +35,8 @@ import ast
 import contextlib
 import functools
 import io
+import resource
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -50,6 +56,7 @@ from sufia.planner.sandbox_policy import SandboxRejected, check_code
 
 __all__ = [
     "DEFAULT_MAX_STEPS",
+    "DEFAULT_MEMORY_LIMIT_MB",
     "DEFAULT_TIME_LIMIT_S",
     "ExecResult",
     "SandboxRejected",
@@ -60,6 +67,7 @@ __all__ = [
 
 DEFAULT_MAX_STEPS = 1_000_000
 DEFAULT_TIME_LIMIT_S = 10.0
+DEFAULT_MEMORY_LIMIT_MB = 2048.0
 MAX_STDOUT_CHARS = 20_000
 MAX_TRACEBACK_FRAMES = 20
 
@@ -68,7 +76,8 @@ class BudgetExceeded(BaseException):
     """Raised inside the LLM's code when the budget is spent.
 
     A BaseException, so ``except Exception`` does not swallow it; and every except and finally
-    block of the code re-raises it on entry, so a bare ``except:`` cannot either.
+    block of the code re-raises it on entry (see _Budget.check), so a bare ``except:`` cannot
+    either.
     """
 
 
@@ -84,6 +93,12 @@ class ExecResult:
     steps: int = 0
     api_time_s: float = 0.0
     stopped: str | None = None  # why the budget stopped the code, if it did
+    signal: BaseException | None = None  # KeyboardInterrupt or an API control-flow signal
+
+    def raise_signal(self) -> None:
+        """Re-raise the signal that cut the block short, if any (after recording the result)."""
+        if self.signal is not None:
+            raise self.signal
 
     @property
     def ok(self) -> bool:
@@ -113,14 +128,20 @@ def run_code(
     namespace: dict[str, Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     time_limit_s: float = DEFAULT_TIME_LIMIT_S,
+    memory_limit_mb: float = DEFAULT_MEMORY_LIMIT_MB,
     filename: str = "<plan>",
 ) -> ExecResult:
     """Check ``code`` and, if it passes, run it with ``api`` bound as global functions.
 
     ``namespace`` (from :func:`new_namespace`) carries variables from block to block; the API
     functions are bound into it again on every call, so code that overwrote one gets it back.
-    Exceptions raised by the API functions (bad arguments...) reach the code like any other,
-    and come back in ``exception`` if the code does not handle them.
+    Exceptions (``Exception`` subclasses) raised by the API functions, e.g. for bad arguments,
+    reach the code like any other and come back in ``exception`` if the code does not handle
+    them. A ``BaseException`` that is not an ``Exception`` (KeyboardInterrupt: the surgeon takes
+    over; or a control-flow signal an API function raises to end the block) cannot be caught by
+    the code, not even by a bare ``except:``; it ends the block and is returned in ``signal``
+    with everything printed so far, so the caller records the block and then calls
+    ``result.raise_signal()`` or handles it. run_code itself does not raise for the code's sake.
     """
     started = time.perf_counter()
     try:
@@ -129,22 +150,28 @@ def run_code(
         return ExecResult(accepted=False, rejection=str(rejected), duration_s=time.perf_counter() - started)
 
     compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
-    namespace = new_namespace() if namespace is None else namespace
+    if namespace is None:
+        namespace = new_namespace()
+    else:
+        for name, value in new_namespace().items():
+            namespace.setdefault(name, value)
     output = _CappedOutput()
-    budget = _Budget(max_steps, time_limit_s)
+    budget = _Budget(max_steps, time_limit_s, memory_limit_mb)
     namespace.update({name: budget.wrap_api(function) for name, function in api.items()})
     sandbox_builtins = restricted_builtins(_captured_print(output))
     sandbox_builtins.update({TICK_HOOK: budget.tick, CHECK_HOOK: budget.check})
     namespace["__builtins__"] = sandbox_builtins
 
-    exception = None
+    exception, signal = None, None
     with contextlib.redirect_stdout(output):
         try:
             exec(compiled, namespace)
         except BudgetExceeded:
-            exception = f"Stopped: the code exceeded its {budget.stopped}; look for an endless loop."
+            exception = f"Stopped: the code exceeded its {budget.stopped}; check for endless loops or huge data."
         except Exception as error:  # the LLM's error, reported back to it
             exception = _trimmed_traceback(error, filename, code)
+        except BaseException as error:  # Ctrl-C, or an API signal such as a transfer of control
+            signal = error
     return ExecResult(
         accepted=True,
         stdout=output.text(),
@@ -153,6 +180,7 @@ def run_code(
         steps=budget.steps,
         api_time_s=budget.api_time_s,
         stopped=budget.stopped,
+        signal=signal,
     )
 
 
@@ -161,13 +189,15 @@ class _Budget:
     clock that excludes the time spent inside API calls."""
 
     CLOCK_EVERY_STEPS = 1000
+    MEMORY_EVERY_STEPS = 64
 
-    def __init__(self, max_steps: int, time_limit_s: float):
-        self.max_steps, self.time_limit_s = max_steps, time_limit_s
+    def __init__(self, max_steps: int, time_limit_s: float, memory_limit_mb: float):
+        self.max_steps, self.time_limit_s, self.memory_limit_mb = max_steps, time_limit_s, memory_limit_mb
         self.steps = 0
         self.api_time_s = 0.0
         self.stopped: str | None = None
         self._started = time.perf_counter()
+        self._rss_at_start_mb = _rss_mb()
 
     def tick(self) -> bool:
         """Called by the rewritten code at every loop iteration and function entry."""
@@ -177,14 +207,24 @@ class _Budget:
                 self.stopped = f"step budget ({self.max_steps} loop iterations and function calls)"
             elif self.steps % self.CLOCK_EVERY_STEPS == 0 and self._own_time() > self.time_limit_s:
                 self.stopped = f"time limit ({self.time_limit_s:g} s, not counting API calls)"
+            elif self.steps % self.MEMORY_EVERY_STEPS == 0 and self._memory_growth_mb() > self.memory_limit_mb:
+                self.stopped = f"memory limit ({self.memory_limit_mb:g} MB more than when it started)"
         if self.stopped is not None:
             raise BudgetExceeded(self.stopped)
         return True
 
     def check(self) -> None:
-        """Called at the start of every except and finally block, so neither can swallow the stop."""
+        """Called at the start of every except and finally block: a BaseException that is not an
+        Exception (the budget stop, Ctrl-C, an API signal) is raised again, so the code cannot
+        swallow it with a bare ``except:`` or a ``finally: continue``."""
         if self.stopped is not None:
             raise BudgetExceeded(self.stopped)
+        handled = sys.exc_info()[1]
+        if handled is not None and not isinstance(handled, Exception):
+            raise handled
+
+    def _memory_growth_mb(self) -> float:
+        return _rss_mb() - self._rss_at_start_mb
 
     def _own_time(self) -> float:
         return time.perf_counter() - self._started - self.api_time_s
@@ -199,6 +239,18 @@ class _Budget:
                 self.api_time_s += time.perf_counter() - entered
 
         return api_call
+
+
+_PAGE_MB = resource.getpagesize() / 2**20
+
+
+def _rss_mb() -> float:
+    """Current resident memory of the process (Linux /proc; elsewhere the peak, which only grows)."""
+    try:
+        with open("/proc/self/statm", "rb") as statm:
+            return int(statm.read().split()[1]) * _PAGE_MB
+    except (OSError, IndexError, ValueError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _hook(name: str) -> ast.Call:

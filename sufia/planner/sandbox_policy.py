@@ -16,15 +16,22 @@ from sufia.errors import SufiaError
 
 ALLOWED_IMPORTS = frozenset({"math", "numpy", "numpy.linalg", "numpy.fft"})
 
+# Names refused wherever they appear. Other builtins that are not provided (type, object, super...)
+# simply fail with NameError at run time, so variables may still be called ``object`` or ``type``.
 FORBIDDEN_NAMES = frozenset(
     {
-        "exec", "eval", "compile", "open", "__import__", "globals", "locals", "vars", "dir",
-        "getattr", "setattr", "delattr", "hasattr", "input", "breakpoint", "help", "exit", "quit",
-        "memoryview", "type", "object", "super", "classmethod", "staticmethod", "property",
+        "exec", "eval", "compile", "open", "__import__", "globals", "locals", "vars", "getattr",
+        "setattr", "delattr", "input", "breakpoint", "help", "dir", "exit", "quit",
         "os", "sys", "subprocess", "socket", "shutil", "pathlib", "importlib", "builtins",
         "ctypes", "inspect", "signal", "threading", "multiprocessing", "pickle", "marshal",
     }
 )
+_HINTS = {
+    "exit": "call task_completed() when the task is done or transfer_control(reason) to stop",
+    "quit": "call task_completed() when the task is done or transfer_control(reason) to stop",
+    "input": "you cannot ask for input here; call transfer_control(reason) to hand over to the surgeon",
+    "open": "files cannot be accessed; use detect_object to sense the scene",
+}
 
 # Attributes that lead to files, processes, frames, code objects or interpreter internals,
 # whatever object they are looked up on (numpy's and Python's own escape hatches).
@@ -111,7 +118,8 @@ class _PolicyVisitor(ast.NodeVisitor):
         if name.startswith("__") and name not in ALLOWED_DUNDER_NAMES:
             self._reject(node, f"names with double underscores such as '{name}' are not available")
         if name in FORBIDDEN_NAMES:
-            self._reject(node, f"'{name}' is not available in this environment")
+            hint = f"; {_HINTS[name]}" if name in _HINTS else ""
+            self._reject(node, f"'{name}' is not available in this environment{hint}")
         self.generic_visit(node)
 
     def visit_Attribute(self, node: ast.Attribute) -> None:
@@ -142,6 +150,24 @@ class _PolicyVisitor(ast.NodeVisitor):
     def _check_binding(self, node: ast.AST, name: str) -> None:
         if name.startswith("__"):
             self._reject(node, f"names with double underscores such as '{name}' are not available")
+
+    def visit_MatchClass(self, node: ast.MatchClass) -> None:
+        # "case int(__class__=c)" reads an attribute the way obj.__class__ does.
+        for attr in node.kwd_attrs:
+            self._check_attribute_name(node, attr)
+        self.generic_visit(node)
+
+    def visit_MatchAs(self, node: ast.MatchAs) -> None:
+        self._check_binding(node, node.name or "")
+        self.generic_visit(node)
+
+    def visit_MatchStar(self, node: ast.MatchStar) -> None:
+        self._check_binding(node, node.name or "")
+        self.generic_visit(node)
+
+    def visit_MatchMapping(self, node: ast.MatchMapping) -> None:
+        self._check_binding(node, node.rest or "")
+        self.generic_visit(node)
 
     def visit_ClassDef(self, node: ast.ClassDef) -> None:
         self._reject(node, "class definitions are not supported here; use functions, lists and dicts")
