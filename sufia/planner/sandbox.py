@@ -188,7 +188,7 @@ class _Budget:
     """Counts steps (loop iterations and function calls of the LLM's code) and watches a wall
     clock that excludes the time spent inside API calls."""
 
-    CLOCK_EVERY_STEPS = 1000
+    CLOCK_EVERY_STEPS = 1024  # a multiple of MEMORY_EVERY_STEPS: looks happen at multiples of 64
     MEMORY_EVERY_STEPS = 64
 
     def __init__(self, max_steps: int, time_limit_s: float, memory_limit_mb: float):
@@ -198,20 +198,29 @@ class _Budget:
         self.stopped: str | None = None
         self._started = time.perf_counter()
         self._rss_at_start_mb = _rss_mb()
+        self._next_look = min(self.MEMORY_EVERY_STEPS, max_steps + 1)
 
     def tick(self) -> bool:
-        """Called by the rewritten code at every loop iteration and function entry."""
+        """Called by the rewritten code at every loop iteration and function entry (hot path:
+        one increment and one comparison; the limits are looked at every few steps)."""
+        self.steps += 1
+        if self.steps >= self._next_look:
+            self._look()
+        return True
+
+    def _look(self) -> None:
         if self.stopped is None:
-            self.steps += 1
             if self.steps > self.max_steps:
                 self.stopped = f"step budget ({self.max_steps} loop iterations and function calls)"
             elif self.steps % self.CLOCK_EVERY_STEPS == 0 and self._own_time() > self.time_limit_s:
                 self.stopped = f"time limit ({self.time_limit_s:g} s, not counting API calls)"
-            elif self.steps % self.MEMORY_EVERY_STEPS == 0 and self._memory_growth_mb() > self.memory_limit_mb:
+            elif self._memory_growth_mb() > self.memory_limit_mb:
                 self.stopped = f"memory limit ({self.memory_limit_mb:g} MB more than when it started)"
         if self.stopped is not None:
+            self.steps = min(self.steps, self.max_steps + 1)
+            self._next_look = 0  # every later step raises again
             raise BudgetExceeded(self.stopped)
-        return True
+        self._next_look = min(self.steps + self.MEMORY_EVERY_STEPS, self.max_steps + 1)
 
     def check(self) -> None:
         """Called at the start of every except and finally block: a BaseException that is not an

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import builtins
 import math
-import operator
 import types
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -117,15 +116,20 @@ def guarded_pow(base: Any, exponent: Any, modulus: Any = None) -> Any:
     return builtins.pow(base, exponent) if modulus is None else builtins.pow(base, exponent, modulus)
 
 
+_SEQUENCE_TYPES = frozenset({str, bytes, bytearray, list, tuple, numpy.str_, numpy.bytes_})
+
+
 def guarded_mul(left: Any, right: Any) -> Any:
     """``*``: refuse repeating a str/list/tuple into more than MAX_SEQUENCE_ITEMS items."""
+    if type(left) not in _SEQUENCE_TYPES and type(right) not in _SEQUENCE_TYPES:
+        return left * right  # numbers and arrays: the hot path
     for sequence, count in ((left, right), (right, left)):
-        if isinstance(sequence, (str, bytes, list, tuple)) and isinstance(count, int):
+        if type(sequence) in _SEQUENCE_TYPES and isinstance(count, int):
             if len(sequence) * count > MAX_SEQUENCE_ITEMS:
                 raise SandboxLimitError(
                     f"repeating a sequence of {len(sequence)} items {count} times is too large"
                 )
-    return operator.mul(left, right)
+    return left * right
 
 
 def guarded_range(*args: int) -> range:
