@@ -140,14 +140,16 @@ def test_exception_traceback_is_trimmed_to_the_llm_code():
     assert result.stdout == "start\n"
     assert result.exception == (
         "Traceback (most recent call last):\n"
-        '  File "<plan>", line 4, in <module>\n'
+        '  File "<block 1>", line 4, in <module>\n'
         "    go()\n"
-        '  File "<plan>", line 3, in go\n'
+        '  File "<block 1>", line 3, in go\n'
         "    move_gripper(3, [[0, 0, 0.01]])\n"
         "ValueError: robot must be 0 or 1, got 3\n"
     )
     assert "sandbox" not in result.exception and "test_sandbox" not in result.exception
     assert result.feedback() == "start\n" + result.exception.rstrip("\n")
+    record = result.to_record(code, call_index=1, block_index=0)
+    assert record.accepted and record.stdout == "start\n" and record.exception == result.exception
 
 
 def test_variables_persist_across_blocks_and_api_is_rebound():
@@ -157,6 +159,20 @@ def test_variables_persist_across_blocks_and_api_is_rebound():
     second = run_code("print(height * 2)\ntask_completed()", api, namespace=namespace)
     assert first.ok and second.ok, second.exception
     assert second.stdout == "0.06\ndone\n"
+
+
+def test_traceback_points_into_the_block_that_defined_the_function():
+    namespace = new_namespace()
+    run_code("def lift(height):\n    return 1 / height", {}, namespace=namespace)
+    result = run_code("x = 1\nlift(0)", {}, namespace=namespace)
+    assert result.exception == (
+        "Traceback (most recent call last):\n"
+        '  File "<block 2>", line 2, in <module>\n'
+        "    lift(0)\n"
+        '  File "<block 1>", line 2, in lift\n'
+        "    return 1 / height\n"
+        "ZeroDivisionError: division by zero\n"
+    )
 
 
 def test_detect_object_value_is_none_like_the_paper():

@@ -1,6 +1,11 @@
 """Code is taken from the answer's ```python fences, in order."""
 
-from sufia.planner.code_blocks import extract_code_blocks, find_fences, unterminated_code_block
+from sufia.planner.code_blocks import (
+    extract_code_blocks,
+    find_fences,
+    missing_code_message,
+    unterminated_code_block,
+)
 
 
 def test_python_blocks_in_order_other_languages_ignored():
@@ -37,3 +42,9 @@ def test_unterminated_fence_is_not_code():
 def test_no_code():
     assert extract_code_blocks("I cannot do that.") == []
     assert extract_code_blocks("") == []
+
+
+def test_missing_code_messages_say_why():
+    assert "empty" in missing_code_message("  ")
+    assert "cut off" in missing_code_message("```python\nopen_gripper(0)\n")
+    assert "no ```python code block" in missing_code_message("I will lift the needle.")

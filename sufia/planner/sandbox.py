@@ -53,6 +53,7 @@ from sufia.planner.sandbox_modules import (
     restricted_builtins,
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code
+from sufia.store.records import CodeBlock
 
 __all__ = [
     "DEFAULT_MAX_STEPS",
@@ -104,6 +105,22 @@ class ExecResult:
     def ok(self) -> bool:
         return self.accepted and self.exception is None
 
+    def to_record(self, code: str, *, call_index: int, block_index: int, sim_time_s: float = 0.0,
+                  wall_time_s: float = 0.0) -> CodeBlock:
+        """The /sufia/code record of this block."""
+        return CodeBlock(
+            call_index=call_index,
+            block_index=block_index,
+            code=code,
+            accepted=self.accepted,
+            rejection=self.rejection,
+            stdout=self.stdout,
+            exception=self.exception if self.signal is None else f"interrupted by {type(self.signal).__name__}",
+            duration_s=self.duration_s,
+            sim_time_s=sim_time_s,
+            wall_time_s=wall_time_s,
+        )
+
     def feedback(self) -> str:
         """Printed output followed by the rejection or the trimmed traceback."""
         parts = []
@@ -116,9 +133,12 @@ class ExecResult:
         return "\n".join(parts)
 
 
+SOURCES_KEY = "__sufia_sources__"  # block name -> code, for tracebacks (unreachable: a dunder)
+
+
 def new_namespace() -> dict[str, Any]:
     """A fresh namespace for one trial: math and numpy (as np) already imported."""
-    return {"__name__": "__main__", "math": SAFE_MATH, "np": SAFE_NUMPY, "numpy": SAFE_NUMPY}
+    return {"__name__": "__main__", "math": SAFE_MATH, "np": SAFE_NUMPY, "numpy": SAFE_NUMPY, SOURCES_KEY: {}}
 
 
 def run_code(
@@ -129,7 +149,7 @@ def run_code(
     max_steps: int = DEFAULT_MAX_STEPS,
     time_limit_s: float = DEFAULT_TIME_LIMIT_S,
     memory_limit_mb: float = DEFAULT_MEMORY_LIMIT_MB,
-    filename: str = "<plan>",
+    filename: str | None = None,
 ) -> ExecResult:
     """Check ``code`` and, if it passes, run it with ``api`` bound as global functions.
 
@@ -142,19 +162,26 @@ def run_code(
     the code, not even by a bare ``except:``; it ends the block and is returned in ``signal``
     with everything printed so far, so the caller records the block and then calls
     ``result.raise_signal()`` or handles it. run_code itself does not raise for the code's sake.
+
+    Tracebacks name the block as ``filename`` (default ``<block N>``, N counting the blocks run
+    in this namespace), so an error inside a function defined in an earlier block shows that
+    block's line.
     """
     started = time.perf_counter()
+    if namespace is None:
+        namespace = new_namespace()
+    else:
+        for name, value in new_namespace().items():
+            namespace.setdefault(name, value)
+    sources: dict[str, str] = namespace[SOURCES_KEY]
+    filename = filename or f"<block {len(sources) + 1}>"
+    sources[filename] = code
     try:
         tree = check_code(code, filename)
     except SandboxRejected as rejected:
         return ExecResult(accepted=False, rejection=str(rejected), duration_s=time.perf_counter() - started)
 
     compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
-    if namespace is None:
-        namespace = new_namespace()
-    else:
-        for name, value in new_namespace().items():
-            namespace.setdefault(name, value)
     output = _CappedOutput()
     budget = _Budget(max_steps, time_limit_s, memory_limit_mb)
     namespace.update({name: budget.wrap_api(function) for name, function in api.items()})
@@ -169,7 +196,7 @@ def run_code(
         except BudgetExceeded:
             exception = f"Stopped: the code exceeded its {budget.stopped}; check for endless loops or huge data."
         except Exception as error:  # the LLM's error, reported back to it
-            exception = _trimmed_traceback(error, filename, code)
+            exception = _trimmed_traceback(error, sources)
         except BaseException as error:  # Ctrl-C, or an API signal such as a transfer of control
             signal = error
     return ExecResult(
@@ -344,15 +371,16 @@ def _captured_print(output: _CappedOutput) -> Callable[..., None]:
     return sandbox_print
 
 
-def _trimmed_traceback(error: BaseException, filename: str, code: str) -> str:
+def _trimmed_traceback(error: BaseException, sources: dict[str, str]) -> str:
     """Traceback showing only the LLM's own lines (with their source), then the error itself."""
-    source_lines = code.splitlines()
     frames = []
     for summary in traceback.extract_tb(error.__traceback__):
-        if summary.filename != filename:
+        if summary.filename not in sources:
             continue
-        line = source_lines[summary.lineno - 1].strip() if summary.lineno and summary.lineno <= len(source_lines) else ""
-        frames.append(traceback.FrameSummary(filename, summary.lineno, summary.name, line=line))
+        source_lines = sources[summary.filename].splitlines()
+        number = summary.lineno or 0
+        line = source_lines[number - 1].strip() if 0 < number <= len(source_lines) else ""
+        frames.append(traceback.FrameSummary(summary.filename, number, summary.name, line=line))
     text = "Traceback (most recent call last):\n" if frames else ""
     # StackSummary.format folds repeated frames ("[Previous line repeated 990 more times]").
     text += "".join(traceback.StackSummary.from_list(frames[-MAX_TRACEBACK_FRAMES:]).format())
