@@ -239,3 +239,26 @@ def test_surgeon_interrupt_cannot_be_swallowed_and_output_is_kept():
     assert result.stdout == "moving\n"
     with pytest.raises(KeyboardInterrupt):
         result.raise_signal()
+
+
+def test_no_file_or_foreign_memory_access_reachable_through_numpy():
+    """Every public name reachable from the sandboxed numpy (module functions and the attributes
+    of its classes) that reads or writes files or raw memory is refused by the policy; this fails
+    when a numpy upgrade adds one."""
+    import inspect
+    import re
+
+    from sufia.planner.sandbox_modules import SAFE_NUMPY
+    from sufia.planner.sandbox_policy import FORBIDDEN_ATTRIBUTES
+
+    risky = re.compile(r"file|load|save|dump|ctypes|pickle|memmap|txt|regex")
+    reachable = set()
+    for module in (SAFE_NUMPY, SAFE_NUMPY.linalg, SAFE_NUMPY.fft):
+        for name in dir(module):
+            reachable.add(name)
+            value = getattr(module, name)
+            if inspect.isclass(value):
+                reachable.update(attr for attr in dir(value) if not attr.startswith("_"))
+    exposed = sorted(name for name in reachable if risky.search(name) and name not in FORBIDDEN_ATTRIBUTES)
+    assert exposed == []
+    assert {"load", "save", "fromfile", "tofile", "memmap", "loadtxt", "savetxt"} <= FORBIDDEN_ATTRIBUTES
