@@ -11,7 +11,9 @@ from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox import new_namespace, run_code
 from sufia.store.records import ChatMessage
 
-FAST = RetryPolicy(max_attempts=3, initial_backoff_s=0.01, multiplier=2.0, max_backoff_s=0.05, timeout_s=0.25)
+# Short backoff, generous timeout: a loaded CI machine must not turn a normal answer into a retry.
+FAST = RetryPolicy(max_attempts=3, initial_backoff_s=0.01, multiplier=2.0, max_backoff_s=0.05, timeout_s=10.0)
+IMPATIENT = RetryPolicy(max_attempts=3, initial_backoff_s=0.01, multiplier=2.0, max_backoff_s=0.05, timeout_s=0.25)
 MESSAGES = [
     ChatMessage(role="system", content="You are SuFIA."),
     ChatMessage(role="user", content="Pick up the needle and lift it."),
@@ -58,7 +60,7 @@ def test_parameters_arrive_in_the_request():
 
 
 def test_timeouts_are_retried_then_llm_error():
-    with ChatServer([Delay(1.0), Delay(1.0), Delay(1.0)]) as server, backend_for(server) as backend:
+    with ChatServer([Delay(2.0), Delay(2.0), Delay(2.0)]) as server, backend_for(server, IMPATIENT) as backend:
         with pytest.raises(LLMError) as caught:
             backend.complete(MESSAGES, {})
         assert len(server.chat_requests) == 3
