@@ -104,6 +104,8 @@ class TrialHeader(JsonRecord):
     parent_trial_id: str | None = Field(None, description="For replays: the trial replayed.")
     changes: dict[str, Any] = Field(default_factory=dict, description="For replays: what differs from the parent.")
     config: dict[str, Any] = Field(default_factory=dict, description="Recording rates and other settings.")
+    imported: bool = Field(False, description="Imported from a bag for review (not produced by sufia); not replayable.")
+    source: str | None = Field(None, description="For imported trials: the bag it came from.")
 
 
 class ChatMessage(BaseModel):

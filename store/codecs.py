@@ -1,0 +1,290 @@
+"""How each record becomes MCAP messages, and back.
+
+JSON records: one message on their Topic, message encoding ``json``, the pydantic model's JSON
+Schema as channel schema. Sensor records: ROS 2 messages serialized as CDR with rosbags' Humble
+type store, schema encoding ``ros2msg`` (Foxglove and ROS tools read them as they are).
+SimCheckpoint: JSON whose ``state_f64le_b64`` holds the float64 state as raw little-endian bytes in
+base64, so it round-trips bit for bit.
+
+Every channel carries the metadata key ``sufia.record`` naming the record kind and the part it
+holds, so the reader can reassemble multi-message records (ArmState, FrameRecord) without guessing.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Iterator
+
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+from sufia.sim.types import CameraFrame, CameraIntrinsics
+from sufia.store.records import (
+    JSON_TOPICS,
+    ArmState,
+    CameraMeta,
+    FrameRecord,
+    JsonRecord,
+    ObjectPoses,
+    SimCheckpoint,
+    Topic,
+)
+
+TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+RECORD_KEY = "sufia.record"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+WORLD_FRAME = "world"
+JSON_CLASSES: dict[str, type[JsonRecord]] = {cls.__name__: cls for cls in JSON_TOPICS}
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    topic: str
+    schema_name: str
+    schema_encoding: str  # "jsonschema" | "ros2msg"
+    schema_data: bytes
+    message_encoding: str  # "json" | "cdr"
+    record: str  # value of the channel metadata key sufia.record
+
+    @property
+    def metadata(self) -> dict[str, str]:
+        return {RECORD_KEY: self.record}
+
+
+@lru_cache(maxsize=None)
+def json_channel(cls: type[JsonRecord]) -> ChannelSpec:
+    schema = json.dumps(cls.model_json_schema(), sort_keys=True).encode()
+    return ChannelSpec(JSON_TOPICS[cls], f"sufia.{cls.__name__}", "jsonschema", schema, "json", f"json:{cls.__name__}")
+
+
+@lru_cache(maxsize=None)
+def ros_channel(topic: str, msgtype: str, record: str) -> ChannelSpec:
+    msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
+    return ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", record)
+
+
+SIM_STATE_SCHEMA = {
+    "title": "SimCheckpoint",
+    "type": "object",
+    "description": "MuJoCo integration state; state_f64le_b64 is the float64 array as little-endian bytes, base64 (bit-exact).",
+    "properties": {
+        "sim_time_s": {"type": "number"},
+        "step": {"type": "integer"},
+        "sha256": {"type": "string"},
+        "shape": {"type": "array", "items": {"type": "integer"}},
+        "state_f64le_b64": {"type": "string", "contentEncoding": "base64"},
+    },
+    "required": ["sim_time_s", "step", "sha256", "shape", "state_f64le_b64"],
+}
+SIM_STATE_CHANNEL = ChannelSpec(
+    Topic.SIM_STATE, "sufia.SimCheckpoint", "jsonschema",
+    json.dumps(SIM_STATE_SCHEMA, sort_keys=True).encode(), "json", "SimCheckpoint",
+)
+
+
+def record_sim_time(record: Any) -> float:
+    if isinstance(record, FrameRecord):
+        return record.frame.sim_time_s
+    return float(record.sim_time_s)
+
+
+def _msg(typename: str, **fields: Any) -> Any:
+    return TYPESTORE.types[typename](**fields)
+
+
+def _header(log_time_ns: int, frame_id: str) -> Any:
+    stamp = _msg("builtin_interfaces/msg/Time", sec=log_time_ns // 1_000_000_000, nanosec=log_time_ns % 1_000_000_000)
+    return _msg("std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
+
+
+def _cdr(message: Any, typename: str) -> bytes:
+    return bytes(TYPESTORE.serialize_cdr(message, typename))
+
+
+def _quat_ros(wxyz: np.ndarray) -> Any:
+    w, x, y, z = (float(v) for v in wxyz)
+    return _msg("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w)
+
+
+def _image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
+    height, width = pixels.shape[:2]
+    raw = np.ascontiguousarray(pixels).view(np.uint8).reshape(-1)
+    message = _msg(IMAGE, header=_header(log_time_ns, frame_id), height=height, width=width, encoding=encoding,
+                   is_bigendian=0, step=raw.size // height, data=raw)
+    return _cdr(message, IMAGE)
+
+
+def _camera_info(log_time_ns: int, frame_id: str, k: CameraIntrinsics) -> bytes:
+    roi = _msg("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    message = _msg(
+        CAMERA_INFO, header=_header(log_time_ns, frame_id), height=k.height, width=k.width,
+        distortion_model="plumb_bob", d=np.zeros(5),
+        k=np.array([k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1], dtype=np.float64),
+        r=np.eye(3).reshape(-1),
+        p=np.array([k.fx, 0, k.cx, 0, 0, k.fy, k.cy, 0, 0, 0, 1, 0], dtype=np.float64),
+        binning_x=0, binning_y=0, roi=roi,
+    )
+    return _cdr(message, CAMERA_INFO)
+
+
+def encode(record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+    """The messages a record becomes, in the order they are written."""
+    if isinstance(record, JsonRecord):
+        yield json_channel(type(record)), record.model_dump_json().encode()
+    elif isinstance(record, ArmState):
+        yield from _encode_arm(record, log_time_ns)
+    elif isinstance(record, ObjectPoses):
+        transforms = [
+            _msg("geometry_msgs/msg/TransformStamped", header=_header(log_time_ns, WORLD_FRAME), child_frame_id=name,
+                 transform=_msg("geometry_msgs/msg/Transform",
+                                translation=_msg("geometry_msgs/msg/Vector3", **dict(zip("xyz", map(float, pos)))),
+                                rotation=_quat_ros(quat)))
+            for name, (pos, quat) in record.poses.items()
+        ]
+        yield ros_channel(Topic.TF, TF_MESSAGE, "ObjectPoses"), _cdr(_msg(TF_MESSAGE, transforms=transforms), TF_MESSAGE)
+    elif isinstance(record, FrameRecord):
+        yield from _encode_frame(record, log_time_ns)
+    elif isinstance(record, SimCheckpoint):
+        state = np.ascontiguousarray(record.state, dtype="<f8")
+        document = {
+            "sim_time_s": float(record.sim_time_s), "step": int(record.step), "sha256": record.sha256,
+            "shape": list(state.shape), "state_f64le_b64": base64.b64encode(state.tobytes()).decode(),
+        }
+        yield SIM_STATE_CHANNEL, json.dumps(document).encode()
+    else:
+        from sufia.store.errors import RecorderError
+
+        raise RecorderError(f"cannot record {type(record).__name__!r}: not a record type of sufia.store.records")
+
+
+def _encode_arm(state: ArmState, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+    arm = state.arm
+    js = _msg(JOINT_STATE, header=_header(log_time_ns, arm), name=list(state.joint_names),
+              position=np.asarray(state.positions, dtype=np.float64),
+              velocity=np.asarray(state.velocities, dtype=np.float64), effort=np.zeros(0))
+    yield ros_channel(Topic.measured_js(arm), JOINT_STATE, f"ArmState:js:{arm}"), _cdr(js, JOINT_STATE)
+    position = _msg("geometry_msgs/msg/Point", **dict(zip("xyz", map(float, state.tip_position))))
+    pose = _msg(POSE_STAMPED, header=_header(log_time_ns, WORLD_FRAME),
+                pose=_msg("geometry_msgs/msg/Pose", position=position, orientation=_quat_ros(state.tip_quaternion)))
+    yield ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"ArmState:cp:{arm}"), _cdr(pose, POSE_STAMPED)
+    jaw = _msg(JOINT_STATE, header=_header(log_time_ns, arm), name=["jaw"],
+               position=np.array([state.jaw_angle], dtype=np.float64),
+               velocity=np.array([state.jaw_velocity], dtype=np.float64), effort=np.zeros(0))
+    yield ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"ArmState:jaw:{arm}"), _cdr(jaw, JOINT_STATE)
+
+
+def _encode_frame(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+    frame = record.frame
+    name = frame.camera_name
+    yield ros_channel(Topic.COLOR, IMAGE, "FrameRecord:color"), _image(log_time_ns, name, np.asarray(frame.rgb, np.uint8), "rgb8")
+    yield ros_channel(Topic.DEPTH, IMAGE, "FrameRecord:depth"), _image(log_time_ns, name, np.asarray(frame.depth, "<f4"), "32FC1")
+    yield (ros_channel(Topic.SEGMENTATION, IMAGE, "FrameRecord:segmentation"),
+           _image(log_time_ns, name, np.asarray(frame.segmentation, "<i4"), "32SC1"))
+    yield ros_channel(Topic.CAMERA_INFO, CAMERA_INFO, "FrameRecord:camera_info"), _camera_info(log_time_ns, name, frame.intrinsics)
+    yield json_channel(CameraMeta), record.meta.model_dump_json().encode()
+
+
+# ---------------------------------------------------------------- decoding
+
+
+@dataclass(frozen=True)
+class RosMessage:
+    """A message that is not part of a sufia record (e.g. a topic of an imported bag)."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    message: Any
+
+
+def stamp_seconds(header: Any) -> float:
+    return (header.stamp.sec * 1_000_000_000 + header.stamp.nanosec) / 1e9
+
+
+def _quat_wxyz(q: Any) -> np.ndarray:
+    return np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
+
+
+_IMAGE_DTYPES = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1)}
+
+
+def image_pixels(message: Any) -> np.ndarray:
+    dtype, channels = _IMAGE_DTYPES[message.encoding]
+    pixels = np.frombuffer(bytes(message.data), dtype=dtype)
+    shape = (message.height, message.width, channels) if channels > 1 else (message.height, message.width)
+    return pixels.reshape(shape).copy()
+
+
+class RecordAssembler:
+    """Turns messages read in file order back into records, in emission order."""
+
+    def __init__(self) -> None:
+        self._arm_parts: dict[str, dict[str, Any]] = {}
+        self._frame_parts: dict[str, Any] = {}
+
+    def feed(self, record_kind: str | None, topic: str, msgtype: str, message_encoding: str, log_time_ns: int,
+             data: bytes) -> Any | None:
+        """The completed record this message finishes, or None while a record is still partial."""
+        if record_kind is None or record_kind == "":
+            message = TYPESTORE.deserialize_cdr(data, msgtype) if message_encoding == "cdr" and msgtype in TYPESTORE.types else data
+            return RosMessage(topic, msgtype, log_time_ns, message)
+        if record_kind.startswith("json:"):
+            cls = JSON_CLASSES[record_kind[5:]]
+            record = cls.model_validate_json(data)
+            if cls is CameraMeta and self._frame_parts:
+                return self._finish_frame(record)
+            return record
+        if record_kind == "SimCheckpoint":
+            document = json.loads(data)
+            state = np.frombuffer(base64.b64decode(document["state_f64le_b64"]), dtype="<f8").reshape(document["shape"])
+            return SimCheckpoint(document["sim_time_s"], document["step"], state.astype(np.float64), document["sha256"])
+        message = TYPESTORE.deserialize_cdr(data, msgtype)
+        if record_kind == "ObjectPoses":
+            poses = {
+                t.child_frame_id: (np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z]),
+                                   _quat_wxyz(t.transform.rotation))
+                for t in message.transforms
+            }
+            return ObjectPoses(log_time_ns / 1e9, poses)
+        if record_kind.startswith("ArmState:"):
+            _, part, arm = record_kind.split(":", 2)
+            parts = self._arm_parts.setdefault(arm, {})
+            parts[part] = message
+            if part != "jaw" or not {"js", "cp"} <= parts.keys():
+                return None
+            self._arm_parts.pop(arm)
+            js, cp, jaw = parts["js"], parts["cp"], parts["jaw"]
+            position = cp.pose.position
+            return ArmState(
+                arm=arm, sim_time_s=stamp_seconds(js.header), joint_names=tuple(js.name),
+                positions=np.array(js.position, dtype=np.float64), velocities=np.array(js.velocity, dtype=np.float64),
+                tip_position=np.array([position.x, position.y, position.z]),
+                tip_quaternion=_quat_wxyz(cp.pose.orientation),
+                jaw_angle=float(jaw.position[0]), jaw_velocity=float(jaw.velocity[0]) if len(jaw.velocity) else 0.0,
+            )
+        if record_kind.startswith("FrameRecord:"):
+            self._frame_parts[record_kind.split(":", 1)[1]] = message
+            return None
+        return RosMessage(topic, msgtype, log_time_ns, message)
+
+    def _finish_frame(self, meta: CameraMeta) -> FrameRecord | CameraMeta:
+        parts, self._frame_parts = self._frame_parts, {}
+        if not {"color", "depth", "segmentation", "camera_info"} <= parts.keys():
+            return meta
+        info = parts["camera_info"]
+        intrinsics = CameraIntrinsics(width=info.width, height=info.height, fx=float(info.k[0]), fy=float(info.k[4]),
+                                      cx=float(info.k[2]), cy=float(info.k[5]))
+        frame = CameraFrame(
+            rgb=image_pixels(parts["color"]), depth=image_pixels(parts["depth"]).astype(np.float32),
+            segmentation=image_pixels(parts["segmentation"]).astype(np.int32), labels=dict(meta.labels),
+            intrinsics=intrinsics, world_from_camera=np.array(meta.world_from_camera, dtype=np.float64),
+            sim_time_s=stamp_seconds(parts["color"].header), camera_name=parts["color"].header.frame_id,
+        )
+        return FrameRecord(frame=frame, meta=meta)

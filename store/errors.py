@@ -1,0 +1,33 @@
+"""Errors of the trial store; each names the store directory, trial id or file concerned."""
+
+from __future__ import annotations
+
+from sufia.errors import UsageError
+
+
+class StoreError(UsageError):
+    """A store directory that is missing, not a store, or of a newer format."""
+
+
+class TrialNotFound(UsageError):
+    """A trial id the store's index does not know."""
+
+    def __init__(self, trial_id: str, store_path: object):
+        self.trial_id = trial_id
+        super().__init__(f"no trial {trial_id!r} in store {store_path}")
+
+
+class TrialExists(UsageError):
+    """A recorder was asked to create a trial whose id is already used."""
+
+
+class CorruptTrialFile(UsageError):
+    """A trial file that is truncated, corrupt or not a sufia trial file."""
+
+    def __init__(self, path: object, reason: str):
+        self.path, self.reason = path, reason
+        super().__init__(f"corrupt trial file {path}: {reason}")
+
+
+class RecorderError(UsageError):
+    """A recorder used out of its life cycle (emit after finish, unknown record type...)."""

@@ -1,0 +1,225 @@
+"""The SQLite index of a store (SQLAlchemy 2 ORM, WAL mode): trials, llm_calls, api_calls, events.
+
+Several processes write one index at once: every write is one short ``BEGIN IMMEDIATE``
+transaction (so writers queue on the busy timeout instead of failing on a lock upgrade), and
+readers use plain deferred transactions, which WAL lets run beside a writer.
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Text, create_engine, delete, event, select
+from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+from sufia.store.summary import TrialSummary
+
+BUSY_TIMEOUT_S = 60.0
+SUMMARY_FIELDS = tuple(TrialSummary.model_fields)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class TrialRow(Base):
+    __tablename__ = "trials"
+
+    id: Mapped[str] = mapped_column(String, primary_key=True)
+    task: Mapped[str] = mapped_column(String, index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    variant: Mapped[str | None] = mapped_column(String, index=True)
+    model: Mapped[str] = mapped_column(String, index=True)
+    provider: Mapped[str] = mapped_column(String)
+    model_id: Mapped[str] = mapped_column(String)
+    scripted: Mapped[bool] = mapped_column(Boolean)
+    perception: Mapped[str] = mapped_column(String, index=True)
+    surgeon: Mapped[str] = mapped_column(String)
+    prompt_sha256: Mapped[str] = mapped_column(String)
+    scene_sha256: Mapped[str] = mapped_column(String)
+    success: Mapped[bool | None] = mapped_column(Boolean)
+    outcome: Mapped[str] = mapped_column(String, index=True)
+    failure_mode: Mapped[str | None] = mapped_column(String)
+    reason: Mapped[str] = mapped_column(Text)
+    planning_steps: Mapped[int] = mapped_column(Integer)
+    llm_calls: Mapped[int] = mapped_column(Integer)
+    errors: Mapped[int] = mapped_column(Integer)
+    prompt_tokens: Mapped[int] = mapped_column(Integer)
+    completion_tokens: Mapped[int] = mapped_column(Integer)
+    llm_latency_s: Mapped[float] = mapped_column(Float)
+    sim_time_s: Mapped[float] = mapped_column(Float)
+    wall_time_s: Mapped[float] = mapped_column(Float)
+    started_at: Mapped[str] = mapped_column(String, index=True)
+    host: Mapped[str] = mapped_column(String)
+    operator: Mapped[str] = mapped_column(String)
+    file: Mapped[str] = mapped_column(String)
+    file_sha256: Mapped[str | None] = mapped_column(String)
+    status: Mapped[str] = mapped_column(String)
+    imported: Mapped[bool] = mapped_column(Boolean)
+    parent_id: Mapped[str | None] = mapped_column(String, index=True)
+    changes: Mapped[dict] = mapped_column(JSON)
+    versions: Mapped[dict] = mapped_column(JSON)
+    # Not part of TrialSummary: integrity of the file as written.
+    chain_head: Mapped[str | None] = mapped_column(String)
+    message_count: Mapped[int] = mapped_column(Integer, default=0)
+
+
+class LLMCallRow(Base):
+    __tablename__ = "llm_calls"
+
+    trial_id: Mapped[str] = mapped_column(ForeignKey("trials.id"), primary_key=True)
+    call_index: Mapped[int] = mapped_column(Integer, primary_key=True)
+    model_id: Mapped[str | None] = mapped_column(String)
+    request_sha256: Mapped[str | None] = mapped_column(String, index=True)
+    messages: Mapped[int | None] = mapped_column(Integer)
+    parameters: Mapped[str | None] = mapped_column(Text)
+    sim_time_s: Mapped[float | None] = mapped_column(Float)
+    wall_time_s: Mapped[float | None] = mapped_column(Float)
+    finish_reason: Mapped[str | None] = mapped_column(String)
+    prompt_tokens: Mapped[int | None] = mapped_column(Integer)
+    completion_tokens: Mapped[int | None] = mapped_column(Integer)
+    latency_s: Mapped[float | None] = mapped_column(Float)
+    fingerprint: Mapped[str | None] = mapped_column(String)
+    error: Mapped[str | None] = mapped_column(Text)
+    cache_hit: Mapped[bool | None] = mapped_column(Boolean)
+    response_chars: Mapped[int | None] = mapped_column(Integer)
+
+
+class ApiCallRow(Base):
+    __tablename__ = "api_calls"
+
+    trial_id: Mapped[str] = mapped_column(ForeignKey("trials.id"), primary_key=True)
+    call_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    block_index: Mapped[int | None] = mapped_column(Integer)
+    function: Mapped[str | None] = mapped_column(String, index=True)
+    arguments: Mapped[str | None] = mapped_column(Text)
+    result: Mapped[str | None] = mapped_column(Text)
+    printed: Mapped[str | None] = mapped_column(Text)
+    error: Mapped[str | None] = mapped_column(Text)
+    sim_time_s: Mapped[float | None] = mapped_column(Float)
+    wall_time_s: Mapped[float | None] = mapped_column(Float)
+    result_sim_time_s: Mapped[float | None] = mapped_column(Float)
+
+
+class EventRow(Base):
+    __tablename__ = "events"
+
+    trial_id: Mapped[str] = mapped_column(ForeignKey("trials.id"), primary_key=True)
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True)
+    event: Mapped[str] = mapped_column(String, index=True)
+    message: Mapped[str] = mapped_column(Text)
+    detail: Mapped[str] = mapped_column(Text)
+    sim_time_s: Mapped[float] = mapped_column(Float)
+    wall_time_s: Mapped[float] = mapped_column(Float)
+
+
+CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
+FILTER_COLUMNS = {c.name for c in TrialRow.__table__.columns}
+
+
+def _make_engine(db_path: Path) -> Engine:
+    engine = create_engine(f"sqlite:///{db_path}", connect_args={"timeout": BUSY_TIMEOUT_S})
+
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None  # SQLAlchemy's "begin" event issues BEGIN itself
+        cursor = dbapi_connection.cursor()
+        cursor.execute(f"PRAGMA busy_timeout={int(BUSY_TIMEOUT_S * 1000)}")
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(connection: Connection) -> None:
+        immediate = connection.get_execution_options().get("sufia_write", False)
+        connection.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+    return engine
+
+
+class Index:
+    def __init__(self, db_path: Path):
+        self.db_path = db_path
+        self.engine = _make_engine(db_path)
+        with self._write() as conn:
+            Base.metadata.create_all(conn)
+
+    @contextmanager
+    def _write(self) -> Iterator[Connection]:
+        with self.engine.connect() as conn:
+            conn.execution_options(sufia_write=True)
+            with conn.begin():
+                yield conn
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def put_trial(self, summary: TrialSummary, chain_head: str | None, message_count: int,
+                  llm: Iterable[dict], api: Iterable[dict], events: Iterable[dict]) -> None:
+        """Replace one trial's rows in one short transaction."""
+        row = summary.model_dump()
+        row.update(chain_head=chain_head, message_count=message_count)
+        with self._write() as conn:
+            self._delete(conn, summary.id)
+            conn.execute(TrialRow.__table__.insert(), [row])
+            for table, rows in zip(CHILD_TABLES, (llm, api, events)):
+                rows = [dict(r, trial_id=summary.id) for r in rows]
+                if rows:
+                    conn.execute(table.__table__.insert(), rows)
+
+    def set_status(self, trial_id: str, status: str) -> None:
+        with self._write() as conn:
+            conn.execute(TrialRow.__table__.update().where(TrialRow.id == trial_id).values(status=status))
+
+    def delete_trial(self, trial_id: str) -> None:
+        with self._write() as conn:
+            self._delete(conn, trial_id)
+
+    @staticmethod
+    def _delete(conn: Connection, trial_id: str) -> None:
+        for table in CHILD_TABLES:
+            conn.execute(delete(table).where(table.trial_id == trial_id))
+        conn.execute(delete(TrialRow).where(TrialRow.id == trial_id))
+
+    def trial_rows(self, filters: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+        statement = select(TrialRow.__table__)
+        for name, value in (filters or {}).items():
+            statement = statement.where(TrialRow.__table__.c[name] == value)
+        statement = statement.order_by(TrialRow.started_at, TrialRow.id)
+        with self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(statement)]
+
+    def trial_row(self, trial_id: str) -> dict[str, Any] | None:
+        with self.engine.connect() as conn:
+            row = conn.execute(select(TrialRow.__table__).where(TrialRow.id == trial_id)).first()
+        return dict(row._mapping) if row else None
+
+    def child_rows(self, trial_id: str) -> dict[str, list[dict[str, Any]]]:
+        out = {}
+        with self.engine.connect() as conn:
+            for table in CHILD_TABLES:
+                key = [c for c in table.__table__.primary_key.columns if c.name != "trial_id"][0]
+                rows = conn.execute(select(table.__table__).where(table.trial_id == trial_id).order_by(key))
+                out[table.__tablename__] = [dict(r._mapping) for r in rows]
+        return out
+
+    def dump(self) -> dict[str, list[dict[str, Any]]]:
+        """Every row of every table in a stable order (for comparing a live index with a rebuilt one)."""
+        out = {}
+        with self.engine.connect() as conn:
+            for table in (TrialRow, *CHILD_TABLES):
+                keys = list(table.__table__.primary_key.columns)
+                out[table.__tablename__] = [dict(r._mapping) for r in conn.execute(select(table.__table__).order_by(*keys))]
+        return out
+
+
+def summary_from_row(row: dict[str, Any], store_root: Path | None = None) -> TrialSummary:
+    fields = {k: row[k] for k in SUMMARY_FIELDS}
+    if store_root is not None and not os.path.exists(store_root / row["file"]):
+        fields["status"] = "missing"
+    return TrialSummary.model_validate(fields)

@@ -1,0 +1,147 @@
+"""Reads a trial file back: header, attachments, metadata and every record, in file order.
+
+Reading is linear (mcap's StreamReader, CRCs validated), so a file whose recorder was killed
+still yields every chunk that reached the disk; such a file comes back with ``complete=False``.
+A CRC mismatch or a file without a readable header is a CorruptTrialFile naming the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+from mcap.stream_reader import CRCValidationError
+from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from sufia.store.codecs import RECORD_KEY, RecordAssembler
+from sufia.store.errors import CorruptTrialFile
+from sufia.store.integrity import HashChain
+from sufia.store.records import RECORD_SCHEMA_VERSION, Topic, TrialHeader, TrialOutcome
+
+INTEGRITY_METADATA = "sufia.integrity"
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One message as stored: what the hash chain and the bag exporter work on."""
+
+    topic: str
+    msgtype: str
+    message_encoding: str
+    record_kind: str | None
+    log_time_ns: int
+    data: bytes
+
+
+@dataclass
+class TrialFile:
+    path: Path
+    header: TrialHeader
+    attachments: dict[str, bytes]
+    records: list[Any]
+    """Every record, deserialized to the types of sufia.store.records, in file (= emission) order."""
+    log_times_ns: list[int]
+    """log_time of the last message of each record (same length as records)."""
+    metadata: dict[str, dict[str, str]]
+    outcome: TrialOutcome | None
+    complete: bool
+    """True when the recorder finished the file (footer and integrity metadata present)."""
+    problem: str | None
+    """Why the file is incomplete, e.g. where reading stopped."""
+    message_count: int
+    chain_head: str
+    """Hash chain head recomputed from the messages read."""
+    topic_counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def trial_id(self) -> str:
+        return self.header.trial_id
+
+    def of_type(self, cls: type) -> list[Any]:
+        return [r for r in self.records if isinstance(r, cls)]
+
+
+def iter_raw(path: Path) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
+    """Messages, attachments and metadata in file order; raises McapError/ValueError where the file stops making sense."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as stream:
+        for record in StreamReader(stream, validate_crcs=True).records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels[record.channel_id]
+                schema = schemas.get(channel.schema_id)
+                yield RawMessage(channel.topic, schema.name if schema else "", channel.message_encoding,
+                                 channel.metadata.get(RECORD_KEY), record.log_time, bytes(record.data))
+            elif isinstance(record, (Attachment, Metadata, Footer)):
+                yield record
+            elif isinstance(record, DataEnd):
+                continue
+
+
+def read_trial_file(path: Path, require_complete: bool = False) -> TrialFile:
+    path = Path(path)
+    if not path.is_file():
+        raise CorruptTrialFile(path, "no such file")
+    assembler = RecordAssembler()
+    header: TrialHeader | None = None
+    chain: HashChain | None = None
+    attachments: dict[str, bytes] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    records: list[Any] = []
+    log_times: list[int] = []
+    topic_counts: dict[str, int] = {}
+    footer = False
+    problem: str | None = None
+    count = 0
+    try:
+        for item in iter_raw(path):
+            if isinstance(item, Attachment):
+                attachments[item.name] = bytes(item.data)
+            elif isinstance(item, Metadata):
+                metadata[item.name] = dict(item.metadata)
+            elif isinstance(item, Footer):
+                footer = True
+            else:
+                if header is None:
+                    header = _read_header(path, item)
+                    chain = HashChain(header.trial_id)
+                chain.update(item.topic, item.log_time_ns, item.data)
+                count += 1
+                topic_counts[item.topic] = topic_counts.get(item.topic, 0) + 1
+                record = assembler.feed(item.record_kind, item.topic, item.msgtype, item.message_encoding,
+                                        item.log_time_ns, item.data)
+                if record is not None:
+                    records.append(record)
+                    log_times.append(item.log_time_ns)
+    except CRCValidationError as exc:
+        raise CorruptTrialFile(path, f"CRC mismatch after {count} messages ({exc})") from exc
+    except CorruptTrialFile:
+        raise
+    except Exception as exc:  # noqa: BLE001 - mcap, zstd and struct errors all mean the same here
+        # A file cut short (recorder killed, copy interrupted) ends in a partial record.
+        problem = f"file ends in a partial record after {count} messages ({type(exc).__name__}: {exc})"
+    if header is None:
+        raise CorruptTrialFile(path, problem or "no trial header message")
+    outcome = next((r for r in reversed(records) if isinstance(r, TrialOutcome)), None)
+    complete = footer and INTEGRITY_METADATA in metadata
+    if not complete and problem is None:
+        problem = "file has no footer: the recorder did not finish"
+    if require_complete and not complete:
+        raise CorruptTrialFile(path, problem)
+    return TrialFile(path, header, attachments, records, log_times, metadata, outcome, complete, problem,
+                     count, chain.head, topic_counts)
+
+
+def _read_header(path: Path, message: RawMessage) -> TrialHeader:
+    if message.topic != Topic.TRIAL:
+        raise CorruptTrialFile(path, f"first message is on {message.topic!r}, not {Topic.TRIAL!r}: not a sufia trial file")
+    header = TrialHeader.model_validate_json(message.data)
+    if header.version > RECORD_SCHEMA_VERSION:
+        raise CorruptTrialFile(path, f"record schema version {header.version} is newer than this sufia reads ({RECORD_SCHEMA_VERSION})")
+    return header

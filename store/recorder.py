@@ -1,0 +1,208 @@
+"""TrialRecorder: the one writer of a trial file (a RecordSink).
+
+Life cycle: ``with store.recorder(header, attachments) as rec: rec.emit(...); rec.finish(outcome)``.
+Leaving the block by an exception (or without finish) still finishes the file, with outcome
+"interrupted", so nothing emitted so far is lost. A SIGKILL loses at most the chunk in progress:
+chunks are modest, and the recorder flushes after every LLM/code/event record and at least every
+``flush_interval_s`` of wall time.
+
+log_time is sim time in ns, made monotonic (a record stamped earlier than the previous one is
+logged at the previous time); records at the same time keep emission order in the file, and
+the MCAP sequence field numbers messages in write order.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mcap.writer import CompressionType, Writer
+
+from sufia.store import signing
+from sufia.store.codecs import ChannelSpec, encode, record_sim_time
+from sufia.store.errors import RecorderError, TrialExists
+from sufia.store.integrity import CHAIN_ALGORITHM, HashChain
+from sufia.store.reader import INTEGRITY_METADATA
+from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.store.summarize import SummaryBuilder
+from sufia.store.summary import TrialSummary
+
+if TYPE_CHECKING:
+    from sufia.store.store import Store
+
+DEFAULT_CHUNK_SIZE = 512 * 1024
+FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
+MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
+               ".toml": "application/toml", ".py": "text/x-python"}
+MCAP_PROFILE = "sufia"
+MCAP_LIBRARY = "sufia-store/1"  # fixed, so identical inputs give identical files
+
+
+def sim_time_ns(sim_time_s: float) -> int:
+    if not math.isfinite(sim_time_s) or sim_time_s < 0:
+        raise RecorderError(f"record sim_time_s must be finite and >= 0, got {sim_time_s!r}")
+    return int(round(sim_time_s * 1e9))
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class TrialRecorder:
+    def __init__(self, store: "Store", header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_interval_s: float = 0.5):
+        if not isinstance(header, TrialHeader):
+            raise RecorderError(f"recorder needs a TrialHeader, got {type(header).__name__}")
+        attachments = dict(attachments or {})
+        scene = attachments.get("scene.xml")
+        if scene is not None and hashlib.sha256(scene).hexdigest() != header.scene_sha256:
+            raise RecorderError(
+                f"header.scene_sha256 {header.scene_sha256!r} does not match the attached scene.xml "
+                f"(sha256 {hashlib.sha256(scene).hexdigest()})")
+        self.store = store
+        self.header = header
+        self.trial_id = header.trial_id
+        self.path = store.trial_file(header.trial_id)
+        self.attachments = attachments
+        self.chunk_size = chunk_size
+        self.flush_interval_s = flush_interval_s
+        self.bytes_written = 0
+        self._file = None
+        self._writer: Writer | None = None
+        self._channels: dict[ChannelSpec, int] = {}
+        self._schemas: dict[tuple[str, bytes], int] = {}
+        self._chain = HashChain(header.trial_id)
+        self._builder = SummaryBuilder(header, str(self.path.relative_to(store.path)))
+        self._last_log_time = 0
+        self._sequence = 0
+        self._started = 0.0
+        self._last_flush = 0.0
+        self._summary: TrialSummary | None = None
+
+    # ------------------------------------------------------------ life cycle
+    def __enter__(self) -> "TrialRecorder":
+        if self._writer is not None or self._summary is not None:
+            raise RecorderError(f"recorder of trial {self.trial_id!r} was already entered")
+        try:
+            self._file = open(self.path, "xb")
+        except FileExistsError:
+            raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
+        self._started = self._last_flush = time.monotonic()
+        self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
+        for name, data in self.attachments.items():
+            media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
+            self._writer.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=bytes(data))
+        self._write(self.header)
+        self._flush()
+        self.store.index.put_trial(self._builder.summary("incomplete", None), None, 0, [], [], [])
+        return self
+
+    def __exit__(self, exc_type: Any, exc: BaseException | None, _tb: Any) -> bool:
+        if self._summary is None and self._writer is not None:
+            reason = f"{exc_type.__name__}: {exc}" if exc_type else "recorder closed without finish()"
+            try:
+                self.emit(Event(sim_time_s=self._last_log_time / 1e9, wall_time_s=self._wall(), event="interrupted",
+                                message=reason))
+                self.finish(self._interrupted_outcome(reason))
+            finally:
+                self._close_file()
+        return False  # never swallow the caller's exception
+
+    def _interrupted_outcome(self, reason: str) -> TrialOutcome:
+        b = self._builder
+        errors = sum(1 for e in b.event_rows if e["event"] == "error")
+        answered = sum(1 for r in b.llm_rows.values() if r.get("answered"))
+        return TrialOutcome(sim_time_s=self._last_log_time / 1e9, wall_time_s=self._wall(), success=False,
+                            outcome="interrupted", reason=reason, planning_steps=len(b.api_rows), llm_calls=answered,
+                            errors=errors)
+
+    # ------------------------------------------------------------ writing
+    def emit(self, record: Any) -> None:
+        """Write one record (any type of sufia.store.records except TrialHeader and TrialOutcome)."""
+        if self._writer is None:
+            state = "finished" if self._summary is not None else "not entered (use `with store.recorder(...) as rec`)"
+            raise RecorderError(f"recorder of trial {self.trial_id!r} is {state}; cannot emit {type(record).__name__}")
+        if isinstance(record, TrialHeader):
+            raise RecorderError("the TrialHeader is given to Store.recorder(), not emitted")
+        if isinstance(record, TrialOutcome):
+            raise RecorderError("the TrialOutcome is given to finish(), not emitted")
+        self._write(record)
+        now = time.monotonic()
+        if isinstance(record, FLUSH_AFTER) or now - self._last_flush >= self.flush_interval_s:
+            self._flush()
+
+    def _write(self, record: Any) -> None:
+        log_time = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
+        for spec, data in encode(record, log_time):
+            self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
+                                     sequence=self._sequence)
+            self._chain.update(spec.topic, log_time, data)
+            self._sequence += 1
+            self.bytes_written += len(data)
+        self._last_log_time = log_time
+        self._builder.add(record, log_time)
+
+    def _channel_id(self, spec: ChannelSpec) -> int:
+        channel_id = self._channels.get(spec)
+        if channel_id is None:
+            schema_key = (spec.schema_name, spec.schema_data)
+            schema_id = self._schemas.get(schema_key)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
+                self._schemas[schema_key] = schema_id
+            channel_id = self._writer.register_channel(spec.topic, spec.message_encoding, schema_id, spec.metadata)
+            self._channels[spec] = channel_id
+        return channel_id
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def _wall(self) -> float:
+        return time.monotonic() - self._started
+
+    def finish(self, outcome: TrialOutcome) -> TrialSummary:
+        """Write the outcome, close the file, index the trial; returns its index row."""
+        if self._writer is None:
+            raise RecorderError(f"recorder of trial {self.trial_id!r} is not open; finish() runs once, inside `with`")
+        if not isinstance(outcome, TrialOutcome):
+            raise RecorderError(f"finish() needs a TrialOutcome, got {type(outcome).__name__}")
+        if outcome.wall_time_s == 0.0:
+            outcome = outcome.model_copy(update={"wall_time_s": self._wall()})
+        self._write(outcome)
+        self._writer.add_metadata(INTEGRITY_METADATA, {
+            "algorithm": CHAIN_ALGORITHM, "chain_head": self._chain.head, "message_count": str(self._chain.count),
+            "trial_id": self.trial_id,
+        })
+        self._writer.finish()
+        self._close_file()
+        sha = file_sha256(self.path)
+        summary = self._builder.summary("complete", sha)
+        self.store.index.put_trial(summary, self._chain.head, self._chain.count, *self._builder.child_rows())
+        signing.sign_if_configured(self.store, summary, self._chain.head)
+        self._summary = summary
+        return summary
+
+    def _close_file(self) -> None:
+        self._writer = None
+        if self._file is not None and not self._file.closed:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+
+    @property
+    def chain_head(self) -> str:
+        return self._chain.head
+
+    @property
+    def summary(self) -> TrialSummary | None:
+        return self._summary

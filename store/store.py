@@ -1,0 +1,166 @@
+"""A trial store: ``<store>/trials/<id>.mcap`` (source of truth) + ``<store>/index.sqlite`` (rebuildable)."""
+
+from __future__ import annotations
+
+import json
+import re
+import secrets
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from sufia.errors import UnknownName
+from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
+from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
+from sufia.store.reader import TrialFile, read_trial_file
+from sufia.store.recorder import TrialRecorder, file_sha256
+from sufia.store.records import TrialHeader
+from sufia.store.summarize import SummaryBuilder
+from sufia.store.summary import TrialSummary
+
+MARKER = "sufia-store.json"
+STORE_FORMAT = "sufia-store"
+STORE_VERSION = 1
+INDEX_FILE = "index.sqlite"
+TRIALS_DIR = "trials"
+TRIAL_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+
+
+@dataclass
+class ReindexReport:
+    indexed: list[str] = field(default_factory=list)
+    incomplete: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    """Index rows whose file is gone: kept, marked status 'missing'."""
+    corrupt: dict[str, str] = field(default_factory=dict)
+    """File name -> why it could not be read."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"indexed": len(self.indexed), "incomplete": self.incomplete, "missing": self.missing,
+                "corrupt": self.corrupt}
+
+
+class Store:
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.trials_dir = self.path / TRIALS_DIR
+        self.index = Index(self.path / INDEX_FILE)
+
+    # ------------------------------------------------------------ opening
+    @classmethod
+    def open(cls, path: Path | str, create: bool = False) -> "Store":
+        path = Path(path)
+        marker = path / MARKER
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"store path {path} is a file, not a store directory")
+        if not marker.is_file():
+            if not create:
+                what = "does not exist" if not path.exists() else f"is not a sufia store (no {MARKER})"
+                raise StoreError(f"store {path} {what}")
+            if path.exists() and any(p.name != TRIALS_DIR for p in path.iterdir()):
+                raise StoreError(f"directory {path} is not empty and not a sufia store (no {MARKER}); refusing to use it")
+            (path / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
+            tmp = path / f".{MARKER}.{secrets.token_hex(4)}"
+            tmp.write_text(json.dumps({"format": STORE_FORMAT, "version": STORE_VERSION}) + "\n")
+            tmp.replace(marker)  # atomic: concurrent creators agree on one marker
+        try:
+            info = json.loads(marker.read_text())
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"store marker {marker} is unreadable: {exc}") from exc
+        if info.get("format") != STORE_FORMAT:
+            raise StoreError(f"{marker} does not describe a sufia store (format {info.get('format')!r})")
+        if int(info.get("version", 0)) > STORE_VERSION:
+            raise StoreError(f"store {path} has format version {info['version']}, newer than this sufia ({STORE_VERSION})")
+        (path / TRIALS_DIR).mkdir(exist_ok=True)
+        return cls(path)
+
+    def close(self) -> None:
+        self.index.close()
+
+    def __enter__(self) -> "Store":
+        return self
+
+    def __exit__(self, *_exc: Any) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ recording
+    @staticmethod
+    def new_trial_id() -> str:
+        """Sortable by creation time, unique across processes: UTC time to the microsecond + 32 random bits."""
+        now = datetime.now(timezone.utc)
+        return f"{now:%Y%m%dT%H%M%S%f}Z-{secrets.token_hex(4)}"
+
+    def trial_file(self, trial_id: str) -> Path:
+        if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
+            raise TrialNotFound(str(trial_id), self.path) if isinstance(trial_id, str) else TypeError(trial_id)
+        return self.trials_dir / f"{trial_id}.mcap"
+
+    def recorder(self, header: TrialHeader, attachments: dict[str, bytes] | None = None, **options: Any) -> TrialRecorder:
+        """A context manager writing one trial: ``with store.recorder(header, {"scene.xml": xml}) as rec``."""
+        return TrialRecorder(self, header, attachments, **options)
+
+    # ------------------------------------------------------------ querying
+    def trials(self, task: str | None = None, model: str | None = None, outcome: str | None = None,
+               variant: str | None = None, perception: str | None = None, parent_id: str | None = None,
+               where: dict[str, Any] | None = None) -> list[TrialSummary]:
+        filters = {k: v for k, v in dict(task=task, model=model, outcome=outcome, variant=variant,
+                                         perception=perception, parent_id=parent_id).items() if v is not None}
+        for name, value in (where or {}).items():
+            if name not in FILTER_COLUMNS:
+                raise UnknownName("trial field", name, sorted(FILTER_COLUMNS))
+            filters[name] = value
+        return [summary_from_row(row, self.path) for row in self.index.trial_rows(filters)]
+
+    def get(self, trial_id: str) -> TrialSummary:
+        row = self.index.trial_row(trial_id)
+        if row is None:
+            raise TrialNotFound(trial_id, self.path)
+        return summary_from_row(row, self.path)
+
+    def index_row(self, trial_id: str) -> dict[str, Any]:
+        """The full index row (summary fields + chain_head, message_count)."""
+        row = self.index.trial_row(trial_id)
+        if row is None:
+            raise TrialNotFound(trial_id, self.path)
+        return row
+
+    def timeline(self, trial_id: str) -> dict[str, list[dict[str, Any]]]:
+        self.get(trial_id)
+        return self.index.child_rows(trial_id)
+
+    def read_trial(self, trial_id: str, require_complete: bool = False) -> TrialFile:
+        path = self.trial_file(trial_id)
+        if not path.is_file():
+            if self.index.trial_row(trial_id) is None:
+                raise TrialNotFound(trial_id, self.path)
+            raise CorruptTrialFile(path, f"trial {trial_id!r} is indexed but its file is missing")
+        return read_trial_file(path, require_complete=require_complete)
+
+    # ------------------------------------------------------------ rebuilding
+    def reindex(self) -> ReindexReport:
+        """Rebuild every index row from the trial files alone; rows whose file vanished become 'missing'."""
+        report = ReindexReport()
+        on_disk = set()
+        for path in sorted(self.trials_dir.glob("*.mcap")):
+            try:
+                trial = read_trial_file(path)
+            except CorruptTrialFile as exc:
+                report.corrupt[path.name] = exc.reason
+                continue
+            on_disk.add(trial.trial_id)
+            self.index_file(trial)
+            (report.indexed if trial.complete else report.incomplete).append(trial.trial_id)
+        for row in self.index.trial_rows():
+            if row["id"] not in on_disk and not (self.path / row["file"]).exists():
+                self.index.set_status(row["id"], "missing")
+                report.missing.append(row["id"])
+        return report
+
+    def index_file(self, trial: TrialFile) -> TrialSummary:
+        builder = SummaryBuilder(trial.header, str(trial.path.relative_to(self.path)))
+        for record, log_time in zip(trial.records, trial.log_times_ns):
+            builder.add(record, log_time)
+        summary = builder.summary("complete" if trial.complete else "incomplete", file_sha256(trial.path))
+        self.index.put_trial(summary, trial.chain_head, trial.message_count, *builder.child_rows())
+        return summary

@@ -1,0 +1,102 @@
+"""Folds a trial's records into its index rows: one TrialSummary plus LLM-call, API-call and event rows.
+
+The live recorder and reindex feed the same builder (the recorder with what it writes, reindex with
+what it reads back), so the live index and the rebuilt one agree by construction.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from sufia.store.records import ApiCall, ApiResult, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.store.summary import TrialSummary
+
+INCOMPLETE_REASON = "no outcome recorded: the trial was interrupted or is still running"
+
+
+def canonical_json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+
+
+class SummaryBuilder:
+    def __init__(self, header: TrialHeader, file: str):
+        self.header = header
+        self.file = file
+        self.outcome: TrialOutcome | None = None
+        self.last_log_time_ns = 0
+        self.max_wall_time_s = 0.0
+        self.llm_rows: dict[int, dict[str, Any]] = {}
+        self.api_rows: dict[int, dict[str, Any]] = {}
+        self.event_rows: list[dict[str, Any]] = []
+        self._usage = [0, 0, 0.0]  # prompt tokens, completion tokens, latency
+
+    def add(self, record: Any, log_time_ns: int) -> None:
+        self.last_log_time_ns = max(self.last_log_time_ns, log_time_ns)
+        wall = getattr(record, "wall_time_s", None)
+        if isinstance(wall, float):
+            self.max_wall_time_s = max(self.max_wall_time_s, wall)
+        if isinstance(record, LLMRequest):
+            row = self._llm_row(record.call_index)
+            row.update(model_id=record.model_id, request_sha256=record.request_sha256, messages=len(record.messages),
+                       parameters=canonical_json(record.parameters), sim_time_s=record.sim_time_s,
+                       wall_time_s=record.wall_time_s)
+        elif isinstance(record, LLMResponse):
+            row = self._llm_row(record.call_index)
+            row.update(finish_reason=record.finish_reason, prompt_tokens=record.usage.prompt_tokens,
+                       completion_tokens=record.usage.completion_tokens, latency_s=record.latency_s,
+                       fingerprint=record.fingerprint, error=record.error, cache_hit=record.cache_hit,
+                       response_chars=len(record.text), answered=True)
+            if not row.get("model_id"):
+                row["model_id"] = record.model_id
+            self._usage[0] += record.usage.prompt_tokens
+            self._usage[1] += record.usage.completion_tokens
+            self._usage[2] += record.latency_s
+        elif isinstance(record, ApiCall):
+            row = self._api_row(record.call_id)
+            row.update(block_index=record.block_index, function=record.function,
+                       arguments=canonical_json(record.arguments), sim_time_s=record.sim_time_s,
+                       wall_time_s=record.wall_time_s)
+        elif isinstance(record, ApiResult):
+            row = self._api_row(record.call_id)
+            row.update(result=canonical_json(record.result), printed=record.printed, error=record.error,
+                       result_sim_time_s=record.sim_time_s)
+            row.setdefault("function", record.function)
+        elif isinstance(record, Event):
+            self.event_rows.append({
+                "seq": len(self.event_rows), "event": record.event, "message": record.message,
+                "detail": canonical_json(record.detail), "sim_time_s": record.sim_time_s, "wall_time_s": record.wall_time_s,
+            })
+        elif isinstance(record, TrialOutcome):
+            self.outcome = record
+
+    def _llm_row(self, call_index: int) -> dict[str, Any]:
+        return self.llm_rows.setdefault(call_index, {"call_index": call_index})
+
+    def _api_row(self, call_id: int) -> dict[str, Any]:
+        return self.api_rows.setdefault(call_id, {"call_id": call_id})
+
+    def summary(self, status: str, file_sha256: str | None) -> TrialSummary:
+        h, o = self.header, self.outcome
+        common = dict(
+            id=h.trial_id, task=h.task, seed=h.seed, variant=h.variant, model=h.model.name, provider=h.model.provider,
+            model_id=h.model.model_id, scripted=h.model.scripted, perception=h.perception, surgeon=h.surgeon,
+            prompt_sha256=h.prompt.template_sha256, scene_sha256=h.scene_sha256, started_at=h.started_at, host=h.host,
+            operator=h.operator, file=self.file, file_sha256=file_sha256, status=status, imported=h.imported,
+            parent_id=h.parent_trial_id, changes=h.changes, versions=h.versions,
+            prompt_tokens=self._usage[0], completion_tokens=self._usage[1], llm_latency_s=self._usage[2],
+            sim_time_s=self.last_log_time_ns / 1e9,
+        )
+        if o is None:
+            errors = sum(1 for e in self.event_rows if e["event"] == "error")
+            return TrialSummary(**common, success=None, outcome="incomplete", reason=INCOMPLETE_REASON,
+                                planning_steps=len(self.api_rows), llm_calls=sum(1 for r in self.llm_rows.values() if r.get("answered")),
+                                errors=errors, wall_time_s=self.max_wall_time_s)
+        return TrialSummary(**common, success=o.success, outcome=o.outcome, failure_mode=o.failure_mode, reason=o.reason,
+                            planning_steps=o.planning_steps, llm_calls=o.llm_calls, errors=o.errors,
+                            wall_time_s=o.wall_time_s)
+
+    def child_rows(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+        llm = [{k: v for k, v in row.items() if k != "answered"} for _, row in sorted(self.llm_rows.items())]
+        api = [row for _, row in sorted(self.api_rows.items())]
+        return llm, api, list(self.event_rows)
