@@ -89,7 +89,14 @@ SIM_STATE_CHANNEL = ChannelSpec(
 )
 
 
+RECORD_TYPES = (JsonRecord, ArmState, ObjectPoses, FrameRecord, SimCheckpoint)
+
+
 def record_sim_time(record: Any) -> float:
+    if not isinstance(record, RECORD_TYPES):
+        from sufia.store.errors import RecorderError
+
+        raise RecorderError(f"cannot record {type(record).__name__!r}: not a record type of sufia.store.records")
     if isinstance(record, FrameRecord):
         return record.frame.sim_time_s
     return float(record.sim_time_s)
