@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, BinaryIO, Iterator
 
 from mcap.stream_reader import CRCValidationError
 from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
@@ -63,25 +63,24 @@ class TrialFile:
         return [r for r in self.records if isinstance(r, cls)]
 
 
-def iter_raw(path: Path) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
-    """Messages, attachments and metadata in file order; raises McapError/ValueError where the file stops making sense."""
+def iter_raw(stream: BinaryIO) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
+    """Messages, attachments and metadata in file order; raises where the file stops making sense."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    with open(path, "rb") as stream:
-        for record in StreamReader(stream, validate_crcs=True).records:
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Message):
-                channel = channels[record.channel_id]
-                schema = schemas.get(channel.schema_id)
-                yield RawMessage(channel.topic, schema.name if schema else "", channel.message_encoding,
-                                 channel.metadata.get(RECORD_KEY), record.log_time, bytes(record.data))
-            elif isinstance(record, (Attachment, Metadata, Footer)):
-                yield record
-            elif isinstance(record, DataEnd):
-                continue
+    for record in StreamReader(stream, validate_crcs=True).records:
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            channel = channels[record.channel_id]
+            schema = schemas.get(channel.schema_id)
+            yield RawMessage(channel.topic, schema.name if schema else "", channel.message_encoding,
+                             channel.metadata.get(RECORD_KEY), record.log_time, bytes(record.data))
+        elif isinstance(record, (Attachment, Metadata, Footer)):
+            yield record
+        elif isinstance(record, DataEnd):
+            continue
 
 
 def read_trial_file(path: Path, require_complete: bool = False) -> TrialFile:
@@ -99,8 +98,10 @@ def read_trial_file(path: Path, require_complete: bool = False) -> TrialFile:
     footer = False
     problem: str | None = None
     count = 0
+    size = path.stat().st_size
+    stream = open(path, "rb")
     try:
-        for item in iter_raw(path):
+        for item in iter_raw(stream):
             if isinstance(item, Attachment):
                 attachments[item.name] = bytes(item.data)
             elif isinstance(item, Metadata):
@@ -123,9 +124,15 @@ def read_trial_file(path: Path, require_complete: bool = False) -> TrialFile:
         raise CorruptTrialFile(path, f"CRC mismatch after {count} messages ({exc})") from exc
     except CorruptTrialFile:
         raise
-    except Exception as exc:  # noqa: BLE001 - mcap, zstd and struct errors all mean the same here
-        # A file cut short (recorder killed, copy interrupted) ends in a partial record.
+    except Exception as exc:  # noqa: BLE001 - mcap, zstd and struct errors all say "unreadable from here"
+        # A file cut short (recorder killed, copy interrupted) fails in a partial record at its very end;
+        # anything failing earlier is damage in the middle of the file.
+        if stream.tell() < size:
+            raise CorruptTrialFile(path, f"unreadable record at byte {stream.tell()} of {size}, after {count} "
+                                         f"messages ({type(exc).__name__}: {exc})") from exc
         problem = f"file ends in a partial record after {count} messages ({type(exc).__name__}: {exc})"
+    finally:
+        stream.close()
     if header is None:
         raise CorruptTrialFile(path, problem or "no trial header message")
     outcome = next((r for r in reversed(records) if isinstance(r, TrialOutcome)), None)
