@@ -151,6 +151,21 @@ class TrialRecorder:
         self._last_log_time = log_time
         self._builder.add(record, log_time)
 
+    def write_ros_message(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, msgdef: str) -> None:
+        """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""
+        if self._writer is None:
+            raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
+        log_time = max(int(log_time_ns), self._last_log_time)
+        spec = ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", "")
+        self._writer.add_message(self._channel_id(spec), log_time, cdr, publish_time=log_time, sequence=self._sequence)
+        self._chain.update(topic, log_time, cdr)
+        self._sequence += 1
+        self.bytes_written += len(cdr)
+        self._last_log_time = log_time
+        self._builder.add(None, log_time)
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self._flush()
+
     def _channel_id(self, spec: ChannelSpec) -> int:
         channel_id = self._channels.get(spec)
         if channel_id is None:
@@ -170,15 +185,20 @@ class TrialRecorder:
     def _wall(self) -> float:
         return time.monotonic() - self._started
 
-    def finish(self, outcome: TrialOutcome) -> TrialSummary:
-        """Write the outcome, close the file, index the trial; returns its index row."""
+    def finish(self, outcome: TrialOutcome | None) -> TrialSummary:
+        """Write the outcome, close the file, index the trial; returns its index row.
+
+        Only imported trials (header.imported) finish without an outcome."""
         if self._writer is None:
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open; finish() runs once, inside `with`")
-        if not isinstance(outcome, TrialOutcome):
+        if outcome is None and not self.header.imported:
+            raise RecorderError("finish() needs a TrialOutcome (only imported trials finish without one)")
+        if outcome is not None and not isinstance(outcome, TrialOutcome):
             raise RecorderError(f"finish() needs a TrialOutcome, got {type(outcome).__name__}")
-        if outcome.wall_time_s == 0.0:
-            outcome = outcome.model_copy(update={"wall_time_s": self._wall()})
-        self._write(outcome)
+        if outcome is not None:
+            if outcome.wall_time_s == 0.0:
+                outcome = outcome.model_copy(update={"wall_time_s": self._wall()})
+            self._write(outcome)
         self._writer.add_metadata(INTEGRITY_METADATA, {
             "algorithm": CHAIN_ALGORITHM, "chain_head": self._chain.head, "message_count": str(self._chain.count),
             "trial_id": self.trial_id,

@@ -89,7 +89,8 @@ class SummaryBuilder:
         )
         if o is None:
             errors = sum(1 for e in self.event_rows if e["event"] == "error")
-            return TrialSummary(**common, success=None, outcome="incomplete", reason=INCOMPLETE_REASON,
+            reason = f"imported from {h.source} for review: no outcome" if h.imported else INCOMPLETE_REASON
+            return TrialSummary(**common, success=None, outcome="incomplete", reason=reason,
                                 planning_steps=len(self.api_rows), llm_calls=sum(1 for r in self.llm_rows.values() if r.get("answered")),
                                 errors=errors, wall_time_s=self.max_wall_time_s)
         return TrialSummary(**common, success=o.success, outcome=o.outcome, failure_mode=o.failure_mode, reason=o.reason,

@@ -1,0 +1,43 @@
+"""`sufia store ...`: maintenance of a trial store (rebuilding the index from the trial files)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from sufia.cli.common import OutputFormat, err_console, print_json, resolve_store
+
+store_app = typer.Typer(name="store", help="Maintain a trial store (MCAP files + SQLite index).", no_args_is_help=True)
+
+STORE_OPTION = typer.Option(None, "--store", help="Store directory (default: $SUFIA_STORE, else ./sufia-store).")
+FORMAT_OPTION = typer.Option(OutputFormat.table, "--format", help="table or json (json: stdout holds only the document).")
+
+
+def open_store(store: Optional[Path], create: bool = False):
+    """The store named by --store / $SUFIA_STORE / ./sufia-store (shared by the trial, export and import commands)."""
+    from sufia.store.store import Store
+
+    return Store.open(resolve_store(store), create=create)
+
+
+@store_app.command("reindex")
+def reindex(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
+    """Rebuild the index from the trial files alone; trials whose file vanished are marked missing."""
+    with open_store(store) as opened:
+        report = opened.reindex()
+    if format == OutputFormat.json:
+        print_json(report.as_dict())
+        return
+    err_console.print(f"indexed {len(report.indexed)} complete trial(s) in {opened.path}")
+    for trial_id in report.incomplete:
+        err_console.print(f"[yellow]incomplete[/]: {trial_id}")
+    for trial_id in report.missing:
+        err_console.print(f"[red]missing file[/]: {trial_id}")
+    for name, reason in report.corrupt.items():
+        err_console.print(f"[red]corrupt[/]: {name}: {reason}")
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(store_app, name="store")

@@ -1,0 +1,138 @@
+"""`sufia trial ls` and `sufia trial show` (the lead adds `trial run` to ``trial_app``)."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+from rich.panel import Panel
+from rich.table import Table
+
+from sufia.cli.common import OutputFormat, console, err_console, print_json
+from sufia.cli.store_cmd import FORMAT_OPTION, STORE_OPTION, open_store
+
+trial_app = typer.Typer(name="trial", help="Run, list and inspect trials.", no_args_is_help=True)
+
+
+class OutcomeFilter(str, Enum):
+    success = "success"
+    failure = "failure"
+    transferred = "transferred"
+    interrupted = "interrupted"
+    incomplete = "incomplete"
+
+
+@trial_app.command("ls")
+def ls(
+    store: Optional[Path] = STORE_OPTION,
+    task: Optional[str] = typer.Option(None, "--task", help="Only trials of this task."),
+    model: Optional[str] = typer.Option(None, "--model", help="Only trials of this model (registry short name)."),
+    outcome: Optional[OutcomeFilter] = typer.Option(None, "--outcome", help="Only trials with this outcome."),
+    variant: Optional[str] = typer.Option(None, "--variant", help="Only trials of this needle variant."),
+    perception: Optional[str] = typer.Option(None, "--perception", help="Only trials with this perception module."),
+    parent: Optional[str] = typer.Option(None, "--parent", help="Only replays of this trial."),
+    format: OutputFormat = FORMAT_OPTION,
+) -> None:
+    """List trials: {"trials": [...]} with --format json."""
+    with open_store(store) as opened:
+        trials = opened.trials(task=task, model=model, outcome=outcome.value if outcome else None, variant=variant,
+                               perception=perception, parent_id=parent)
+    if format == OutputFormat.json:
+        print_json({"trials": [t.model_dump(mode="json") for t in trials]})
+        return
+    table = Table(title=f"{len(trials)} trial(s) in {opened.path}")
+    for column in ("id", "task", "model", "variant", "seed", "outcome", "steps", "llm", "sim s", "status"):
+        table.add_column(column, no_wrap=column in ("id", "outcome"))
+    for t in trials:
+        outcome_text = t.outcome + (f"/{t.failure_mode}" if t.failure_mode else "")
+        table.add_row(t.id, t.task, t.model, t.variant or "", str(t.seed), outcome_text, str(t.planning_steps),
+                      str(t.llm_calls), f"{t.sim_time_s:.2f}", t.status + (" (imported)" if t.imported else ""))
+    console.print(table)
+
+
+def timeline_entries(records: list[Any]) -> list[dict[str, Any]]:
+    """The JSON records of a trial (LLM turns, code, API calls, events, outcome) as plain dicts, in order."""
+    from sufia.store.records import JsonRecord, TrialHeader
+
+    return [r.model_dump(mode="json") for r in records if isinstance(r, JsonRecord) and not isinstance(r, TrialHeader)
+            and r.kind != "camera_meta"]
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit or limit <= 0 else text[:limit] + f" … [{len(text) - limit} more chars]"
+
+
+def _describe(entry: dict[str, Any], limit: int) -> str:
+    kind = entry["kind"]
+    if kind == "llm_request":
+        last = entry["messages"][-1]["content"] if entry["messages"] else ""
+        return f"LLM #{entry['call_index']} request to {entry['model_id']} ({len(entry['messages'])} messages): {_clip(last, limit)}"
+    if kind == "llm_response":
+        usage = entry["usage"]
+        head = (f"LLM #{entry['call_index']} response ({entry['finish_reason']}, {usage['prompt_tokens']}+"
+                f"{usage['completion_tokens']} tokens, {entry['latency_s']:.2f} s)")
+        return head + (f" ERROR {entry['error']}" if entry.get("error") else f":\n{_clip(entry['text'], limit)}")
+    if kind == "code":
+        status = "accepted" if entry["accepted"] else f"REJECTED ({entry['rejection']})"
+        text = f"code block #{entry['block_index']} {status}:\n{_clip(entry['code'], limit)}"
+        if entry["stdout"]:
+            text += f"\n  stdout: {_clip(entry['stdout'], limit)}"
+        if entry["exception"]:
+            text += f"\n  exception: {_clip(entry['exception'], limit)}"
+        return text
+    if kind == "api_call":
+        args = ", ".join(f"{k}={v!r}" for k, v in entry["arguments"].items())
+        return f"api #{entry['call_id']} {entry['function']}({args})"
+    if kind == "api_result":
+        text = f"  -> #{entry['call_id']} {entry['function']}: {entry['result']!r}"
+        if entry["printed"]:
+            text += f" printed {_clip(entry['printed'], limit)!r}"
+        return text + (f" ERROR {entry['error']}" if entry["error"] else "")
+    if kind == "event":
+        return f"event {entry['event']}: {entry['message']}"
+    if kind == "outcome":
+        return f"OUTCOME {entry['outcome']} ({entry['failure_mode'] or '-'}): {entry['reason']}"
+    return f"{kind}"
+
+
+@trial_app.command("show")
+def show(
+    trial_id: str = typer.Argument(..., help="Trial id (see `sufia trial ls`)."),
+    store: Optional[Path] = STORE_OPTION,
+    full: bool = typer.Option(False, "--full", help="Do not shorten long texts."),
+    format: OutputFormat = FORMAT_OPTION,
+) -> None:
+    """The trial's summary, then the timeline of LLM turns, code, API calls and events."""
+    from sufia.store.errors import CorruptTrialFile
+
+    with open_store(store) as opened:
+        summary = opened.get(trial_id)
+        problem = None
+        try:
+            trial = opened.read_trial(trial_id)
+            entries = timeline_entries(trial.records)
+            problem = trial.problem
+        except CorruptTrialFile as exc:  # fall back to what the index holds
+            problem = str(exc)
+            rows = opened.timeline(trial_id)
+            entries = [dict(r, kind=kind) for kind, key in (("llm_call", "llm_calls"), ("api", "api_calls"), ("event", "events"))
+                       for r in rows[key]]
+    if format == OutputFormat.json:
+        print_json({"trial": summary.model_dump(mode="json"), "problem": problem, "timeline": entries})
+        return
+    fields = summary.model_dump(mode="json")
+    body = "\n".join(f"[bold]{k}[/]: {v}" for k, v in fields.items() if v not in (None, {}, ""))
+    console.print(Panel(body, title=f"trial {summary.id}", expand=False), highlight=False)
+    if problem:
+        err_console.print(f"[yellow]warning:[/] {problem}")
+    limit = 0 if full else 400
+    for entry in entries:
+        text = _describe(entry, limit) if entry["kind"] in {"llm_request", "llm_response", "code", "api_call", "api_result",
+                                                            "event", "outcome"} else str(entry)
+        console.out(f"{entry.get('sim_time_s', 0.0):8.3f}s  {text}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(trial_app, name="trial")
