@@ -44,7 +44,7 @@ def ls(
         return
     table = Table(title=f"{len(trials)} trial(s) in {opened.path}")
     for column in ("id", "task", "model", "variant", "seed", "outcome", "steps", "llm", "sim s", "status"):
-        table.add_column(column, no_wrap=column in ("id", "outcome"))
+        table.add_column(column, no_wrap=column == "id")
     for t in trials:
         outcome_text = t.outcome + (f"/{t.failure_mode}" if t.failure_mode else "")
         table.add_row(t.id, t.task, t.model, t.variant or "", str(t.seed), outcome_text, str(t.planning_steps),
