@@ -7,8 +7,10 @@ readers use plain deferred transactions, which WAL lets run beside a writer.
 
 from __future__ import annotations
 
+import json
 import os
 from contextlib import contextmanager
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -118,6 +120,8 @@ class EventRow(Base):
 
 
 CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
+JSON_COLUMNS = tuple(c.name for c in TrialRow.__table__.columns if isinstance(c.type, JSON))
+BOOL_COLUMNS = tuple(c.name for c in TrialRow.__table__.columns if isinstance(c.type, Boolean))
 FILTER_COLUMNS = {c.name for c in TrialRow.__table__.columns}
 
 
@@ -187,12 +191,27 @@ class Index:
         conn.execute(delete(TrialRow).where(TrialRow.id == trial_id))
 
     def trial_rows(self, filters: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-        statement = select(TrialRow.__table__)
+        """Trial rows as plain dicts, oldest first. Runs the compiled statement on the driver directly:
+        SQLAlchemy's per-row result processing would double the cost of listing 10,000 trials."""
+        table = TrialRow.__table__
+        statement = select(table)
         for name, value in (filters or {}).items():
-            statement = statement.where(TrialRow.__table__.c[name] == value)
+            statement = statement.where(table.c[name] == value)
         statement = statement.order_by(TrialRow.started_at, TrialRow.id)
         with self.engine.connect() as conn:
-            return [dict(r._mapping) for r in conn.execute(statement)]
+            compiled = statement.compile(conn)
+            result = conn.exec_driver_sql(str(compiled), tuple(compiled.params[k] for k in compiled.positiontup or ()))
+            keys = list(result.keys())
+            rows = [dict(zip(keys, values)) for values in result.cursor.fetchall()]
+            result.close()
+        loads = lru_cache(maxsize=1024)(json.loads)  # rows mostly share their versions/changes text
+        for row in rows:
+            for name in JSON_COLUMNS:
+                row[name] = loads(row[name]) if row[name] is not None else None
+            for name in BOOL_COLUMNS:
+                if row[name] is not None:
+                    row[name] = bool(row[name])
+        return rows
 
     def trial_row(self, trial_id: str) -> dict[str, Any] | None:
         with self.engine.connect() as conn:
@@ -218,8 +237,15 @@ class Index:
         return out
 
 
-def summary_from_row(row: dict[str, Any], store_root: Path | None = None) -> TrialSummary:
+def summary_from_row(row: dict[str, Any], store_root: Path | None = None,
+                     existing_files: set[str] | None = None) -> TrialSummary:
+    """The TrialSummary of an index row; status becomes 'missing' when its file is gone.
+
+    ``existing_files`` (relative paths) spares a stat per row when listing many trials."""
     fields = {k: row[k] for k in SUMMARY_FIELDS}
-    if store_root is not None and not os.path.exists(store_root / row["file"]):
+    if existing_files is not None:
+        if row["file"] not in existing_files:
+            fields["status"] = "missing"
+    elif store_root is not None and not os.path.exists(store_root / row["file"]):
         fields["status"] = "missing"
     return TrialSummary.model_validate(fields)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import secrets
 from dataclasses import dataclass, field
@@ -110,7 +111,9 @@ class Store:
             if name not in FILTER_COLUMNS:
                 raise UnknownName("trial field", name, sorted(FILTER_COLUMNS))
             filters[name] = value
-        return [summary_from_row(row, self.path) for row in self.index.trial_rows(filters)]
+        rows = self.index.trial_rows(filters)
+        existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(self.trials_dir)}
+        return [summary_from_row(row, self.path, existing) for row in rows]
 
     def get(self, trial_id: str) -> TrialSummary:
         row = self.index.trial_row(trial_id)

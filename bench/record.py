@@ -1,0 +1,167 @@
+"""Benchmark of the trial store; prints one JSON document.
+
+    python bench/record.py [--quick]
+
+Figures: MCAP write throughput (MB/s of message payload and of file), file size per simulated
+second of a typical record stream, per-record emit cost by record type, recording cost per
+simulated second, and `trial ls` latency over an index of 10,000 trials (Store.trials() and the
+CLI end to end). All medians are measured in this one run.
+
+``measure_recording_overhead(run_trial)`` is the hook for the trial-level overhead figure (the
+same trial with recording on and off, as a ratio): pass a function that runs one trial emitting
+into the sink it is given. Until the simulator lands, main() reports the per-record costs instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Callable
+
+from sufia.store.records import NullSink, RecordSink
+from sufia.store.store import Store
+from sufia.store.summary import TrialSummary
+from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_outcome, record_stream
+
+TYPICAL = StreamConfig(duration_s=10.0, frame_rate_hz=1.0)  # 50 Hz arms and tf, 10 Hz checkpoints, 1 Hz frames
+
+
+def median(values: list[float]) -> float:
+    return statistics.median(values) if values else float("nan")
+
+
+def bench_write(root: Path, config: StreamConfig, repeats: int) -> dict:
+    store = Store.open(root / "write", create=True)
+    records = list(record_stream(config, seed=1))
+    walls, payloads, sizes, per_type = [], [], [], defaultdict(list)
+    for i in range(repeats):
+        header = make_header(f"bench-{i}")
+        start = time.perf_counter()
+        with store.recorder(header, {"scene.xml": SCENE_XML}) as rec:
+            for record in records:
+                t0 = time.perf_counter()
+                rec.emit(record)
+                per_type[type(record).__name__].append(time.perf_counter() - t0)
+            summary = rec.finish(make_outcome(records, config.duration_s))
+        walls.append(time.perf_counter() - start)
+        payloads.append(rec.bytes_written)
+        sizes.append((store.path / summary.file).stat().st_size)
+    wall = median(walls)
+    emit_us = {name: round(median(times) * 1e6, 1) for name, times in sorted(per_type.items())}
+    per_sim_second = sum(median(per_type[type(r).__name__]) for r in records) / config.duration_s
+    store.close()
+    return {
+        "stream": {"sim_seconds": config.duration_s, "records": len(records), "frame_rate_hz": config.frame_rate_hz,
+                   "resolution": config.resolution},
+        "trial_write_wall_s_median": round(wall, 4),
+        "payload_throughput_MBps": round(median(payloads) / wall / 1e6, 1),
+        "file_throughput_MBps": round(median(sizes) / wall / 1e6, 1),
+        "file_MB_per_sim_second": round(median(sizes) / config.duration_s / 1e6, 3),
+        "compression_ratio": round(median(payloads) / median(sizes), 2),
+        "emit_cost_us_median_by_record": emit_us,
+        "recording_cost_ms_per_sim_second": round(per_sim_second * 1e3, 2),
+    }
+
+
+def fill_index(store: Store, n: int) -> None:
+    from sufia.store.index import TrialRow
+
+    template = dict(task="needle_lift", seed=0, variant="N1", model="reference", provider="scripted", model_id="reference",
+                    scripted=True, perception="sim-segmentation", surgeon="scripted", prompt_sha256="0" * 64,
+                    scene_sha256="0" * 64, success=True, outcome="success", failure_mode=None, reason="lifted",
+                    planning_steps=8, llm_calls=2, errors=0, prompt_tokens=1600, completion_tokens=120,
+                    llm_latency_s=1.1, sim_time_s=12.0, wall_time_s=20.0, host="bench", operator="bench",
+                    file_sha256="0" * 64, status="complete", imported=False, parent_id=None, changes={},
+                    versions={"sufia": "0.1.0"}, chain_head="0" * 64, message_count=1000)
+    tasks = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
+    rows = []
+    for i in range(n):
+        trial_id = f"20261213T000000{i:06d}Z-bench"
+        outcome = ("success", "failure", "transferred")[i % 3]
+        rows.append(dict(template, id=trial_id, file=f"trials/{trial_id}.mcap", task=tasks[i % 4], seed=i,
+                         model=("reference", "gpt-4-turbo", "mixtral")[i % 3], outcome=outcome,
+                         success=outcome == "success", started_at=f"2026-12-13T00:00:{i % 60:02d}Z"))
+    TrialSummary.model_validate({k: rows[0][k] for k in TrialSummary.model_fields})  # rows are valid summaries
+    with store.index._write() as conn:  # one transaction: this is set-up, not the figure measured
+        conn.execute(TrialRow.__table__.insert(), rows)
+
+
+def bench_ls(root: Path, n: int, repeats: int) -> dict:
+    store = Store.open(root / "ls", create=True)
+    fill_index(store, n)
+    all_times, task_times = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        trials = store.trials()
+        all_times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        store.trials(task="needle_lift", outcome="success")
+        task_times.append(time.perf_counter() - t0)
+    assert len(trials) == n
+    store.close()
+    cli = [sys.executable, "-c", "from sufia.cli.main import main; main()", "trial", "ls", "--store", str(root / "ls"),
+           "--format", "json"]
+    startup = [sys.executable, "-c", "import sufia.cli.main"]
+    cli_times, startup_times = [], []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run(cli, check=True, stdout=subprocess.DEVNULL)
+        cli_times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        subprocess.run(startup, check=True)
+        startup_times.append(time.perf_counter() - t0)
+    return {
+        "index_trials": n,
+        "store_trials_all_ms_median": round(median(all_times) * 1e3, 1),
+        "store_trials_filtered_ms_median": round(median(task_times) * 1e3, 1),
+        "cli_trial_ls_json_ms_median": round(median(cli_times) * 1e3, 1),
+        "cli_python_import_ms_median": round(median(startup_times) * 1e3, 1),
+        "target_ms": 200,
+    }
+
+
+def measure_recording_overhead(run_trial: Callable[[RecordSink], None], store: Store, repeats: int = 3) -> dict:
+    """The same trial with recording off (NullSink) and on (a TrialRecorder), as a ratio of wall times.
+
+    ``run_trial(sink)`` must run one complete trial, emitting every record into ``sink``, deterministically.
+    """
+    off, on = [], []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        run_trial(NullSink())
+        off.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        with store.recorder(make_header(f"overhead-{i}-{time.time_ns()}"), {"scene.xml": SCENE_XML}) as rec:
+            run_trial(rec)
+            rec.finish(make_outcome([], 0.0))
+        on.append(time.perf_counter() - t0)
+    return {"off_s_median": round(median(off), 4), "on_s_median": round(median(on), 4),
+            "ratio": round(median(on) / median(off), 3), "target_ratio": 1.10}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and a 1,000-trial index")
+    args = parser.parse_args()
+    repeats = 2 if args.quick else 5
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        result = {
+            "write": bench_write(root, TYPICAL, repeats),
+            "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
+            "recording_overhead": None,
+            "recording_overhead_note": "needs the simulator: call measure_recording_overhead(run_trial, store); until "
+                                       "then see write.recording_cost_ms_per_sim_second",
+        }
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
