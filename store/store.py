@@ -59,7 +59,8 @@ class Store:
             if not create:
                 what = "does not exist" if not path.exists() else f"is not a sufia store (no {MARKER})"
                 raise StoreError(f"store {path} {what}")
-            if path.exists() and any(p.name != TRIALS_DIR for p in path.iterdir()):
+            # A concurrent creator may already have made trials/ or a temporary marker: both are ours.
+            if path.exists() and any(p.name != TRIALS_DIR and not p.name.startswith(f".{MARKER}.") for p in path.iterdir()):
                 raise StoreError(f"directory {path} is not empty and not a sufia store (no {MARKER}); refusing to use it")
             (path / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
             tmp = path / f".{MARKER}.{secrets.token_hex(4)}"
