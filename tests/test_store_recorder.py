@@ -198,3 +198,25 @@ def test_outcome_wall_time_is_measured_when_not_given(store):
         summary = rec.finish(make_outcome([], 0.1).model_copy(update={"wall_time_s": 0.0}))
     assert summary.wall_time_s > 0
     assert json.loads(store.read_trial("walltime").outcome.model_dump_json())["wall_time_s"] == summary.wall_time_s
+
+
+def test_file_is_self_describing_for_ros_tools_and_json_schema(recorded):
+    """Every CDR channel decodes with only the ros2msg schema in the file (what Foxglove does), and every
+    JSON message validates against its channel's JSON Schema."""
+    jsonschema = pytest.importorskip("jsonschema")
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store, summary, _ = recorded
+    fresh = get_typestore(Stores.EMPTY)
+    checked = Counter()
+    with open(store.path / summary.file, "rb") as f:
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
+            if channel.message_encoding == "cdr":
+                if schema.name not in fresh.fielddefs:
+                    fresh.register(get_types_from_msg(schema.data.decode(), schema.name))
+                decoded = fresh.deserialize_cdr(message.data, schema.name)
+                assert decoded.__msgtype__ == schema.name
+            else:
+                jsonschema.validate(json.loads(message.data), json.loads(schema.data))
+            checked[channel.message_encoding] += 1
+    assert checked["cdr"] > 1000 and checked["json"] > 50
