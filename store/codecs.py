@@ -102,6 +102,17 @@ def record_sim_time(record: Any) -> float:
     return float(record.sim_time_s)
 
 
+def json_fallback(value: Any) -> Any:
+    """numpy values in free-form fields (API arguments and results) are written as plain JSON numbers and lists."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (set, frozenset, tuple)):
+        return list(value)
+    raise TypeError(f"value of type {type(value).__name__} is not JSON serializable")
+
+
 def _msg(typename: str, **fields: Any) -> Any:
     return TYPESTORE.types[typename](**fields)
 
@@ -144,7 +155,7 @@ def _camera_info(log_time_ns: int, frame_id: str, k: CameraIntrinsics) -> bytes:
 def encode(record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     """The messages a record becomes, in the order they are written."""
     if isinstance(record, JsonRecord):
-        yield json_channel(type(record)), record.model_dump_json().encode()
+        yield json_channel(type(record)), record.model_dump_json(fallback=json_fallback).encode()
     elif isinstance(record, ArmState):
         yield from _encode_arm(record, log_time_ns)
     elif isinstance(record, ObjectPoses):

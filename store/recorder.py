@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -86,6 +87,7 @@ class TrialRecorder:
         self._started = 0.0
         self._last_flush = 0.0
         self._summary: TrialSummary | None = None
+        self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
 
     # ------------------------------------------------------------ life cycle
     def __enter__(self) -> "TrialRecorder":
@@ -135,14 +137,20 @@ class TrialRecorder:
             raise RecorderError("the TrialHeader is given to Store.recorder(), not emitted")
         if isinstance(record, TrialOutcome):
             raise RecorderError("the TrialOutcome is given to finish(), not emitted")
-        self._write(record)
-        now = time.monotonic()
-        if isinstance(record, FLUSH_AFTER) or now - self._last_flush >= self.flush_interval_s:
-            self._flush()
+        with self._lock:
+            self._write(record)
+            if isinstance(record, FLUSH_AFTER) or time.monotonic() - self._last_flush >= self.flush_interval_s:
+                self._flush()
 
     def _write(self, record: Any) -> None:
         log_time = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
-        for spec, data in encode(record, log_time):
+        try:
+            messages = list(encode(record, log_time))  # all parts first: a record is written whole or not at all
+        except RecorderError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
+            raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
+        for spec, data in messages:
             self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
                                      sequence=self._sequence)
             self._chain.update(spec.topic, log_time, data)

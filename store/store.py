@@ -11,7 +11,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from sufia.errors import UnknownName
+from sufia.errors import UnknownName, UsageError
 from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
 from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
 from sufia.store.reader import TrialFile, read_trial_file
@@ -95,7 +95,7 @@ class Store:
 
     def trial_file(self, trial_id: str) -> Path:
         if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
-            raise TrialNotFound(str(trial_id), self.path) if isinstance(trial_id, str) else TypeError(trial_id)
+            raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
         return self.trials_dir / f"{trial_id}.mcap"
 
     def recorder(self, header: TrialHeader, attachments: dict[str, bytes] | None = None, **options: Any) -> TrialRecorder:

@@ -220,3 +220,23 @@ def test_file_is_self_describing_for_ros_tools_and_json_schema(recorded):
                 jsonschema.validate(json.loads(message.data), json.loads(schema.data))
             checked[channel.message_encoding] += 1
     assert checked["cdr"] > 1000 and checked["json"] > 50
+
+
+def test_numpy_values_in_free_form_fields_are_written_as_json(store):
+    from sufia.store.records import ApiResult
+
+    with store.recorder(make_header("numpy"), {}) as rec:
+        rec.emit(ApiResult(sim_time_s=0.1, call_id=0, function="detect_object",
+                           result={"position": np.array([0.01, -0.02, 0.0]), "count": np.int64(2)}))
+        with pytest.raises(RecorderError, match="ApiResult of trial 'numpy'.*object"):
+            rec.emit(ApiResult(sim_time_s=0.2, call_id=1, function="f", result=object()))
+        rec.finish(make_outcome([], 0.2))
+    results = store.read_trial("numpy").of_type(ApiResult)
+    assert len(results) == 1 and results[0].result == {"position": [0.01, -0.02, 0.0], "count": 2}
+
+
+def test_invalid_trial_id_is_refused(store):
+    from sufia.errors import UsageError
+
+    with pytest.raises(UsageError, match="invalid trial id '../escape'"):
+        store.recorder(make_header("../escape"), {})
