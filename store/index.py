@@ -65,9 +65,15 @@ class TrialRow(Base):
     parent_id: Mapped[str | None] = mapped_column(String, index=True)
     changes: Mapped[dict] = mapped_column(JSON)
     versions: Mapped[dict] = mapped_column(JSON)
-    # Not part of TrialSummary: integrity of the file as written.
+    # Not part of TrialSummary: integrity of the file as written, and the rest of header and outcome.
     chain_head: Mapped[str | None] = mapped_column(String)
     message_count: Mapped[int] = mapped_column(Integer, default=0)
+    template_name: Mapped[str] = mapped_column(String, default="")
+    instruction: Mapped[str] = mapped_column(Text, default="")
+    header: Mapped[dict] = mapped_column(JSON, default=dict)
+    """The whole TrialHeader (scenario, prompt, LLM parameters, config...)."""
+    checker: Mapped[dict] = mapped_column(JSON, default=dict)
+    """The outcome's CheckResult (success, reason, metrics)."""
 
 
 class LLMCallRow(Base):
@@ -120,8 +126,9 @@ class EventRow(Base):
 
 
 CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
-JSON_COLUMNS = tuple(c.name for c in TrialRow.__table__.columns if isinstance(c.type, JSON))
-BOOL_COLUMNS = tuple(c.name for c in TrialRow.__table__.columns if isinstance(c.type, Boolean))
+LISTED_COLUMNS = (*SUMMARY_FIELDS, "chain_head", "message_count")  # not the (large) header: listing stays fast
+JSON_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, JSON))
+BOOL_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, Boolean))
 FILTER_COLUMNS = {c.name for c in TrialRow.__table__.columns}
 
 
@@ -163,11 +170,11 @@ class Index:
     def close(self) -> None:
         self.engine.dispose()
 
-    def put_trial(self, summary: TrialSummary, chain_head: str | None, message_count: int,
-                  llm: Iterable[dict], api: Iterable[dict], events: Iterable[dict]) -> None:
+    def put_trial(self, summary: TrialSummary, *, chain_head: str | None, message_count: int, extra: dict[str, Any],
+                  llm: Iterable[dict] = (), api: Iterable[dict] = (), events: Iterable[dict] = ()) -> None:
         """Replace one trial's rows in one short transaction."""
         row = summary.model_dump()
-        row.update(chain_head=chain_head, message_count=message_count)
+        row.update(extra, chain_head=chain_head, message_count=message_count)
         with self._write() as conn:
             self._delete(conn, summary.id)
             conn.execute(TrialRow.__table__.insert(), [row])
@@ -194,7 +201,7 @@ class Index:
         """Trial rows as plain dicts, oldest first. Runs the compiled statement on the driver directly:
         SQLAlchemy's per-row result processing would double the cost of listing 10,000 trials."""
         table = TrialRow.__table__
-        statement = select(table)
+        statement = select(*(table.c[name] for name in LISTED_COLUMNS))
         for name, value in (filters or {}).items():
             statement = statement.where(table.c[name] == value)
         statement = statement.order_by(TrialRow.started_at, TrialRow.id)

@@ -105,7 +105,8 @@ class TrialRecorder:
             self._writer.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=bytes(data))
         self._write(self.header)
         self._flush()
-        self.store.index.put_trial(self._builder.summary("incomplete", None), None, 0, [], [], [])
+        self.store.index.put_trial(self._builder.summary("incomplete", None),
+                                   **self._builder.index_kwargs(None, 0, with_children=False))
         return self
 
     def __exit__(self, exc_type: Any, exc: BaseException | None, _tb: Any) -> bool:
@@ -215,7 +216,7 @@ class TrialRecorder:
         self._close_file()
         sha = file_sha256(self.path)
         summary = self._builder.summary("complete", sha)
-        self.store.index.put_trial(summary, self._chain.head, self._chain.count, *self._builder.child_rows())
+        self.store.index.put_trial(summary, **self._builder.index_kwargs(self._chain.head, self._chain.count))
         signing.sign_if_configured(self.store, summary, self._chain.head)
         self._summary = summary
         return summary

@@ -123,7 +123,7 @@ class Store:
         return summary_from_row(row, self.path)
 
     def index_row(self, trial_id: str) -> dict[str, Any]:
-        """The full index row (summary fields + chain_head, message_count)."""
+        """The full index row: TrialSummary fields + chain_head, message_count, template_name, instruction, header, checker."""
         row = self.index.trial_row(trial_id)
         if row is None:
             raise TrialNotFound(trial_id, self.path)
@@ -166,5 +166,5 @@ class Store:
         for record, log_time in zip(trial.records, trial.log_times_ns):
             builder.add(record, log_time)
         summary = builder.summary("complete" if trial.complete else "incomplete", file_sha256(trial.path))
-        self.index.put_trial(summary, trial.chain_head, trial.message_count, *builder.child_rows())
+        self.index.put_trial(summary, **builder.index_kwargs(trial.chain_head, trial.message_count))
         return summary

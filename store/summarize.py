@@ -97,6 +97,17 @@ class SummaryBuilder:
                             planning_steps=o.planning_steps, llm_calls=o.llm_calls, errors=o.errors,
                             wall_time_s=o.wall_time_s)
 
+    def extra_columns(self) -> dict[str, Any]:
+        """Index columns beyond TrialSummary: the whole header and the checker's result."""
+        return {"template_name": self.header.prompt.template_name, "instruction": self.header.prompt.instruction,
+                "header": self.header.model_dump(mode="json"), "checker": self.outcome.checker if self.outcome else {}}
+
+    def index_kwargs(self, chain_head: str | None, message_count: int, with_children: bool = True) -> dict[str, Any]:
+        """Keyword arguments of Index.put_trial for what this builder has seen."""
+        llm, api, events = self.child_rows() if with_children else ([], [], [])
+        return dict(chain_head=chain_head, message_count=message_count, extra=self.extra_columns(), llm=llm, api=api,
+                    events=events)
+
     def child_rows(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
         llm = [{k: v for k, v in row.items() if k != "answered"} for _, row in sorted(self.llm_rows.items())]
         api = [row for _, row in sorted(self.api_rows.items())]

@@ -123,6 +123,9 @@ def test_index_row_summarises_the_trial(recorded):
     assert row.llm_calls == 2 and row.planning_steps == 8
     assert row.prompt_tokens == sum(r.usage.prompt_tokens for r in emitted if isinstance(r, LLMResponse))
     assert row.sim_time_s == pytest.approx(3.0) and row.file_sha256
+    full = store.index_row(summary.id)
+    assert full["header"]["scenario"] == {"needle_xy": [0.01, -0.02], "perturbations": []}
+    assert full["checker"]["metrics"] == {"lift_mm": 25.0} and full["instruction"] == "Lift the needle."
     timeline = store.timeline(summary.id)
     assert [r["function"] for r in timeline["api_calls"]][:2] == ["detect_object", "move_gripper_to"]
     assert timeline["api_calls"][0]["printed"].startswith("needle 0")
