@@ -113,3 +113,17 @@ def test_expert_trajectory_is_bitwise_identical_across_processes():
     first, second = trajectory_digest(TASK, 3), trajectory_digest(TASK, 3)
     assert len(first) == 64 and first == second
     assert trajectory_digest(TASK, 4) != first
+
+
+def test_endoscope_sees_the_blue_shunt_and_the_green_tube(task):
+    ws = task.build(task.sample_scenario(0))
+    try:
+        frame = ws.render()
+    finally:
+        ws.close()
+    by_label = {label: frame.segmentation == i for i, label in frame.labels.items()}
+    assert by_label["shunt"].sum() > 200 and by_label["tube"].sum() > 2000
+    r, g, b = frame.rgb[by_label["shunt"]].astype(float).mean(axis=0)
+    assert b > 1.5 * max(r, g)  # blue
+    r, g, b = frame.rgb[by_label["tube"]].astype(float).mean(axis=0)
+    assert g > r and g > b  # green

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sufia.tasks.base import get_task, task_names
-from sufia.tasks.vessel_dilation import ARM, GRASP_BELOW_LEFT_POINT, MIN_RIM_DISPLACEMENT
+from sufia.tasks.vessel_dilation import ARM, GRASP_BELOW_LEFT_POINT, MIN_RIM_DISPLACEMENT, RIM_OBJECT
 from tasks2_helpers import trajectory_digest
 
 TASK = "vessel_dilation"
@@ -85,7 +85,7 @@ def test_a_short_pull_is_not_a_full_dilation(task):
     ws = task.build(task.sample_scenario(2))
     try:
         grasp = grasp_vessel(task, ws)
-        assert ws.grasped_object(ARM) == "vessel"
+        assert ws.grasped_object(ARM) == RIM_OBJECT
         ws.controller.move_to(ARM, (grasp[0] - 0.002, grasp[1], grasp[2]), yaw=0.0)
         ws.controller.hold(0.3)
         result = task.check(ws)
@@ -155,3 +155,25 @@ def test_expert_trajectory_is_bitwise_identical_across_processes():
     first, second = trajectory_digest(TASK, 3), trajectory_digest(TASK, 3)
     assert len(first) == 64 and first == second
     assert trajectory_digest(TASK, 4) != first
+
+
+def vessel_pixels(frame) -> dict[int, int]:
+    return {i: int((frame.segmentation == i).sum()) for i, label in frame.labels.items() if label == "vessel"}
+
+
+def test_endoscope_sees_one_yellow_vessel_and_hiding_it_removes_it(task):
+    ws = task.build(task.sample_scenario(0))
+    try:
+        frame = ws.render()
+    finally:
+        ws.close()
+    visible = {i: n for i, n in vessel_pixels(frame).items() if n}
+    assert len(visible) == 1 and next(iter(visible.values())) > 500
+    (instance,) = visible
+    r, g, b = frame.rgb[frame.segmentation == instance].astype(float).mean(axis=0)
+    assert r > 120 and g > 100 and b < 0.6 * g  # yellow
+    hidden = task.build(task.sample_scenario(0, perturbations=({"kind": "hide_object", "object": "vessel"},)))
+    try:
+        assert sum(vessel_pixels(hidden.render()).values()) == 0
+    finally:
+        hidden.close()

@@ -14,6 +14,7 @@ from sufia.sim.vessel import VESSEL_BODY, VesselGeometry, VesselState, segment_b
 from sufia.tasks.base import Scenario, Task, register_task
 
 ARM = "PSM1"
+RIM_OBJECT = "vessel_rim"  # the scene object a grasp of the vessel's leftmost wall holds
 GRASP_BELOW_LEFT_POINT = 0.015  # the instruction's "15 millimeters below the left point"
 PULL_DISTANCE = 0.005  # the instruction's "by 5 millimeters"
 MIN_RIM_DISPLACEMENT = 0.004  # success: grasped stave at least this far outward from rest
@@ -83,10 +84,11 @@ class VesselDilation(Task):
 
         geo = vessel_geometry(scenario, surface_z())
         objects = [
-            # The graspable rim point: the leftmost stave. Listed before the whole wall, which
-            # re-labels its pixels, so the camera shows one "vessel" instance.
-            SceneObject("vessel", "vessel", body=segment_body(geo.leftmost_segment), graspable=True),
-            SceneObject("vessel_wall", "vessel", body=VESSEL_BODY),
+            # The graspable rim point is the leftmost stave (a grasp weld needs one body). It is
+            # listed before the whole vessel, which re-labels its pixels, so the camera shows one
+            # "vessel" instance and hiding "vessel" hides all of it.
+            SceneObject(RIM_OBJECT, "vessel", body=segment_body(geo.leftmost_segment), graspable=True),
+            SceneObject("vessel", "vessel", body=VESSEL_BODY),
             SceneObject("vessel_clamps", "clamp", body=CLAMPS_BODY),
         ]
         return build_workspace(scenario, self.arms, [vessel_piece(geo)], objects)
@@ -97,7 +99,7 @@ class VesselDilation(Task):
         return VesselState(workspace.model, workspace.data, vessel_geometry(workspace.scenario, surface_z()))
 
     def check(self, workspace) -> CheckResult:
-        return check_vessel(self.state(workspace), workspace.grasped_object(ARM) == "vessel")
+        return check_vessel(self.state(workspace), workspace.grasped_object(ARM) == RIM_OBJECT)
 
     def expert(self, workspace) -> None:
         """approach above the left point -> rotate -> descend 15 mm below it -> close -> pull 5 mm left -> hold."""
