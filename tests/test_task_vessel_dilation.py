@@ -177,3 +177,17 @@ def test_endoscope_sees_one_yellow_vessel_and_hiding_it_removes_it(task):
         assert sum(vessel_pixels(hidden.render()).values()) == 0
     finally:
         hidden.close()
+
+
+def test_cli_solves_the_task_and_prints_only_json():
+    import json
+    import subprocess
+    import sys
+
+    sufia = [sys.executable, "-c", "from sufia.cli.main import main; main()"]
+    out = subprocess.run(sufia + ["sim", "solve", "--task", TASK, "--seed", "3", "--format", "json"], capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout)
+    assert result["task"] == TASK and result["seed"] == 3 and result["success"] is True
+    assert result["sim_time_s"] > 1.0 and result["wall_time_s"] < result["sim_time_s"]
+    refused = subprocess.run(sufia + ["sim", "solve", "--task", TASK, "--variant", "N1"], capture_output=True, text=True)
+    assert refused.returncode == 2 and "N1" in refused.stderr

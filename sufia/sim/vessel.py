@@ -9,8 +9,13 @@ neighbours along and the opening deforms as a whole.  Two staves on the right si
 rigidly by the spring clamps.  Stave 0 faces +x; stave ``n/2`` is the leftmost one (facing -x),
 which the vessel_dilation task grasps.
 
-The staves collide with other bodies (the gripper jaws) but not with each other or the pad: the
-wall starts a fraction of a millimetre above ``base_z`` and neighbouring staves leave gaps.
+Each stave is 15% wider than its share of the circumference, so neighbours overlap and the wall
+is closed: the jaws can pinch it only across its thickness (turned so they close radially), as
+on a real tube.  Contacts between neighbouring staves are excluded (they overlap by design),
+non-neighbours never meet, and the wall stands a fraction of a millimetre above ``base_z`` so it
+does not rub on the pad; the jaws (and any object) collide with it.  Only the leftmost stave is
+graspable by the sim's weld grasp (see sufia/tasks/vessel_dilation.py).  The wall's weight is
+gravity-compensated: it stands for the rim of a tube whose lower part carries it.
 """
 
 from __future__ import annotations
@@ -105,7 +110,6 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
             f'<joint name="{tangential}" axis="0 1 0" stiffness="{geo.tangential_stiffness}" range="-0.006 0.006" {joint_common}/>'
             f'<joint name="{vertical}" axis="0 0 1" stiffness="{geo.vertical_stiffness}" range="-0.0002 0.01" {joint_common}/>'
         )
-        # gravcomp: the wall's own weight is carried by the tube below the modelled rim.
         bodies.append(
             f'<body name="{segment_body(i)}" pos="{fmt(*pos)}" quat="{fmt(*quat)}" gravcomp="1">{joints}{geom}{site}</body>'
         )
@@ -119,8 +123,7 @@ def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
         f' width="0.0003" rgba="{rgba}"><site site="vessel_seg{i}_site"/><site site="vessel_seg{(i + 1) % n}_site"/></spatial>'
         for i in range(n)
     )
-    # Neighbouring staves never touch in a sane state, but a violent pull could bring them
-    # together; excluding those pairs keeps the wall from jamming on itself.
+    # Neighbouring staves overlap by design (a closed wall); their contacts would jam the ring.
     excludes = "".join(
         f'<exclude body1="{segment_body(i)}" body2="{segment_body((i + 1) % n)}"/>' for i in range(n)
     )
