@@ -142,12 +142,13 @@ class ShuntState:
         return float(math.hypot(point[1] - self.tube.centre[1], point[2] - self.tube.axis_z))
 
     def length_inside(self) -> float:
-        """Length of the shunt's axis that lies inside the bore (between the openings, within the bore radius), metres."""
+        """Length of the shunt's axis inside the bore (past the left opening, before the right
+        one, within the bore radius), metres; sampled every 0.05 mm along the axis."""
         a, b = (self.data.site_xpos[i].copy() for i in self._ends)
-        samples = np.linspace(0.0, 1.0, 53)
-        inside = 0
-        for t in samples:
-            p = a + t * (b - a)
-            if 0.0 <= self.depth_past_opening(p) <= self.tube.length and self.distance_from_axis(p) <= self.tube.bore_radius:
-                inside += 1
-        return float(np.linalg.norm(b - a) * inside / len(samples))
+        length = float(np.linalg.norm(b - a))
+        t = np.linspace(0.0, 1.0, max(2, int(length / 5e-5) + 1))
+        points = a + t[:, None] * (b - a)
+        depth = points[:, 0] - self.tube.opening_x
+        radial = np.hypot(points[:, 1] - self.tube.centre[1], points[:, 2] - self.tube.axis_z)
+        inside = (depth >= 0.0) & (depth <= self.tube.length) & (radial <= self.tube.bore_radius)
+        return length * float(inside.mean())
