@@ -1,9 +1,11 @@
 """Small MJCF fragments that plug into a complete scene, and the merge that splices them in.
 
 An object (vessel phantom, shunt, large tube) is described as an :class:`MjcfPiece`: the XML
-children it adds to each top-level MJCF section.  :func:`merge_pieces` appends them to the
-matching sections of a full scene string (creating a section where the scene has none), so the
-result is still one self-contained MJCF string that can be hashed and attached to a trial file.
+children it adds to each top-level MJCF section.  The sim's scene builder takes
+``piece.sections`` directly (``sufia.sim.scene.build_scene``); :func:`merge_pieces` appends
+pieces to the matching sections of any other complete MJCF string (creating a section where it
+has none), e.g. a bare test scene that puts one object in front of a mocap probe.  Either way the
+result is one self-contained MJCF string that can be hashed and attached to a trial file.
 """
 
 from __future__ import annotations
@@ -11,9 +13,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
-# Order of top-level sections when one has to be created; MuJoCo accepts any order, but a
-# stable one keeps the merged string (and so the scene hash) deterministic.
-SECTIONS = ("default", "asset", "worldbody", "contact", "equality", "tendon", "actuator", "sensor")
+from sufia.sim.scene import SECTIONS  # the top-level sections a piece may add to
 
 
 @dataclass(frozen=True)
