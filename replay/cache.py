@@ -6,8 +6,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from sufia.llm.base import LLMBackend, LLMReply
-from sufia.llm.request_hash import request_sha256
+from sufia.llm.base import LLMBackend, LLMReply, request_sha256
 from sufia.store.records import ChatMessage, LLMResponse
 
 
@@ -19,7 +18,7 @@ class CachingBackend(LLMBackend):
         self.hits = 0
 
     def complete(self, messages: list[ChatMessage], parameters: dict) -> LLMReply:
-        key = request_sha256(self.info.model_id, [m.model_dump() for m in messages], parameters)
+        key = request_sha256(self.info.model_id, messages, parameters)
         cached = self.lookup(key)
         if cached is None or cached.error is not None:
             return self.inner.complete(messages, parameters)
@@ -32,6 +31,6 @@ class CachingBackend(LLMBackend):
             model_id=cached.model_id,
             fingerprint=cached.fingerprint,
             attempts=0,
-            raw=cached.raw,
+            raw=cached.raw or {},
             cache_hit=True,
         )

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sufia.llm.base import LLMBackend, LLMError, LLMReply
-from sufia.llm.request_hash import request_sha256
+from sufia.llm.base import LLMBackend, LLMError, LLMReply, request_sha256
 from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo
 
 
@@ -51,14 +50,17 @@ class RecordedModel(LLMBackend):
         self.calls += 1
         recorded_request = self.requests.get(index)
         if recorded_request is None or index not in self.responses:
-            raise LLMError(f"the recording has no LLM response #{index}: the replayed trial asked more than the original")
-        replayed_hash = request_sha256(self.info.model_id, [m.model_dump() for m in messages], parameters)
+            raise LLMError(
+                f"the recording has no LLM response #{index}: the replayed trial asked more than the original",
+                kind="config",
+            )
+        replayed_hash = request_sha256(self.info.model_id, messages, parameters)
         if replayed_hash != recorded_request.request_sha256 and self.divergence is None:
             self._diverged(_first_difference(index, recorded_request.messages, messages))
         response = self.responses[index]
         self._check_consistent(index, response)
         if response.error is not None:
-            raise LLMError(f"recorded failure replayed: {response.error}")
+            raise LLMError(f"recorded failure replayed: {response.error}", kind="config")
         return LLMReply(
             text=response.text,
             finish_reason=response.finish_reason,
@@ -67,7 +69,7 @@ class RecordedModel(LLMBackend):
             model_id=response.model_id,
             fingerprint=response.fingerprint,
             attempts=response.attempts,
-            raw=response.raw,
+            raw=response.raw or {},
         )
 
 

@@ -95,7 +95,6 @@ def replay_trial(
     backend=None,
 ) -> ReplayReport:
     """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
-    from sufia.llm.prompt import load_template
     from sufia.runner import TrialSpec, run_trial
     from sufia.tasks.base import Scenario, get_task
 
@@ -133,7 +132,8 @@ def replay_trial(
         )
         changes = {"mode": "exact"}
     else:
-        template = load_template(prompt_path) if prompt_path is not None else _recorded_template(trial, header)
+        # A new --prompt may be a template or a plain instruction; resolve_prompt tells them apart.
+        template = None if prompt_path is not None else _recorded_template(trial, header)
     spec = TrialSpec(
         task=header.task,
         seed=header.seed,
@@ -147,6 +147,7 @@ def replay_trial(
         changes=changes,
         scenario=header.scenario,
         template=template,
+        prompt_path=prompt_path,
     )
     if not exact:
         comparator = _InitialStateProbe(records)

@@ -17,7 +17,6 @@ from typing import Any, Callable
 
 from sufia import __version__
 
-DEFAULT_PARAMETERS = {"temperature": 0.0, "seed": 0, "max_tokens": 2048}
 
 
 @dataclass(frozen=True)
@@ -33,7 +32,7 @@ class TrialSpec:
     instruction: str | None = None
     surgeon: str = "scripted"
     perturbations: tuple[dict, ...] = ()
-    parameters: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_PARAMETERS))
+    parameters: dict[str, Any] | None = None  # None: the model registry entry's parameters
     operator: str | None = None
     parent_trial_id: str | None = None
     changes: dict[str, Any] = field(default_factory=dict)
@@ -59,8 +58,8 @@ def _operator(given: str | None) -> str:
 
 def build_trial(spec: TrialSpec, backend=None):
     """Everything a trial needs, built but not run: task, scenario, workspace, backend, prompt."""
-    from sufia.llm.prompt import default_instruction, load_template, render_system_prompt
-    from sufia.llm.registry import make_backend
+    from sufia.llm.prompt import ResolvedPrompt, render_system_prompt, resolve_prompt
+    from sufia.llm.registry import get_model_spec, make_backend
     from sufia.perception.base import get_perception
     from sufia.tasks.base import Scenario, get_task
 
@@ -68,32 +67,36 @@ def build_trial(spec: TrialSpec, backend=None):
     variant = task.resolve_variant(spec.variant)
     perception = get_perception(spec.perception)
     backend = backend or make_backend(spec.model)
-    template = spec.template or load_template(spec.prompt_path)
+    parameters = get_model_spec(spec.model).request_parameters() if spec.parameters is None else dict(spec.parameters)
+    resolved = resolve_prompt(spec.prompt_path, spec.task)
+    if spec.template is not None:
+        resolved = ResolvedPrompt(spec.template, resolved.instruction, resolved.instruction_source)
+    if spec.instruction is not None:
+        resolved = ResolvedPrompt(resolved.template, spec.instruction, "recorded")
     if spec.scenario is not None:
         scenario = Scenario.from_dict(spec.scenario)
     else:
         scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
     workspace = task.build(scenario)
-    instruction = spec.instruction or template.instruction_override or default_instruction(spec.task)
-    system_prompt = render_system_prompt(template, environment_info(workspace))
-    return task, scenario, workspace, backend, perception, template, instruction, system_prompt
+    system_prompt = render_system_prompt(resolved.template, environment_info(workspace))
+    return task, scenario, workspace, backend, perception, resolved, system_prompt, parameters
 
 
 def environment_info(workspace) -> dict[str, Any]:
     """The limited environment information the prompt gives: robots and their gripper poses."""
     robots = []
     for index, arm in enumerate(workspace.arms):
-        pose = workspace.tip_pose(arm)
+        position, yaw = workspace.controller.commanded_tip(arm)
         robots.append(
             {
                 "index": index,
-                "name": arm,
-                "position": [round(float(v), 4) for v in pose.position],
-                "yaw": round(float(workspace.controller.current_yaw(arm)), 4),
+                "arm": arm,
+                "position": tuple(round(float(v), 4) for v in position),
+                "yaw": round(float(yaw), 4),
                 "jaw": "open" if workspace.jaw_angle(arm) > 0.2 else "closed",
             }
         )
-    return {"robots": robots}
+    return {"robots": robots, "objects": sorted(workspace.object_names())}
 
 
 def run_trial(
@@ -105,10 +108,12 @@ def run_trial(
     extra_sink=None,
 ):
     """Run one trial and record it; returns the index summary."""
+    from sufia.llm.prompt import prompt_info
     from sufia.planner.loop import PlannerLoop
-    from sufia.store.records import ModelInfo, PromptInfo, TrialHeader
+    from sufia.store.records import ModelInfo, TrialHeader
 
-    task, scenario, workspace, backend, perception, template, instruction, system_prompt = build_trial(spec, backend)
+    task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend)
+    template, instruction = resolved.template, resolved.instruction
     trial_id = store.new_trial_id()
     info: ModelInfo = backend.info
     header = TrialHeader(
@@ -118,16 +123,10 @@ def run_trial(
         variant=scenario.variant,
         scenario=scenario.as_dict(),
         model=info,
-        prompt=PromptInfo(
-            template_name=template.name,
-            template_version=str(template.version),
-            template_sha256=template.sha256,
-            instruction=instruction,
-            rendered_system=system_prompt,
-        ),
+        prompt=prompt_info(resolved, system_prompt),
         perception=spec.perception,
         surgeon=spec.surgeon,
-        llm_parameters=dict(spec.parameters),
+        llm_parameters=parameters,
         scene_sha256=workspace.scene_sha256,
         versions=software_versions(),
         host=socket.gethostname(),
@@ -150,7 +149,7 @@ def run_trial(
                 sink=sink,
                 system_prompt=system_prompt,
                 instruction=instruction,
-                parameters=dict(spec.parameters),
+                parameters=parameters,
                 clock=lambda: time.perf_counter() - started,
                 surgeon=spec.surgeon,
                 ask_surgeon=ask_surgeon,

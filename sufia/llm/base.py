@@ -52,6 +52,7 @@ class LLMReply:
     raw: dict[str, Any]
     parameters: dict[str, Any] = field(default_factory=dict)  # exactly what was sent
     retry_errors: list[str] = field(default_factory=list)  # what failed before the answer came
+    cache_hit: bool = False  # answered from the store's response cache, no provider call
 
     def to_record(self, call_index: int, *, sim_time_s: float = 0.0, wall_time_s: float = 0.0) -> LLMResponse:
         return LLMResponse(

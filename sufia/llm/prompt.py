@@ -112,6 +112,11 @@ def load_template(path: Path | None = None) -> PromptTemplate:
     return _parse_template(text, source=str(path), path=str(path))
 
 
+def template_from_text(text: str, name: str) -> PromptTemplate:
+    """A template from its text, e.g. the copy attached to a trial file (replay)."""
+    return _parse_template(text, source=name, path=None)
+
+
 def is_template_text(text: str) -> bool:
     """The rule that tells a template from an instruction: the first line is ``---``."""
     first_line = text.lstrip("\ufeff").split("\n", 1)[0].strip()

@@ -304,10 +304,11 @@ class RobotAPI:
         self.printer("task_completed: the task is marked as completed.")
 
 
-class TransferControl(Exception):
+class TransferControl(BaseException):
     """Raised inside the LLM's code to stop the block at once when control is handed back.
 
-    Not a SufiaError and not counted as an error: the loop catches it by type.
+    A BaseException, so the LLM's code cannot catch it (the sandbox returns it as the block's
+    signal); not an error, the loop reads the API state.
     """
 
 

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from sufia.llm.request_hash import request_sha256
+from sufia.llm.base import request_sha256
 from sufia.planner.api import RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox import run_code
@@ -132,7 +132,6 @@ class PlannerLoop:
 
         call_index = self._llm_calls
         self._llm_calls += 1
-        plain = [m.model_dump() for m in messages]
         model_id = self.backend.info.model_id
         self.watcher.emit(
             LLMRequest(
@@ -140,7 +139,7 @@ class PlannerLoop:
                 model_id=model_id,
                 messages=list(messages),
                 parameters=dict(self.parameters),
-                request_sha256=request_sha256(model_id, plain, self.parameters),
+                request_sha256=request_sha256(model_id, list(messages), self.parameters),
                 sim_time_s=self.workspace.sim_time,
                 wall_time_s=self.clock(),
             )
@@ -190,7 +189,7 @@ class PlannerLoop:
             self._blocks += 1
             self.api.block_index = block_index
             started = time.perf_counter()
-            result = run_code(code, self.api.functions(), namespace=namespace, printer=self._bind_printer)
+            result = run_code(code, self.api.functions(), namespace=namespace)
             self.watcher.emit(
                 CodeBlock(
                     call_index=self._llm_calls - 1,
@@ -207,6 +206,8 @@ class PlannerLoop:
             )
             if result.stdout:
                 outputs.append(result.stdout.rstrip("\n"))
+            if isinstance(result.signal, KeyboardInterrupt):
+                raise result.signal  # the block is recorded; the surgeon takes over
             if self.api.state.transferred:
                 break
             if not result.accepted:
@@ -227,10 +228,6 @@ class PlannerLoop:
                 "expected it. Make a new plan from new observations (call detect_object again) and write the complete code."
             )
         return f"Execution output:\n{output_text}\n\nContinue with the next step, or call task_completed() if the task is done."
-
-    def _bind_printer(self, printer: Callable[[str], None]) -> None:
-        """The sandbox hands over its print so that API output interleaves with the code's own."""
-        self.api.printer = printer
 
     def _error_feedback(self, headline: str, detail: str | None, outputs: list[str]) -> str:
         before = ("\nOutput before the error:\n" + "\n".join(outputs)) if outputs else ""

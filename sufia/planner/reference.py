@@ -23,7 +23,7 @@ APPROACH_HEIGHT_M = 0.02  # hover above a grasp point before descending
 LIFT_HEIGHT_M = 0.03  # above the needle's resting height: clears the 20 mm success threshold
 HANDOVER_HEIGHT_M = 0.05
 
-_ROBOT_LINE = re.compile(r"robot (\d+) \((PSM\d)\).*?position \[(-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\]")
+_ROBOT_LINE = re.compile(r"robot (\d+) \((PSM\d)\): gripper tip at \[(-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\]")
 
 
 def _code(lines: list[str]) -> str:
@@ -53,8 +53,11 @@ def identify_task(instruction: str) -> str:
 class ReferencePlanner(LLMBackend):
     """Scripted baseline for the four SuFIA tasks (not an LLM)."""
 
-    def __init__(self, name: str = "reference"):
-        self.info = ModelInfo(name=name, provider="scripted", model_id="sufia-reference-planner-v1", scripted=True)
+    def __init__(self, spec=None):
+        # spec: the registry entry (sufia.llm.registry.ModelSpec); None outside the registry.
+        self.info = spec.model_info() if spec is not None else ModelInfo(
+            name="reference", provider="scripted", model_id="sufia-reference-planner", scripted=True
+        )
 
     def complete(self, messages: list[ChatMessage], parameters: dict) -> LLMReply:
         started = time.perf_counter()
@@ -67,7 +70,7 @@ class ReferencePlanner(LLMBackend):
             model_id=self.info.model_id,
             fingerprint=None,
             attempts=1,
-            raw=None,
+            raw={},
         )
 
     # ---- the policy ----------------------------------------------------------------------
