@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from sufia.store.recorder import sim_time_ns
 from sufia.store.records import ArmState, FrameRecord, ObjectPoses, SimCheckpoint
 
 # Host-dependent fields: never part of the trial's behaviour.
@@ -41,13 +42,16 @@ def comparable(record: Any) -> dict[str, Any]:
             "segmentation": frame.segmentation,
             "labels": {int(k): v for k, v in frame.labels.items()},
             "world_from_camera": np.asarray(frame.world_from_camera),
-            "sim_time_s": frame.sim_time_s,
+            "sim_time_ns": sim_time_ns(frame.sim_time_s),
             "query": record.meta.query,
             "reason": record.meta.reason,
         }
     if hasattr(record, "model_dump"):
         return {k: v for k, v in record.model_dump().items() if k not in IGNORED_FIELDS and k != "trial_id"}
     fields = dict(vars(record))
+    # Sensor records keep their time as the message's integer-nanosecond stamp, so that is the
+    # precision a recording holds (the exact time is inside the state checkpoints).
+    fields["sim_time_ns"] = sim_time_ns(fields.pop("sim_time_s"))
     if isinstance(record, ObjectPoses):
         poses = fields.pop("poses")
         for name in sorted(poses):

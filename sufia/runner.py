@@ -157,6 +157,8 @@ def run_trial(
             sink.emit(workspace.checkpoint())
             result = loop.run()
             sink.emit(workspace.checkpoint())
+            if extra_sink is not None:  # the recorder writes the outcome in finish()
+                extra_sink.emit(result.outcome)
             return recorder.finish(result.outcome)
     finally:
         workspace.close()
