@@ -1,8 +1,10 @@
 """Needle Handover: the expert hands the needle over; the checker rejects incomplete handovers."""
 
+import numpy as np
 import pytest
 
-from sufia.store.records import Event, ListSink
+from sufia.sim.psm import ARM_LIMITS
+from sufia.store.records import ArmState, Event, ListSink
 from sufia.tasks.base import get_task
 from sufia.tasks.needle_scene import NEEDLE, grasp_target, pick
 from sufia.tasks.needles import needle_spec
@@ -25,6 +27,8 @@ def test_expert_hands_over_on_nine_of_ten_seeds():
             TASK.expert(ws)
             result = TASK.check(ws)
             successes += result.success
+            q = np.array([r.positions for r in sink.records if isinstance(r, ArmState)])
+            assert np.all(q >= ARM_LIMITS[:, 0] - 1e-6) and np.all(q <= ARM_LIMITS[:, 1] + 1e-6)
             if result.success:
                 first = ws.scenario.params["first_arm"]
                 events = [(e.event, e.detail.get("arm")) for e in sink.records if isinstance(e, Event)]

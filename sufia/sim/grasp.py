@@ -50,14 +50,18 @@ class GraspManager:
         graspable = [o for o in scene.objects if o.graspable]
         self.grips = {arm: ArmGrip() for arm in self.arms}
         # geom id -> object index (or -1) for graspable objects; geom id -> (arm, jaw) for jaws.
-        self._geom_object = np.full(model.ngeom, -1, dtype=np.int64)
+        self._geom_object = np.full(max(model.ngeom, 1), -1, dtype=np.int64)
         self._objects = [o.name for o in graspable]
         self._object_body = {o.name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, o.body) for o in graspable}
+        # Flex (deformable) parts of a graspable object count as the object too.
+        self._flex_object = np.full(max(model.nflex, 1), -1, dtype=np.int64)
         for index, obj in enumerate(graspable):
             root = self._object_body[obj.name]
             for gid in range(model.ngeom):
                 if _in_subtree(model, int(model.geom_bodyid[gid]), root):
                     self._geom_object[gid] = index
+            for flex in obj.flexes:
+                self._flex_object[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, flex)] = index
         self._jaw_geoms: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for arm in self.arms:
             ids = []
@@ -88,9 +92,10 @@ class GraspManager:
         pending = [arm for arm, grip in self.grips.items() if grip.armed and grip.held is None]
         if not pending or data.ncon == 0 or not self._objects:
             return changes
-        pairs = data.contact.geom[: data.ncon]
+        contacts = data.contact
+        geoms, flexes = contacts.geom[: data.ncon], contacts.flex[: data.ncon]
         for arm in pending:
-            obj = self._two_jaw_object(arm, pairs)
+            obj = self._two_jaw_object(arm, geoms, flexes)
             if obj is None:
                 continue
             self._engage(data, arm, obj, sim_time)
@@ -107,14 +112,18 @@ class GraspManager:
         grip.held = None
         return GraspChange(arm, obj, False, reason)
 
-    def _two_jaw_object(self, arm: str, pairs: np.ndarray) -> str | None:
-        jaw1, jaw2 = self._jaw_geoms[arm]
+    def _two_jaw_object(self, arm: str, geoms: np.ndarray, flexes: np.ndarray) -> str | None:
+        """The graspable object both jaws of ``arm`` touch, if any."""
         touched = []
-        for jaw in (jaw1, jaw2):
-            first, second = pairs[:, 0], pairs[:, 1]
-            other = np.concatenate([second[np.isin(first, jaw)], first[np.isin(second, jaw)]])
-            objects = self._geom_object[other]
-            touched.append(set(int(i) for i in objects[objects >= 0]))
+        for jaw in self._jaw_geoms[arm]:
+            objects = []
+            for side, other in ((0, 1), (1, 0)):
+                rows = np.isin(geoms[:, side], jaw)
+                other_geoms, other_flexes = geoms[rows, other], flexes[rows, other]
+                objects.append(self._geom_object[other_geoms[other_geoms >= 0]])
+                objects.append(self._flex_object[other_flexes[other_flexes >= 0]])
+            found = np.concatenate(objects)
+            touched.append(set(int(i) for i in found[found >= 0]))
         common = sorted(touched[0] & touched[1])
         return self._objects[common[0]] if common else None
 

@@ -103,6 +103,9 @@ def build_scene(
     if len(set(names)) != len(names):
         raise ValueError(f"scene object names must be unique: {names}")
 
+    for o in objects:
+        if o.graspable and o.body is None:
+            raise ValueError(f"graspable scene object {o.name!r} needs a body to weld to")
     welds = "\n".join(
         f'<weld name="{weld_name(arm, o.name)}" body1="{o.body}" body2="{arm}_wrist_yaw_link" active="false" solref="0.004 1"/>'
         for o in objects
