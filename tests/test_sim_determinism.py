@@ -68,3 +68,32 @@ def test_different_seeds_give_different_scenes():
     assert task.sample_scenario(1) == a
     with task.build(a) as wa, task.build(b) as wb:
         assert wa.scene_sha256 != wb.scene_sha256
+
+
+class _RenderingSink(ListSink):
+    """Renders a frame at every checkpoint, as a trial's perception calls would."""
+
+    def __init__(self, workspace):
+        super().__init__()
+        self.workspace, self.frames = workspace, 0
+
+    def emit(self, record):
+        super().emit(record)
+        if isinstance(record, SimCheckpoint):
+            self.workspace.render()
+            self.frames += 1
+
+
+def test_rendering_between_steps_does_not_change_the_trajectory():
+    fresh = _run_fresh("needle_lift", 2, "N1")
+    task = get_task("needle_lift")
+    with task.build(task.sample_scenario(2, "N1")) as ws:
+        ws.sink = sink = _RenderingSink(ws)
+        task.expert(ws)
+        joints = hashlib.sha256()
+        for r in sink.records:
+            if isinstance(r, ArmState):
+                joints.update(r.positions.tobytes())
+                joints.update(r.tip_position.tobytes())
+        assert sink.frames > 10
+        assert joints.hexdigest() == fresh["joints"]
