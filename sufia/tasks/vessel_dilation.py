@@ -1,8 +1,15 @@
 """vessel_dilation: grasp the rim of an upright, clamped vessel phantom and pull it open.
 
 The phantom (sufia/sim/vessel.py) is a ring of spring-loaded staves held by two clamps on its
-right side; PSM1 grasps the leftmost stave 15 mm below its top ("the left point") and pulls it
-5 mm to the left (-x, outward), which dilates the opening against the staves' springs.
+right side; PSM1 grasps the leftmost stave 15 mm below "the left point" and pulls it 5 mm to
+the left (-x, outward, "backward to the left"), which dilates the opening against the staves'
+springs.  The left point is the top of the vessel's leftmost wall: x of the wall's leftmost
+stave, y of the vessel's axis, z of the rim top (VesselState.left_point).  The jaws must be
+turned to close along x (yaw 0) to pinch that wall; the arm starts with them along y.
+
+Scene objects: "vessel" (the whole phantom; one segmentation instance, labelled "vessel"),
+"vessel_rim" (the leftmost stave, the part a grasp holds; its pixels belong to "vessel") and
+"vessel_clamps" (label "clamp").
 """
 
 from __future__ import annotations
