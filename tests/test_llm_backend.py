@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from chat_server import FIXTURES, ChatServer, Delay, Malformed, Reply, Status, load_script
+from chat_server import FIXTURES, ChatServer, Delay, Reply, Status, load_script
 
 from sufia.llm.base import LLMError, RetryPolicy, request_sha256
 from sufia.llm.registry import make_backend
