@@ -12,7 +12,8 @@ Behaviours: :class:`Reply` (an answer), :class:`Delay` (sleep, then answer: trig
 timeouts), :class:`Status` (an HTTP error status such as 500 or 429, optional Retry-After),
 :class:`Malformed` (any body, e.g. not JSON or JSON without choices). When the script runs out the
 server answers 500 with "script exhausted", which a test sees as a failure. GET /v1/models lists
-the model names given. :func:`load_script` reads fixtures/conversations/*.json.
+the model names given. POST /v1/messages serves the same script in the Anthropic Messages format
+(for the optional Anthropic backend). :func:`load_script` reads fixtures/conversations/*.json.
 """
 
 from __future__ import annotations
@@ -88,8 +89,14 @@ class ChatServer:
         return f"http://{host}:{port}/v1"
 
     @property
+    def root_url(self) -> str:
+        """Base URL without /v1 (the Anthropic SDK adds /v1/messages itself)."""
+        return self.base_url[: -len("/v1")]
+
+    @property
     def chat_requests(self) -> list[ReceivedRequest]:
-        return [request for request in self.requests if request.path.endswith("/chat/completions")]
+        """The requests that consumed a behaviour (chat completions or Anthropic messages)."""
+        return [request for request in self.requests if request.path.endswith(_ANSWERING_ROUTES)]
 
     def push(self, *behaviours: Behaviour) -> None:
         with self._lock:
@@ -176,6 +183,25 @@ def completion_body(reply: Reply, request: Any, model: str) -> dict[str, Any]:
     }
 
 
+_ANSWERING_ROUTES = ("/chat/completions", "/messages")
+
+
+def anthropic_body(reply: Reply, request: Any, model: str) -> dict[str, Any]:
+    openai_style = completion_body(reply, request, model)
+    usage = openai_style["usage"]
+    stop_reason = {"stop": "end_turn", "length": "max_tokens"}.get(reply.finish_reason, reply.finish_reason)
+    return {
+        "id": "msg_sufia",
+        "type": "message",
+        "role": "assistant",
+        "model": model,
+        "content": [{"type": "text", "text": reply.text or ""}] if reply.text else [],
+        "stop_reason": stop_reason,
+        "stop_sequence": None,
+        "usage": {"input_tokens": usage["prompt_tokens"], "output_tokens": usage["completion_tokens"]},
+    }
+
+
 def _handler_for(server: ChatServer) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
@@ -199,24 +225,29 @@ def _handler_for(server: ChatServer) -> type[BaseHTTPRequestHandler]:
             except json.JSONDecodeError:
                 body = None
             server._record(ReceivedRequest("POST", self.path, _lower(self.headers), body))
-            if not self.path.rstrip("/").endswith("/chat/completions"):
+            path = self.path.rstrip("/")
+            if not path.endswith(_ANSWERING_ROUTES):
                 self._send(404, json.dumps({"error": {"message": f"no route {self.path}"}}))
                 return
+            answer = anthropic_body if path.endswith("/messages") else completion_body
             behaviour = server._next()
             model = body.get("model", "unknown") if isinstance(body, dict) else "unknown"
             if behaviour is None:
                 self._send(500, json.dumps({"error": {"message": "chat_server: script exhausted"}}))
             elif isinstance(behaviour, Reply):
-                self._send(200, json.dumps(completion_body(behaviour, body, model)))
+                self._send(200, json.dumps(answer(behaviour, body, model)))
             elif isinstance(behaviour, Delay):
                 time.sleep(behaviour.seconds)
                 late = behaviour.then or Reply("late answer")
-                self._send(200, json.dumps(completion_body(late, body, model)))
+                self._send(200, json.dumps(answer(late, body, model)))
             elif isinstance(behaviour, Status):
                 headers = {}
                 if behaviour.retry_after_s is not None:
                     headers["Retry-After"] = f"{behaviour.retry_after_s:g}"
-                error = {"error": {"message": behaviour.message, "type": "scripted", "code": behaviour.code}}
+                error = {
+                    "type": "error",
+                    "error": {"message": behaviour.message, "type": "scripted", "code": behaviour.code},
+                }
                 self._send(behaviour.code, json.dumps(error), headers)
             else:
                 self._send(behaviour.code, behaviour.body, {}, behaviour.content_type)

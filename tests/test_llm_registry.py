@@ -118,12 +118,9 @@ def test_providers_are_imported_lazily():
 
 
 def test_missing_anthropic_package_is_a_clear_error(monkeypatch):
-    try:
-        import anthropic  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("anthropic is installed here")
+    # Whether or not anthropic is installed here, make its import fail the way a missing one does.
+    monkeypatch.setitem(sys.modules, "anthropic", None)
+    monkeypatch.delitem(sys.modules, "sufia.llm.anthropic_backend", raising=False)
     monkeypatch.setenv("ANTHROPIC_API_KEY", "sk-ant-test")
-    with pytest.raises(UsageError, match=r"anthropic.*sufia\[anthropic\]"):
+    with pytest.raises(UsageError, match=r"provider 'anthropic' is not available.*sufia\[anthropic\]"):
         make_backend("claude-example")

@@ -19,7 +19,9 @@ try:
 except ImportError as error:  # reported by the provider loader with the install hint
     raise ImportError(f"the anthropic package is not installed ({error})") from None
 
-_NAMED_PARAMETERS = frozenset({"temperature", "max_tokens", "top_p", "top_k", "stop_sequences"})
+# Only max_tokens is a named argument in every SDK version; the sampling parameters go into the
+# JSON body (newer SDKs no longer accept temperature as an argument). seed is not sent.
+_UNSENT_PARAMETERS = frozenset({"seed"})
 
 
 class AnthropicBackend(LLMBackend):
@@ -40,7 +42,7 @@ class AnthropicBackend(LLMBackend):
 
     def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:
         sent = self.spec.request_parameters(parameters)
-        named = {key: value for key, value in sent.items() if key in _NAMED_PARAMETERS}
+        body = {key: value for key, value in sent.items() if key not in _UNSENT_PARAMETERS | {"max_tokens"}}
         system = "\n\n".join(message.content for message in messages if message.role == "system")
         turns = [{"role": m.role, "content": m.content} for m in messages if m.role != "system"]
         describe = f"model {self.spec.name!r} ({self.spec.model_id}, Anthropic)"
@@ -49,7 +51,11 @@ class AnthropicBackend(LLMBackend):
             started = time.perf_counter()
             try:
                 response = self._client.messages.create(
-                    model=self.spec.model_id, system=system or anthropic.NOT_GIVEN, messages=turns, **named
+                    model=self.spec.model_id,
+                    system=system or anthropic.NOT_GIVEN,
+                    messages=turns,
+                    max_tokens=sent["max_tokens"],
+                    extra_body=body or None,
                 )
             except anthropic.APITimeoutError:
                 raise RetryableError(f"timed out after {self.retry.timeout_s:g} s", kind="timeout") from None
