@@ -4,9 +4,7 @@ rosbag2 (MCAP storage) or ROS 1 bag, and import a dVRK recording as a trial for 
 
 from __future__ import annotations
 
-import getpass
 import hashlib
-import platform
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -20,6 +18,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from sufia.errors import UsageError
 from sufia.store.codecs import TYPESTORE
+from sufia.store.provenance import current_host, current_operator, software_versions
 from sufia.store.errors import CorruptTrialFile
 from sufia.store.reader import RawMessage, iter_raw
 from sufia.store.records import ModelInfo, PromptInfo, TrialHeader
@@ -119,7 +118,7 @@ def import_bag(store: Store, bag: Path, task: str = IMPORTED_TASK, operator: str
             model=ModelInfo(name="none", provider="imported", model_id="none"),
             prompt=PromptInfo(template_name="", template_version="", template_sha256="", instruction="", rendered_system=""),
             perception="none", surgeon="none", scene_sha256=hashlib.sha256(b"").hexdigest(),
-            versions={"python": platform.python_version()}, host=platform.node(), operator=operator or getpass.getuser(),
+            versions=software_versions(), host=current_host(), operator=current_operator(operator),
             started_at=datetime.fromtimestamp(start_ns / 1e9, timezone.utc).isoformat().replace("+00:00", "Z"),
             imported=True, source=str(bag),
         )

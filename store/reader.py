@@ -83,7 +83,9 @@ def iter_raw(stream: BinaryIO) -> Iterator[RawMessage | Attachment | Metadata | 
             continue
 
 
-def read_trial_file(path: Path, require_complete: bool = False) -> TrialFile:
+def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = True) -> TrialFile:
+    """Read a whole trial file. ``sensors=False`` skips decoding robot, camera, tf and sim-state messages
+    (they are still hash-chained and counted): much faster for reports that need only the JSON records."""
     path = Path(path)
     if not path.is_file():
         raise CorruptTrialFile(path, "no such file")
@@ -115,6 +117,8 @@ def read_trial_file(path: Path, require_complete: bool = False) -> TrialFile:
                 chain.update(item.topic, item.log_time_ns, item.data)
                 count += 1
                 topic_counts[item.topic] = topic_counts.get(item.topic, 0) + 1
+                if not sensors and not (item.record_kind or "").startswith("json:"):
+                    continue
                 record = assembler.feed(item.record_kind, item.topic, item.msgtype, item.message_encoding,
                                         item.log_time_ns, item.data)
                 if record is not None:

@@ -133,13 +133,14 @@ class Store:
         self.get(trial_id)
         return self.index.child_rows(trial_id)
 
-    def read_trial(self, trial_id: str, require_complete: bool = False) -> TrialFile:
+    def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> TrialFile:
+        """The trial's file read back (see read_trial_file; ``sensors=False`` decodes only the JSON records)."""
         path = self.trial_file(trial_id)
         if not path.is_file():
             if self.index.trial_row(trial_id) is None:
                 raise TrialNotFound(trial_id, self.path)
             raise CorruptTrialFile(path, f"trial {trial_id!r} is indexed but its file is missing")
-        return read_trial_file(path, require_complete=require_complete)
+        return read_trial_file(path, require_complete=require_complete, sensors=sensors)
 
     # ------------------------------------------------------------ rebuilding
     def reindex(self) -> ReindexReport:

@@ -243,3 +243,24 @@ def test_invalid_trial_id_is_refused(store):
 
     with pytest.raises(UsageError, match="invalid trial id '../escape'"):
         store.recorder(make_header("../escape"), {})
+
+
+def test_reading_without_sensors_gives_the_json_records_and_the_same_chain(recorded):
+    from sufia.store.records import CameraMeta, JsonRecord
+
+    store, summary, emitted = recorded
+    full = store.read_trial(summary.id)
+    light = store.read_trial(summary.id, sensors=False)
+    assert light.chain_head == full.chain_head and light.message_count == full.message_count
+    assert all(isinstance(r, JsonRecord) for r in light.records)
+    expected = [r.meta if isinstance(r, FrameRecord) else r for r in full.records
+                if isinstance(r, (JsonRecord, FrameRecord))]
+    assert light.records == expected and len(light.of_type(CameraMeta)) == 4
+
+
+def test_provenance_names_the_software():
+    from sufia.store.provenance import current_operator, software_versions
+
+    versions = software_versions()
+    assert {"python", "mcap", "rosbags", "mujoco"} <= versions.keys()
+    assert current_operator("dr. who") == "dr. who" and current_operator()

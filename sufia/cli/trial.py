@@ -111,7 +111,7 @@ def show(
         summary = opened.get(trial_id)
         problem = None
         try:
-            trial = opened.read_trial(trial_id)
+            trial = opened.read_trial(trial_id, sensors=False)
             entries = timeline_entries(trial.records)
             problem = trial.problem
         except CorruptTrialFile as exc:  # fall back to what the index holds

@@ -1,0 +1,37 @@
+"""Who, where and with what software a trial was recorded (for TrialHeader.versions / host / operator)."""
+
+from __future__ import annotations
+
+import getpass
+import platform
+from datetime import datetime, timezone
+from importlib import metadata
+
+
+def software_versions(*extra_distributions: str) -> dict[str, str]:
+    """Versions of python, sufia, mujoco and the recording libraries (those installed)."""
+    versions = {"python": platform.python_version()}
+    for name in ("sufia", "mujoco", "numpy", "mcap", "rosbags", "pydantic", "sqlalchemy", *extra_distributions):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def current_host() -> str:
+    return platform.node()
+
+
+def current_operator(given: str | None = None) -> str:
+    """The operator named by the caller, else the OS user."""
+    if given:
+        return given
+    try:
+        return getpass.getuser()
+    except (KeyError, OSError):
+        return "unknown"
+
+
+def utc_now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds").replace("+00:00", "Z")
