@@ -122,14 +122,19 @@ def import_bag(store: Store, bag: Path, task: str = IMPORTED_TASK, operator: str
             started_at=datetime.fromtimestamp(start_ns / 1e9, timezone.utc).isoformat().replace("+00:00", "Z"),
             imported=True, source=str(bag),
         )
+        # ROS 2 definitions of every type: Humble's where it has them, else the bag's own with ROS 2's Header.
+        # rosbags converts ROS 1 bytes to CDR by the destination's definitions (dropping Header.seq).
+        ros2_types = get_typestore(Stores.ROS2_HUMBLE)
+        missing = {k: v for k, v in reader.typestore.fielddefs.items() if k not in ros2_types.fielddefs}
+        if missing:
+            ros2_types.register(missing)
         msgdefs: dict[str, str] = {}
         with store.recorder(header, {}) as rec:
             for connection, timestamp, raw in reader.messages():
                 msgtype = connection.msgtype
                 if msgtype not in msgdefs:
-                    known = TYPESTORE if msgtype in TYPESTORE.fielddefs else reader.typestore
-                    msgdefs[msgtype] = known.generate_msgdef(msgtype, ros_version=2)[0]
-                cdr = bytes(raw) if reader.is2 else bytes(reader.typestore.ros1_to_cdr(raw, msgtype))
+                    msgdefs[msgtype] = ros2_types.generate_msgdef(msgtype, ros_version=2)[0]
+                cdr = bytes(raw) if reader.is2 else bytes(ros2_types.ros1_to_cdr(raw, msgtype))
                 rec.write_ros_message(connection.topic, msgtype, cdr, timestamp - start_ns, msgdefs[msgtype])
             return rec.finish(None)
     finally:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import weakref
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
@@ -157,6 +158,9 @@ class Index:
     def __init__(self, db_path: Path):
         self.db_path = db_path
         self.engine = _make_engine(db_path)
+        # A forked worker must not reuse the parent's SQLite connections (SQLAlchemy's documented recipe).
+        engine_ref = weakref.ref(self.engine)
+        os.register_at_fork(after_in_child=lambda: (e := engine_ref()) is not None and e.dispose(close=False))
         with self._write() as conn:
             Base.metadata.create_all(conn)
 

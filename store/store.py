@@ -80,6 +80,9 @@ class Store:
     def close(self) -> None:
         self.index.close()
 
+    def __reduce__(self):  # a Store sent to a worker process reopens there
+        return (Store, (self.path,))
+
     def __enter__(self) -> "Store":
         return self
 

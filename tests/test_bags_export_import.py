@@ -138,3 +138,38 @@ def test_import_of_a_missing_or_unreadable_bag_names_it(tmp_path):
         with pytest.raises(UsageError, match="junk.bag"):
             import_bag(store, tmp_path / "junk.bag")
         assert store.trials() == []
+
+
+def test_ros1_bag_imports_with_the_same_joint_states(trial, tmp_path):
+    store, summary, emitted = trial
+    bag = tmp_path / "from_trial.bag"
+    export_trial(store, summary.id, "ros1", bag)
+    with Store.open(tmp_path / "review", create=True) as review:
+        imported = import_bag(review, bag)
+        trial_file = review.read_trial(imported.id)
+    assert trial_file.header.scenario["bag_format"] == "ros1"
+    js = [r for r in trial_file.records if isinstance(r, RosMessage) and r.topic == "/PSM2/measured_js"]
+    sent = [r for r in emitted if isinstance(r, ArmState) and r.arm == "PSM2"]
+    assert len(js) == len(sent)
+    for message, state in zip(js, sent):
+        np.testing.assert_array_equal(message.message.position, state.positions)
+        assert tuple(message.message.name) == state.joint_names
+
+
+def test_store_survives_pickling_and_fork(trial, tmp_path):
+    import multiprocessing
+    import pickle
+
+    store, summary, _ = trial
+    again = pickle.loads(pickle.dumps(store))
+    assert again.get(summary.id) == store.get(summary.id)
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(2) as pool:
+        ids = pool.map(_record_in_worker, [(store, f"forked-{i}") for i in range(2)])
+    assert {store.get(i).status for i in ids} == {"complete"}
+
+
+def _record_in_worker(args):
+    store, trial_id = args
+    summary, _ = record_trial(store, trial_id, StreamConfig(duration_s=0.2, frame_rate_hz=0, resolution=32))
+    return summary.id

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from sufia.cli.common import OutputFormat, err_console, print_json, resolve_store
+from sufia.cli.common import OutputFormat, console, print_json, resolve_store
 
 store_app = typer.Typer(name="store", help="Maintain a trial store (MCAP files + SQLite index).", no_args_is_help=True)
 
@@ -30,13 +30,13 @@ def reindex(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_
     if format == OutputFormat.json:
         print_json(report.as_dict())
         return
-    err_console.print(f"indexed {len(report.indexed)} complete trial(s) in {opened.path}")
+    console.print(f"indexed {len(report.indexed)} complete trial(s) in {opened.path}")
     for trial_id in report.incomplete:
-        err_console.print(f"[yellow]incomplete[/]: {trial_id}")
+        console.print(f"[yellow]incomplete[/]: {trial_id}")
     for trial_id in report.missing:
-        err_console.print(f"[red]missing file[/]: {trial_id}")
+        console.print(f"[red]missing file[/]: {trial_id}")
     for name, reason in report.corrupt.items():
-        err_console.print(f"[red]corrupt[/]: {name}: {reason}")
+        console.print(f"[red]corrupt[/]: {name}: {reason}")
 
 
 def register(app: typer.Typer) -> None:
