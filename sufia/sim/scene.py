@@ -103,6 +103,9 @@ def build_scene(
     if len(set(names)) != len(names):
         raise ValueError(f"scene object names must be unique: {names}")
 
+    for o in objects:
+        if o.graspable and o.body is None:
+            raise ValueError(f"graspable scene object {o.name!r} needs a body to weld to")
     welds = "\n".join(
         f'<weld name="{weld_name(arm, o.name)}" body1="{o.body}" body2="{arm}_wrist_yaw_link" active="false" solref="0.004 1"/>'
         for o in objects
@@ -116,7 +119,7 @@ def build_scene(
   <visual>
     <global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/>
     <quality shadowsize="0"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0.1 0.1 0.1"/>
     <map znear="0.01" zfar="20"/>
   </visual>
   <default>
@@ -127,8 +130,8 @@ def build_scene(
     {sections.get("asset", "")}
   </asset>
   <worldbody>
-    <light name="top" pos="0 0 0.6" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.6 0.6 0.6" specular="0.2 0.2 0.2"/>
-    <light name="side" pos="0.3 -0.3 0.5" dir="-0.5 0.5 -0.8" castshadow="false" diffuse="0.25 0.25 0.25"/>
+    <light name="top" pos="0 0 0.6" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.45 0.45 0.45" specular="0.2 0.2 0.2"/>
+    <light name="side" pos="0.3 -0.3 0.5" dir="-0.5 0.5 -0.8" castshadow="false" diffuse="0.15 0.15 0.15"/>
     <camera name="{CAMERA_NAME}" pos="{cam_x:g} {cam_y:g} {cam_z:g}" xyaxes="1 0 0 0 {cam_z:g} {-cam_y:g}" fovy="{CAMERA_FOVY:g}"/>
     <body name="table">
       <geom name="table_top" type="box" size="0.35 0.3 0.02" pos="0 0 -0.02" rgba="{rgba("table")}" contype="1" conaffinity="3"/>

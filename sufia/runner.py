@@ -1,0 +1,173 @@
+"""Running trials: scenario -> workspace -> planner loop -> recorded trial file + index row.
+
+This is the one place where the pieces are wired together; `sufia trial run` and replay call it.
+"""
+
+from __future__ import annotations
+
+import getpass
+import platform
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+from sufia import __version__
+
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What a user asks for; everything else is derived from it deterministically."""
+
+    task: str
+    seed: int
+    variant: str | None = None
+    model: str = "reference"
+    perception: str = "sim-segmentation"
+    prompt_path: Path | None = None
+    instruction: str | None = None
+    surgeon: str = "scripted"
+    perturbations: tuple[dict, ...] = ()
+    parameters: dict[str, Any] | None = None  # None: the model registry entry's parameters
+    operator: str | None = None
+    parent_trial_id: str | None = None
+    changes: dict[str, Any] = field(default_factory=dict)
+    # Replay rebuilds from the recording itself: its scenario (with perturbations) and template.
+    scenario: dict[str, Any] | None = None
+    template: Any = None
+
+
+def software_versions() -> dict[str, str]:
+    import mujoco
+
+    return {"sufia": __version__, "mujoco": mujoco.__version__, "python": platform.python_version()}
+
+
+def _operator(given: str | None) -> str:
+    if given:
+        return given
+    try:
+        return getpass.getuser()
+    except Exception:  # no passwd entry in some containers
+        return "unknown"
+
+
+def build_trial(spec: TrialSpec, backend=None):
+    """Everything a trial needs, built but not run: task, scenario, workspace, backend, prompt."""
+    from sufia.llm.prompt import ResolvedPrompt, render_system_prompt, resolve_prompt
+    from sufia.llm.registry import get_model_spec, make_backend
+    from sufia.perception.base import get_perception
+    from sufia.tasks.base import Scenario, get_task
+
+    task = get_task(spec.task)
+    variant = task.resolve_variant(spec.variant)
+    perception = get_perception(spec.perception)
+    backend = backend or make_backend(spec.model)
+    parameters = get_model_spec(spec.model).request_parameters() if spec.parameters is None else dict(spec.parameters)
+    resolved = resolve_prompt(spec.prompt_path, spec.task)
+    if spec.template is not None:
+        resolved = ResolvedPrompt(spec.template, resolved.instruction, resolved.instruction_source)
+    if spec.instruction is not None:
+        resolved = ResolvedPrompt(resolved.template, spec.instruction, "recorded")
+    if spec.scenario is not None:
+        scenario = Scenario.from_dict(spec.scenario)
+    else:
+        scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
+    workspace = task.build(scenario)
+    system_prompt = render_system_prompt(resolved.template, environment_info(workspace))
+    return task, scenario, workspace, backend, perception, resolved, system_prompt, parameters
+
+
+def environment_info(workspace) -> dict[str, Any]:
+    """The limited environment information the prompt gives: robots and their gripper poses."""
+    robots = []
+    for index, arm in enumerate(workspace.arms):
+        position, yaw = workspace.controller.commanded_tip(arm)
+        robots.append(
+            {
+                "index": index,
+                "arm": arm,
+                "position": tuple(round(float(v), 4) for v in position),
+                "yaw": round(float(yaw), 4),
+                "jaw": "open" if workspace.jaw_angle(arm) > 0.2 else "closed",
+            }
+        )
+    return {"robots": robots, "objects": sorted(workspace.object_names())}
+
+
+def run_trial(
+    spec: TrialSpec,
+    store,
+    *,
+    backend=None,
+    ask_surgeon: Callable[[str], str] | None = None,
+    extra_sink=None,
+):
+    """Run one trial and record it; returns the index summary."""
+    from sufia.llm.prompt import prompt_info
+    from sufia.planner.loop import PlannerLoop
+    from sufia.store.records import ModelInfo, TrialHeader
+
+    task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend)
+    template, instruction = resolved.template, resolved.instruction
+    trial_id = store.new_trial_id()
+    info: ModelInfo = backend.info
+    header = TrialHeader(
+        trial_id=trial_id,
+        task=spec.task,
+        seed=spec.seed,
+        variant=scenario.variant,
+        scenario=scenario.as_dict(),
+        model=info,
+        prompt=prompt_info(resolved, system_prompt),
+        perception=spec.perception,
+        surgeon=spec.surgeon,
+        llm_parameters=parameters,
+        scene_sha256=workspace.scene_sha256,
+        versions=software_versions(),
+        host=socket.gethostname(),
+        operator=_operator(spec.operator),
+        started_at=datetime.now(timezone.utc).isoformat(),
+        parent_trial_id=spec.parent_trial_id,
+        changes=dict(spec.changes),
+        config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
+    )
+    attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode()}
+    started = time.perf_counter()
+    try:
+        with store.recorder(header, attachments) as recorder:
+            sink = recorder if extra_sink is None else _Tee(recorder, extra_sink)
+            loop = PlannerLoop(
+                workspace=workspace,
+                task=task,
+                backend=backend,
+                perception=perception,
+                sink=sink,
+                system_prompt=system_prompt,
+                instruction=instruction,
+                parameters=parameters,
+                clock=lambda: time.perf_counter() - started,
+                surgeon=spec.surgeon,
+                ask_surgeon=ask_surgeon,
+            )
+            sink.emit(workspace.checkpoint())
+            result = loop.run()
+            sink.emit(workspace.checkpoint())
+            if extra_sink is not None:  # the recorder writes the outcome in finish()
+                extra_sink.emit(result.outcome)
+            return recorder.finish(result.outcome)
+    finally:
+        workspace.close()
+
+
+class _Tee:
+    def __init__(self, *sinks):
+        self.sinks = sinks
+
+    def emit(self, record) -> None:
+        for sink in self.sinks:
+            sink.emit(record)
