@@ -133,7 +133,9 @@ def test_hidden_or_absent_objects_are_not_found(module_name, busy_scene):
     assert module.detect(hidden, "needle") == []
     assert module.detect(empty, "needle") == []
     assert module.detect(empty, "vessel") == []
-    assert module.detect(busy_scene[1], "Needle") != []  # names are matched case-insensitively
+    # Names are matched case-insensitively, in the plural and by common aliases.
+    for name in ("Needle", "needles", "suture needle", "large tube"):
+        assert module.detect(busy_scene[1], name) != [], name
 
 
 @pytest.mark.parametrize("module_name", MODULES)

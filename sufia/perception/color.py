@@ -157,7 +157,7 @@ class ColorPerception(PerceptionModule):
     uses_ground_truth_masks = False
 
     def detect(self, frame: CameraFrame, object_name: str) -> list[Detection]:
-        wanted = normalise_object_name(object_name)
+        wanted = normalise_object_name(object_name, COLOR_CLASSES)
         if wanted not in COLOR_CLASSES:
             raise UnknownName("object for the color perception module", object_name, sorted(COLOR_CLASSES))
         return detect_from_masks(frame, segment_class(frame, wanted), wanted)

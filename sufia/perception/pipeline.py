@@ -22,10 +22,26 @@ CIRCULAR_CLASSES = frozenset({"needle"})
 MIN_OBJECT_PIXELS = 8
 
 
-def normalise_object_name(name: str) -> str:
-    """'Needle', ' suture needle ' -> 'needle'; 'tissue pad' -> 'tissue_pad'."""
+# Other names an instruction or an LLM uses for the scene's object classes.
+ALIASES = {
+    "suture_needle": "needle",
+    "large_tube": "tube",
+    "tube_phantom": "tube",
+    "small_tube": "shunt",
+    "vessel_phantom": "vessel",
+    "pad": "tissue_pad",
+}
+
+
+def normalise_object_name(name: str, known: Iterable[str] = ()) -> str:
+    """'Needle', ' suture needle ' -> 'needle'; 'tissue pad' -> 'tissue_pad'; 'needles' ->
+    'needle' when 'needle' is one of the ``known`` classes."""
     cleaned = "_".join(str(name).strip().lower().replace("-", " ").split())
-    return "needle" if cleaned == "suture_needle" else cleaned
+    cleaned = ALIASES.get(cleaned, cleaned)
+    known = set(known)
+    if cleaned not in known and cleaned.endswith("s") and ALIASES.get(cleaned[:-1], cleaned[:-1]) in known:
+        cleaned = ALIASES.get(cleaned[:-1], cleaned[:-1])
+    return cleaned
 
 
 def detect_from_mask(frame: CameraFrame, mask: np.ndarray, object_class: str) -> Detection | None:

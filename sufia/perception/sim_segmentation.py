@@ -17,7 +17,8 @@ class SimSegmentationPerception(PerceptionModule):
     uses_ground_truth_masks = True
 
     def detect(self, frame: CameraFrame, object_name: str) -> list[Detection]:
-        wanted = normalise_object_name(object_name)
-        instance_ids = sorted(i for i, label in frame.labels.items() if normalise_object_name(label) == wanted)
+        classes = {i: normalise_object_name(label) for i, label in frame.labels.items()}
+        wanted = normalise_object_name(object_name, classes.values())
+        instance_ids = sorted(i for i, label in classes.items() if label == wanted)
         masks = (frame.segmentation == instance_id for instance_id in instance_ids)
         return detect_from_masks(frame, masks, wanted)
