@@ -228,3 +228,48 @@ def test_irregular_needles_are_located_and_graspable(module_name, irregular_fram
             tangent = line[nearest + 1, :2] - line[nearest - 1, :2]
             closing = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
             assert abs(closing @ tangent) / np.linalg.norm(tangent) < math.sin(math.radians(10))
+
+
+_DIGEST_SCRIPT = """
+import hashlib, sys
+import numpy as np
+from sufia.perception.base import get_perception
+from sufia.sim.types import CameraFrame, CameraIntrinsics
+saved = np.load(sys.argv[1])
+frame = CameraFrame(rgb=saved["rgb"], depth=saved["depth"], segmentation=saved["segmentation"],
+    labels={int(k): str(v) for k, v in zip(saved["label_ids"], saved["label_names"])},
+    intrinsics=CameraIntrinsics(*[float(v) if i > 1 else int(v) for i, v in enumerate(saved["intrinsics"])]),
+    world_from_camera=saved["world_from_camera"], sim_time_s=0.0)
+digest = hashlib.sha256()
+for module in ("sim-segmentation", "color"):
+    for name in ("needle", "vessel", "shunt", "tube"):
+        for d in get_perception(module).detect(frame, name):
+            for array in (d.position, d.orientation, d.dimensions, d.circle.centre if d.circle else np.zeros(0)):
+                digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+            for g in d.grasp_candidates:
+                digest.update(g.position.tobytes() + np.float64(g.yaw).tobytes())
+print(digest.hexdigest())
+"""
+
+
+def test_detections_are_bitwise_identical_across_processes(busy_scene, tmp_path):
+    import subprocess
+    import sys
+
+    _, frame = busy_scene
+    k = frame.intrinsics
+    saved = tmp_path / "frame.npz"
+    np.savez(
+        saved,
+        rgb=frame.rgb,
+        depth=frame.depth,
+        segmentation=frame.segmentation,
+        label_ids=np.array(list(frame.labels)),
+        label_names=np.array(list(frame.labels.values())),
+        intrinsics=np.array([k.width, k.height, k.fx, k.fy, k.cx, k.cy]),
+        world_from_camera=frame.world_from_camera,
+    )
+    script = tmp_path / "digest.py"
+    script.write_text(_DIGEST_SCRIPT)
+    digests = {subprocess.run([sys.executable, str(script), str(saved)], capture_output=True, text=True, check=True).stdout for _ in range(2)}
+    assert len(digests) == 1 and len(digests.pop().strip()) == 64
