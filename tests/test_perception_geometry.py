@@ -125,8 +125,11 @@ def test_grasp_candidates_lie_on_the_arc_with_jaws_closing_radially():
     points = _arc(centre, 0.02, 0.5, 0.5 + math.pi, 500, rng, noise=0.0001)
     fit = fit_needle_circle(points)
     grasps = grasp_candidates(points, fit)
-    assert len(grasps) == 3
+    assert len(grasps) == 5
     middle_angle = 0.5 + math.pi / 2
+    # Middle first, then pairs symmetric about it, further out each time.
+    offsets = [abs(math.atan2(*(g.position[:2] - centre)[::-1]) - middle_angle) for g in grasps]
+    assert offsets[0] < 0.05 and offsets[1] == pytest.approx(offsets[2], abs=0.05) and offsets[3] > offsets[1]
     np.testing.assert_allclose(grasps[0].position[:2], centre + 0.02 * np.array([math.cos(middle_angle), math.sin(middle_angle)]), atol=5e-4)
     for grasp in grasps:
         radial = grasp.position[:2] - centre
@@ -134,9 +137,9 @@ def test_grasp_candidates_lie_on_the_arc_with_jaws_closing_radially():
         # Jaw closing direction parallel to the radial direction (undirected), yaw in [-pi/2, pi/2).
         assert -math.pi / 2 <= grasp.yaw < math.pi / 2
         assert abs(wrap_yaw(grasp.yaw - math.atan2(radial[1], radial[0]))) < math.radians(5)
-        # Away from the tips: within the middle 40 % of the arc.
+        # Away from the tips: within the middle 70 % of the arc (0.35 of pi either side).
         angle = math.atan2(radial[1], radial[0])
-        assert abs(wrap_yaw(angle - middle_angle)) <= 0.21 * math.pi + 0.05
+        assert abs(wrap_yaw(angle - middle_angle)) <= 0.35 * math.pi + 0.05
 
 
 def test_wrap_yaw_folds_opposite_directions_together():

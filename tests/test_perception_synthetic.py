@@ -92,7 +92,7 @@ def test_grasp_candidates_are_on_the_wire_and_close_across_it(module_name, singl
             distances = np.linalg.norm(line - grasp.position, axis=1)
             assert distances.min() < 0.001  # on the wire
             nearest = int(np.argmin(distances))
-            assert 0.15 * len(line) < nearest < 0.85 * len(line)  # away from the tips
+            assert 0.1 * len(line) < nearest < 0.9 * len(line)  # away from the tips
             radial = line[nearest, :2] - needle.circle_centre[:2]
             assert abs(wrap_yaw(grasp.yaw - math.atan2(radial[1], radial[0]))) < math.radians(8)
 

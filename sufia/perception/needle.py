@@ -26,9 +26,11 @@ MIN_CIRCLE_POINTS = 12
 RANSAC_TRIALS = 200
 RANSAC_SEED = 0  # fixed: the same frame always gives the same fit
 MAX_RANSAC_POINTS = 1500
-# Grasp points as fractions of the visible arc, middle first: away from the tip and the swage end.
-GRASP_ARC_FRACTIONS = (0.5, 0.3, 0.7)
-GRASP_WINDOW_FRACTION = 0.06  # half-width of the arc window whose points define one grasp point
+# Grasp points as fractions of the visible arc, middle first, then pairs further out (a handover
+# needs two grasps far apart); all away from the tip and the swage end.
+GRASP_ARC_FRACTIONS = (0.5, 0.3, 0.7, 0.15, 0.85)
+GRASP_WINDOW_FRACTION = 0.05  # half-width of the arc window whose points define one grasp point
+GRASP_WINDOW_MIN_M = 0.003  # ... but at least this much wire either side, for a steady tangent
 
 
 def wrap_yaw(angle: float) -> float:
@@ -125,7 +127,7 @@ def grasp_candidates(points: np.ndarray, circle: CircleFit) -> tuple[GraspCandid
     """
     angles, start, span = _arc_angles(points, circle)
     _, basis = _circle_basis(circle)
-    window = max(GRASP_WINDOW_FRACTION * span, 1e-3)
+    window = max(GRASP_WINDOW_FRACTION * span, GRASP_WINDOW_MIN_M / circle.radius)
     candidates = []
     for fraction in GRASP_ARC_FRACTIONS:
         target = start + fraction * span
