@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sufia.perception.geometry import back_project, drop_silhouette_pixels, oriented_box
+from sufia.perception.geometry import back_project, drop_isolated_points, drop_silhouette_pixels, occluding_pixels, oriented_box
 from sufia.perception.needle import fit_needle_circle, grasp_candidates, wrap_yaw
 from sufia.sim.types import CameraFrame, CameraIntrinsics
 
@@ -64,6 +64,23 @@ def test_silhouette_pixels_that_see_the_background_are_dropped_but_a_thin_wire_i
     kept = drop_silhouette_pixels(depth, mask)
     assert kept[10, 2:18].all()
     assert not kept[11].any()
+
+
+def test_something_in_front_along_the_outline_counts_as_occluding():
+    depth = np.full((20, 20), 0.30, np.float32)
+    depth[10, 2:18] = 0.295  # a wire above the table
+    mask = depth < 0.299
+    assert occluding_pixels(depth, mask) == 0  # only the table, behind it, around it
+    depth[8:13, 12:15] = 0.25  # a jaw 4.5 cm nearer the camera across the wire's right part
+    mask[8:13, 12:15] = False  # hiding it
+    assert occluding_pixels(depth, mask) >= 3
+
+
+def test_isolated_points_are_dropped():
+    wire = np.column_stack((np.linspace(0, 0.03, 100), np.zeros(100), np.zeros(100)))
+    strays = np.array([[0.01, 0.0, 0.04], [0.0101, 0.0, 0.0402]])  # two highlight pixels 4 cm above
+    kept = drop_isolated_points(np.vstack((wire, strays)))
+    assert len(kept) == 100 and kept[:, 2].max() == 0.0
 
 
 def test_oriented_box_recovers_a_rotated_box():

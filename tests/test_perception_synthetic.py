@@ -68,6 +68,7 @@ def test_needle_position_and_circle_match_ground_truth(module_name, single_needl
     tolerance = TOLERANCE_M[module_name]
     for needle, frame in single_needle_frames:
         (detection,) = module.detect(frame, "needle")
+        assert not detection.partly_occluded
         assert np.linalg.norm(detection.position - _box_centre_truth(needle)) < tolerance, needle
         circle = detection.circle
         assert circle is not None
@@ -141,9 +142,10 @@ def test_hidden_or_absent_objects_are_not_found(module_name, busy_scene):
 @pytest.mark.parametrize("module_name", MODULES)
 def test_a_needle_cut_in_two_by_an_instrument_is_one_detection(module_name):
     needle = ArcNeedle((0.0, 0.0), yaw=math.pi / 2)
-    # A 3 mm wide bar (a jaw seen from above) across the middle of the arc.
-    frame = render_scene(SyntheticScene(needles=(needle,), covers=(Cover((0.0, 0.02), (0.0015, 0.004), height=PAD_TOP_Z + 0.002),)))
+    # A 3 mm wide bar (a jaw seen from above) 5 mm above the pad, across the middle of the arc.
+    frame = render_scene(SyntheticScene(needles=(needle,), covers=(Cover((0.0, 0.02), (0.0015, 0.004), height=PAD_TOP_Z + 0.005),)))
     (detection,) = get_perception(module_name).detect(frame, "needle")
+    assert detection.partly_occluded
     assert np.linalg.norm(detection.circle.centre - needle.circle_centre) < TOLERANCE_M[module_name]
     for grasp in detection.grasp_candidates:  # no grasp point on the covered part
         assert np.linalg.norm(needle.centreline(2000) - grasp.position, axis=1).min() < 0.001

@@ -96,11 +96,16 @@ def test_the_first_grasp_candidate_lifts_the_needle(module_name, variant):
     task = get_task("needle_lift")
     with task.build(task.sample_scenario(0, variant)) as workspace:
         (detection,) = get_perception(module_name).detect(workspace.render(), "needle")
+        assert not detection.partly_occluded  # nothing in front of a needle on the pad
         grasp = detection.grasp_candidates[0]
         controller = workspace.controller
         x, y, z = grasp.position
         controller.open_jaw("PSM1")
         controller.move_to("PSM1", (x, y, z + 0.02), grasp.yaw)
+        # Where the jaws hovering 2 cm above the needle hide part of it, the detection says so.
+        (hovered,) = get_perception(module_name).detect(workspace.render(), "needle")
+        if hovered.pixel_count < 0.9 * detection.pixel_count:
+            assert hovered.partly_occluded
         controller.move_to("PSM1", (x, y, z), speed=0.015)
         controller.close_jaw("PSM1")
         controller.move_to("PSM1", (x, y, 0.045))

@@ -37,6 +37,10 @@ class Detection:
     pixel_count: int
     circle: CircleFit | None = None
     grasp_candidates: tuple[GraspCandidate, ...] = field(default_factory=tuple)
+    # Something nearer the camera (an instrument) borders the object's pixels: part of it may be
+    # hidden, so the box (of the visible part) can be off by up to the hidden length; the
+    # circle of a needle is the steadier estimate then.
+    partly_occluded: bool = False
 
 
 class PerceptionModule(ABC):

@@ -50,6 +50,15 @@ def drop_silhouette_pixels(depth: np.ndarray, mask: np.ndarray, step_m: float = 
     return mask & (depth <= nearest_around + step_m)
 
 
+def occluding_pixels(depth: np.ndarray, mask: np.ndarray, step_m: float = SILHOUETTE_DEPTH_STEP_M) -> int:
+    """How many pixels just outside ``mask`` are nearer the camera than the masked pixel next
+    to them by more than ``step_m``: something in front of the object hides part of it."""
+    masked_depth = np.where(mask, depth, 0.0).astype(np.float32)
+    farthest_around = cv2.dilate(masked_depth, np.ones((3, 3), np.uint8))
+    ring = ~mask & (farthest_around > 0) & (depth > 0)
+    return int(np.count_nonzero(ring & (depth < farthest_around - step_m)))
+
+
 def back_project(frame: CameraFrame, mask: np.ndarray) -> np.ndarray:
     """World points (N, 3) of the masked pixels that have a valid depth."""
     rows, cols = np.nonzero(mask & valid_depth_mask(frame))

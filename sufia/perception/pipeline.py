@@ -12,7 +12,13 @@ from collections.abc import Iterable
 import numpy as np
 
 from sufia.perception.base import Detection
-from sufia.perception.geometry import back_project, drop_isolated_points, drop_silhouette_pixels, oriented_box
+from sufia.perception.geometry import (
+    back_project,
+    drop_isolated_points,
+    drop_silhouette_pixels,
+    occluding_pixels,
+    oriented_box,
+)
 from sufia.perception.needle import fit_needle_circle, grasp_candidates
 from sufia.sim.types import CameraFrame
 
@@ -20,6 +26,9 @@ from sufia.sim.types import CameraFrame
 CIRCULAR_CLASSES = frozenset({"needle"})
 # Fewer valid pixels than this is noise, not an object (a needle at 512x512 covers ~100+).
 MIN_OBJECT_PIXELS = 8
+# This many pixels of something in front along an object's outline mark it as partly occluded
+# (one or two can be a rendering seam).
+MIN_OCCLUDING_PIXELS = 3
 
 
 # Other names an instruction or an LLM uses for the scene's object classes.
@@ -63,6 +72,7 @@ def detect_from_mask(frame: CameraFrame, mask: np.ndarray, object_class: str) ->
         pixel_count=int(len(points)),
         circle=circle,
         grasp_candidates=grasps,
+        partly_occluded=occluding_pixels(frame.depth, mask) >= MIN_OCCLUDING_PIXELS,
     )
 
 
