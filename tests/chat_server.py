@@ -205,6 +205,7 @@ def anthropic_body(reply: Reply, request: Any, model: str) -> dict[str, Any]:
 def _handler_for(server: ChatServer) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
+        disable_nagle_algorithm = True  # headers and body are separate writes: avoid 40 ms delayed-ACK stalls
 
         def log_message(self, format: str, *args: Any) -> None:  # keep test output clean
             return None

@@ -159,6 +159,7 @@ def test_variables_persist_across_blocks_and_api_is_rebound():
     second = run_code("print(height * 2)\ntask_completed()", api, namespace=namespace)
     assert first.ok and second.ok, second.exception
     assert second.stdout == "0.06\ndone\n"
+    assert first.feedback() == "The code ran without errors and printed nothing."
 
 
 def test_traceback_points_into_the_block_that_defined_the_function():

@@ -71,6 +71,7 @@ DEFAULT_TIME_LIMIT_S = 10.0
 DEFAULT_MEMORY_LIMIT_MB = 2048.0
 MAX_STDOUT_CHARS = 20_000
 MAX_TRACEBACK_FRAMES = 20
+NO_OUTPUT_FEEDBACK = "The code ran without errors and printed nothing."
 
 
 class BudgetExceeded(BaseException):
@@ -122,7 +123,8 @@ class ExecResult:
         )
 
     def feedback(self) -> str:
-        """Printed output followed by the rejection or the trimmed traceback."""
+        """Printed output followed by the rejection or the trimmed traceback; never empty (some
+        chat APIs refuse an empty user message)."""
         parts = []
         if self.stdout:
             parts.append(self.stdout.rstrip("\n"))
@@ -130,7 +132,9 @@ class ExecResult:
             parts.append(f"The code was rejected and did not run: {self.rejection}")
         if self.exception:
             parts.append(self.exception.rstrip("\n"))
-        return "\n".join(parts)
+        if self.signal is not None:
+            parts.append(f"The code was interrupted ({type(self.signal).__name__}).")
+        return "\n".join(parts) or NO_OUTPUT_FEEDBACK
 
 
 SOURCES_KEY = "__sufia_sources__"  # block name -> code, for tracebacks (unreachable: a dunder)
