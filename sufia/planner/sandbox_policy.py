@@ -31,6 +31,7 @@ _HINTS = {
     "quit": "call task_completed() when the task is done or transfer_control(reason) to stop",
     "input": "you cannot ask for input here; call transfer_control(reason) to hand over to the surgeon",
     "open": "files cannot be accessed; use detect_object to sense the scene",
+    "random": "random numbers are not available: a plan must do the same thing every time",
 }
 
 # Attributes that lead to files, processes, frames, code objects or interpreter internals,
@@ -133,7 +134,8 @@ class _PolicyVisitor(ast.NodeVisitor):
         if attr.startswith("_"):
             self._reject(node, f"attributes starting with an underscore such as '{attr}' are not available")
         if attr in FORBIDDEN_ATTRIBUTES:
-            self._reject(node, f"the attribute '{attr}' is not available in this environment")
+            hint = f"; {_HINTS[attr]}" if attr in _HINTS else ""
+            self._reject(node, f"the attribute '{attr}' is not available in this environment{hint}")
 
     def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
         self._check_binding(node, node.name)
