@@ -5,7 +5,7 @@ import json
 import pytest
 from chat_server import FIXTURES, ChatServer, Delay, Reply, Status, load_script
 
-from sufia.llm.base import LLMError, RetryPolicy, request_sha256
+from sufia.llm.base import LLMError, RetryPolicy, request_record, request_sha256
 from sufia.llm.registry import make_backend
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox import new_namespace, run_code
@@ -67,6 +67,8 @@ def test_timeouts_are_retried_then_llm_error():
     error = caught.value
     assert error.kind == "timeout" and error.attempts == 3
     assert "timed out after 0.25 s" in str(error) and "3 attempts" in str(error) and "mixtral" in str(error)
+    record = error.to_record(call_index=0, model_id="mixtral")
+    assert record.error.startswith("timeout: ") and record.attempts == 3 and record.text == ""
 
 
 def test_500_then_success_counts_the_retry():
@@ -185,5 +187,7 @@ def test_needle_lift_conversation_served_extracted_and_run():
 
 def test_request_hash_is_canonical():
     first = request_sha256("m", MESSAGES, {"seed": 0, "temperature": 0.0})
+    record = request_record(2, "m", MESSAGES, {"temperature": 0.0, "seed": 0})
+    assert record.request_sha256 == first and record.call_index == 2 and record.messages == MESSAGES
     assert first == request_sha256("m", MESSAGES, {"temperature": 0.0, "seed": 0})
     assert first != request_sha256("m", MESSAGES, {"temperature": 0.1, "seed": 0})

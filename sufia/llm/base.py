@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, TypeVar
 
 from sufia.errors import SufiaError
-from sufia.store.records import ChatMessage, LLMResponse, ModelInfo, TokenUsage
+from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
 
 # Set explicitly on every request (and therefore recorded) unless the registry or caller says otherwise.
 DEFAULT_PARAMETERS: dict[str, Any] = {"temperature": 0.0, "seed": 0, "max_tokens": 2048}
@@ -38,6 +38,19 @@ class LLMError(SufiaError):
     def __init__(self, message: str, *, kind: ErrorKind, attempts: int = 1, status: int | None = None):
         self.kind, self.attempts, self.status = kind, attempts, status
         super().__init__(message)
+
+    def to_record(self, call_index: int, *, model_id: str = "", sim_time_s: float = 0.0,
+                  wall_time_s: float = 0.0) -> LLMResponse:
+        """The /sufia/llm/response record of a call that got no usable reply."""
+        return LLMResponse(
+            call_index=call_index,
+            text="",
+            model_id=model_id,
+            attempts=self.attempts,
+            error=f"{self.kind}: {self}",
+            sim_time_s=sim_time_s,
+            wall_time_s=wall_time_s,
+        )
 
 
 @dataclass
@@ -161,3 +174,17 @@ def request_sha256(model_id: str, messages: list[ChatMessage], parameters: dict[
     }
     canonical = json.dumps(document, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
+def request_record(call_index: int, model_id: str, messages: list[ChatMessage], parameters: dict[str, Any], *,
+                   sim_time_s: float = 0.0, wall_time_s: float = 0.0) -> LLMRequest:
+    """The /sufia/llm/request record, with its canonical hash."""
+    return LLMRequest(
+        call_index=call_index,
+        model_id=model_id,
+        messages=list(messages),
+        parameters=dict(parameters),
+        request_sha256=request_sha256(model_id, messages, parameters),
+        sim_time_s=sim_time_s,
+        wall_time_s=wall_time_s,
+    )
