@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, Callable, Union
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "conversations"
 
@@ -57,7 +57,15 @@ class Malformed:
     code: int = 200
 
 
-Behaviour = Union[Reply, Delay, Status, Malformed]
+@dataclass(frozen=True)
+class Respond:
+    """Compute the answer from the request (the parsed JSON body): a scripted model whose replies
+    depend on what the conversation printed, e.g. the positions detect_object reported."""
+
+    answer: Callable[[Any], str]
+
+
+Behaviour = Union[Reply, Delay, Status, Malformed, Respond]
 
 
 @dataclass(frozen=True)
@@ -237,6 +245,8 @@ def _handler_for(server: ChatServer) -> type[BaseHTTPRequestHandler]:
                 self._send(500, json.dumps({"error": {"message": "chat_server: script exhausted"}}))
             elif isinstance(behaviour, Reply):
                 self._send(200, json.dumps(answer(behaviour, body, model)))
+            elif isinstance(behaviour, Respond):
+                self._send(200, json.dumps(answer(Reply(behaviour.answer(body)), body, model)))
             elif isinstance(behaviour, Delay):
                 time.sleep(behaviour.seconds)
                 late = behaviour.then or Reply("late answer")

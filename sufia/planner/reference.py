@@ -25,6 +25,9 @@ from sufia.store.records import ChatMessage, ModelInfo, TokenUsage
 APPROACH_HEIGHT_M = 0.02  # hover above a grasp point before descending
 GRASP_DEPTH_M = 0.001  # close the jaws this far below the detected top surface of a thin object
 LIFT_HEIGHT_M = 0.03  # needle lift: clears the 20 mm success threshold with margin
+# A held needle is partly hidden by the jaws, which shifts its visible box by up to ~1 cm; a failed
+# grasp leaves it on the table, 25 mm or more from where a lifted needle is expected.
+HELD_VERIFY_TOLERANCE_M = 0.015
 HANDOVER_HEIGHT_M = 0.045  # z of the handover location between the two arms
 VESSEL_GRASP_BELOW_M = 0.015  # the instruction: "grasp it 15 millimeters below the left point"
 VESSEL_WALL_INSET_M = 0.00075  # jaws centred on the wall, half a typical phantom wall inside its outer face
@@ -135,7 +138,7 @@ class ReferencePlanner(LLMBackend):
                 _grasp_lines(0, needle, grasp.position, grasp.yaw)
                 + [
                     f"    move_gripper(0, [{_fmt(grasp.position + [0, 0, LIFT_HEIGHT_M])}])",
-                    f"    if verify_object('needle', {_fmt(lifted)}, tolerance=0.008):",
+                    f"    if verify_object('needle', {_fmt(lifted)}, tolerance={HELD_VERIFY_TOLERANCE_M}):",
                     "        task_completed()",
                 ]
             )
@@ -170,7 +173,7 @@ class ReferencePlanner(LLMBackend):
                 _grasp_lines(first, needle, grasp.position, grasp.yaw)
                 + [
                     f"    move_gripper({first}, [{_fmt([grasp.position[0], grasp.position[1], HANDOVER_HEIGHT_M])}, {_fmt(tip_at_handover)}])",
-                    f"    if verify_object('needle', {_fmt(needle_at_handover)}, tolerance=0.008):",
+                    f"    if verify_object('needle', {_fmt(needle_at_handover)}, tolerance={HELD_VERIFY_TOLERANCE_M}):",
                     "        detect_object('needle')",
                 ]
             )
@@ -197,7 +200,7 @@ class ReferencePlanner(LLMBackend):
                     f"close_gripper({second})",
                     f"open_gripper({first})",
                     f"move_gripper({first}, [{_fmt(_first_tip(first_answer) + [0, 0, 0.01])}])",
-                    f"if verify_object('needle', {_fmt(needle.position)}, tolerance=0.008):",
+                    f"if verify_object('needle', {_fmt(needle.position)}, tolerance={HELD_VERIFY_TOLERANCE_M}):",
                     "    task_completed()",
                 ]
             )

@@ -1,0 +1,132 @@
+"""The SuFIA loop end to end: prompt -> model -> code -> sandbox -> API -> perception -> simulator
+-> checker, recorded to a real store. LLM peers are real HTTP servers on 127.0.0.1."""
+
+from __future__ import annotations
+
+import signal
+
+import pytest
+
+from chat_server import ChatServer, Malformed, Reply, Respond
+from sufia.llm.registry import make_backend
+from sufia.runner import TrialSpec, run_trial
+from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse
+from trial_helpers import FAST_RETRY, open_store, reference_answer
+
+TASKS = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
+
+
+def _events(store, trial_id: str) -> list[Event]:
+    return [r for r in store.read_trial(trial_id).records if isinstance(r, Event)]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_reference_planner_solves_each_task_on_nine_of_ten_seeds(task, tmp_path):
+    store = open_store(tmp_path)
+    results = [run_trial(TrialSpec(task=task, seed=seed), store) for seed in range(10)]
+    successes = [r for r in results if r.success]
+    assert len(successes) >= 9, [(r.seed, r.outcome, r.reason) for r in results]
+    assert all(r.model == "reference" and r.scripted for r in results)
+    # Through the whole loop: every trial asked the planner, ran code and called the API.
+    assert all(r.llm_calls >= 2 and r.planning_steps >= 5 for r in successes)
+
+
+def test_reference_planner_lifts_every_needle_variant(tmp_path):
+    store = open_store(tmp_path)
+    for variant in ("N1", "N2", "N3", "N4", "N5"):
+        result = run_trial(TrialSpec(task="needle_lift", seed=4, variant=variant), store)
+        assert result.success, (variant, result.reason)
+
+
+def test_full_needle_lift_through_an_openai_compatible_server(tmp_path):
+    store = open_store(tmp_path)
+    with ChatServer([Respond(reference_answer)] * 4, models=("mixtral",)) as server:
+        backend = make_backend("mixtral", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=2, model="mixtral"), store, backend=backend)
+        sent = server.chat_requests
+    assert result.success, result.reason
+    assert (result.model, result.provider, result.scripted) == ("mixtral", "openai", False)
+    assert result.llm_calls == len(sent) == 2
+    assert all(r.body["model"] == "mixtral" and r.body["temperature"] == 0 and "seed" in r.body and "max_tokens" in r.body for r in sent)
+    recorded = [r for r in store.read_trial(result.id).records if isinstance(r, LLMRequest)]
+    assert [len(r.messages) for r in recorded] == [len(r.body["messages"]) for r in sent]
+    assert recorded[0].messages[0].content == sent[0].body["messages"][0]["content"]
+
+
+def test_five_errors_end_the_trial_as_a_planning_failure(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+    # The paper's classic mistake: using the value of detect_object, which returns None.
+    wrong = "Plan: get the needle position.\n```python\nneedle_position = detect_object('needle')\nx = needle_position[0]\n```"
+    store = open_store(tmp_path)
+    with ChatServer([Reply(wrong)] * 6) as server:
+        backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=0, model="gpt-4-turbo"), store, backend=backend)
+        asked = len(server.chat_requests)
+    assert (result.outcome, result.failure_mode, result.errors, result.llm_calls, asked) == ("failure", "planning", 5, 5, 5)
+    events = _events(store, result.id)
+    assert [e.event for e in events].count("error") == 5 and events[-1].event == "error_limit"
+    last_feedback = [r for r in store.read_trial(result.id).records if isinstance(r, LLMRequest)][-1].messages[-1].content
+    assert "TypeError" in last_feedback and "error 4 of 5" in last_feedback
+
+
+def test_malformed_answer_and_answer_without_code_are_errors_told_to_the_llm(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+    store = open_store(tmp_path)
+    script = [Malformed("{not json"), Reply("I would pick up the needle."), Respond(reference_answer), Respond(reference_answer)]
+    with ChatServer(script) as server:
+        backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=1, model="gpt-4-turbo"), store, backend=backend)
+    assert result.success and result.errors == 2, result.reason
+    requests = [r for r in store.read_trial(result.id).records if isinstance(r, LLMRequest)]
+    responses = [r for r in store.read_trial(result.id).records if isinstance(r, LLMResponse)]
+    assert "malformed" in responses[0].error.lower() or "json" in responses[0].error.lower()
+    assert "no ```python code block" in requests[2].messages[-1].content
+
+
+def test_needle_moved_mid_approach_is_caught_by_verify_and_replanned(tmp_path):
+    store = open_store(tmp_path)
+    moved = {"kind": "move_object", "object": "needle", "trigger_distance": 0.03, "offset": [0.012, -0.01]}
+    result = run_trial(TrialSpec(task="needle_lift", seed=5, perturbations=(moved,)), store)
+    kinds = [e.event for e in _events(store, result.id)]
+    assert kinds.index("perturbation") < kinds.index("verify_mismatch") < kinds.index("replan")
+    assert result.success, result.reason
+    assert result.llm_calls == 4  # locate, plan (mismatch), locate again, new plan
+
+
+def test_object_not_found_hands_control_back(tmp_path):
+    store = open_store(tmp_path)
+    hidden = {"kind": "hide_object", "object": "needle"}
+    result = run_trial(TrialSpec(task="needle_lift", seed=0, perturbations=(hidden,)), store)
+    assert (result.outcome, result.success, result.failure_mode) == ("transferred", False, None)
+    events = _events(store, result.id)
+    assert [e.event for e in events][-2:] == ["transfer_control", "surgeon"]
+    assert "not visible" in events[-2].message
+
+
+def test_interactive_surgeon_follow_up_goes_back_to_the_planner(tmp_path):
+    store = open_store(tmp_path)
+    answers = iter(["Look for the needle once more.", ""])
+    hidden = {"kind": "hide_object", "object": "needle"}
+    result = run_trial(TrialSpec(task="needle_lift", seed=0, surgeon="interactive", perturbations=(hidden,)), store,
+                       ask_surgeon=lambda reason: next(answers))
+    assert result.outcome == "transferred"
+    requests = [r for r in store.read_trial(result.id).records if isinstance(r, LLMRequest)]
+    assert any("The surgeon says: Look for the needle once more." in m.content for m in requests[-1].messages)
+    assert [e.detail.get("mode") for e in _events(store, result.id) if e.event == "surgeon"] == ["interactive", "interactive"]
+
+
+def test_ctrl_c_during_a_trial_is_recorded_as_the_surgeon_taking_over(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+    store = open_store(tmp_path)
+
+    def press_ctrl_c(body):
+        signal.raise_signal(signal.SIGINT)  # delivered to the main thread, waiting on this reply
+        return reference_answer(body)
+
+    with ChatServer([Respond(reference_answer), Respond(press_ctrl_c), Respond(reference_answer)]) as server:
+        backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=0, model="gpt-4-turbo"), store, backend=backend)
+    assert result.outcome == "interrupted" and result.status == "complete"
+    records = store.read_trial(result.id).records
+    assert any(isinstance(r, Event) and r.event == "interrupted" for r in records)
+    assert any(isinstance(r, CodeBlock) for r in records)  # what happened before is kept
