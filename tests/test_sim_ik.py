@@ -98,3 +98,16 @@ def test_a_path_through_an_unreachable_region_is_refused_before_moving(workspace
     with pytest.raises(ReachError, match="PSM1"):
         c.move_through("PSM1", [(0.0, 0.05, 0.03), (0.1, 0.15, 0.05)])
     assert np.array_equal(workspace.joint_positions("PSM1"), before_q)
+
+
+def test_repeated_turns_never_wind_the_tool_roll_past_its_limit(workspace):
+    c = workspace.controller
+    c.move_to("PSM1", (0.02, 0.0, 0.04), 0.0)
+    yaw = 0.0
+    for _ in range(12):  # 12 quarter turns the same way: three full turns of the jaw
+        yaw += 1.5
+        c.rotate("PSM1", yaw)
+        roll = workspace.joint_positions("PSM1")[3]
+        assert ARM_LIMITS[3, 0] <= roll <= ARM_LIMITS[3, 1]
+        closing = workspace.tip_rotation("PSM1")[:, 0]
+        assert abs(closing[0] * np.sin(yaw) - closing[1] * np.cos(yaw)) < 0.01

@@ -20,7 +20,7 @@ import numpy as np
 
 from sufia.errors import ReachError, UsageError
 from sufia.sim.ik import format_target
-from sufia.sim.psm import JAW_CLOSED, JAW_OPEN
+from sufia.sim.psm import ARM_LIMITS, JAW_CLOSED, JAW_OPEN
 
 if TYPE_CHECKING:
     from sufia.sim.workspace import Workspace
@@ -29,10 +29,12 @@ DEFAULT_SPEED = 0.03  # m/s along the line
 MAX_SPEED = 0.10
 ROTATION_SPEED = 1.5  # rad/s of jaw yaw
 CONTROL_PERIOD = 0.01  # s between IK samples / actuator target updates
-SETTLE_TOLERANCE = 5e-5  # m: a move ends once the tip is this close to its target...
+SETTLE_TOLERANCE = 5e-5  # m: a move ends once the tip is this close to its target,
+SETTLE_JOINT_TOLERANCE = 1e-3  # rad (or m) from every joint target (orientation settled too)...
 SETTLE_MAX_S = 0.5  # ...or after this long
 JAW_CLOSE_S = 0.4
 JAW_OPEN_S = 0.3
+MAX_ROLL_STEP = 1.0  # rad between control samples; more means the IK wrapped the roll around
 
 
 def _wrap(angle: float) -> float:
@@ -90,7 +92,14 @@ class Controller:
                 raise UsageError(f"waypoint #{index} {waypoint!r} must be (x, y, z) or (x, y, z, yaw)")
             target = _as_position(waypoint[:3], f"waypoint #{index}")
             target_yaw = yaw if len(waypoint) == 3 else self._nearest_equivalent_yaw(float(waypoint[3]), yaw)
-            segment = self._plan_segment(arm, q, position, yaw, target, target_yaw, speed)
+            try:
+                segment = self._plan_segment(arm, q, position, yaw, target, target_yaw, speed)
+            except ReachError as exc:
+                if len(waypoint) == 3 or "roll" not in str(exc):
+                    raise
+                # The short turn would wind the tool roll past its limit: turn the long way.
+                target_yaw += math.pi if target_yaw < yaw else -math.pi
+                segment = self._plan_segment(arm, q, position, yaw, target, target_yaw, speed)
             plan.extend(segment)
             q = segment[-1] if segment else q
             position, yaw = target, target_yaw
@@ -150,6 +159,11 @@ class Controller:
                     f"{arm} cannot move to target {format_target(target, target_yaw)}: the straight path leaves "
                     f"the reachable workspace at {format_target(point)} ({exc})"
                 ) from None
+            if plan and abs(q[3] - plan[-1][3]) > MAX_ROLL_STEP:
+                raise ReachError(
+                    f"{arm} cannot move to target {format_target(target, target_yaw)}: the tool roll would pass its "
+                    f"limit (+/-{ARM_LIMITS[3][1]:g} rad) on the way"
+                )
             plan.append(q)
         return plan
 
@@ -159,7 +173,9 @@ class Controller:
             self.ws.step(self._ticks)
         waited = 0.0
         while waited < SETTLE_MAX_S:
-            if np.linalg.norm(self.ws.tip_pose(arm).position - final_position) < SETTLE_TOLERANCE:
+            position_error = np.linalg.norm(self.ws.tip_pose(arm).position - final_position)
+            joint_error = np.abs(self.ws.joint_positions(arm) - self.ws.arm_target(arm)).max()
+            if position_error < SETTLE_TOLERANCE and joint_error < SETTLE_JOINT_TOLERANCE:
                 break
             self.ws.step(self._ticks)
             waited += CONTROL_PERIOD
