@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from sufia.store.records import ArmState, ListSink, ObjectPoses, SimCheckpoint
+from sufia.store.records import ArmState, ListSink, SimCheckpoint
 from sufia.tasks.base import get_task
 
 # Runs the same command sequence in any process and prints digests of everything recorded.

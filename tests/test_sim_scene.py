@@ -1,7 +1,6 @@
 """Scene composition: one- and two-arm set-ups, task objects plugged in, bad pieces refused."""
 
 import mujoco
-import numpy as np
 import pytest
 
 from sufia.sim.psm import ARM_JOINTS, ARM_LIMITS, JAW_JOINTS

@@ -17,7 +17,7 @@ keep colliding with the object throughout, so the object still pushes and is pus
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from sufia.sim.palette import rgba
 from sufia.sim.psm import ArmMount, psm_actuator_xml, psm_body_xml, psm_contact_xml
