@@ -1,0 +1,3 @@
+from sufia.cli.main import main
+
+main()
