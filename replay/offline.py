@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from sufia.errors import UsageError
-from sufia.planner.detections_text import parse_detections
+from sufia.planner.detections_text import parse_observed_positions
 from sufia.store.records import ApiResult, FrameRecord, ObjectPoses
 
 
@@ -79,7 +79,7 @@ def offline_perception_replay(store, trial_id: str, perception: str) -> OfflineR
         detections = module.detect(record.frame, query)
         replayed = [d.position for d in detections]
         recorded_text = printed[index].printed if index < len(printed) else ""
-        recorded = [d.position for d in parse_detections(recorded_text, query)]
+        recorded = parse_observed_positions(recorded_text, query)
         truth = _ground_truth(poses, query, record.frame.sim_time_s)
         shift = None
         if replayed and recorded:

@@ -86,8 +86,8 @@ def test_counterfactual_replay_through_a_new_llm_starts_from_the_same_state_and_
 
 def test_strict_replay_refuses_a_trial_from_another_scene(recorded):
     store, ids = recorded
-    other = rewrite_trial(store, ids["needle_lift"], lambda _i, r: r,
-                          header_edit=lambda h: h.model_copy(update={"scene_sha256": "0" * 64}))
+    # As if recorded by an older release whose scene differed.
+    other = rewrite_trial(store, ids["needle_lift"], lambda _i, r: r, scene_edit=lambda xml: xml + b"<!-- older scene -->")
     with pytest.raises(ReplayRefused, match="scene differs"):
         replay_trial(store, other, strict=True)
     forced = replay_trial(store, other, strict=True, force=True)

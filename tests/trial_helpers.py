@@ -3,6 +3,7 @@ reference policy over the real chat-completions protocol, and a trial-file rewri
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any, Callable
 
@@ -20,16 +21,19 @@ def reference_answer(body: Any) -> str:
     return ReferencePlanner().answer(messages)
 
 
-def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], header_edit=None) -> str:
+def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None) -> str:
     """Copy a recorded trial into a new trial file, passing every record through ``edit(index,
-    record)`` (return the record, a changed copy, or None to drop it). Returns the new id."""
+    record)`` (return the record, a changed copy, or None to drop it) and the attached scene
+    through ``scene_edit(bytes) -> bytes``. Returns the new id."""
     trial = store.read_trial(trial_id)
     new_id = store.new_trial_id()
+    attachments = dict(trial.attachments)
     header: TrialHeader = trial.header.model_copy(update={"trial_id": new_id})
-    if header_edit is not None:
-        header = header_edit(header)
+    if scene_edit is not None:
+        attachments["scene.xml"] = scene_edit(attachments["scene.xml"])
+        header = header.model_copy(update={"scene_sha256": hashlib.sha256(attachments["scene.xml"]).hexdigest()})
     outcome: TrialOutcome | None = None
-    with store.recorder(header, dict(trial.attachments)) as recorder:
+    with store.recorder(header, attachments) as recorder:
         for index, record in enumerate(trial.records):
             if isinstance(record, TrialHeader):
                 continue

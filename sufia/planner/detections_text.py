@@ -106,5 +106,13 @@ def parse_detections(text: str, name: str) -> list[ParsedDetection]:
     return [ParsedDetection(**{**d, "grasps": tuple(d["grasps"])}) for d in found]
 
 
-def wrap_angle(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+_OBSERVED = re.compile(rf"^verify_object\('(\w+)'\): (?:OK|MISMATCH): observed at {_VEC} m")
+
+
+def parse_observed_positions(text: str, name: str) -> list[np.ndarray]:
+    """Object positions a detect_object or verify_object output reported for ``name``."""
+    found = [d.position for d in parse_detections(text, name)]
+    for line in text.splitlines():
+        if (match := _OBSERVED.match(line)) and match.group(1) == name:
+            found.append(_parse_vec(match.group(2)))
+    return found
