@@ -34,3 +34,30 @@ class CachingBackend(LLMBackend):
             raw=cached.raw or {},
             cache_hit=True,
         )
+
+
+def store_lookup(store) -> Callable[[str], LLMResponse | None]:
+    """Find a stored answer to a request: the index maps the request hash to (trial, call), and
+    the response itself is read from that trial's file (the source of truth), sensors skipped."""
+    from sqlalchemy import select
+
+    from sufia.store.index import LLMCallRow, TrialRow
+    from sufia.store.reader import read_trial_file
+
+    def lookup(request_sha256: str) -> LLMResponse | None:
+        query = (
+            select(LLMCallRow.trial_id, LLMCallRow.call_index)
+            .join(TrialRow, TrialRow.id == LLMCallRow.trial_id)
+            .where(LLMCallRow.request_sha256 == request_sha256, LLMCallRow.error.is_(None),
+                   LLMCallRow.response_chars.is_not(None), TrialRow.status == "complete")
+            .order_by(LLMCallRow.trial_id)
+            .limit(1)
+        )
+        with store.index.engine.connect() as conn:
+            found = conn.execute(query).first()
+        if found is None:
+            return None
+        trial = read_trial_file(store.trial_file(found.trial_id), sensors=False)
+        return next((r for r in trial.records if isinstance(r, LLMResponse) and r.call_index == found.call_index), None)
+
+    return lookup

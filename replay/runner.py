@@ -93,6 +93,7 @@ def replay_trial(
     strict: bool = False,
     force: bool = False,
     backend=None,
+    cache: bool = False,
 ) -> ReplayReport:
     """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
     from sufia.runner import TrialSpec, run_trial
@@ -132,6 +133,11 @@ def replay_trial(
         )
         changes = {"mode": "exact"}
     else:
+        if cache and backend is None:
+            from sufia.llm.registry import make_backend
+            from sufia.replay.cache import CachingBackend, store_lookup
+
+            backend = CachingBackend(make_backend(model or header.model.name), store_lookup(store))
         # A new --prompt may be a template or a plain instruction; resolve_prompt tells them apart.
         template = None if prompt_path is not None else _recorded_template(trial, header)
     spec = TrialSpec(

@@ -47,6 +47,7 @@ def replay(
     force: bool = typer.Option(False, help="With --strict: replay anyway."),
     offline: bool = typer.Option(False, help="With --perception: re-run perception on the recorded frames only."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes for --where batches."),
+    cache: bool = typer.Option(False, help="Counterfactual: answer requests identical to stored ones from the store."),
     store: Optional[Path] = typer.Option(None, help="Store directory."),
     format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
@@ -77,7 +78,7 @@ def replay(
                 console.print(f"{r['trial_id']}: {r['found']} found, {r['not_found']} not found, median error "
                               f"{_mm(r['median_error_m'])} vs ground truth ({r['perception']}; recorded with {r['recorded_perception']})")
         return
-    options = dict(model=model, prompt_path=prompt, perception=perception, strict=strict, force=force)
+    options = dict(model=model, prompt_path=prompt, perception=perception, strict=strict, force=force, cache=cache)
     reports: list[dict] = []
     if workers == 1 or len(ids) == 1:
         from sufia.replay.runner import replay_trial

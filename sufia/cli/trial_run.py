@@ -52,13 +52,21 @@ def _ask_surgeon(reason: str) -> str:
         return ""
 
 
-def _run_one(spec, store_path: str) -> dict:
+def _run_one(spec, store_path: str, cache: bool) -> dict:
     """Runs in a worker process (spawned, so MuJoCo's GL context is never shared)."""
     from sufia.runner import run_trial
     from sufia.store.store import Store
 
     store = Store.open(Path(store_path), create=True)
-    return trial_json(run_trial(spec, store))
+    return trial_json(run_trial(spec, store, backend=cached_backend(spec.model, store) if cache else None))
+
+
+def cached_backend(model: str, store):
+    """The model's backend behind the store's response cache (--cache)."""
+    from sufia.llm.registry import make_backend
+    from sufia.replay.cache import CachingBackend, store_lookup
+
+    return CachingBackend(make_backend(model), store_lookup(store))
 
 
 def parse_perturbations(values: list[str]) -> tuple[dict, ...]:
@@ -85,6 +93,7 @@ def run(
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
+    cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
     store: Optional[Path] = typer.Option(None, help="Store directory (default $SUFIA_STORE or ./sufia-store)."),
     format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
@@ -100,7 +109,8 @@ def run(
     if surgeon == "interactive" and workers > 1:
         raise UsageError("--surgeon interactive needs --workers 1 (one person at one terminal)")
     get_task(task).resolve_variant(variant)
-    get_model_spec(model)
+    if get_model_spec(model).provider == "recorded":
+        raise UsageError("model 'recorded' serves a recorded trial's answers: use `sufia replay ID`")
     get_perception(perception)
     store_path = resolve_store(store)
     opened = Store.open(store_path, create=True)
@@ -118,11 +128,12 @@ def run(
 
             for spec in specs:
                 ask = _ask_surgeon if surgeon == "interactive" else None
-                results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask)))
+                backend = cached_backend(model, opened) if cache else None
+                results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask, backend=backend)))
                 progress.advance(bar)
         else:
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_run_one, spec, str(store_path)) for spec in specs]
+                futures = [pool.submit(_run_one, spec, str(store_path), cache) for spec in specs]
                 for future in as_completed(futures):
                     results.append(future.result())
                     progress.advance(bar)
