@@ -23,6 +23,7 @@ SEGMENTS_PER_RADIAN = 4.0  # capsule chain resolution along arcs
 
 def _arc(radius: float, start: float, stop: float, centre=(0.0, 0.0)) -> np.ndarray:
     count = max(3, math.ceil(abs(stop - start) * SEGMENTS_PER_RADIAN) + 1)
+    count += 1 - count % 2  # odd, so a symmetric arc has a point at its middle
     angles = np.linspace(start, stop, count)
     return np.column_stack([centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)])
 
