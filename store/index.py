@@ -127,6 +127,7 @@ class EventRow(Base):
 
 
 CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
+SUMMARY_JSON_FIELDS = tuple(n for n in SUMMARY_FIELDS if isinstance(TrialRow.__table__.c[n].type, JSON))
 LISTED_COLUMNS = (*SUMMARY_FIELDS, "chain_head", "message_count")  # not the (large) header: listing stays fast
 JSON_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, JSON))
 BOOL_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, Boolean))
@@ -223,6 +224,32 @@ class Index:
                 if row[name] is not None:
                     row[name] = bool(row[name])
         return rows
+
+    def summaries(self, filters: dict[str, Any] | None = None, existing_files: set[str] | None = None) -> list[TrialSummary]:
+        """TrialSummary of every matching trial, oldest first: the `trial ls` path, kept lean for 10,000 rows
+        (driver-level fetch of the summary columns only, one dict per row, pydantic's lax int->bool)."""
+        table = TrialRow.__table__
+        statement = select(*(table.c[name] for name in SUMMARY_FIELDS))
+        for name, value in (filters or {}).items():
+            statement = statement.where(table.c[name] == value)
+        statement = statement.order_by(TrialRow.started_at, TrialRow.id)
+        with self.engine.connect() as conn:
+            compiled = statement.compile(conn)
+            result = conn.exec_driver_sql(str(compiled), tuple(compiled.params[k] for k in compiled.positiontup or ()))
+            values = result.cursor.fetchall()
+            result.close()
+        loads = lru_cache(maxsize=1024)(json.loads)  # rows mostly share their versions/changes text
+        validate = TrialSummary.model_validate
+        out = []
+        for row in values:
+            fields = dict(zip(SUMMARY_FIELDS, row))
+            for name in SUMMARY_JSON_FIELDS:
+                if fields[name] is not None:
+                    fields[name] = loads(fields[name])
+            if existing_files is not None and fields["file"] not in existing_files:
+                fields["status"] = "missing"
+            out.append(validate(fields))
+        return out
 
     def trial_row(self, trial_id: str) -> dict[str, Any] | None:
         with self.engine.connect() as conn:

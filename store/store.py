@@ -115,9 +115,8 @@ class Store:
             if name not in FILTER_COLUMNS:
                 raise UnknownName("trial field", name, sorted(FILTER_COLUMNS))
             filters[name] = value
-        rows = self.index.trial_rows(filters)
         existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(self.trials_dir)}
-        return [summary_from_row(row, self.path, existing) for row in rows]
+        return self.index.summaries(filters, existing)
 
     def get(self, trial_id: str) -> TrialSummary:
         row = self.index.trial_row(trial_id)

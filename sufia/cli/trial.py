@@ -128,6 +128,9 @@ def show(
     if problem:
         err_console.print(f"[yellow]warning:[/] {problem}")
     limit = 0 if full else 400
+    if not entries:
+        console.out("(no LLM turns, code, API calls or events recorded)"
+                    + (" - imported recording; see `sufia export` for its topics" if summary.imported else ""))
     for entry in entries:
         text = _describe(entry, limit) if entry["kind"] in {"llm_request", "llm_response", "code", "api_call", "api_result",
                                                             "event", "outcome"} else str(entry)
