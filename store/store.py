@@ -9,16 +9,17 @@ import secrets
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sufia.errors import UnknownName, UsageError
 from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
 from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
-from sufia.store.reader import TrialFile, read_trial_file
-from sufia.store.recorder import TrialRecorder, file_sha256
-from sufia.store.records import TrialHeader
-from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
+
+if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
+    from sufia.store.reader import TrialFile
+    from sufia.store.recorder import TrialRecorder
+    from sufia.store.records import TrialHeader
 
 MARKER = "sufia-store.json"
 STORE_FORMAT = "sufia-store"
@@ -101,8 +102,10 @@ class Store:
             raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
         return self.trials_dir / f"{trial_id}.mcap"
 
-    def recorder(self, header: TrialHeader, attachments: dict[str, bytes] | None = None, **options: Any) -> TrialRecorder:
+    def recorder(self, header: "TrialHeader", attachments: dict[str, bytes] | None = None, **options: Any) -> "TrialRecorder":
         """A context manager writing one trial: ``with store.recorder(header, {"scene.xml": xml}) as rec``."""
+        from sufia.store.recorder import TrialRecorder
+
         return TrialRecorder(self, header, attachments, **options)
 
     # ------------------------------------------------------------ querying
@@ -135,8 +138,10 @@ class Store:
         self.get(trial_id)
         return self.index.child_rows(trial_id)
 
-    def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> TrialFile:
+    def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> "TrialFile":
         """The trial's file read back (see read_trial_file; ``sensors=False`` decodes only the JSON records)."""
+        from sufia.store.reader import read_trial_file
+
         path = self.trial_file(trial_id)
         if not path.is_file():
             if self.index.trial_row(trial_id) is None:
@@ -147,6 +152,8 @@ class Store:
     # ------------------------------------------------------------ rebuilding
     def reindex(self) -> ReindexReport:
         """Rebuild every index row from the trial files alone; rows whose file vanished become 'missing'."""
+        from sufia.store.reader import read_trial_file
+
         report = ReindexReport()
         on_disk = set()
         for path in sorted(self.trials_dir.glob("*.mcap")):
@@ -164,7 +171,10 @@ class Store:
                 report.missing.append(row["id"])
         return report
 
-    def index_file(self, trial: TrialFile) -> TrialSummary:
+    def index_file(self, trial: "TrialFile") -> TrialSummary:
+        from sufia.store.recorder import file_sha256
+        from sufia.store.summarize import SummaryBuilder
+
         builder = SummaryBuilder(trial.header, str(trial.path.relative_to(self.path)))
         for record, log_time in zip(trial.records, trial.log_times_ns):
             builder.add(record, log_time)
