@@ -14,6 +14,7 @@ the MCAP sequence field numbers messages in write order.
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import os
 import threading
@@ -35,6 +36,7 @@ from sufia.store.summary import TrialSummary
 if TYPE_CHECKING:
     from sufia.store.store import Store
 
+log = logging.getLogger(__name__)
 DEFAULT_CHUNK_SIZE = 512 * 1024
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
@@ -98,15 +100,19 @@ class TrialRecorder:
         except FileExistsError:
             raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
         self._started = self._last_flush = time.monotonic()
-        self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
-        for name, data in self.attachments.items():
-            media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
-            self._writer.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=bytes(data))
-        self._write(self.header)
-        self._flush()
-        self.store.index.put_trial(self._builder.summary("incomplete", None),
-                                   **self._builder.index_kwargs(None, 0, with_children=False))
+        try:
+            self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+            self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
+            for name, data in self.attachments.items():
+                media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
+                self._writer.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=bytes(data))
+            self._write(self.header)
+            self._flush()  # header and attachments reach the disk before anything else happens
+            self.store.index.put_trial(self._builder.summary("incomplete", None),
+                                       **self._builder.index_kwargs(None, 0, with_children=False))
+        except BaseException:
+            self._close_file()  # __exit__ will not run; the file stays as an incomplete trial for reindex
+            raise
         return self
 
     def __exit__(self, exc_type: Any, exc: BaseException | None, _tb: Any) -> bool:
@@ -116,6 +122,11 @@ class TrialRecorder:
                 self.emit(Event(sim_time_s=self._last_log_time / 1e9, wall_time_s=self._wall(), event="interrupted",
                                 message=reason))
                 self.finish(self._interrupted_outcome(reason))
+            except Exception:
+                if exc_type is None:
+                    raise
+                # The caller's exception is the one that matters; what was written stays readable.
+                log.exception("could not finish interrupted trial %s; its file is left incomplete", self.trial_id)
             finally:
                 self._close_file()
         return False  # never swallow the caller's exception
@@ -198,6 +209,10 @@ class TrialRecorder:
         """Write the outcome, close the file, index the trial; returns its index row.
 
         Only imported trials (header.imported) finish without an outcome."""
+        with self._lock:
+            return self._finish(outcome)
+
+    def _finish(self, outcome: TrialOutcome | None) -> TrialSummary:
         if self._writer is None:
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open; finish() runs once, inside `with`")
         if outcome is None and not self.header.imported:

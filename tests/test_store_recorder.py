@@ -264,3 +264,21 @@ def test_provenance_names_the_software():
     versions = software_versions()
     assert {"python", "mcap", "rosbags", "mujoco"} <= versions.keys()
     assert current_operator("dr. who") == "dr. who" and current_operator()
+
+
+def test_emit_from_two_threads_keeps_every_record_whole(store):
+    import threading
+
+    config = StreamConfig(duration_s=0.4, frame_rate_hz=10.0, resolution=64)
+    records = list(record_stream(config))
+    with store.recorder(make_header("threads"), {}) as rec:
+        threads = [threading.Thread(target=lambda part: [rec.emit(r) for r in part], args=(records[i::2],))
+                   for i in range(2)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        rec.finish(make_outcome(records, 0.4))
+    trial = store.read_trial("threads", require_complete=True)
+    assert len(trial.records) == len(records) + 2
+    assert len(trial.of_type(FrameRecord)) == sum(isinstance(r, FrameRecord) for r in records)
