@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -154,12 +155,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         result = {
+            "machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": round(os.getloadavg()[0], 2)},
             "write": bench_write(root, TYPICAL, repeats),
             "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
             "recording_overhead": None,
             "recording_overhead_note": "needs the simulator: call measure_recording_overhead(run_trial, store); until "
                                        "then see write.recording_cost_ms_per_sim_second",
         }
+    result["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=2))
 
 
