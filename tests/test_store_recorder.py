@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from sufia.store.errors import RecorderError, TrialExists
 from sufia.store.records import (
-    ApiCall, ApiResult, ArmState, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse, ObjectPoses, SimCheckpoint,
+    ApiResult, ArmState, Event, FrameRecord, LLMResponse, ObjectPoses, SimCheckpoint,
     Topic, TrialHeader, TrialOutcome,
 )
 from sufia.store.store import Store
@@ -226,7 +226,7 @@ def test_file_is_self_describing_for_ros_tools_and_json_schema(recorded):
 
 
 def test_numpy_values_in_free_form_fields_are_written_as_json(store):
-    from sufia.store.records import ApiResult
+
 
     with store.recorder(make_header("numpy"), {}) as rec:
         rec.emit(ApiResult(sim_time_s=0.1, call_id=0, function="detect_object",
