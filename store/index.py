@@ -22,6 +22,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sufia.store.summary import TrialSummary
 
 BUSY_TIMEOUT_S = 60.0
+INDEX_SCHEMA_VERSION = 1  # bump when the tables change: older indexes are rebuilt from the files on open
 SUMMARY_FIELDS = tuple(TrialSummary.model_fields)
 
 
@@ -162,8 +163,16 @@ class Index:
         # A forked worker must not reuse the parent's SQLite connections (SQLAlchemy's documented recipe).
         engine_ref = weakref.ref(self.engine)
         os.register_at_fork(after_in_child=lambda: (e := engine_ref()) is not None and e.dispose(close=False))
+        self.rebuilt = False
         with self._write() as conn:
+            version = conn.exec_driver_sql("PRAGMA user_version").scalar()
+            if version not in (0, INDEX_SCHEMA_VERSION):
+                # An index of another layout: it is only a cache of the trial files, so start it afresh.
+                Base.metadata.drop_all(conn)
+                self.rebuilt = True
             Base.metadata.create_all(conn)
+            if version != INDEX_SCHEMA_VERSION:
+                conn.exec_driver_sql(f"PRAGMA user_version={INDEX_SCHEMA_VERSION}")
 
     @contextmanager
     def _write(self) -> Iterator[Connection]:

@@ -76,7 +76,10 @@ class Store:
         if int(info.get("version", 0)) > STORE_VERSION:
             raise StoreError(f"store {path} has format version {info['version']}, newer than this sufia ({STORE_VERSION})")
         (path / TRIALS_DIR).mkdir(exist_ok=True)
-        return cls(path)
+        store = cls(path)
+        if store.index.rebuilt:
+            store.reindex()
+        return store
 
     def close(self) -> None:
         self.index.close()

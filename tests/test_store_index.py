@@ -188,3 +188,18 @@ def test_a_file_cut_short_reads_back_up_to_the_cut(tmp_path):
         n_arm = sum(isinstance(r, ArmState) for r in emitted)
         assert 0 < len(trial.of_type(ArmState)) < n_arm
         assert store.reindex().incomplete == ["cut"]
+
+
+def test_index_of_another_schema_version_is_rebuilt_on_open(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "store"
+    with Store.open(path, create=True) as store:
+        record_trial(store, "kept", SMALL)
+        live = store.index.dump()
+    with sqlite3.connect(path / INDEX_FILE) as db:
+        db.execute("PRAGMA user_version=99")
+        db.execute("DELETE FROM events")
+    with Store.open(path) as store:
+        assert store.index.rebuilt
+        assert store.index.dump() == live
