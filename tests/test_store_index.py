@@ -134,6 +134,10 @@ def test_sigkilled_trial_is_recovered_as_incomplete(tmp_path):
         assert row.sim_time_s > 5.0 and row.planning_steps == 0
         with pytest.raises(CorruptTrialFile, match="killed.mcap"):
             store.read_trial("killed", require_complete=True)
+        from sufia.store.bags import export_trial
+
+        exported = export_trial(store, "killed", "rosbag2", tmp_path / "killed_bag")  # what it holds still exports
+        assert exported.topics["/PSM1/measured_js"] == sum(1 for a in arm_states if a.arm == "PSM1")
 
 
 def test_missing_file_is_reported_as_missing(tmp_path):
