@@ -111,4 +111,11 @@ class SummaryBuilder:
     def child_rows(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
         llm = [{k: v for k, v in row.items() if k != "answered"} for _, row in sorted(self.llm_rows.items())]
         api = [row for _, row in sorted(self.api_rows.items())]
-        return llm, api, list(self.event_rows)
+        return _uniform(llm), _uniform(api), list(self.event_rows)
+
+
+def _uniform(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Same keys in every row (None where a record is missing, e.g. a request whose response never
+    came because the trial was interrupted), as a multi-row insert needs."""
+    keys = {key for row in rows for key in row}
+    return [{key: row.get(key) for key in keys} for row in rows]

@@ -207,3 +207,29 @@ def test_index_of_another_schema_version_is_rebuilt_on_open(tmp_path):
     with Store.open(path) as store:
         assert store.index.rebuilt
         assert store.index.dump() == live
+
+
+def test_llm_request_without_response_and_api_call_without_result_index_and_reindex(tmp_path):
+    """An interrupted LLM call or API call leaves rows with missing fields; live and rebuilt agree."""
+    from sufia.store.records import ApiCall, ChatMessage, LLMRequest
+
+    path = tmp_path / "store"
+    with Store.open(path, create=True) as store:
+        with pytest.raises(KeyboardInterrupt):
+            with store.recorder(make_header("half"), {"scene.xml": SCENE_XML}) as rec:
+                rec.emit(LLMRequest(sim_time_s=0.0, call_index=0, model_id="m", request_sha256="0" * 64,
+                                    messages=[ChatMessage(role="user", content="lift")]))
+                for record in record_stream(SMALL):
+                    rec.emit(record)
+                rec.emit(LLMRequest(sim_time_s=0.6, call_index=9, model_id="m", request_sha256="1" * 64,
+                                    messages=[ChatMessage(role="user", content="again")]))
+                rec.emit(ApiCall(sim_time_s=0.6, call_id=99, block_index=0, function="close_gripper", arguments={}))
+                raise KeyboardInterrupt
+        timeline = store.timeline("half")
+        assert timeline["llm_calls"][-1]["call_index"] == 9 and timeline["llm_calls"][-1]["finish_reason"] is None
+        assert timeline["api_calls"][-1]["call_id"] == 99 and timeline["api_calls"][-1]["result"] is None
+        live = store.index.dump()
+    delete_index(path)
+    with Store.open(path) as store:
+        store.reindex()
+        assert store.index.dump() == live
