@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from sufia.store.errors import RecorderError, TrialExists
 from sufia.store.records import (
-    ApiCall, ApiResult, ArmState, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse, ObjectPoses, SimCheckpoint,
+    ApiResult, ArmState, Event, FrameRecord, LLMResponse, ObjectPoses, SimCheckpoint,
     Topic, TrialHeader, TrialOutcome,
 )
 from sufia.store.store import Store
@@ -226,7 +226,7 @@ def test_file_is_self_describing_for_ros_tools_and_json_schema(recorded):
 
 
 def test_numpy_values_in_free_form_fields_are_written_as_json(store):
-    from sufia.store.records import ApiResult
+
 
     with store.recorder(make_header("numpy"), {}) as rec:
         rec.emit(ApiResult(sim_time_s=0.1, call_id=0, function="detect_object",
@@ -264,3 +264,21 @@ def test_provenance_names_the_software():
     versions = software_versions()
     assert {"python", "mcap", "rosbags", "mujoco"} <= versions.keys()
     assert current_operator("dr. who") == "dr. who" and current_operator()
+
+
+def test_emit_from_two_threads_keeps_every_record_whole(store):
+    import threading
+
+    config = StreamConfig(duration_s=0.4, frame_rate_hz=10.0, resolution=64)
+    records = list(record_stream(config))
+    with store.recorder(make_header("threads"), {}) as rec:
+        threads = [threading.Thread(target=lambda part: [rec.emit(r) for r in part], args=(records[i::2],))
+                   for i in range(2)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        rec.finish(make_outcome(records, 0.4))
+    trial = store.read_trial("threads", require_complete=True)
+    assert len(trial.records) == len(records) + 2
+    assert len(trial.of_type(FrameRecord)) == sum(isinstance(r, FrameRecord) for r in records)
