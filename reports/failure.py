@@ -1,0 +1,94 @@
+"""How a failed trial is classified: planning or execution failure.
+
+The rule (applied in this order to the recorded outcome; the report renders this docstring):
+
+1. A trial that succeeded has no failure mode.
+2. A trial whose assistant handed control back to the surgeon (outcome ``transferred``) is
+   counted as *handed back*: the fail-safe worked, so it is neither a planning nor an
+   execution failure, but it is not a success either.
+3. A trial that did not finish (outcome ``interrupted`` or ``incomplete``) is *excluded* from
+   success rates: it says nothing about the planner.
+4. A failure that reached the error limit (``errors >= 5``, or the reason says "error limit")
+   is a **planning** failure: the generated code kept failing.
+5. Otherwise the failure mode recorded by the planner loop (from the task's checker) is used
+   when present.
+6. Otherwise the reason text decides: words of physics going wrong (grasp lost, dropped,
+   slipped, collision, unreachable...) make it **execution**; anything else -- wrong target,
+   missing step, no code, wrong height -- is **planning**, because a sound plan that the
+   physics then defeats leaves a physical trace in the reason, while a wrong plan does not.
+7. A reviewer annotation (``sufia audit annotate``) overrides all of the above; the latest
+   entry for a trial wins (earlier entries are kept, not erased). Verdicts ``planning`` and
+   ``execution`` set the mode, ``excluded`` drops the trial from the statistics, ``confirmed``
+   keeps the automatic classification. A checked success stays a success: a ``planning`` or
+   ``execution`` verdict on it is shown in the audit but does not change the tables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from sufia.store.summary import TrialSummary
+
+ERROR_LIMIT = 5
+EXECUTION_WORDS = (
+    "grasp lost", "lost grasp", "lost the grasp", "drop", "slip", "fell", "collision", "collide",
+    "unreachable", "reach", "joint limit", "contact", "physics", "released early", "not held",
+)
+Classification = Literal["success", "planning", "execution", "handed_back", "excluded"]
+VERDICTS = ("planning", "execution", "excluded", "confirmed")
+
+
+@dataclass(frozen=True)
+class ClassifiedTrial:
+    """A trial with its automatic classification and the one the report uses."""
+
+    summary: TrialSummary
+    automatic: Classification
+    rule: str  # which rule of this module's docstring decided ``automatic``
+    final: Classification
+    annotation: dict | None = None  # the latest reviewer entry, when it changed or confirmed the result
+
+    @property
+    def counted(self) -> bool:
+        return self.final != "excluded"
+
+    @property
+    def success(self) -> bool:
+        return self.final == "success"
+
+
+def classify_automatic(trial: TrialSummary) -> tuple[Classification, str]:
+    """(classification, rule) for a trial from its recorded outcome alone."""
+    if trial.outcome == "success" or trial.success:
+        return "success", "1: succeeded"
+    if trial.outcome == "transferred":
+        return "handed_back", "2: control handed back to the surgeon"
+    if trial.outcome in ("interrupted", "incomplete"):
+        return "excluded", f"3: trial {trial.outcome}"
+    reason = trial.reason.lower()
+    if trial.errors >= ERROR_LIMIT or "error limit" in reason:
+        return "planning", "4: error limit reached"
+    if trial.failure_mode is not None:
+        return trial.failure_mode, f"5: recorded failure mode {trial.failure_mode}"
+    if any(word in reason for word in EXECUTION_WORDS):
+        return "execution", "6: reason describes a physical failure"
+    return "planning", "6: reason describes no physical failure"
+
+
+def classify(trial: TrialSummary, annotation: dict | None = None) -> ClassifiedTrial:
+    """Apply the rule, then the latest reviewer annotation (if any)."""
+    automatic, rule = classify_automatic(trial)
+    final: Classification = automatic
+    if annotation is not None:
+        verdict = annotation["verdict"]
+        if verdict in ("planning", "execution"):
+            # A reviewer can reclassify a failure, never turn a checked success into a failure mode silently.
+            final = verdict if automatic != "success" else automatic
+        elif verdict == "excluded":
+            final = "excluded"
+    return ClassifiedTrial(trial, automatic, rule, final, annotation)
+
+
+def rule_text() -> str:
+    return __doc__ or ""

@@ -1,0 +1,81 @@
+"""Assemble a report: filter trials, classify them (rule + latest annotation), build the tables."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sufia.errors import UnknownName
+from sufia.reports.annotations import Annotation, AnnotationLog
+from sufia.reports.compare import Side, comparison_table
+from sufia.reports.failure import ClassifiedTrial, classify, rule_text
+from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
+from sufia.store.summary import TrialSummary
+
+FILTER_KEYS = ("task", "model", "outcome", "variant", "perception")
+
+
+@dataclass
+class Report:
+    by: str
+    filters: dict[str, Any]
+    trials: list[ClassifiedTrial]
+    tables: list[Table]
+    rule: str = field(default_factory=rule_text)
+    compare: tuple[str, str] | None = None
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "by": self.by,
+            "filters": self.filters,
+            "compare": list(self.compare) if self.compare else None,
+            "tables": [t.as_json() for t in self.tables],
+            "trials": [
+                {
+                    "id": t.summary.id, "task": t.summary.task, "model": model_label(t.summary),
+                    "scripted": t.summary.scripted, "seed": t.summary.seed, "variant": t.summary.variant,
+                    "perception": t.summary.perception, "outcome": t.summary.outcome,
+                    "classification": t.final, "automatic_classification": t.automatic, "rule": t.rule,
+                    "annotation": t.annotation,
+                }
+                for t in self.trials
+            ],
+            "classification_rule": self.rule,
+        }
+
+
+def classify_all(summaries: list[TrialSummary], annotations: dict[str, Annotation]) -> list[ClassifiedTrial]:
+    classified = []
+    for summary in summaries:
+        latest = annotations.get(summary.id)
+        classified.append(classify(summary, latest.model_dump() if latest else None))
+    return classified
+
+
+def build_report(
+    summaries: list[TrialSummary],
+    annotations: dict[str, Annotation],
+    by: str = "task",
+    compare: tuple[str, str] | None = None,
+    filters: dict[str, Any] | None = None,
+) -> Report:
+    if by not in TABLE_BUILDERS:
+        raise UnknownName("report grouping", by, sorted(TABLE_BUILDERS))
+    trials = classify_all(sorted(summaries, key=lambda s: (s.started_at, s.id)), annotations)
+    if compare is not None:
+        a, b = Side.parse(compare[0]), Side.parse(compare[1])
+        tables = [comparison_table(trials, a, b)]
+    else:
+        tables = [TABLE_BUILDERS[by](trials)]
+    return Report(by, dict(filters or {}), trials, tables, compare=compare)
+
+
+def report_from_store(store, by: str = "task", compare: tuple[str, str] | None = None, **filters: Any) -> Report:
+    """Report over ``store.trials(**filters)`` with the store's annotations applied."""
+    used = {k: v for k, v in filters.items() if k in FILTER_KEYS and v is not None}
+    if compare is not None:
+        # Both sides of a pair must survive the filter; a model filter would remove one of them.
+        used.pop("model", None)
+    summaries = store.trials(**used)
+    annotations = AnnotationLog(store.path).latest_by_trial()
+    return build_report(summaries, annotations, by=by, compare=compare, filters=used)
