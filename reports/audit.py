@@ -1,0 +1,252 @@
+"""A regulatory-style review of one trial, reconstructed from its recorded file alone.
+
+``build_audit(store, trial_id)`` gathers identity, the success criteria in force, the complete
+timeline, key frames at each perception query, outcome and classification, reviewer
+annotations and the integrity check into an :class:`AuditDocument`; render_audit.py turns it
+into html or markdown.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from sufia.errors import SufiaError
+from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
+from sufia.reports.failure import ClassifiedTrial, classify
+from sufia.reports.tables import model_label
+from sufia.store.records import (
+    ApiCall, ApiResult, ArmState, CameraMeta, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
+    ObjectPoses, SimCheckpoint, TrialHeader, TrialOutcome,
+)
+from sufia.store.summary import TrialSummary
+
+SAFETY_EVENTS = {"verify_mismatch", "transfer_control", "error_limit", "perturbation", "interrupted", "surgeon", "replan"}
+
+
+@dataclass
+class TimelineEntry:
+    index: int
+    sim_time_s: float
+    wall_time_s: float
+    kind: str  # prompt, response, code, api_call, api_result, event, frame, outcome
+    title: str
+    body: str = ""
+    safety: bool = False
+    frame_index: int | None = None
+
+
+@dataclass
+class KeyFrame:
+    frame_index: int
+    sim_time_s: float
+    query: str | None
+    uri: str
+    width: int
+    height: int
+
+
+@dataclass
+class AuditDocument:
+    summary: TrialSummary
+    header: TrialHeader
+    identity: list[tuple[str, str]]
+    success_criteria: str
+    timeline: list[TimelineEntry]
+    key_frames: list[KeyFrame]
+    outcome: TrialOutcome | None
+    classification: ClassifiedTrial
+    annotations: list[Annotation]
+    annotation_problem: str | None
+    integrity: dict[str, Any]
+    record_counts: dict[str, int] = field(default_factory=dict)
+    attachments: dict[str, int] = field(default_factory=dict)
+
+
+def _pretty(value: Any) -> str:
+    return json.dumps(value, indent=2, sort_keys=True, default=str, ensure_ascii=False)
+
+
+def success_criteria_for(task: str) -> str:
+    """The task's documented success criteria; a task module that is not installed is said so."""
+    try:
+        from sufia.tasks import get_task
+
+        return get_task(task).success_criteria
+    except SufiaError as exc:
+        return f"(task {task!r} is not registered: {exc})"
+    except (ImportError, AttributeError) as exc:  # a task module not present in this build yet
+        return f"(success criteria of task {task!r} are unavailable in this installation: {exc})"
+
+
+def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMResponse]) -> list[tuple[str, str]]:
+    fingerprints = sorted({r.fingerprint for r in responses if r.fingerprint})
+    served_ids = sorted({r.model_id for r in responses if r.model_id})
+    model = header.model
+    rows = [
+        ("Trial id", header.trial_id),
+        ("Started (UTC)", header.started_at),
+        ("Wall time", f"{summary.wall_time_s:.3f} s"),
+        ("Simulated time", f"{summary.sim_time_s:.3f} s"),
+        ("Host", header.host),
+        ("Operator", header.operator),
+        ("Surgeon", header.surgeon),
+        ("Task", header.task),
+        ("Seed", str(header.seed)),
+        ("Needle variant", header.variant or "–"),
+        ("Model", model_label(summary)),
+        ("Provider", model.provider),
+        ("Model id", model.model_id + (f" (served as {', '.join(served_ids)})" if served_ids and served_ids != [model.model_id] else "")),
+        ("Endpoint", model.base_url or "–"),
+        ("Model fingerprint", ", ".join(fingerprints) or model.fingerprint or "–"),
+        ("LLM parameters", _pretty(header.llm_parameters) if header.llm_parameters else "–"),
+        ("Prompt template", f"{header.prompt.template_name} v{header.prompt.template_version}"),
+        ("Prompt template sha256", header.prompt.template_sha256),
+        ("Instruction", header.prompt.instruction),
+        ("Perception module", header.perception),
+        ("Scene sha256", header.scene_sha256),
+        ("Software versions", ", ".join(f"{k} {v}" for k, v in sorted(header.versions.items()))),
+        ("Replay of", header.parent_trial_id or "–"),
+    ]
+    if header.changes:
+        rows.append(("Changes from parent", _pretty(header.changes)))
+    return rows
+
+
+def _prompt_body(request: LLMRequest, shown: int) -> tuple[str, int]:
+    """The messages not yet shown by an earlier request of the same conversation."""
+    new = request.messages[shown:] if shown <= len(request.messages) else request.messages
+    parts = []
+    if shown and new is not request.messages:
+        parts.append(f"[{shown} earlier message(s) of this conversation are shown above]")
+    parts += [f"--- {m.role} ---\n{m.content}" for m in new]
+    if request.parameters:
+        parts.append(f"parameters: {json.dumps(request.parameters, sort_keys=True)}")
+    parts.append(f"request sha256: {request.request_sha256}")
+    return "\n".join(parts), len(request.messages)
+
+
+def build_timeline(records: list[Any]) -> list[TimelineEntry]:
+    entries: list[TimelineEntry] = []
+    shown_messages = 0
+    framed = {r.meta.frame_index for r in records if isinstance(r, FrameRecord)}
+
+    def add(record: Any, kind: str, title: str, body: str = "", safety: bool = False, frame_index: int | None = None):
+        entries.append(TimelineEntry(len(entries), record.sim_time_s, getattr(record, "wall_time_s", 0.0), kind, title,
+                                     body, safety, frame_index))
+
+    for record in records:
+        if isinstance(record, LLMRequest):
+            body, shown_messages = _prompt_body(record, shown_messages)
+            add(record, "prompt", f"LLM request #{record.call_index} to {record.model_id}", body)
+        elif isinstance(record, LLMResponse):
+            details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
+                       f"latency {record.latency_s:.3f} s · finish {record.finish_reason} · attempts {record.attempts}"
+                       + (" · cache hit" if record.cache_hit else ""))
+            body = record.text + f"\n\n[{details}]" + (f"\nerror: {record.error}" if record.error else "")
+            add(record, "response", f"LLM response #{record.call_index}", body, safety=record.error is not None)
+        elif isinstance(record, CodeBlock):
+            status = "ran" if record.accepted else f"refused: {record.rejection}"
+            body = record.code + (f"\n--- stdout ---\n{record.stdout}" if record.stdout else "")
+            body += f"\n--- exception ---\n{record.exception}" if record.exception else ""
+            add(record, "code", f"Code block {record.block_index} (from LLM call {record.call_index}), {status}, "
+                                f"{record.duration_s:.3f} s", body, safety=not record.accepted or record.exception is not None)
+        elif isinstance(record, ApiCall):
+            add(record, "api_call", f"API call {record.call_id}: {record.function}", _pretty(record.arguments))
+        elif isinstance(record, ApiResult):
+            body = f"result: {_pretty(record.result)}" + (f"\nprinted:\n{record.printed}" if record.printed else "")
+            body += f"\nerror: {record.error}" if record.error else ""
+            add(record, "api_result", f"API result {record.call_id}: {record.function}", body, safety=record.error is not None)
+        elif isinstance(record, Event):
+            add(record, "event", f"Event {record.event}: {record.message}", _pretty(record.detail) if record.detail else "",
+                safety=record.event in SAFETY_EVENTS)
+        elif isinstance(record, FrameRecord):
+            meta = record.meta
+            add(meta, "frame", f"Camera frame {meta.frame_index} ({meta.reason}{': ' + meta.query if meta.query else ''})",
+                frame_index=meta.frame_index)
+        elif isinstance(record, CameraMeta) and record.frame_index not in framed:
+            add(record, "frame", f"Camera frame {record.frame_index} ({record.reason}) — image not recorded")
+        elif isinstance(record, TrialOutcome):
+            add(record, "outcome", f"Outcome: {record.outcome} — {record.reason}", _pretty(record.checker) if record.checker else "")
+    return entries
+
+
+def key_frames(records: list[Any], size: int = 320) -> list[KeyFrame]:
+    from sufia.reports.thumbnails import png_data_uri
+
+    frames = []
+    for record in records:
+        if isinstance(record, FrameRecord) and record.meta.reason == "perception":
+            rgb = record.frame.rgb
+            height, width = rgb.shape[:2]
+            scale = min(size / width, size / height, 1.0)
+            frames.append(KeyFrame(record.meta.frame_index, record.meta.sim_time_s, record.meta.query,
+                                   png_data_uri(rgb, (size, size)), max(1, round(width * scale)), max(1, round(height * scale))))
+    return frames
+
+
+def _count_records(records: list[Any]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for record in records:
+        if isinstance(record, ArmState):
+            name = f"arm state {record.arm}"
+        elif isinstance(record, (ObjectPoses, SimCheckpoint, FrameRecord)):
+            name = type(record).__name__
+        else:
+            name = getattr(record, "kind", type(record).__name__)
+        counts[name] = counts.get(name, 0) + 1
+    return dict(sorted(counts.items()))
+
+
+def integrity_as_dict(report: Any) -> dict[str, Any]:
+    """The store's IntegrityReport as plain data, whatever container it is."""
+    if hasattr(report, "model_dump"):
+        return report.model_dump()
+    if dataclasses.is_dataclass(report):
+        return dataclasses.asdict(report)
+    if isinstance(report, dict):
+        return dict(report)
+    return {k: v for k, v in vars(report).items() if not k.startswith("_")}
+
+
+def run_verify(store, trial_id: str) -> dict[str, Any]:
+    try:
+        from sufia.store.integrity import verify_trial
+    except ImportError:
+        return {"ok": None, "error": "verify_trial is not available in this installation of sufia.store"}
+    try:
+        return integrity_as_dict(verify_trial(store, trial_id))
+    except SufiaError as exc:
+        return {"ok": False, "error": str(exc)}
+
+
+def build_audit(store, trial_id: str) -> AuditDocument:
+    summary = store.get(trial_id)
+    trial_file = store.read_trial(trial_id)
+    records = list(trial_file.records)
+    header = trial_file.header
+    log = AnnotationLog(store.path)
+    try:
+        annotations, problem = log.entries(trial_id), None
+    except AnnotationTampered as exc:
+        annotations, problem = [], str(exc)
+    latest = annotations[-1].model_dump() if annotations else None
+    outcomes = [r for r in records if isinstance(r, TrialOutcome)]
+    attachments = getattr(trial_file, "attachments", {}) or {}
+    return AuditDocument(
+        summary=summary,
+        header=header,
+        identity=_identity(header, summary, [r for r in records if isinstance(r, LLMResponse)]),
+        success_criteria=success_criteria_for(header.task),
+        timeline=build_timeline(records),
+        key_frames=key_frames(records),
+        outcome=outcomes[-1] if outcomes else None,
+        classification=classify(summary, latest),
+        annotations=annotations,
+        annotation_problem=problem,
+        integrity=run_verify(store, trial_id),
+        record_counts=_count_records(records),
+        attachments={name: len(data) for name, data in sorted(attachments.items())},
+    )

@@ -1,0 +1,67 @@
+"""Matplotlib figures for the html report, returned as inline SVG text.
+
+SVG output is made deterministic (fixed hash salt, no date metadata) so the same report
+renders to the same bytes.
+"""
+
+from __future__ import annotations
+
+import io
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from sufia.reports.failure import ClassifiedTrial  # noqa: E402
+from sufia.reports.tables import Table, model_label  # noqa: E402
+
+
+def _svg(figure) -> str:
+    buffer = io.StringIO()
+    with plt.rc_context({"svg.hashsalt": "sufia-report", "svg.fonttype": "none"}):
+        figure.savefig(buffer, format="svg", metadata={"Date": None}, bbox_inches="tight")
+    plt.close(figure)
+    text = buffer.getvalue()
+    return text[text.index("<svg"):]  # drop the XML prolog and doctype: it is inlined in html
+
+
+def success_rate_plot(table: Table, label_keys: tuple[str, ...]) -> str | None:
+    """Horizontal bars of success rate with their 95 % Wilson intervals, one per table row."""
+    rows = [r for r in table.rows if r.get("n")]
+    if not rows:
+        return None
+    labels = [" / ".join(str(r[k]) for k in label_keys if k in r) for r in rows]
+    rates = [100 * r["success_rate"] for r in rows]
+    lower = [100 * (r["success_rate"] - r["ci_low"]) for r in rows]
+    upper = [100 * (r["ci_high"] - r["success_rate"]) for r in rows]
+    figure, axis = plt.subplots(figsize=(7, 0.5 + 0.45 * len(rows)))
+    positions = range(len(rows))
+    axis.barh(positions, rates, color="#6c8ebf", xerr=[lower, upper], capsize=4, ecolor="#222222")
+    axis.set_yticks(list(positions), labels)
+    axis.invert_yaxis()
+    axis.set_xlim(0, 100)
+    axis.set_xlabel("success rate (%) with 95 % Wilson interval")
+    axis.set_title(table.title, fontsize=10)
+    return _svg(figure)
+
+
+def latency_plot(trials: list[ClassifiedTrial]) -> str | None:
+    """Distribution of LLM latency per call (per trial mean) and wall time, per model."""
+    latency: dict[str, list[float]] = defaultdict(list)
+    wall: dict[str, list[float]] = defaultdict(list)
+    for trial in trials:
+        label = model_label(trial.summary)
+        wall[label].append(trial.summary.wall_time_s)
+        if trial.summary.llm_calls:
+            latency[label].append(trial.summary.llm_latency_s / trial.summary.llm_calls)
+    if not wall:
+        return None
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 0.8 + 0.5 * len(wall)))
+    for axis, data, title in ((left, latency, "LLM latency per call (s)"), (right, wall, "wall time per trial (s)")):
+        names = sorted(data)
+        if names:
+            axis.boxplot([data[n] for n in names], vert=False, tick_labels=names)
+        axis.set_title(title, fontsize=10)
+    return _svg(figure)

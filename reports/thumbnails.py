@@ -1,0 +1,32 @@
+"""Frame thumbnails of failed trials, read from the recorded camera frames."""
+
+from __future__ import annotations
+
+import base64
+import io
+
+import numpy as np
+from PIL import Image
+
+from sufia.store.records import FrameRecord
+
+THUMBNAIL_SIZE = (192, 192)
+
+
+def png_data_uri(rgb: np.ndarray, size: tuple[int, int] | None = THUMBNAIL_SIZE) -> str:
+    image = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), mode="RGB")
+    if size is not None:
+        image.thumbnail(size)
+    buffer = io.BytesIO()
+    image.save(buffer, format="PNG", optimize=False)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode()
+
+
+def frame_records(records) -> list[FrameRecord]:
+    return [r for r in records if isinstance(r, FrameRecord)]
+
+
+def last_frame(records) -> FrameRecord | None:
+    """The last frame of a trial: what the camera saw when it ended (None when none was recorded)."""
+    frames = frame_records(records)
+    return frames[-1] if frames else None

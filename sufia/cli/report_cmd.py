@@ -1,0 +1,84 @@
+"""``sufia report``: success/failure tables, model and perception comparisons, paired replays."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from sufia.cli.common import console, err_console, print_json, resolve_store
+
+
+class ReportFormat(str, Enum):
+    table = "table"
+    md = "md"
+    csv = "csv"
+    json = "json"
+    latex = "latex"
+    html = "html"
+
+
+class Grouping(str, Enum):
+    task = "task"
+    model = "model"
+    variant = "variant"
+    perception = "perception"
+
+
+def open_store(store: Path | None):
+    from sufia.store.store import Store
+
+    return Store.open(resolve_store(store))
+
+
+def report(
+    store: Optional[Path] = typer.Option(None, "--store", help="Store directory (default $SUFIA_STORE or ./sufia-store)."),
+    task: Optional[str] = typer.Option(None, "--task", help="Only this task."),
+    model: Optional[str] = typer.Option(None, "--model", help="Only this model (registry short name)."),
+    outcome: Optional[str] = typer.Option(None, "--outcome", help="Only this outcome."),
+    variant: Optional[str] = typer.Option(None, "--variant", help="Only this needle variant."),
+    perception: Optional[str] = typer.Option(None, "--perception", help="Only this perception module."),
+    by: Grouping = typer.Option(Grouping.task, "--by", help="task: Table I; variant: Table II; model / perception: x tasks."),
+    compare: Optional[tuple[str, str]] = typer.Option(
+        None, "--compare", help="Paired comparison of two sides, e.g. --compare reference gpt-4 or perception:A perception:B."
+    ),
+    output_format: ReportFormat = typer.Option(ReportFormat.table, "--format", help="table, md, csv, json, latex or html."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write to this file instead of stdout."),
+) -> None:
+    """Tables of success rates (Wilson 95 % intervals), failure modes and cost over a store."""
+    from sufia.reports import render_text
+    from sufia.reports.report import report_from_store
+
+    opened = open_store(store)
+    result = report_from_store(
+        opened, by=by.value, compare=compare, task=task, model=model, outcome=outcome, variant=variant, perception=perception
+    )
+    if output_format is ReportFormat.table and out is None:
+        for table in render_text.rich_tables(result):
+            console.print(table)
+        return
+    if output_format is ReportFormat.json and out is None:
+        print_json(result.as_json())
+        return
+    if output_format is ReportFormat.html:
+        from sufia.reports.render_html import render_html
+
+        text = render_html(result, opened)
+    elif output_format is ReportFormat.json:
+        text = render_text.to_json_text(result) + "\n"
+    elif output_format is ReportFormat.table:
+        text = render_text.to_markdown(result)
+    else:
+        text = {"md": render_text.to_markdown, "csv": render_text.to_csv, "latex": render_text.to_latex}[output_format.value](result)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+        err_console.print(f"wrote {out}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("report")(report)
