@@ -36,7 +36,7 @@ def test_table1_counts_intervals_and_failure_modes():
         assert (row["planning_steps_min"], row["planning_steps_max"]) == (low_steps, high_steps), task
         assert (row["ci_low"], row["ci_high"]) == pytest.approx(wilson_interval(k, n), abs=1e-12)
     assert rows[("needle_handover",)]["ci_low"] == pytest.approx(0.5958, abs=1e-4)
-    assert rows[("vessel_dilation",)]["ci_high"] == pytest.approx(0.8312, abs=1e-4)  # 6/10
+    assert rows[("vessel_dilation",)]["ci_high"] == pytest.approx(0.8318, abs=1e-4)  # 6/10: 0.3127 to 0.8318
     # cost columns: 2 LLM calls x 10 trials, 140 tokens per call, 0.5 s each
     assert rows[("needle_handover",)]["llm_calls"] == 20
     assert rows[("needle_handover",)]["tokens"] == 20 * 140
