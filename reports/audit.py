@@ -202,6 +202,8 @@ def _count_records(records: list[Any]) -> dict[str, int]:
 
 def integrity_as_dict(report: Any) -> dict[str, Any]:
     """The store's IntegrityReport as plain data, whatever container it is."""
+    if hasattr(report, "as_dict"):
+        return report.as_dict()
     if hasattr(report, "model_dump"):
         return report.model_dump()
     if dataclasses.is_dataclass(report):

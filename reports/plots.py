@@ -62,6 +62,6 @@ def latency_plot(trials: list[ClassifiedTrial]) -> str | None:
     for axis, data, title in ((left, latency, "LLM latency per call (s)"), (right, wall, "wall time per trial (s)")):
         names = sorted(data)
         if names:
-            axis.boxplot([data[n] for n in names], vert=False, tick_labels=names)
+            axis.boxplot([data[n] for n in names], orientation="horizontal", tick_labels=names)
         axis.set_title(title, fontsize=10)
     return _svg(figure)

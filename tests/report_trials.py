@@ -200,3 +200,26 @@ def table2_specs() -> list[TrialSpec]:
                                        perception=perception, outcome="success" if ok else "failure",
                                        reason="checker passed" if ok else "needle slipped from the jaws", frames=False))
     return specs
+
+
+@dataclass
+class CliOutcome:
+    exit_code: int
+    stdout: str
+    message: str  # stderr / error text
+
+
+def run_cli(*args: str) -> CliOutcome:
+    """Invoke the real typer app; a SufiaError gets the exit code and message main() would give it."""
+    from typer.testing import CliRunner
+
+    from sufia.cli.main import app
+    from sufia.errors import SufiaError
+
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    error = result.exception
+    if isinstance(error, SufiaError):
+        return CliOutcome(error.exit_code, result.stdout, str(error))
+    if error is not None and not isinstance(error, SystemExit):
+        raise error
+    return CliOutcome(result.exit_code, result.stdout, result.output)

@@ -88,7 +88,13 @@ def _problems(result: dict) -> list[str]:
     for key in ("problems", "differences", "mismatches", "errors", "changes"):
         value = result.get(key)
         if isinstance(value, list):
-            lines += [str(v) if not isinstance(v, dict) else ", ".join(f"{k}={w}" for k, w in v.items()) for v in value]
+            for item in value:
+                if isinstance(item, dict) and {"what", "recorded", "found"} <= set(item):
+                    lines.append(f"{item['what']}: recorded {item['recorded']!r}, found {item['found']!r}")
+                elif isinstance(item, dict):
+                    lines.append(", ".join(f"{k}={v}" for k, v in item.items()))
+                else:
+                    lines.append(str(item))
         elif isinstance(value, dict):
             lines += [f"{k}: {v}" for k, v in value.items()]
     if result.get("error"):
