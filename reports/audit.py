@@ -66,13 +66,17 @@ class AuditDocument:
 
 
 def _pretty(value: Any) -> str:
+    """One line when short (API arguments), indented when long."""
+    compact = json.dumps(value, sort_keys=True, default=str, ensure_ascii=False)
+    if len(compact) <= 100:
+        return compact
     return json.dumps(value, indent=2, sort_keys=True, default=str, ensure_ascii=False)
 
 
 def success_criteria_for(task: str) -> str:
     """The task's documented success criteria; a task module that is not installed is said so."""
     try:
-        from sufia.tasks import get_task
+        from sufia.tasks.base import get_task
 
         return get_task(task).success_criteria
     except SufiaError as exc:

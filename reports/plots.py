@@ -51,17 +51,16 @@ def latency_plot(trials: list[ClassifiedTrial]) -> str | None:
     """Distribution of LLM latency per call (per trial mean) and wall time, per model."""
     latency: dict[str, list[float]] = defaultdict(list)
     wall: dict[str, list[float]] = defaultdict(list)
-    for trial in trials:
+    for trial in (t for t in trials if t.counted):
         label = model_label(trial.summary)
         wall[label].append(trial.summary.wall_time_s)
         if trial.summary.llm_calls:
             latency[label].append(trial.summary.llm_latency_s / trial.summary.llm_calls)
     if not wall:
         return None
-    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 0.8 + 0.5 * len(wall)))
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 0.8 + 0.5 * len(wall)), sharey=True)
+    names = sorted(wall)  # one row per model on both panels (shared y axis)
     for axis, data, title in ((left, latency, "LLM latency per call (s)"), (right, wall, "wall time per trial (s)")):
-        names = sorted(data)
-        if names:
-            axis.boxplot([data[n] for n in names], orientation="horizontal", tick_labels=names)
+        axis.boxplot([data.get(n, []) for n in names], orientation="horizontal", tick_labels=names)
         axis.set_title(title, fontsize=10)
     return _svg(figure)
