@@ -10,7 +10,7 @@ from typing import Any
 from rich.table import Table as RichTable
 
 from sufia.reports.report import Report
-from sufia.reports.tables import Table
+from sufia.reports.tables import COST_COLUMNS, Table
 
 _LATEX_SPECIAL = {
     "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
@@ -19,15 +19,26 @@ _LATEX_SPECIAL = {
 }
 
 
+def _rich(title: str, columns, rows, caption: str | None) -> RichTable:
+    rich = RichTable(title=title, caption=caption)
+    for column in columns:
+        rich.add_column(column.label, justify=column.align)
+    for row in rows:
+        rich.add_row(*(c.text(row) for c in columns))
+    return rich
+
+
 def rich_tables(report: Report) -> list[RichTable]:
+    """Terminal tables; cost columns go to a second table so that each fits a terminal."""
     result = []
+    cost_keys = {c.key for c in COST_COLUMNS}
     for table in report.tables:
-        rich = RichTable(title=table.title, caption="\n".join(table.notes) or None)
-        for column in table.columns:
-            rich.add_column(column.label, justify=column.align)
-        for row in table.rows:
-            rich.add_row(*(c.text(row) for c in table.columns))
-        result.append(rich)
+        labels = [c for c in table.columns if c.align == "left"]
+        main = [c for c in table.columns if c.key not in cost_keys]
+        cost = [c for c in table.columns if c.key in cost_keys]
+        result.append(_rich(table.title, main, table.rows, "\n".join(table.notes) or None))
+        if cost:
+            result.append(_rich(f"Cost: {table.title}", labels + cost, table.rows, None))
     return result
 
 

@@ -103,6 +103,16 @@ def test_audit_of_tampered_trial_says_mismatch(store_path, tmp_path):
     assert "MISMATCH" in html and "index.outcome" in html
 
 
+def test_options_may_come_before_the_trial_id_or_subcommand(store_path):
+    assert f"{PASSED.id}: OK" in run_cli("audit", "--store", store_path, "verify", PASSED.id).stdout
+    review = run_cli("audit", "--store", store_path, PASSED.id)
+    assert review.exit_code == 0 and f"# Audit of trial {PASSED.id}" in review.stdout
+    note = run_cli("audit", "--store", store_path, "annotate", PASSED.id, "--reviewer", "dr-a", "--verdict", "confirmed",
+                   "--reason", "verify the annotate path")  # "verify" inside a value is not a subcommand
+    assert note.exit_code == 0 and "annotation 0" in note.stdout
+    assert "review" in run_cli("audit", "--help").stdout
+
+
 def test_real_process_exit_codes_and_messages(store_path):
     env = {**os.environ, "SUFIA_STORE": str(store_path)}
 

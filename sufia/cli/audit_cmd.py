@@ -9,7 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -22,9 +21,14 @@ REVIEW = "review"
 class AuditGroup(TyperGroup):
     """A group whose first argument may be a trial id (-> ``review ID``) or a subcommand name."""
 
-    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
         if args and args[0] not in self.commands and args[0] not in ("--help", "-h"):
-            args = [REVIEW, *args]
+            named = [i for i, token in enumerate(args) if token in self.commands]
+            if args[0].startswith("-") and named:
+                # options first (`audit --store DIR verify ID`): the group has none, they belong to the subcommand
+                args = [args[named[0]], *args[: named[0]], *args[named[0] + 1:]]
+            else:
+                args = [REVIEW, *args]
         return super().parse_args(ctx, args)
 
 
