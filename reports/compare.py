@@ -17,7 +17,7 @@ from typing import Any
 from sufia.errors import UsageError
 from sufia.reports.failure import ClassifiedTrial
 from sufia.reports.stats import mcnemar_exact, wilson_interval
-from sufia.reports.tables import Column, Table
+from sufia.reports.tables import SCRIPTED_LABEL, Column, Table
 from sufia.store.summary import TrialSummary
 
 SIDE_KINDS = ("model", "prompt", "perception")
@@ -138,16 +138,22 @@ def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
     def rate(key: str, count: str):
         return lambda r: "–" if not r["pairs"] else f"{100 * r[key]:.0f} % ({r[count]}/{r['pairs']})"
 
+    def side_label(name: str, side: Side, trials_of_side: list[ClassifiedTrial]) -> str:
+        scripted = bool(trials_of_side) and all(t.summary.scripted for t in trials_of_side)
+        return f"{name} {side}" + (f" ({SCRIPTED_LABEL})" if scripted else "")
+
+    a_label = side_label("A", a, [p.a for p in pairs])
+    b_label = side_label("B", b, [p.b for p in pairs])
     columns = [
         Column("task", "Task", align="left"),
         Column("pairs", "Pairs"),
-        Column("a_rate", f"A {a}", rate("a_rate", "a_successes")),
-        Column("b_rate", f"B {b}", rate("b_rate", "b_successes")),
+        Column("a_rate", a_label, rate("a_rate", "a_successes")),
+        Column("b_rate", b_label, rate("b_rate", "b_successes")),
         Column("both_success", "Both ✓"),
         Column("both_failure", "Both ✗"),
         Column("a_success_b_failure", "A ✓ → B ✗"),
         Column("a_failure_b_success", "A ✗ → B ✓"),
         Column("mcnemar_exact_p", "McNemar exact p", lambda r: f"{r['mcnemar_exact_p']:.4g}"),
     ]
-    notes = [f"A = {a}, B = {b}; pairs share a scenario through parent_id (original and its replays).", *notes]
+    notes = [f"{a_label}, {b_label}; pairs share a scenario through parent_id (original and its replays).", *notes]
     return Table("compare", f"Paired comparison: {a} vs {b}", columns, rows, notes)

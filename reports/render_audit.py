@@ -20,6 +20,7 @@ def _context(doc: AuditDocument) -> dict:
         "integrity": json.dumps(doc.integrity, indent=2, sort_keys=True, default=str),
         "integrity_ok": doc.integrity.get("ok"),
         "rule": rule_text().strip(),
+        "key_frame_indices": {frame.frame_index for frame in doc.key_frames},
     }
 
 

@@ -73,9 +73,13 @@ def build_report(
 def report_from_store(store, by: str = "task", compare: tuple[str, str] | None = None, **filters: Any) -> Report:
     """Report over ``store.trials(**filters)`` with the store's annotations applied."""
     used = {k: v for k, v in filters.items() if k in FILTER_KEYS and v is not None}
-    if compare is not None:
+    ignored = None
+    if compare is not None and "model" in used:
         # Both sides of a pair must survive the filter; a model filter would remove one of them.
-        used.pop("model", None)
+        ignored = used.pop("model")
     summaries = store.trials(**used)
     annotations = AnnotationLog(store.path).latest_by_trial()
-    return build_report(summaries, annotations, by=by, compare=compare, filters=used)
+    report = build_report(summaries, annotations, by=by, compare=compare, filters=used)
+    if ignored is not None:
+        report.tables[0].notes.append(f"--model {ignored} was ignored: the sides of --compare choose the models.")
+    return report

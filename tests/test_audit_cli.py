@@ -127,3 +127,31 @@ def test_real_process_exit_codes_and_messages(store_path):
     assert both.returncode == 2 and "--all" in both.stderr
     bad_out = sufia("audit", PASSED.id, "--out", "audit.pdf")
     assert bad_out.returncode == 2 and "audit.pdf" in bad_out.stderr
+
+
+def test_signed_manifest_is_checked(tmp_path, monkeypatch):
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    key_file = tmp_path / "signing.pem"
+    key_file.write_bytes(Ed25519PrivateKey.generate().private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
+    monkeypatch.setenv("SUFIA_SIGNING_KEY", str(key_file))
+    path = tmp_path / "signed-store"
+    record_trial(Store.open(path, create=True), PASSED)
+    ok = run_cli("audit", "verify", PASSED.id, "--store", path)
+    assert ok.exit_code == 0 and f"{PASSED.id}: OK (signature valid)" in ok.stdout
+    manifest = path / "trials" / f"{PASSED.id}.manifest.json"
+    document = json.loads(manifest.read_text())
+    document["manifest"]["chain_head"] = "0" * 64
+    manifest.write_text(json.dumps(document))
+    forged = run_cli("audit", "verify", PASSED.id, "--store", path)
+    assert forged.exit_code == 1 and "manifest.chain_head" in forged.stdout and "signature" in forged.stdout
+
+
+def test_audit_is_deterministic(store_path, tmp_path):
+    first, second = tmp_path / "1.html", tmp_path / "2.html"
+    run_cli("audit", FAILED.id, "--store", store_path, "--out", first)
+    run_cli("audit", FAILED.id, "--store", store_path, "--out", second)
+    assert first.read_bytes() == second.read_bytes()
+    assert 'href="#frame-0"' in first.read_text() and 'id="frame-0"' in first.read_text()

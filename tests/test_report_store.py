@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from report_trials import PAIR_P_VALUE, pair_specs, record_trial, run_cli, table1_specs, table2_specs
+from report_trials import PAIR_P_VALUE, TrialSpec, pair_specs, record_trial, run_cli, table1_specs, table2_specs
 from sufia.reports.stats import wilson_interval
 from sufia.store.store import Store
 
@@ -121,3 +121,25 @@ def test_annotation_changes_classification_and_survives_reindex(tmp_path):
     result = cli("audit", "annotate", "no-such-trial", "--store", str(path), "--reviewer", "x", "--verdict", "planning",
                  "--reason", "y")
     assert result.exit_code == 2 and "no-such-trial" in result.message
+
+
+def test_same_store_same_bytes_in_every_format(known_store, tmp_path):
+    for fmt in ("html", "json", "latex", "csv", "md"):
+        first, second = tmp_path / f"1.{fmt}", tmp_path / f"2.{fmt}"
+        for out in (first, second):
+            assert cli("report", "--store", known_store, "--format", fmt, "--out", out).exit_code == 0
+        assert first.read_bytes() == second.read_bytes(), fmt
+
+
+def test_compare_labels_the_scripted_side_and_says_what_it_ignored(tmp_path):
+    store = Store.open(tmp_path / "s", create=True)
+    original = table1_specs()[0]  # needle_lift, reference
+    replay = TrialSpec("replay-0", original.task, "gpt-4", original.seed, variant=original.variant,
+                       parent_id=original.id, outcome="failure", reason="wrong target")
+    for spec in (original, replay):
+        record_trial(store, spec)
+    document = report_json(tmp_path / "s", "--compare", "reference", "gpt-4", "--model", "gpt-4")
+    table = document["tables"][0]
+    assert "A model:reference (scripted baseline)" in [c["label"] for c in table["columns"]]
+    assert any("--model gpt-4 was ignored" in note for note in table["notes"])
+    assert table["rows"][-1]["a_success_b_failure"] == 1 and table["rows"][-1]["mcnemar_exact_p"] == 1.0

@@ -129,7 +129,8 @@ def verify(
     else:
         for tid, result in results.items():
             if result.get("ok") is True:
-                console.print(f"{tid}: OK")
+                signature = result.get("signature")
+                console.print(f"{tid}: OK" + (f" (signature {signature})" if signature and signature != "absent" else ""))
             else:
                 console.print(f"{tid}: MISMATCH", style="bold red")
                 for line in _problems(result) or ["(no detail given)"]:
