@@ -25,15 +25,17 @@ The rule (applied in this order to the recorded outcome; the report renders this
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Literal
 
 from sufia.store.summary import TrialSummary
 
 ERROR_LIMIT = 5
-EXECUTION_WORDS = (
-    "grasp lost", "lost grasp", "lost the grasp", "drop", "slip", "fell", "collision", "collide",
-    "unreachable", "reach", "joint limit", "contact", "physics", "released early", "not held",
+# Whole words only: "reached" or "contacted the wrong object" say nothing about physics failing.
+EXECUTION_WORDS = re.compile(
+    r"\b(grasp (was )?lost|lost (the |its )?grasp|drop(s|ped)?|slip(s|ped|page)?|fell|fall(s|en)?|"
+    r"collision|collided|unreachable|out of reach|joint limit|released early|not held|physics)\b"
 )
 Classification = Literal["success", "planning", "execution", "handed_back", "excluded"]
 VERDICTS = ("planning", "execution", "excluded", "confirmed")
@@ -71,7 +73,7 @@ def classify_automatic(trial: TrialSummary) -> tuple[Classification, str]:
         return "planning", "4: error limit reached"
     if trial.failure_mode is not None:
         return trial.failure_mode, f"5: recorded failure mode {trial.failure_mode}"
-    if any(word in reason for word in EXECUTION_WORDS):
+    if EXECUTION_WORDS.search(reason):
         return "execution", "6: reason describes a physical failure"
     return "planning", "6: reason describes no physical failure"
 

@@ -67,6 +67,8 @@ def build_report(
         tables = [comparison_table(trials, a, b)]
     else:
         tables = [TABLE_BUILDERS[by](trials)]
+    if not trials:
+        tables[0].notes.insert(0, "No trials match the filters" + (f" {filters}." if filters else "."))
     return Report(by, dict(filters or {}), trials, tables, compare=compare)
 
 

@@ -62,6 +62,9 @@ def test_scripted_baseline_is_labelled_everywhere():
         ("failure", 0, "execution", "shunt outside vessel", "execution"),
         ("failure", 0, None, "needle dropped during lift", "execution"),
         ("failure", 0, None, "lift height too low: missing step", "planning"),
+        ("failure", 0, None, "needle slipped from the jaws", "execution"),
+        ("failure", 0, None, "target height never reached", "planning"),  # "reached" is no physics word
+        ("failure", 0, None, "target out of reach of PSM2", "execution"),
     ],
 )
 def test_failure_rule(outcome, errors, failure_mode, reason, expected):
