@@ -155,3 +155,16 @@ def test_audit_is_deterministic(store_path, tmp_path):
     run_cli("audit", FAILED.id, "--store", store_path, "--out", second)
     assert first.read_bytes() == second.read_bytes()
     assert 'href="#frame-0"' in first.read_text() and 'id="frame-0"' in first.read_text()
+
+
+def test_audit_of_a_cut_off_file_shows_what_it_holds(store_path, tmp_path):
+    trial_file = store_path / "trials" / f"{FAILED.id}.mcap"
+    data = trial_file.read_bytes()
+    trial_file.write_bytes(data[: int(len(data) * 0.3)])  # as if the machine died mid-trial (before the outcome)
+    out = tmp_path / "cut.html"
+    result = run_cli("audit", FAILED.id, "--store", store_path, "--out", out)
+    assert result.exit_code == 0, result.message
+    html = out.read_text()
+    assert "No outcome was recorded: the trial did not finish." in html
+    assert "MISMATCH" in html and "LLM request #0" in html  # what was written before the cut is shown
+    assert run_cli("audit", "verify", FAILED.id, "--store", store_path).exit_code == 1
