@@ -9,7 +9,7 @@ import jinja2
 from sufia.errors import SufiaError
 from sufia.reports.plots import latency_plot, success_rate_plot
 from sufia.reports.report import Report
-from sufia.reports.tables import model_label
+from sufia.reports.tables import model_label, trials_table
 from sufia.reports.thumbnails import THUMBNAIL_SIZE, last_frame, png_data_uri
 
 MAX_THUMBNAILS = 24
@@ -70,5 +70,5 @@ def render_html(report: Report, store=None) -> str:
     return template.render(
         css=stylesheet(), filters=report.filters, n_trials=len(report.trials), compare=report.compare,
         tables=report.tables, plots=plots, thumbnails=thumbnails, thumbnail_notes=thumbnail_notes,
-        rule=report.rule.strip(),
+        rule=report.rule.strip(), trials=trials_table(report.trials),
     )

@@ -215,6 +215,24 @@ def table_by_perception(trials: list[ClassifiedTrial]) -> Table:
     )
 
 
+def trials_table(trials: list[ClassifiedTrial]) -> Table:
+    """One row per trial: what the classification is and which rule or reviewer decided it."""
+    rows = []
+    for trial in trials:
+        s, note = trial.summary, trial.annotation
+        rows.append({
+            "id": s.id, "task": s.task, "model": model_label(s), "seed": s.seed, "variant": s.variant,
+            "perception": s.perception, "outcome": s.outcome, "classification": trial.final,
+            "decided_by": f"{note['reviewer']} ({note['verdict']}, {note['created_at'][:19]})" if note else f"rule {trial.rule}",
+            "reason": s.reason,
+        })
+    columns = [Column(key, label, align="left") for key, label in (
+        ("id", "Trial"), ("task", "Task"), ("model", "Model"), ("seed", "Seed"), ("variant", "Variant"),
+        ("perception", "Perception"), ("outcome", "Outcome"), ("classification", "Classification"),
+        ("decided_by", "Decided by"), ("reason", "Recorded reason"))]
+    return Table("trials", "Trials", columns, rows)
+
+
 TABLE_BUILDERS: dict[str, Callable[[list[ClassifiedTrial]], Table]] = {
     "task": table_by_task,
     "model": table_by_model,

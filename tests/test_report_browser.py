@@ -21,7 +21,8 @@ window.addEventListener('load', () => {
   document.body.dataset.imagesDecoded = imgs.filter(i => i.complete && i.naturalWidth > 0).length;
   document.body.dataset.imagesTotal = imgs.length;
   document.body.dataset.svgsDrawn = [...document.querySelectorAll('svg')].filter(s => s.getBoundingClientRect().width > 100).length;
-  document.body.dataset.tableRows = document.querySelectorAll('table tbody tr').length;
+  document.body.dataset.tableRows = document.querySelectorAll('table.report-table tbody tr').length;
+  document.body.dataset.trialRows = document.querySelectorAll('table.trials-table tbody tr').length;
 });
 </script>"""
 
@@ -70,6 +71,7 @@ def test_report_renders_tables_plots_and_thumbnails(rendered):
     assert found["images-total"] == 4 and found["images-decoded"] == 4  # 3 (P) + 1 (E) failed trials
     assert found["svgs-drawn"] == 2
     assert found["table-rows"] == 2  # needle_lift and vessel_dilation
+    assert found["trial-rows"] == 21
     assert "reference (scripted baseline)" in dom and "60 % (6/10)" in dom
     pixels = screenshot(report, root, "report.png")
     bar_blue = np.all(np.abs(pixels.astype(int) - (0x6C, 0x8E, 0xBF)) < 12, axis=-1)
@@ -84,6 +86,6 @@ def test_audit_renders_sections_and_key_frame(rendered):
     assert found["images-total"] == 1 and found["images-decoded"] == 1
     for section in ("identity", "criteria", "timeline", "frames", "outcome", "annotations", "integrity"):
         assert f'id="{section}"' in dom
-    assert found["table-rows"] > 20  # identity, timeline, outcome rows
+    assert dom.count("<tr") > 20  # identity, timeline, outcome rows
     pixels = screenshot(audit, root, "audit.png")
     assert (pixels.reshape(-1, 3) != pixels[0, 0]).any(axis=1).mean() > 0.05  # not a blank page
