@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import secrets
 from dataclasses import dataclass, field
@@ -10,7 +11,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from sufia.errors import UnknownName
+from sufia.errors import UnknownName, UsageError
 from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
 from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
 from sufia.store.reader import TrialFile, read_trial_file
@@ -58,7 +59,8 @@ class Store:
             if not create:
                 what = "does not exist" if not path.exists() else f"is not a sufia store (no {MARKER})"
                 raise StoreError(f"store {path} {what}")
-            if path.exists() and any(p.name != TRIALS_DIR for p in path.iterdir()):
+            # A concurrent creator may already have made trials/ or a temporary marker: both are ours.
+            if path.exists() and any(p.name != TRIALS_DIR and not p.name.startswith(f".{MARKER}.") for p in path.iterdir()):
                 raise StoreError(f"directory {path} is not empty and not a sufia store (no {MARKER}); refusing to use it")
             (path / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
             tmp = path / f".{MARKER}.{secrets.token_hex(4)}"
@@ -93,7 +95,7 @@ class Store:
 
     def trial_file(self, trial_id: str) -> Path:
         if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
-            raise TrialNotFound(str(trial_id), self.path) if isinstance(trial_id, str) else TypeError(trial_id)
+            raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
         return self.trials_dir / f"{trial_id}.mcap"
 
     def recorder(self, header: TrialHeader, attachments: dict[str, bytes] | None = None, **options: Any) -> TrialRecorder:
@@ -110,7 +112,9 @@ class Store:
             if name not in FILTER_COLUMNS:
                 raise UnknownName("trial field", name, sorted(FILTER_COLUMNS))
             filters[name] = value
-        return [summary_from_row(row, self.path) for row in self.index.trial_rows(filters)]
+        rows = self.index.trial_rows(filters)
+        existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(self.trials_dir)}
+        return [summary_from_row(row, self.path, existing) for row in rows]
 
     def get(self, trial_id: str) -> TrialSummary:
         row = self.index.trial_row(trial_id)
