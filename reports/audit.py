@@ -13,6 +13,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from sufia.errors import SufiaError
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
 from sufia.reports.failure import ClassifiedTrial, classify
@@ -46,6 +48,8 @@ class KeyFrame:
     uri: str
     width: int
     height: int
+    segmentation_uri: str = ""
+    labels: dict[int, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -119,22 +123,24 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
     return rows
 
 
-def _prompt_body(request: LLMRequest, shown: int) -> tuple[str, int]:
-    """The messages not yet shown by an earlier request of the same conversation."""
-    new = request.messages[shown:] if shown <= len(request.messages) else request.messages
-    parts = []
-    if shown and new is not request.messages:
-        parts.append(f"[{shown} earlier message(s) of this conversation are shown above]")
+def _prompt_body(request: LLMRequest, previous: list) -> str:
+    """The messages an earlier request of the same conversation did not already show.
+
+    Only a true prefix is elided: a request whose history differs from the previous one is shown whole.
+    """
+    is_continuation = bool(previous) and request.messages[: len(previous)] == previous
+    new = request.messages[len(previous):] if is_continuation else request.messages
+    parts = [f"[{len(previous)} earlier message(s) of this conversation are shown above]"] if is_continuation else []
     parts += [f"--- {m.role} ---\n{m.content}" for m in new]
     if request.parameters:
         parts.append(f"parameters: {json.dumps(request.parameters, sort_keys=True)}")
     parts.append(f"request sha256: {request.request_sha256}")
-    return "\n".join(parts), len(request.messages)
+    return "\n".join(parts)
 
 
 def build_timeline(records: list[Any]) -> list[TimelineEntry]:
     entries: list[TimelineEntry] = []
-    shown_messages = 0
+    previous_messages: list = []
     framed = {r.meta.frame_index for r in records if isinstance(r, FrameRecord)}
 
     def add(record: Any, kind: str, title: str, body: str = "", safety: bool = False, frame_index: int | None = None):
@@ -143,7 +149,8 @@ def build_timeline(records: list[Any]) -> list[TimelineEntry]:
 
     for record in records:
         if isinstance(record, LLMRequest):
-            body, shown_messages = _prompt_body(record, shown_messages)
+            body = _prompt_body(record, previous_messages)
+            previous_messages = list(record.messages)
             add(record, "prompt", f"LLM request #{record.call_index} to {record.model_id}", body)
         elif isinstance(record, LLMResponse):
             details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
@@ -177,6 +184,15 @@ def build_timeline(records: list[Any]) -> list[TimelineEntry]:
     return entries
 
 
+def segmentation_colours(segmentation: np.ndarray) -> np.ndarray:
+    """Instance ids as fixed colours (background black), so the frame shows what segmentation saw."""
+    ids = np.asarray(segmentation, dtype=np.int64)
+    hashed = (ids * 2654435761) % (1 << 24)  # Knuth's multiplicative hash: neighbouring ids differ visibly
+    rgb = np.stack([(hashed >> 16) & 255, (hashed >> 8) & 255, hashed & 255], axis=-1).astype(np.uint8)
+    rgb[ids < 0] = 0
+    return rgb
+
+
 def key_frames(records: list[Any], size: int = 320) -> list[KeyFrame]:
     from sufia.reports.thumbnails import png_data_uri
 
@@ -187,7 +203,9 @@ def key_frames(records: list[Any], size: int = 320) -> list[KeyFrame]:
             height, width = rgb.shape[:2]
             scale = min(size / width, size / height, 1.0)
             frames.append(KeyFrame(record.meta.frame_index, record.meta.sim_time_s, record.meta.query,
-                                   png_data_uri(rgb, (size, size)), max(1, round(width * scale)), max(1, round(height * scale))))
+                                   png_data_uri(rgb, (size, size)), max(1, round(width * scale)), max(1, round(height * scale)),
+                                   png_data_uri(segmentation_colours(record.frame.segmentation), (size, size)),
+                                   dict(sorted(record.meta.labels.items()))))
     return frames
 
 

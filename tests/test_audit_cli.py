@@ -100,7 +100,7 @@ def test_audit_of_tampered_trial_says_mismatch(store_path, tmp_path):
     out = tmp_path / "audit.html"
     assert run_cli("audit", FAILED.id, "--store", store_path, "--out", out).exit_code == 0
     html = out.read_text()
-    assert "MISMATCH" in html and "index.outcome" in html
+    assert "MISMATCH" in html and '<td class="left bad">index.outcome</td>' in html
 
 
 def test_options_may_come_before_the_trial_id_or_subcommand(store_path):

@@ -83,7 +83,7 @@ def test_report_renders_tables_plots_and_thumbnails(rendered):
 def test_audit_renders_sections_and_key_frame(rendered):
     root, _, audit = rendered
     found, dom = probe(audit, root)
-    assert found["images-total"] == 1 and found["images-decoded"] == 1
+    assert found["images-total"] == 2 and found["images-decoded"] == 2  # colour and segmentation of the key frame
     for section in ("identity", "criteria", "timeline", "frames", "outcome", "annotations", "integrity"):
         assert f'id="{section}"' in dom
     assert dom.count("<tr") > 20  # identity, timeline, outcome rows
