@@ -12,6 +12,8 @@ from sufia.reports.failure import ClassifiedTrial, classify, rule_text
 from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
 from sufia.store.summary import TrialSummary
 
+REPORT_FORMAT = "sufia-report"
+REPORT_VERSION = 1  # of the JSON document; bump when a field changes meaning
 FILTER_KEYS = ("task", "model", "outcome", "variant", "perception")
 
 
@@ -26,6 +28,8 @@ class Report:
 
     def as_json(self) -> dict[str, Any]:
         return {
+            "format": REPORT_FORMAT,
+            "version": REPORT_VERSION,
             "by": self.by,
             "filters": self.filters,
             "compare": list(self.compare) if self.compare else None,

@@ -125,6 +125,7 @@ def test_formats_render_the_same_numbers():
     handover = next(r for r in parsed if r[1] == "needle_handover")
     assert handover[3:8] == ["90 % (9/10)", "59.6–98.2 %", "14 - 16", "1", "0"]
     doc = json.loads(render_text.to_json_text(report))
+    assert (doc["format"], doc["version"]) == ("sufia-report", 1)
     assert {r["task"]: r["successes"] for r in doc["tables"][0]["rows"]}["shunt_insertion"] == 7
     assert "planning or execution failure" in doc["classification_rule"]
     assert render_text.to_markdown(report) == render_text.to_markdown(build_report(
