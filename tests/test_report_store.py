@@ -143,3 +143,21 @@ def test_compare_labels_the_scripted_side_and_says_what_it_ignored(tmp_path):
     assert "A model:reference (scripted baseline)" in [c["label"] for c in table["columns"]]
     assert any("--model gpt-4 was ignored" in note for note in table["notes"])
     assert table["rows"][-1]["a_success_b_failure"] == 1 and table["rows"][-1]["mcnemar_exact_p"] == 1.0
+
+
+def test_json_on_stdout_only_in_a_real_process(known_store, tmp_path):
+    import subprocess
+    import sys
+
+    def sufia(*args):
+        return subprocess.run([sys.executable, "-c", "from sufia.cli.main import main; main()", *map(str, args)],
+                              capture_output=True, text=True, timeout=120)
+
+    result = sufia("report", "--store", known_store, "--format", "json", "--by", "model")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["by"] == "model"  # nothing but the document on stdout
+    out = tmp_path / "r.html"
+    written = sufia("report", "--store", known_store, "--format", "html", "--out", out)
+    assert written.returncode == 0 and written.stdout == "" and str(out.name) in written.stderr
+    missing = sufia("report", "--store", tmp_path / "nowhere")
+    assert missing.returncode == 2 and "nowhere" in missing.stderr
