@@ -157,3 +157,18 @@ def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
     ]
     notes = [f"{a_label}, {b_label}; pairs share a scenario through parent_id (original and its replays).", *notes]
     return Table("compare", f"Paired comparison: {a} vs {b}", columns, rows, notes)
+
+
+def flips_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
+    """Every scenario whose result differs between A and B, with both trial ids."""
+    pairs, _ = find_pairs(trials, a, b)
+    rows = [
+        {**p.as_json(), "direction": "A ✓ → B ✗" if p.a.success else "A ✗ → B ✓",
+         "a_classification": p.a.final, "b_classification": p.b.final}
+        for p in pairs if p.a.success != p.b.success
+    ]
+    columns = [Column(k, label, align="left") for k, label in (
+        ("direction", "Flip"), ("task", "Task"), ("seed", "Seed"), ("variant", "Variant"), ("a_id", f"A trial ({a})"),
+        ("a_classification", "A result"), ("b_id", f"B trial ({b})"), ("b_classification", "B result"))]
+    return Table("flips", f"Flipped scenarios: {a} vs {b}", columns, rows,
+                 [f"{len(rows)} of {len(pairs)} paired scenario(s) flipped."])

@@ -64,3 +64,26 @@ def latency_plot(trials: list[ClassifiedTrial]) -> str | None:
         axis.boxplot([data.get(n, []) for n in names], orientation="horizontal", tick_labels=names)
         axis.set_title(title, fontsize=10)
     return _svg(figure)
+
+
+def comparison_plot(table: Table) -> str | None:
+    """Success rate of side A and side B per task (paired), with 95 % Wilson intervals."""
+    rows = [r for r in table.rows if r.get("pairs")]
+    if not rows:
+        return None
+    a_label, b_label = table.columns[2].label, table.columns[3].label
+    figure, axis = plt.subplots(figsize=(7, 0.6 + 0.7 * len(rows)))
+    height = 0.38
+    for offset, key, ci, label, colour in ((-height / 2, "a_rate", "a_ci", a_label, "#6c8ebf"),
+                                          (height / 2, "b_rate", "b_ci", b_label, "#d79b00")):
+        rates = [100 * r[key] for r in rows]
+        errors = [[100 * (r[key] - r[ci][0]) for r in rows], [100 * (r[ci][1] - r[key]) for r in rows]]
+        axis.barh([i + offset for i in range(len(rows))], rates, height=height, xerr=errors, capsize=3,
+                  color=colour, ecolor="#222222", label=label)
+    axis.set_yticks(range(len(rows)), [r["task"] for r in rows])
+    axis.invert_yaxis()
+    axis.set_xlim(0, 100)
+    axis.set_xlabel("success rate on the paired scenarios (%) with 95 % Wilson interval")
+    axis.legend(fontsize=8, loc="lower right")
+    axis.set_title(table.title, fontsize=10)
+    return _svg(figure)

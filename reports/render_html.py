@@ -7,7 +7,7 @@ from importlib import resources
 import jinja2
 
 from sufia.errors import SufiaError
-from sufia.reports.plots import latency_plot, success_rate_plot
+from sufia.reports.plots import comparison_plot, latency_plot, success_rate_plot
 from sufia.reports.report import Report
 from sufia.reports.tables import model_label, trials_table
 from sufia.reports.thumbnails import THUMBNAIL_SIZE, last_frame, png_data_uri
@@ -63,8 +63,11 @@ def failed_thumbnails(report: Report, store, limit: int = MAX_THUMBNAILS) -> tup
 
 def render_html(report: Report, store=None) -> str:
     main = report.tables[0]
-    label_keys = ("task", "model") if main.name == "by_task" else ("task",) if main.name == "compare" else ("row",)
-    plots = [p for p in (success_rate_plot(main, label_keys) if main.name != "compare" else None, latency_plot(report.trials)) if p]
+    if main.name == "compare":
+        rate_plot = comparison_plot(main)
+    else:
+        rate_plot = success_rate_plot(main, ("task", "model") if main.name == "by_task" else ("row",))
+    plots = [p for p in (rate_plot, latency_plot(report.trials)) if p]
     thumbnails, thumbnail_notes = failed_thumbnails(report, store)
     template = template_environment().get_template("report.html.j2")
     return template.render(

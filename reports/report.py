@@ -7,7 +7,7 @@ from typing import Any
 
 from sufia.errors import UnknownName
 from sufia.reports.annotations import Annotation, AnnotationLog
-from sufia.reports.compare import Side, comparison_table
+from sufia.reports.compare import Side, comparison_table, flips_table
 from sufia.reports.failure import ClassifiedTrial, classify, rule_text
 from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
 from sufia.store.summary import TrialSummary
@@ -68,7 +68,7 @@ def build_report(
     trials = classify_all(sorted(summaries, key=lambda s: (s.started_at, s.id)), annotations)
     if compare is not None:
         a, b = Side.parse(compare[0]), Side.parse(compare[1])
-        tables = [comparison_table(trials, a, b)]
+        tables = [comparison_table(trials, a, b), flips_table(trials, a, b)]
     else:
         tables = [TABLE_BUILDERS[by](trials)]
     if not trials:

@@ -161,3 +161,10 @@ def test_json_on_stdout_only_in_a_real_process(known_store, tmp_path):
     assert written.returncode == 0 and written.stdout == "" and str(out.name) in written.stderr
     missing = sufia("report", "--store", tmp_path / "nowhere")
     assert missing.returncode == 2 and "nowhere" in missing.stderr
+
+
+def test_html_comparison_plots_both_sides(known_store, tmp_path):
+    out = tmp_path / "compare.html"
+    assert cli("report", "--store", known_store, "--compare", "gpt-4", "mixtral", "--format", "html", "--out", out).exit_code == 0
+    html = out.read_text()
+    assert html.count("<svg") == 2 and "A model:gpt-4" in html and "0.375" in html

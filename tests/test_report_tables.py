@@ -104,6 +104,9 @@ def test_paired_comparison_flips_and_exact_mcnemar():
     assert total["mcnemar_exact_p"] == pytest.approx(PAIR_P_VALUE, rel=1e-12)
     assert len(total["flips"]) == 5
     assert {f["a_id"] for f in total["flips"] if f["a_success"]} == {f"p-orig-{i:02d}" for i in range(7, 11)}
+    flips = report.tables[1]
+    assert [r["direction"] for r in flips.rows].count("A ✗ → B ✓") == 1 and len(flips.rows) == 5
+    assert {r["b_id"] for r in flips.rows if r["direction"] == "A ✗ → B ✓"} == {"p-rep-11"}
 
 
 def test_compare_side_errors_name_the_value():
