@@ -3,6 +3,8 @@ through the real CLI; annotations change the classification and survive a reinde
 
 import json
 import re
+import shutil
+import subprocess
 
 import pytest
 
@@ -146,7 +148,6 @@ def test_compare_labels_the_scripted_side_and_says_what_it_ignored(tmp_path):
 
 
 def test_json_on_stdout_only_in_a_real_process(known_store, tmp_path):
-    import subprocess
     import sys
 
     def sufia(*args):
@@ -168,3 +169,15 @@ def test_html_comparison_plots_both_sides(known_store, tmp_path):
     assert cli("report", "--store", known_store, "--compare", "gpt-4", "mixtral", "--format", "html", "--out", out).exit_code == 0
     html = out.read_text()
     assert html.count("<svg") == 2 and "A model:gpt-4" in html and "0.375" in html
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex is not installed (texlive-latex-recommended)")
+def test_latex_compiles(known_store, tmp_path):
+    parts = [r"\documentclass{article}\usepackage{booktabs}\usepackage{graphicx}\usepackage{amssymb}\begin{document}"]
+    for args in (("--by", "task"), ("--by", "model"), ("--by", "variant"), ("--compare", "gpt-4", "mixtral")):
+        parts.append(cli("report", "--store", known_store, "--format", "latex", *args).stdout)
+    (tmp_path / "t.tex").write_text("\n".join(parts) + "\n\\end{document}\n")
+    result = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout[-2000:]
+    assert (tmp_path / "t.pdf").stat().st_size > 1000
