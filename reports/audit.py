@@ -120,6 +120,8 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
     ]
     if header.changes:
         rows.append(("Changes from parent", _pretty(header.changes)))
+    if getattr(header, "imported", False):
+        rows.append(("Imported from", f"{getattr(header, 'source', None) or 'a bag'} (recorded outside sufia; not replayable)"))
     return rows
 
 

@@ -56,6 +56,8 @@ class Table:
 
 def model_label(trial: TrialSummary) -> str:
     """The model's short name; the scripted planner is always labelled as the baseline it is."""
+    if trial.imported:
+        return f"{trial.model} (imported recording)"
     return f"{trial.model} ({SCRIPTED_LABEL})" if trial.scripted else trial.model
 
 

@@ -168,3 +168,19 @@ def test_audit_of_a_cut_off_file_shows_what_it_holds(store_path, tmp_path):
     assert "No outcome was recorded: the trial did not finish." in html
     assert "MISMATCH" in html and "LLM request #0" in html  # what was written before the cut is shown
     assert run_cli("audit", "verify", FAILED.id, "--store", store_path).exit_code == 1
+
+
+def test_imported_recording_is_audited_and_labelled(store_path, tmp_path):
+    bag = tmp_path / "bag"
+    assert run_cli("export", PASSED.id, "--store", store_path, "--to", "rosbag2", "--out", bag).exit_code == 0
+    imported = run_cli("import", bag, "--store", store_path, "--format", "json")
+    assert imported.exit_code == 0, imported.message
+    (trial,) = json.loads(imported.stdout)["trials"]
+    out = tmp_path / "imported.html"
+    assert run_cli("audit", trial["id"], "--store", store_path, "--out", out).exit_code == 0
+    html = out.read_text()
+    assert "Imported from" in html and str(bag) in html and "not replayable" in html
+    assert run_cli("audit", "verify", trial["id"], "--store", store_path).exit_code == 0
+    report = json.loads(run_cli("report", "--store", store_path, "--format", "json").stdout)
+    row = next(t for t in report["trials"] if t["id"] == trial["id"])
+    assert row["model"].endswith("(imported recording)") and row["classification"] == "excluded"
