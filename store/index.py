@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import weakref
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
@@ -21,6 +22,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sufia.store.summary import TrialSummary
 
 BUSY_TIMEOUT_S = 60.0
+INDEX_SCHEMA_VERSION = 1  # bump when the tables change: older indexes are rebuilt from the files on open
 SUMMARY_FIELDS = tuple(TrialSummary.model_fields)
 
 
@@ -65,9 +67,15 @@ class TrialRow(Base):
     parent_id: Mapped[str | None] = mapped_column(String, index=True)
     changes: Mapped[dict] = mapped_column(JSON)
     versions: Mapped[dict] = mapped_column(JSON)
-    # Not part of TrialSummary: integrity of the file as written.
+    # Not part of TrialSummary: integrity of the file as written, and the rest of header and outcome.
     chain_head: Mapped[str | None] = mapped_column(String)
     message_count: Mapped[int] = mapped_column(Integer, default=0)
+    template_name: Mapped[str] = mapped_column(String, default="")
+    instruction: Mapped[str] = mapped_column(Text, default="")
+    header: Mapped[dict] = mapped_column(JSON, default=dict)
+    """The whole TrialHeader (scenario, prompt, LLM parameters, config...)."""
+    checker: Mapped[dict] = mapped_column(JSON, default=dict)
+    """The outcome's CheckResult (success, reason, metrics)."""
 
 
 class LLMCallRow(Base):
@@ -120,8 +128,10 @@ class EventRow(Base):
 
 
 CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
-JSON_COLUMNS = tuple(c.name for c in TrialRow.__table__.columns if isinstance(c.type, JSON))
-BOOL_COLUMNS = tuple(c.name for c in TrialRow.__table__.columns if isinstance(c.type, Boolean))
+SUMMARY_JSON_FIELDS = tuple(n for n in SUMMARY_FIELDS if isinstance(TrialRow.__table__.c[n].type, JSON))
+LISTED_COLUMNS = (*SUMMARY_FIELDS, "chain_head", "message_count")  # not the (large) header: listing stays fast
+JSON_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, JSON))
+BOOL_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, Boolean))
 FILTER_COLUMNS = {c.name for c in TrialRow.__table__.columns}
 
 
@@ -150,8 +160,19 @@ class Index:
     def __init__(self, db_path: Path):
         self.db_path = db_path
         self.engine = _make_engine(db_path)
+        # A forked worker must not reuse the parent's SQLite connections (SQLAlchemy's documented recipe).
+        engine_ref = weakref.ref(self.engine)
+        os.register_at_fork(after_in_child=lambda: (e := engine_ref()) is not None and e.dispose(close=False))
+        self.rebuilt = False
         with self._write() as conn:
+            version = conn.exec_driver_sql("PRAGMA user_version").scalar()
+            if version not in (0, INDEX_SCHEMA_VERSION):
+                # An index of another layout: it is only a cache of the trial files, so start it afresh.
+                Base.metadata.drop_all(conn)
+                self.rebuilt = True
             Base.metadata.create_all(conn)
+            if version != INDEX_SCHEMA_VERSION:
+                conn.exec_driver_sql(f"PRAGMA user_version={INDEX_SCHEMA_VERSION}")
 
     @contextmanager
     def _write(self) -> Iterator[Connection]:
@@ -163,11 +184,11 @@ class Index:
     def close(self) -> None:
         self.engine.dispose()
 
-    def put_trial(self, summary: TrialSummary, chain_head: str | None, message_count: int,
-                  llm: Iterable[dict], api: Iterable[dict], events: Iterable[dict]) -> None:
+    def put_trial(self, summary: TrialSummary, *, chain_head: str | None, message_count: int, extra: dict[str, Any],
+                  llm: Iterable[dict] = (), api: Iterable[dict] = (), events: Iterable[dict] = ()) -> None:
         """Replace one trial's rows in one short transaction."""
         row = summary.model_dump()
-        row.update(chain_head=chain_head, message_count=message_count)
+        row.update(extra, chain_head=chain_head, message_count=message_count)
         with self._write() as conn:
             self._delete(conn, summary.id)
             conn.execute(TrialRow.__table__.insert(), [row])
@@ -194,7 +215,7 @@ class Index:
         """Trial rows as plain dicts, oldest first. Runs the compiled statement on the driver directly:
         SQLAlchemy's per-row result processing would double the cost of listing 10,000 trials."""
         table = TrialRow.__table__
-        statement = select(table)
+        statement = select(*(table.c[name] for name in LISTED_COLUMNS))
         for name, value in (filters or {}).items():
             statement = statement.where(table.c[name] == value)
         statement = statement.order_by(TrialRow.started_at, TrialRow.id)
@@ -212,6 +233,32 @@ class Index:
                 if row[name] is not None:
                     row[name] = bool(row[name])
         return rows
+
+    def summaries(self, filters: dict[str, Any] | None = None, existing_files: set[str] | None = None) -> list[TrialSummary]:
+        """TrialSummary of every matching trial, oldest first: the `trial ls` path, kept lean for 10,000 rows
+        (driver-level fetch of the summary columns only, one dict per row, pydantic's lax int->bool)."""
+        table = TrialRow.__table__
+        statement = select(*(table.c[name] for name in SUMMARY_FIELDS))
+        for name, value in (filters or {}).items():
+            statement = statement.where(table.c[name] == value)
+        statement = statement.order_by(TrialRow.started_at, TrialRow.id)
+        with self.engine.connect() as conn:
+            compiled = statement.compile(conn)
+            result = conn.exec_driver_sql(str(compiled), tuple(compiled.params[k] for k in compiled.positiontup or ()))
+            values = result.cursor.fetchall()
+            result.close()
+        loads = lru_cache(maxsize=1024)(json.loads)  # rows mostly share their versions/changes text
+        validate = TrialSummary.model_validate
+        out = []
+        for row in values:
+            fields = dict(zip(SUMMARY_FIELDS, row))
+            for name in SUMMARY_JSON_FIELDS:
+                if fields[name] is not None:
+                    fields[name] = loads(fields[name])
+            if existing_files is not None and fields["file"] not in existing_files:
+                fields["status"] = "missing"
+            out.append(validate(fields))
+        return out
 
     def trial_row(self, trial_id: str) -> dict[str, Any] | None:
         with self.engine.connect() as conn:

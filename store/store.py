@@ -9,16 +9,17 @@ import secrets
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sufia.errors import UnknownName, UsageError
 from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
 from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
-from sufia.store.reader import TrialFile, read_trial_file
-from sufia.store.recorder import TrialRecorder, file_sha256
-from sufia.store.records import TrialHeader
-from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
+
+if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
+    from sufia.store.reader import TrialFile
+    from sufia.store.recorder import TrialRecorder
+    from sufia.store.records import TrialHeader
 
 MARKER = "sufia-store.json"
 STORE_FORMAT = "sufia-store"
@@ -75,10 +76,16 @@ class Store:
         if int(info.get("version", 0)) > STORE_VERSION:
             raise StoreError(f"store {path} has format version {info['version']}, newer than this sufia ({STORE_VERSION})")
         (path / TRIALS_DIR).mkdir(exist_ok=True)
-        return cls(path)
+        store = cls(path)
+        if store.index.rebuilt:
+            store.reindex()
+        return store
 
     def close(self) -> None:
         self.index.close()
+
+    def __reduce__(self):  # a Store sent to a worker process reopens there
+        return (Store, (self.path,))
 
     def __enter__(self) -> "Store":
         return self
@@ -98,8 +105,10 @@ class Store:
             raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
         return self.trials_dir / f"{trial_id}.mcap"
 
-    def recorder(self, header: TrialHeader, attachments: dict[str, bytes] | None = None, **options: Any) -> TrialRecorder:
+    def recorder(self, header: "TrialHeader", attachments: dict[str, bytes] | None = None, **options: Any) -> "TrialRecorder":
         """A context manager writing one trial: ``with store.recorder(header, {"scene.xml": xml}) as rec``."""
+        from sufia.store.recorder import TrialRecorder
+
         return TrialRecorder(self, header, attachments, **options)
 
     # ------------------------------------------------------------ querying
@@ -112,9 +121,8 @@ class Store:
             if name not in FILTER_COLUMNS:
                 raise UnknownName("trial field", name, sorted(FILTER_COLUMNS))
             filters[name] = value
-        rows = self.index.trial_rows(filters)
         existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(self.trials_dir)}
-        return [summary_from_row(row, self.path, existing) for row in rows]
+        return self.index.summaries(filters, existing)
 
     def get(self, trial_id: str) -> TrialSummary:
         row = self.index.trial_row(trial_id)
@@ -123,7 +131,7 @@ class Store:
         return summary_from_row(row, self.path)
 
     def index_row(self, trial_id: str) -> dict[str, Any]:
-        """The full index row (summary fields + chain_head, message_count)."""
+        """The full index row: TrialSummary fields + chain_head, message_count, template_name, instruction, header, checker."""
         row = self.index.trial_row(trial_id)
         if row is None:
             raise TrialNotFound(trial_id, self.path)
@@ -133,17 +141,22 @@ class Store:
         self.get(trial_id)
         return self.index.child_rows(trial_id)
 
-    def read_trial(self, trial_id: str, require_complete: bool = False) -> TrialFile:
+    def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> "TrialFile":
+        """The trial's file read back (see read_trial_file; ``sensors=False`` decodes only the JSON records)."""
+        from sufia.store.reader import read_trial_file
+
         path = self.trial_file(trial_id)
         if not path.is_file():
             if self.index.trial_row(trial_id) is None:
                 raise TrialNotFound(trial_id, self.path)
             raise CorruptTrialFile(path, f"trial {trial_id!r} is indexed but its file is missing")
-        return read_trial_file(path, require_complete=require_complete)
+        return read_trial_file(path, require_complete=require_complete, sensors=sensors)
 
     # ------------------------------------------------------------ rebuilding
     def reindex(self) -> ReindexReport:
         """Rebuild every index row from the trial files alone; rows whose file vanished become 'missing'."""
+        from sufia.store.reader import read_trial_file
+
         report = ReindexReport()
         on_disk = set()
         for path in sorted(self.trials_dir.glob("*.mcap")):
@@ -161,10 +174,13 @@ class Store:
                 report.missing.append(row["id"])
         return report
 
-    def index_file(self, trial: TrialFile) -> TrialSummary:
+    def index_file(self, trial: "TrialFile") -> TrialSummary:
+        from sufia.store.recorder import file_sha256
+        from sufia.store.summarize import SummaryBuilder
+
         builder = SummaryBuilder(trial.header, str(trial.path.relative_to(self.path)))
         for record, log_time in zip(trial.records, trial.log_times_ns):
             builder.add(record, log_time)
         summary = builder.summary("complete" if trial.complete else "incomplete", file_sha256(trial.path))
-        self.index.put_trial(summary, trial.chain_head, trial.message_count, *builder.child_rows())
+        self.index.put_trial(summary, **builder.index_kwargs(trial.chain_head, trial.message_count))
         return summary

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from sufia.store.errors import RecorderError, TrialExists
 from sufia.store.records import (
-    ApiCall, ApiResult, ArmState, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse, ObjectPoses, SimCheckpoint,
+    ApiResult, ArmState, Event, FrameRecord, LLMResponse, ObjectPoses, SimCheckpoint,
     Topic, TrialHeader, TrialOutcome,
 )
 from sufia.store.store import Store
@@ -123,6 +123,9 @@ def test_index_row_summarises_the_trial(recorded):
     assert row.llm_calls == 2 and row.planning_steps == 8
     assert row.prompt_tokens == sum(r.usage.prompt_tokens for r in emitted if isinstance(r, LLMResponse))
     assert row.sim_time_s == pytest.approx(3.0) and row.file_sha256
+    full = store.index_row(summary.id)
+    assert full["header"]["scenario"] == {"needle_xy": [0.01, -0.02], "perturbations": []}
+    assert full["checker"]["metrics"] == {"lift_mm": 25.0} and full["instruction"] == "Lift the needle."
     timeline = store.timeline(summary.id)
     assert [r["function"] for r in timeline["api_calls"]][:2] == ["detect_object", "move_gripper_to"]
     assert timeline["api_calls"][0]["printed"].startswith("needle 0")
@@ -223,7 +226,7 @@ def test_file_is_self_describing_for_ros_tools_and_json_schema(recorded):
 
 
 def test_numpy_values_in_free_form_fields_are_written_as_json(store):
-    from sufia.store.records import ApiResult
+
 
     with store.recorder(make_header("numpy"), {}) as rec:
         rec.emit(ApiResult(sim_time_s=0.1, call_id=0, function="detect_object",
@@ -240,3 +243,42 @@ def test_invalid_trial_id_is_refused(store):
 
     with pytest.raises(UsageError, match="invalid trial id '../escape'"):
         store.recorder(make_header("../escape"), {})
+
+
+def test_reading_without_sensors_gives_the_json_records_and_the_same_chain(recorded):
+    from sufia.store.records import CameraMeta, JsonRecord
+
+    store, summary, emitted = recorded
+    full = store.read_trial(summary.id)
+    light = store.read_trial(summary.id, sensors=False)
+    assert light.chain_head == full.chain_head and light.message_count == full.message_count
+    assert all(isinstance(r, JsonRecord) for r in light.records)
+    expected = [r.meta if isinstance(r, FrameRecord) else r for r in full.records
+                if isinstance(r, (JsonRecord, FrameRecord))]
+    assert light.records == expected and len(light.of_type(CameraMeta)) == 4
+
+
+def test_provenance_names_the_software():
+    from sufia.store.provenance import current_operator, software_versions
+
+    versions = software_versions()
+    assert {"python", "mcap", "rosbags", "mujoco"} <= versions.keys()
+    assert current_operator("dr. who") == "dr. who" and current_operator()
+
+
+def test_emit_from_two_threads_keeps_every_record_whole(store):
+    import threading
+
+    config = StreamConfig(duration_s=0.4, frame_rate_hz=10.0, resolution=64)
+    records = list(record_stream(config))
+    with store.recorder(make_header("threads"), {}) as rec:
+        threads = [threading.Thread(target=lambda part: [rec.emit(r) for r in part], args=(records[i::2],))
+                   for i in range(2)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        rec.finish(make_outcome(records, 0.4))
+    trial = store.read_trial("threads", require_complete=True)
+    assert len(trial.records) == len(records) + 2
+    assert len(trial.of_type(FrameRecord)) == sum(isinstance(r, FrameRecord) for r in records)
