@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from datetime import datetime, timedelta
 from typing import Any
 
 import numpy as np
@@ -89,6 +90,15 @@ def success_criteria_for(task: str) -> str:
         return f"(success criteria of task {task!r} are unavailable in this installation: {exc})"
 
 
+def _ended_at(started_at: str, wall_time_s: float) -> str:
+    """Start time plus the recorded wall time (the file holds no separate end stamp)."""
+    try:
+        start = datetime.fromisoformat(started_at)
+    except ValueError:
+        return "–"
+    return (start + timedelta(seconds=wall_time_s)).isoformat(timespec="milliseconds")
+
+
 def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMResponse]) -> list[tuple[str, str]]:
     fingerprints = sorted({r.fingerprint for r in responses if r.fingerprint})
     served_ids = sorted({r.model_id for r in responses if r.model_id})
@@ -96,6 +106,7 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
     rows = [
         ("Trial id", header.trial_id),
         ("Started (UTC)", header.started_at),
+        ("Ended (UTC)", _ended_at(header.started_at, summary.wall_time_s)),
         ("Wall time", f"{summary.wall_time_s:.3f} s"),
         ("Simulated time", f"{summary.sim_time_s:.3f} s"),
         ("Host", header.host),
