@@ -53,9 +53,15 @@ class Task(ABC):
     arms: ClassVar[tuple[str, ...]]
     variants: ClassVar[tuple[str, ...]] = ()
     default_variant: ClassVar[str | None] = None
-    instruction: ClassVar[str]  # the surgeon's default instruction (the paper's prompt)
     success_criteria: ClassVar[str]  # the documented thresholds, in words, for reports and audits
     tags: ClassVar[frozenset[str]] = frozenset()
+
+    @property
+    def instruction(self) -> str:
+        """The surgeon's default instruction (the paper's prompt), kept once, in prompts/tasks.toml."""
+        from sufia.llm.prompt import default_instruction
+
+        return default_instruction(self.name)
 
     def resolve_variant(self, variant: str | None) -> str | None:
         if variant is None:

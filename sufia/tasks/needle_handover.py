@@ -32,11 +32,6 @@ class NeedleHandover(Task):
     arms: ClassVar[tuple[str, ...]] = ("PSM1", "PSM2")
     variants = VARIANTS
     default_variant = "N1"
-    instruction = (
-        "Pick up the needle with the arm closest to it, move it directly to the handover location between the two "
-        "arms, and keep holding the needle. Grasp the right side of the needle with the other robot arm, then right "
-        "after that, release the needle from the first robot and stay put."
-    )
     success_criteria = (
         "At the end of the trial the needle is held by exactly one arm, which is not the arm closest to the needle at "
         f"the start, and its lowest point is at least {OFF_TABLE_THRESHOLD * 1000:.0f} mm above the table surface."

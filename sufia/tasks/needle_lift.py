@@ -26,7 +26,6 @@ class NeedleLift(Task):
     arms: ClassVar[tuple[str, ...]] = ("PSM1",)
     variants = VARIANTS
     default_variant = "N1"
-    instruction = "Pick up the needle and lift it."
     success_criteria = (
         f"At the end of the trial the needle's lowest point is at least {LIFT_THRESHOLD * 1000:.0f} mm above the "
         "table surface and the needle is held by a gripper (grasp engaged)."

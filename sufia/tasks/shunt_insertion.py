@@ -80,10 +80,6 @@ def yaw_of(direction: np.ndarray) -> float:
 class ShuntInsertion(Task):
     name = "shunt_insertion"
     arms = (ARM,)
-    instruction = (
-        "Lift the small shunt from the middle and insert it into the left opening of the large tube. "
-        "Approach the large tube from the left. Only lift the tube by 8 millimeters and move horizontally to insert."
-    )
     success_criteria = (
         f"After the gripper has released the shunt and the scene has settled for {SETTLE_S:g} s, at least "
         f"{MIN_LENGTH_INSIDE * 1e3:.0f} mm of the shunt's axis lies inside the large tube's bore (past the left "

@@ -67,10 +67,6 @@ def check_vessel(state: VesselState, held_by_arm: bool) -> CheckResult:
 class VesselDilation(Task):
     name = "vessel_dilation"
     arms = (ARM,)
-    instruction = (
-        "Grasp the vessel from its leftmost side with robot 0 and pull it backward to the left by 5 millimeters "
-        "while holding on to it to dilate. When grasping the vessel, grasp it 15 millimeters below the left point."
-    )
     success_criteria = (
         f"Fully dilated at the end of the trial: the grasped leftmost rim point is displaced at least "
         f"{MIN_RIM_DISPLACEMENT * 1e3:.0f} mm outward from its rest radius, the opening's width along the pull axis "
