@@ -147,6 +147,28 @@ def measure_recording_overhead(run_trial: Callable[[RecordSink], None], store: S
             "ratio": round(median(on) / median(off), 3), "target_ratio": 1.10}
 
 
+def trial_recording_overhead(root: Path, repeats: int, task: str = "needle_lift") -> dict:
+    """The same reference trial (same seed, bitwise the same states) with recording off and on,
+    alternated so machine noise hits both; ratio of median wall times, and file size per sim second."""
+    from sufia.runner import TrialSpec, run_trial, run_unrecorded
+
+    store = Store.open(root / "overhead", create=True)
+    spec = TrialSpec(task=task, seed=3)
+    run_unrecorded(spec)  # warm-up: imports, first renderer
+    off, on, sizes = [], [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_unrecorded(spec)
+        off.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        summary = run_trial(spec, store)
+        on.append(time.perf_counter() - t0)
+        sizes.append((store.path / summary.file).stat().st_size / summary.sim_time_s)
+    return {"task": task, "off_s_median": round(median(off), 4), "on_s_median": round(median(on), 4),
+            "ratio": round(median(on) / median(off), 3), "target_ratio": 1.10,
+            "file_bytes_per_sim_second": round(median(sizes))}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and a 1,000-trial index")
@@ -158,9 +180,7 @@ def main() -> None:
             "machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": round(os.getloadavg()[0], 2)},
             "write": bench_write(root, TYPICAL, repeats),
             "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
-            "recording_overhead": None,
-            "recording_overhead_note": "needs the simulator: call measure_recording_overhead(run_trial, store); until "
-                                       "then see write.recording_cost_ms_per_sim_second",
+            "recording_overhead": trial_recording_overhead(root, repeats),
         }
     result["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=2))

@@ -99,6 +99,25 @@ def environment_info(workspace) -> dict[str, Any]:
     return {"robots": robots, "objects": sorted(workspace.object_names())}
 
 
+def run_unrecorded(spec: TrialSpec, sink=None, *, backend=None):
+    """Run a trial with recording off (records go to ``sink``, default dropped); returns the
+    outcome. For measuring what recording costs, and for quick experiments."""
+    from sufia.planner.loop import PlannerLoop
+    from sufia.store.records import NullSink
+
+    task, _scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend)
+    started = time.perf_counter()
+    try:
+        loop = PlannerLoop(
+            workspace=workspace, task=task, backend=backend, perception=perception, sink=sink or NullSink(),
+            system_prompt=system_prompt, instruction=resolved.instruction, parameters=parameters,
+            clock=lambda: time.perf_counter() - started, surgeon=spec.surgeon,
+        )
+        return loop.run().outcome
+    finally:
+        workspace.close()
+
+
 def run_trial(
     spec: TrialSpec,
     store,
