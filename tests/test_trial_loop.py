@@ -130,3 +130,39 @@ def test_ctrl_c_during_a_trial_is_recorded_as_the_surgeon_taking_over(tmp_path, 
     records = store.read_trial(result.id).records
     assert any(isinstance(r, Event) and r.event == "interrupted" for r in records)
     assert any(isinstance(r, CodeBlock) for r in records)  # what happened before is kept
+
+
+def test_grasp_slip_is_caught_after_the_lift_and_the_needle_regrasped(tmp_path):
+    store = open_store(tmp_path)
+    slip = {"kind": "grasp_slip", "object": "needle", "after_s": 0.3}
+    result = run_trial(TrialSpec(task="needle_lift", seed=2, perturbations=(slip,)), store)
+    kinds = [e.event for e in _events(store, result.id)]
+    assert kinds.index("perturbation") < kinds.index("release") < kinds.index("verify_mismatch") < kinds.index("replan")
+    assert kinds.count("grasp") == 2 and result.success, result.reason
+
+
+def test_a_plan_that_never_verifies_loses_the_needle_to_a_slip_and_fails_in_execution(tmp_path, monkeypatch):
+    """Without verify_object the slip goes unnoticed: the plan was sound, the physics failed it."""
+    from sufia.planner.detections_text import parse_detections
+
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+
+    def careless(body):
+        last = body["messages"][-1]["content"]
+        if "detect_object('needle'):" not in last:
+            return "Plan: find the needle.\n```python\ndetect_object('needle')\n```"
+        grasp = parse_detections(last, "needle")[0].grasps[0]
+        x, y, z = grasp.position
+        return (
+            "Plan: grasp and lift.\n```python\n"
+            f"open_gripper(0)\nrotate_gripper(0, {grasp.yaw})\nmove_gripper(0, [[{x}, {y}, {z + 0.02}], [{x}, {y}, {z - 0.001}]])\n"
+            f"close_gripper(0)\nmove_gripper(0, [[{x}, {y}, {z + 0.03}]])\ntask_completed()\n```"
+        )
+
+    store = open_store(tmp_path)
+    slip = {"kind": "grasp_slip", "object": "needle", "after_s": 0.3}
+    with ChatServer([Respond(careless)] * 2) as server:
+        backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=2, model="gpt-4-turbo", perturbations=(slip,)), store, backend=backend)
+    assert (result.outcome, result.failure_mode) == ("failure", "execution"), result.reason
+    assert "lost without open_gripper" in result.reason
