@@ -19,7 +19,7 @@ app = typer.Typer(
 )
 
 # Modules that add commands; each exposes register(app: typer.Typer).
-COMMAND_MODULES = ("sim", "trial", "trial_run", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags")
+COMMAND_MODULES = ("sim", "trial", "trial_run", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags", "models_cmd")
 
 for _name in COMMAND_MODULES:
     try:
@@ -44,9 +44,8 @@ def main() -> None:
         err_console.print("aborted")
         sys.exit(130)
     except Exception as exc:  # click usage errors arrive here in non-standalone mode
-        import click
-
-        if isinstance(exc, click.ClickException):
+        # typer 0.29 vendors its own click (typer._click), so match the interface, not the class.
+        if callable(getattr(exc, "show", None)) and isinstance(getattr(exc, "exit_code", None), int):
             exc.show()
             sys.exit(exc.exit_code)
         raise
