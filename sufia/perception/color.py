@@ -3,7 +3,9 @@
 No simulator ground truth is used: the segmentation image and labels of the frame are never
 read. Each object class has HSV ranges (OpenCV scale: H 0-179, S and V 0-255) matching the
 scene palette; a class mask is cleaned with morphology and split into connected components,
-one detection per component.
+one detection per component, except that the pieces of a needle an instrument cuts apart are
+re-joined (sufia.perception.occlusion). Known limits: a needle touching a vessel, shunt or tube
+is taken for that object's highlight; thresholds assume the project palette and lights.
 """
 
 from __future__ import annotations
