@@ -39,6 +39,7 @@ class ColorClass:
     # wire from broad grey or white surfaces (an arm, a cover, a specular patch).
     tophat_kernel_px: int = 0
     tophat_min: int = 0
+    edge_grow: bool = False  # add the blended one-pixel rim around the core (thin objects)
 
 
 # Tuned on rendered frames of the scene palette (table dark grey-green, tissue pad red/pink,
@@ -46,7 +47,7 @@ class ColorClass:
 # the task scenes (sufia/sim/palette.py; the vessel's clamps are bronze).
 COLOR_CLASSES: dict[str, ColorClass] = {
     "needle": ColorClass(
-        (HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15, tophat_kernel_px=11, tophat_min=25
+        (HsvRange((0, 179), (0, 70), (130, 255)),), thin=True, min_pixels=15, tophat_kernel_px=11, tophat_min=25, edge_grow=True
     ),
     # The vessel (hue ~26) and its bronze spring clamps (hue ~16) are told apart by hue alone.
     "vessel": ColorClass((HsvRange((20, 40), (100, 255), (60, 255)),), thin=False, min_pixels=40),
@@ -62,6 +63,10 @@ COLOR_CLASSES: dict[str, ColorClass] = {
 # object (within this margin) is that object's highlight: it belongs to the object, never to a
 # needle. (So a needle lying against a vessel, shunt or tube is not reported by this module.)
 HIGHLIGHT_MARGIN_PX = 3
+# The rim pixels a wire shares with the pad behind it (see _with_blended_edge).
+EDGE_TOPHAT_MIN = 12
+EDGE_MAX_SATURATION = 120
+EDGE_MIN_VALUE = 100
 CLOSING_PX = 9
 MIN_FRAGMENT_PX = 5  # a piece of a needle cut by a jaw is longer than this
 THIN_GROUPING_PX = 15  # ~6 mm on the pad at the workspace camera's distance
@@ -114,6 +119,16 @@ def _thin_bright(rgb: np.ndarray, spec: ColorClass) -> np.ndarray:
     return np.where(cv2.morphologyEx(darkest, cv2.MORPH_TOPHAT, kernel) >= spec.tophat_min, 255, 0).astype(np.uint8)
 
 
+def _with_blended_edge(rgb: np.ndarray, hsv: np.ndarray, core: np.ndarray, spec: ColorClass) -> np.ndarray:
+    """``core`` plus the one-pixel rim where the wire blends with what lies behind it: paler
+    and more saturated than the core, still brighter than the surroundings."""
+    rim = cv2.dilate(core, np.ones((3, 3), np.uint8)) & cv2.bitwise_not(core)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (spec.tophat_kernel_px, spec.tophat_kernel_px))
+    brighter = cv2.morphologyEx(rgb.min(axis=2), cv2.MORPH_TOPHAT, kernel) >= EDGE_TOPHAT_MIN
+    pale = (hsv[..., 1] <= EDGE_MAX_SATURATION) & (hsv[..., 2] >= EDGE_MIN_VALUE)
+    return core | np.where((rim > 0) & brighter & pale, 255, 0).astype(np.uint8)
+
+
 def class_pixels(rgb: np.ndarray, hsv: np.ndarray, object_class: str) -> np.ndarray:
     """Pixels of ``object_class`` (uint8 mask) before morphology."""
     spec = COLOR_CLASSES[object_class]
@@ -127,6 +142,8 @@ def class_pixels(rgb: np.ndarray, hsv: np.ndarray, object_class: str) -> np.ndar
         raw &= cv2.bitwise_not(_highlights_touching(hsv, coloured))
     elif object_class in _COLOURED_OBJECTS:
         raw |= _highlights_touching(hsv, raw)
+    if spec.edge_grow:
+        raw = _with_blended_edge(rgb, hsv, raw, spec)
     return raw
 
 
