@@ -113,18 +113,18 @@ def _highlights_touching(hsv: np.ndarray, coloured: np.ndarray) -> np.ndarray:
     return np.where(touching[labels], 255, 0).astype(np.uint8)
 
 
-def _thin_bright(rgb: np.ndarray, spec: ColorClass) -> np.ndarray:
-    darkest = rgb.min(axis=2)
+def _brightness_above_surroundings(rgb: np.ndarray, spec: ColorClass) -> np.ndarray:
+    """White top-hat of the darkest RGB channel: how much brighter than its surroundings."""
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (spec.tophat_kernel_px, spec.tophat_kernel_px))
-    return np.where(cv2.morphologyEx(darkest, cv2.MORPH_TOPHAT, kernel) >= spec.tophat_min, 255, 0).astype(np.uint8)
+    red, green, blue = cv2.split(rgb)  # much faster than rgb.min(axis=2)
+    return cv2.morphologyEx(cv2.min(cv2.min(red, green), blue), cv2.MORPH_TOPHAT, kernel)
 
 
-def _with_blended_edge(rgb: np.ndarray, hsv: np.ndarray, core: np.ndarray, spec: ColorClass) -> np.ndarray:
+def _with_blended_edge(hsv: np.ndarray, tophat: np.ndarray, core: np.ndarray) -> np.ndarray:
     """``core`` plus the one-pixel rim where the wire blends with what lies behind it: paler
     and more saturated than the core, still brighter than the surroundings."""
     rim = cv2.dilate(core, np.ones((3, 3), np.uint8)) & cv2.bitwise_not(core)
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (spec.tophat_kernel_px, spec.tophat_kernel_px))
-    brighter = cv2.morphologyEx(rgb.min(axis=2), cv2.MORPH_TOPHAT, kernel) >= EDGE_TOPHAT_MIN
+    brighter = tophat >= EDGE_TOPHAT_MIN
     pale = (hsv[..., 1] <= EDGE_MAX_SATURATION) & (hsv[..., 2] >= EDGE_MIN_VALUE)
     return core | np.where((rim > 0) & brighter & pale, 255, 0).astype(np.uint8)
 
@@ -133,8 +133,9 @@ def class_pixels(rgb: np.ndarray, hsv: np.ndarray, object_class: str) -> np.ndar
     """Pixels of ``object_class`` (uint8 mask) before morphology."""
     spec = COLOR_CLASSES[object_class]
     raw = class_mask(hsv, spec)
-    if spec.tophat_kernel_px:
-        raw &= _thin_bright(rgb, spec)
+    tophat = _brightness_above_surroundings(rgb, spec) if spec.tophat_kernel_px else None
+    if tophat is not None:
+        raw &= np.where(tophat >= spec.tophat_min, 255, 0).astype(np.uint8)
     if object_class == "needle":
         coloured = np.zeros_like(raw)
         for other in _COLOURED_OBJECTS:
@@ -142,8 +143,8 @@ def class_pixels(rgb: np.ndarray, hsv: np.ndarray, object_class: str) -> np.ndar
         raw &= cv2.bitwise_not(_highlights_touching(hsv, coloured))
     elif object_class in _COLOURED_OBJECTS:
         raw |= _highlights_touching(hsv, raw)
-    if spec.edge_grow:
-        raw = _with_blended_edge(rgb, hsv, raw, spec)
+    if spec.edge_grow and tophat is not None:
+        raw = _with_blended_edge(hsv, tophat, raw)
     return raw
 
 

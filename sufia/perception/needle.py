@@ -23,7 +23,8 @@ from sufia.perception.geometry import principal_axes
 CIRCLE_INLIER_DISTANCE_M = 0.001
 MIN_RADIUS_M, MAX_RADIUS_M = 0.003, 0.1
 MIN_CIRCLE_POINTS = 12
-RANSAC_TRIALS = 200
+RANSAC_TRIALS = 200  # at most; RANSAC stops once it is this sure it has seen an all-inlier sample:
+RANSAC_CONFIDENCE = 0.999
 RANSAC_SEED = 0  # fixed: the same frame always gives the same fit
 MAX_RANSAC_POINTS = 1500
 # Grasp points as fractions of the visible arc, middle first, then pairs further out (a handover
@@ -79,6 +80,7 @@ def fit_needle_circle(points: np.ndarray) -> CircleFit | None:
         residual_threshold=CIRCLE_INLIER_DISTANCE_M,
         is_model_valid=_radius_is_plausible,
         max_trials=RANSAC_TRIALS,
+        stop_probability=RANSAC_CONFIDENCE,
         rng=RANSAC_SEED,
     )
     if model is None:
