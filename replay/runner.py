@@ -96,15 +96,25 @@ def replay_trial(
     cache: bool = False,
 ) -> ReplayReport:
     """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
-    from sufia.runner import TrialSpec, run_trial
     from sufia.tasks.base import Scenario, get_task
 
     summary = store.get(trial_id)
     if summary.imported:
         raise UsageError(f"trial {trial_id} was imported from a bag for review; it has no scenario to replay")
     trial = store.read_trial(trial_id)
-    header = trial.header
-    records = trial.records
+    task = get_task(trial.header.task)
+    scenario = Scenario.from_dict(trial.header.scenario)
+    workspace = task.build(scenario)  # built once: checked here, then run
+    try:
+        return _replay_on(workspace, store, trial, summary, model, prompt_path, perception, strict, force, backend, cache)
+    finally:
+        workspace.close()  # run_trial closes it too; closing twice is harmless
+
+
+def _replay_on(workspace, store, trial, summary, model, prompt_path, perception, strict, force, backend, cache) -> ReplayReport:
+    from sufia.runner import TrialSpec, run_trial
+
+    header, records, trial_id = trial.header, trial.records, summary.id
     exact = (model in (None, "recorded")) and prompt_path is None and perception is None
     changes: dict[str, Any] = {}
     if model not in (None, "recorded"):
@@ -113,13 +123,7 @@ def replay_trial(
         changes["prompt"] = {"from": header.prompt.template_name, "to": str(prompt_path)}
     if perception is not None and perception != header.perception:
         changes["perception"] = {"from": header.perception, "to": perception}
-    task = get_task(header.task)
-    scenario = Scenario.from_dict(header.scenario)
-    probe = task.build(scenario)
-    try:
-        warnings = provenance_warnings(header, probe.scene_sha256)
-    finally:
-        probe.close()
+    warnings = provenance_warnings(header, workspace.scene_sha256)
     if warnings and strict and not force:
         raise ReplayRefused(f"strict replay of {trial_id} refused: " + "; ".join(warnings) + " (use --force to replay anyway)")
     if exact:
@@ -159,7 +163,7 @@ def replay_trial(
         comparator = _InitialStateProbe(records)
     report = ReplayReport(original_id=trial_id, replay_id=None, mode="exact" if exact else "counterfactual",
                           changes=changes, warnings=warnings)
-    new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator)
+    new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace)
     report.replay_id = new_summary.id
     report.replay_outcome = new_summary.outcome
     report.original_outcome = summary.outcome

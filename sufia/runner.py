@@ -56,8 +56,9 @@ def _operator(given: str | None) -> str:
         return "unknown"
 
 
-def build_trial(spec: TrialSpec, backend=None):
-    """Everything a trial needs, built but not run: task, scenario, workspace, backend, prompt."""
+def build_trial(spec: TrialSpec, backend=None, workspace=None):
+    """Everything a trial needs, built but not run: task, scenario, workspace, backend, prompt.
+    ``workspace``: one already built for this spec's scenario (replay builds it to check the scene)."""
     from sufia.llm.prompt import ResolvedPrompt, render_system_prompt, resolve_prompt
     from sufia.llm.registry import get_model_spec, make_backend
     from sufia.perception.base import get_perception
@@ -77,7 +78,7 @@ def build_trial(spec: TrialSpec, backend=None):
         scenario = Scenario.from_dict(spec.scenario)
     else:
         scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
-    workspace = task.build(scenario)
+    workspace = workspace or task.build(scenario)
     system_prompt = render_system_prompt(resolved.template, environment_info(workspace))
     return task, scenario, workspace, backend, perception, resolved, system_prompt, parameters
 
@@ -125,13 +126,14 @@ def run_trial(
     backend=None,
     ask_surgeon: Callable[[str], str] | None = None,
     extra_sink=None,
+    workspace=None,
 ):
     """Run one trial and record it; returns the index summary."""
     from sufia.llm.prompt import prompt_info
     from sufia.planner.loop import PlannerLoop
     from sufia.store.records import ModelInfo, TrialHeader
 
-    task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend)
+    task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend, workspace)
     template, instruction = resolved.template, resolved.instruction
     trial_id = store.new_trial_id()
     info: ModelInfo = backend.info
