@@ -23,17 +23,7 @@ class CachingBackend(LLMBackend):
         if cached is None or cached.error is not None:
             return self.inner.complete(messages, parameters)
         self.hits += 1
-        return LLMReply(
-            text=cached.text,
-            finish_reason=cached.finish_reason,
-            usage=cached.usage,
-            latency_s=0.0,
-            model_id=cached.model_id,
-            fingerprint=cached.fingerprint,
-            attempts=0,
-            raw=cached.raw or {},
-            cache_hit=True,
-        )
+        return LLMReply.from_record(cached, attempts=0, cache_hit=True)
 
 
 def store_lookup(store) -> Callable[[str], LLMResponse | None]:

@@ -61,16 +61,7 @@ class RecordedModel(LLMBackend):
         self._check_consistent(index, response)
         if response.error is not None:
             raise LLMError(f"recorded failure replayed: {response.error}", kind="config")
-        return LLMReply(
-            text=response.text,
-            finish_reason=response.finish_reason,
-            usage=response.usage,
-            latency_s=0.0,
-            model_id=response.model_id,
-            fingerprint=response.fingerprint,
-            attempts=response.attempts,
-            raw=response.raw or {},
-        )
+        return LLMReply.from_record(response)
 
 
     def _check_consistent(self, index: int, response: LLMResponse) -> None:

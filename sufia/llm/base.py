@@ -67,6 +67,21 @@ class LLMReply:
     retry_errors: list[str] = field(default_factory=list)  # what failed before the answer came
     cache_hit: bool = False  # answered from the store's response cache, no provider call
 
+    @classmethod
+    def from_record(cls, response: LLMResponse, *, attempts: int | None = None, cache_hit: bool = False) -> "LLMReply":
+        """A recorded response served again (exact replay, response cache): no provider call, no latency."""
+        return cls(
+            text=response.text,
+            finish_reason=response.finish_reason,
+            usage=response.usage,
+            latency_s=0.0,
+            model_id=response.model_id,
+            fingerprint=response.fingerprint,
+            attempts=response.attempts if attempts is None else attempts,
+            raw=response.raw or {},
+            cache_hit=cache_hit,
+        )
+
     def to_record(self, call_index: int, *, sim_time_s: float = 0.0, wall_time_s: float = 0.0) -> LLMResponse:
         return LLMResponse(
             call_index=call_index,
