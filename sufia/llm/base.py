@@ -93,6 +93,7 @@ class LLMReply:
             fingerprint=self.fingerprint,
             attempts=self.attempts,
             raw=self.raw,
+            cache_hit=self.cache_hit,
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
         )

@@ -17,15 +17,14 @@ Outcome and failure mode (applied automatically; reviewers may override by annot
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from sufia.llm.base import request_sha256
+from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import RobotAPI
-from sufia.planner.code_blocks import extract_code_blocks
+from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
 from sufia.planner.sandbox import run_code
-from sufia.store.records import ChatMessage, CodeBlock, Event, LLMRequest, LLMResponse, RecordSink, TrialOutcome
+from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
 
 MAX_ERRORS = 5
 MAX_TURNS = 15
@@ -128,48 +127,22 @@ class PlannerLoop:
 
     # ---- one LLM turn --------------------------------------------------------------------
     def _ask(self, messages: list[ChatMessage]) -> str | None:
-        from sufia.llm.base import LLMError
-
         call_index = self._llm_calls
         self._llm_calls += 1
         model_id = self.backend.info.model_id
         self.watcher.emit(
-            LLMRequest(
-                call_index=call_index,
-                model_id=model_id,
-                messages=list(messages),
-                parameters=dict(self.parameters),
-                request_sha256=request_sha256(model_id, list(messages), self.parameters),
-                sim_time_s=self.workspace.sim_time,
-                wall_time_s=self.clock(),
-            )
+            request_record(call_index, model_id, messages, self.parameters, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
         )
         try:
             reply = self.backend.complete(list(messages), dict(self.parameters))
         except LLMError as exc:
             self._errors += 1
-            self.watcher.emit(
-                LLMResponse(call_index=call_index, text="", error=str(exc), model_id=model_id,
-                            sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
-            )
+            self.watcher.emit(exc.to_record(call_index, model_id=model_id, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
             self._event("error", f"LLM call failed: {exc}", errors=self._errors)
             return None
-        self.watcher.emit(
-            LLMResponse(
-                call_index=call_index,
-                text=reply.text,
-                finish_reason=reply.finish_reason,
-                usage=reply.usage,
-                latency_s=reply.latency_s,
-                model_id=reply.model_id or model_id,
-                fingerprint=reply.fingerprint,
-                attempts=reply.attempts,
-                cache_hit=getattr(reply, "cache_hit", False),
-                raw=reply.raw,
-                sim_time_s=self.workspace.sim_time,
-                wall_time_s=self.clock(),
-            )
-        )
+        if not reply.model_id:
+            reply.model_id = model_id
+        self.watcher.emit(reply.to_record(call_index, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
         return reply.text
 
     def _execute(self, text: str, namespace: dict) -> str:
@@ -178,31 +151,17 @@ class PlannerLoop:
         if not blocks:
             self._errors += 1
             self._event("error", "answer contained no python code block", errors=self._errors)
-            return (
-                "Your answer contained no ```python code block, so nothing was executed. Answer with a short "
-                f"plan and the complete code in one ```python block. (error {self._errors} of {self.max_errors})"
-            )
+            return f"{missing_code_message(text)} (error {self._errors} of {self.max_errors})"
         outputs: list[str] = []
         mismatches_before = self.api.state.verify_mismatches
         for code in blocks:
             block_index = self._blocks
             self._blocks += 1
             self.api.block_index = block_index
-            started = time.perf_counter()
             result = run_code(code, self.api.functions(), namespace=namespace)
             self.watcher.emit(
-                CodeBlock(
-                    call_index=self._llm_calls - 1,
-                    block_index=block_index,
-                    code=code,
-                    accepted=result.accepted,
-                    rejection=result.rejection,
-                    stdout=result.stdout,
-                    exception=None if self.api.state.transferred else result.exception,
-                    duration_s=time.perf_counter() - started,
-                    sim_time_s=self.workspace.sim_time,
-                    wall_time_s=self.clock(),
-                )
+                result.to_record(code, call_index=self._llm_calls - 1, block_index=block_index,
+                                 sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
             )
             if result.stdout:
                 outputs.append(result.stdout.rstrip("\n"))
