@@ -143,7 +143,8 @@ def run(
         print_json(document)
         return
     table = Table(title=f"{task} — model {model}" + (" (scripted baseline, not an LLM)" if model == "reference" else ""))
-    for column in ("id", "seed", "outcome", "failure_mode", "planning_steps", "llm_calls", "sim_time_s", "wall_time_s"):
+    table.add_column("id", no_wrap=True, min_width=32)  # the handle for show/replay/audit: never cut
+    for column in ("seed", "outcome", "failure mode", "steps", "LLM calls", "sim s", "wall s"):
         table.add_column(column)
     for t in results:
         table.add_row(t["id"], str(t["seed"]), t["outcome"], t["failure_mode"] or "-", str(t["planning_steps"]),

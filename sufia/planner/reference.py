@@ -28,6 +28,9 @@ LIFT_HEIGHT_M = 0.03  # needle lift: clears the 20 mm success threshold with mar
 # A held needle is partly hidden by the jaws, which shifts its visible box by up to ~1 cm; a failed
 # grasp leaves it on the table, 25 mm or more from where a lifted needle is expected.
 HELD_VERIFY_TOLERANCE_M = 0.015
+# Hovering 20 mm above the needle, the jaws hide part of it and move its visible box by a few mm;
+# the re-planning demonstration moves it by 15 mm.
+HOVER_VERIFY_TOLERANCE_M = 0.008
 HANDOVER_HEIGHT_M = 0.045  # z of the handover location between the two arms
 VESSEL_GRASP_BELOW_M = 0.015  # the instruction: "grasp it 15 millimeters below the left point"
 VESSEL_WALL_INSET_M = 0.00075  # jaws centred on the wall, half a typical phantom wall inside its outer face
@@ -296,7 +299,7 @@ def _grasp_lines(robot: int, target: ParsedDetection, point: np.ndarray, yaw: fl
         f"open_gripper({robot})",
         f"rotate_gripper({robot}, {yaw:.4f})",
         f"move_gripper({robot}, [{_fmt(point + [0, 0, APPROACH_HEIGHT_M])}])",
-        f"if verify_object('{target.name}', {_fmt(target.position)}):",
+        f"if verify_object('{target.name}', {_fmt(target.position)}, tolerance={HOVER_VERIFY_TOLERANCE_M}):",
         f"    move_gripper({robot}, [{_fmt(point - [0, 0, GRASP_DEPTH_M])}])",
         f"    close_gripper({robot})",
     ]
