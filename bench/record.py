@@ -7,9 +7,9 @@ second of a typical record stream, per-record emit cost by record type, recordin
 simulated second, and `trial ls` latency over an index of 10,000 trials (Store.trials() and the
 CLI end to end). All medians are measured in this one run.
 
-``measure_recording_overhead(run_trial)`` is the hook for the trial-level overhead figure (the
-same trial with recording on and off, as a ratio): pass a function that runs one trial emitting
-into the sink it is given. Until the simulator lands, main() reports the per-record costs instead.
+``measure_recording_overhead(run_one, store)`` gives the trial-level overhead figure (the same
+trial with recording on and off, as a ratio); main() applies it to a reference needle-lift trial
+through sufia.runner.run_trial when that exists, and otherwise reports the per-record costs only.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Callable
 
-from sufia.store.records import NullSink, RecordSink
+from sufia.store.records import NullSink
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_outcome, record_stream
@@ -128,23 +128,64 @@ def bench_ls(root: Path, n: int, repeats: int) -> dict:
     }
 
 
-def measure_recording_overhead(run_trial: Callable[[RecordSink], None], store: Store, repeats: int = 3) -> dict:
-    """The same trial with recording off (NullSink) and on (a TrialRecorder), as a ratio of wall times.
+class _NullRecorder:
+    """Recording off: the recorder's life cycle, nothing written."""
 
-    ``run_trial(sink)`` must run one complete trial, emitting every record into ``sink``, deterministically.
+    def __enter__(self) -> "_NullRecorder":
+        return self
+
+    def __exit__(self, *_exc) -> bool:
+        return False
+
+    def emit(self, record) -> None:
+        NullSink().emit(record)
+
+    def finish(self, outcome):
+        return outcome
+
+
+class NullStore:
+    """A store that records nothing, for the recording-off half of the overhead figure."""
+
+    new_trial_id = staticmethod(Store.new_trial_id)
+
+    def recorder(self, header, attachments=None, **_options) -> _NullRecorder:
+        return _NullRecorder()
+
+
+def measure_recording_overhead(run_one: Callable[[object], object], store: Store, repeats: int = 3) -> dict:
+    """The same trial with recording off (NullStore) and on (the real store), as a ratio of median wall times.
+
+    ``run_one(store_like)`` must run one complete, deterministic trial against ``store_like``
+    (anything with new_trial_id() and recorder(header, attachments)). Runs alternate off/on.
     """
     off, on = [], []
-    for i in range(repeats):
+    run_one(NullStore())  # warm-up: imports, scene compilation caches
+    for _ in range(repeats):
         t0 = time.perf_counter()
-        run_trial(NullSink())
+        run_one(NullStore())
         off.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        with store.recorder(make_header(f"overhead-{i}-{time.time_ns()}"), {"scene.xml": SCENE_XML}) as rec:
-            run_trial(rec)
-            rec.finish(make_outcome([], 0.0))
+        run_one(store)
         on.append(time.perf_counter() - t0)
-    return {"off_s_median": round(median(off), 4), "on_s_median": round(median(on), 4),
-            "ratio": round(median(on) / median(off), 3), "target_ratio": 1.10}
+    return {"off_s_median": round(median(off), 3), "on_s_median": round(median(on), 3),
+            "ratio": round(median(on) / median(off), 3), "target_ratio": 1.10, "repeats": repeats}
+
+
+def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0) -> dict | None:
+    """Recording overhead of a real reference trial (needs sufia.runner: the simulator and planner)."""
+    try:
+        from sufia.runner import TrialSpec, run_trial
+    except ImportError:
+        return None
+    store = Store.open(root / "overhead", create=True)
+    spec = TrialSpec(task=task, seed=seed)
+    result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats)
+    recorded = store.trials()[-1]
+    result.update(task=task, seed=seed, sim_time_s=recorded.sim_time_s,
+                  file_MB=round((store.path / recorded.file).stat().st_size / 1e6, 3))
+    store.close()
+    return result
 
 
 def main() -> None:
@@ -158,10 +199,11 @@ def main() -> None:
             "machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": round(os.getloadavg()[0], 2)},
             "write": bench_write(root, TYPICAL, repeats),
             "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
-            "recording_overhead": None,
-            "recording_overhead_note": "needs the simulator: call measure_recording_overhead(run_trial, store); until "
-                                       "then see write.recording_cost_ms_per_sim_second",
+            "recording_overhead": bench_trial_overhead(root, 2 if args.quick else 3),
         }
+        if result["recording_overhead"] is None:
+            result["recording_overhead_note"] = ("needs sufia.runner (simulator + planner); until then see "
+                                                 "write.recording_cost_ms_per_sim_second")
     result["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=2))
 

@@ -22,6 +22,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from sufia.sim.types import CameraFrame, CameraIntrinsics
+from sufia.store import cdr_pack
 from sufia.store.records import (
     JSON_TOPICS,
     ArmState,
@@ -126,11 +127,6 @@ def _cdr(message: Any, typename: str) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(message, typename))
 
 
-def _quat_ros(wxyz: np.ndarray) -> Any:
-    w, x, y, z = (float(v) for v in wxyz)
-    return _msg("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w)
-
-
 def _image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
     height, width = pixels.shape[:2]
     raw = np.ascontiguousarray(pixels).view(np.uint8).reshape(-1)
@@ -159,14 +155,8 @@ def encode(record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]
     elif isinstance(record, ArmState):
         yield from _encode_arm(record, log_time_ns)
     elif isinstance(record, ObjectPoses):
-        transforms = [
-            _msg("geometry_msgs/msg/TransformStamped", header=_header(log_time_ns, WORLD_FRAME), child_frame_id=name,
-                 transform=_msg("geometry_msgs/msg/Transform",
-                                translation=_msg("geometry_msgs/msg/Vector3", **dict(zip("xyz", map(float, pos)))),
-                                rotation=_quat_ros(quat)))
-            for name, (pos, quat) in record.poses.items()
-        ]
-        yield ros_channel(Topic.TF, TF_MESSAGE, "ObjectPoses"), _cdr(_msg(TF_MESSAGE, transforms=transforms), TF_MESSAGE)
+        transforms = [(name, pos, _xyzw(quat)) for name, (pos, quat) in record.poses.items()]
+        yield ros_channel(Topic.TF, TF_MESSAGE, "ObjectPoses"), cdr_pack.tf_message(log_time_ns, WORLD_FRAME, transforms)
     elif isinstance(record, FrameRecord):
         yield from _encode_frame(record, log_time_ns)
     elif isinstance(record, SimCheckpoint):
@@ -182,20 +172,23 @@ def encode(record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]
         raise RecorderError(f"cannot record {type(record).__name__!r}: not a record type of sufia.store.records")
 
 
+def _xyzw(wxyz: np.ndarray) -> tuple[float, float, float, float]:
+    w, x, y, z = (float(v) for v in wxyz)
+    return x, y, z, w
+
+
+_NO_EFFORT = np.zeros(0)
+
+
 def _encode_arm(state: ArmState, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     arm = state.arm
-    js = _msg(JOINT_STATE, header=_header(log_time_ns, arm), name=list(state.joint_names),
-              position=np.asarray(state.positions, dtype=np.float64),
-              velocity=np.asarray(state.velocities, dtype=np.float64), effort=np.zeros(0))
-    yield ros_channel(Topic.measured_js(arm), JOINT_STATE, f"ArmState:js:{arm}"), _cdr(js, JOINT_STATE)
-    position = _msg("geometry_msgs/msg/Point", **dict(zip("xyz", map(float, state.tip_position))))
-    pose = _msg(POSE_STAMPED, header=_header(log_time_ns, WORLD_FRAME),
-                pose=_msg("geometry_msgs/msg/Pose", position=position, orientation=_quat_ros(state.tip_quaternion)))
-    yield ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"ArmState:cp:{arm}"), _cdr(pose, POSE_STAMPED)
-    jaw = _msg(JOINT_STATE, header=_header(log_time_ns, arm), name=["jaw"],
-               position=np.array([state.jaw_angle], dtype=np.float64),
-               velocity=np.array([state.jaw_velocity], dtype=np.float64), effort=np.zeros(0))
-    yield ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"ArmState:jaw:{arm}"), _cdr(jaw, JOINT_STATE)
+    js = cdr_pack.joint_state(log_time_ns, arm, state.joint_names, state.positions, state.velocities, _NO_EFFORT)
+    yield ros_channel(Topic.measured_js(arm), JOINT_STATE, f"ArmState:js:{arm}"), js
+    cp = cdr_pack.pose_stamped(log_time_ns, WORLD_FRAME, state.tip_position, _xyzw(state.tip_quaternion))
+    yield ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"ArmState:cp:{arm}"), cp
+    jaw = cdr_pack.joint_state(log_time_ns, arm, ("jaw",), np.array([state.jaw_angle]), np.array([state.jaw_velocity]),
+                               _NO_EFFORT)
+    yield ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"ArmState:jaw:{arm}"), jaw
 
 
 def _encode_frame(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
