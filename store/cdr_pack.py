@@ -9,14 +9,13 @@ with rosbags' ``serialize_cdr`` byte for byte); everything else goes through ros
 from __future__ import annotations
 
 import struct
+from functools import lru_cache
 
 import numpy as np
 
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
-_F64x3 = struct.Struct("<3d")
-_F64x4 = struct.Struct("<4d")
 _F64x7 = struct.Struct("<7d")
 
 
@@ -53,47 +52,85 @@ class _Buffer:
         self.raw(_STAMP.pack(log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000))
         self.string(frame_id)
 
-    def f64_sequence(self, values: np.ndarray) -> None:
-        values = np.ascontiguousarray(values, dtype="<f8")
-        self.u32(values.size)
-        if values.size:
-            self.align(8)
-            self.raw(values.tobytes())
-
-    def doubles(self, packer: struct.Struct, *values: float) -> None:
-        self.align(8)
-        self.raw(packer.pack(*values))
-
     def bytes(self) -> bytes:
         return b"".join(self.parts)
 
 
-def joint_state(log_time_ns: int, frame_id: str, names: tuple[str, ...] | list[str], position: np.ndarray,
-                velocity: np.ndarray, effort: np.ndarray) -> bytes:
+# Each message's layout depends only on its strings and array lengths, which stay the same for a
+# topic; the layout is computed once and each message only fills in the stamp and the numbers.
+
+
+@lru_cache(maxsize=512)
+def _joint_state_layout(frame_id: str, names: tuple[str, ...], lengths: tuple[int, int, int]):
     buf = _Buffer()
-    buf.header(log_time_ns, frame_id)
+    buf.header(0, frame_id)
     buf.u32(len(names))
     for name in names:
         buf.string(name)
-    buf.f64_sequence(position)
-    buf.f64_sequence(velocity)
-    buf.f64_sequence(effort)
-    return buf.bytes()
+    offsets = []
+    for n in lengths:
+        buf.u32(n)
+        if n:
+            buf.align(8)
+            offsets.append(len(CDR_LE_HEADER) + buf.size)
+            buf.raw(bytes(8 * n))
+        else:
+            offsets.append(None)
+    return buf.bytes(), tuple(offsets)
+
+
+def joint_state(log_time_ns: int, frame_id: str, names: tuple[str, ...] | list[str], position: np.ndarray,
+                velocity: np.ndarray, effort: np.ndarray) -> bytes:
+    arrays = tuple(np.ascontiguousarray(a, dtype="<f8").reshape(-1) for a in (position, velocity, effort))
+    template, offsets = _joint_state_layout(frame_id, tuple(names), tuple(a.size for a in arrays))
+    out = bytearray(template)
+    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+    for offset, values in zip(offsets, arrays):
+        if offset is not None:
+            out[offset: offset + 8 * values.size] = values.tobytes()
+    return bytes(out)
+
+
+@lru_cache(maxsize=64)
+def _pose_layout(frame_id: str):
+    buf = _Buffer()
+    buf.header(0, frame_id)
+    buf.align(8)
+    offset = len(CDR_LE_HEADER) + buf.size
+    buf.raw(bytes(8 * 7))
+    return buf.bytes(), offset
 
 
 def pose_stamped(log_time_ns: int, frame_id: str, position: np.ndarray, quaternion_xyzw: tuple[float, ...]) -> bytes:
+    template, offset = _pose_layout(frame_id)
+    out = bytearray(template)
+    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+    _F64x7.pack_into(out, offset, *(float(v) for v in position), *quaternion_xyzw)
+    return bytes(out)
+
+
+@lru_cache(maxsize=64)
+def _tf_layout(parent: str, children: tuple[str, ...]):
     buf = _Buffer()
-    buf.header(log_time_ns, frame_id)
-    buf.doubles(_F64x7, *(float(v) for v in position), *quaternion_xyzw)
-    return buf.bytes()
+    buf.u32(len(children))
+    offsets = []
+    for child in children:
+        buf.align(4)
+        stamp = len(CDR_LE_HEADER) + buf.size
+        buf.header(0, parent)
+        buf.string(child)
+        buf.align(8)
+        offsets.append((stamp, len(CDR_LE_HEADER) + buf.size))
+        buf.raw(bytes(8 * 7))
+    return buf.bytes(), tuple(offsets)
 
 
 def tf_message(log_time_ns: int, parent: str, transforms: list[tuple[str, np.ndarray, tuple[float, ...]]]) -> bytes:
     """transforms: (child frame, translation (3,), rotation as x, y, z, w)."""
-    buf = _Buffer()
-    buf.u32(len(transforms))
-    for child, translation, rotation_xyzw in transforms:
-        buf.header(log_time_ns, parent)
-        buf.string(child)
-        buf.doubles(_F64x7, *(float(v) for v in translation), *rotation_xyzw)
-    return buf.bytes()
+    template, offsets = _tf_layout(parent, tuple(child for child, _, _ in transforms))
+    out = bytearray(template)
+    sec, nanosec = log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000
+    for (stamp, numbers), (_, translation, rotation_xyzw) in zip(offsets, transforms):
+        _STAMP.pack_into(out, stamp, sec, nanosec)
+        _F64x7.pack_into(out, numbers, *(float(v) for v in translation), *rotation_xyzw)
+    return bytes(out)
