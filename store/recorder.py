@@ -4,7 +4,8 @@ Life cycle: ``with store.recorder(header, attachments) as rec: rec.emit(...); re
 Leaving the block by an exception (or without finish) still finishes the file, with outcome
 "interrupted", so nothing emitted so far is lost. A SIGKILL loses at most the chunk in progress:
 chunks are modest, and the recorder flushes after every LLM/code/event record and at least every
-``flush_interval_s`` of wall time.
+``flush_every_sim_s`` of simulated time. Flush points depend only on the records (never on wall
+time), so the same records always give the same file, byte for byte.
 
 log_time is sim time in ns, made monotonic (a record stamped earlier than the previous one is
 logged at the previous time); records at the same time keep emission order in the file, and
@@ -61,7 +62,7 @@ def file_sha256(path: Path) -> str:
 
 class TrialRecorder:
     def __init__(self, store: "Store", header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_interval_s: float = 0.5):
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5):
         if not isinstance(header, TrialHeader):
             raise RecorderError(f"recorder needs a TrialHeader, got {type(header).__name__}")
         attachments = dict(attachments or {})
@@ -76,7 +77,7 @@ class TrialRecorder:
         self.path = store.trial_file(header.trial_id)
         self.attachments = attachments
         self.chunk_size = chunk_size
-        self.flush_interval_s = flush_interval_s
+        self.flush_every_ns = sim_time_ns(flush_every_sim_s)
         self.bytes_written = 0
         self._file = None
         self._writer: Writer | None = None
@@ -87,7 +88,7 @@ class TrialRecorder:
         self._last_log_time = 0
         self._sequence = 0
         self._started = 0.0
-        self._last_flush = 0.0
+        self._last_flush_ns = 0
         self._summary: TrialSummary | None = None
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
 
@@ -99,7 +100,7 @@ class TrialRecorder:
             self._file = open(self.path, "xb")
         except FileExistsError:
             raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
-        self._started = self._last_flush = time.monotonic()
+        self._started = time.monotonic()
         try:
             self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
             self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
@@ -151,7 +152,7 @@ class TrialRecorder:
             raise RecorderError("the TrialOutcome is given to finish(), not emitted")
         with self._lock:
             self._write(record)
-            if isinstance(record, FLUSH_AFTER) or time.monotonic() - self._last_flush >= self.flush_interval_s:
+            if isinstance(record, FLUSH_AFTER) or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
                 self._flush()
 
     def _write(self, record: Any) -> None:
@@ -183,7 +184,7 @@ class TrialRecorder:
         self.bytes_written += len(cdr)
         self._last_log_time = log_time
         self._builder.add(None, log_time)
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
             self._flush()
 
     def _channel_id(self, spec: ChannelSpec) -> int:
@@ -200,7 +201,7 @@ class TrialRecorder:
 
     def _flush(self) -> None:
         self._writer.flush()
-        self._last_flush = time.monotonic()
+        self._last_flush_ns = self._last_log_time
 
     def _wall(self) -> float:
         return time.monotonic() - self._started

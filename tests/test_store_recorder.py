@@ -133,12 +133,19 @@ def test_index_row_summarises_the_trial(recorded):
     assert len(timeline["llm_calls"]) == 2 and timeline["llm_calls"][0]["finish_reason"] == "stop"
 
 
-def test_same_records_give_bitwise_identical_files(tmp_path):
-    config = StreamConfig(duration_s=0.5, frame_rate_hz=4.0, resolution=64)
+def test_same_records_give_bitwise_identical_files_whatever_the_pace(tmp_path):
+    import time
+
+    config = StreamConfig(duration_s=2.0, frame_rate_hz=2.0, resolution=64)
+    records = list(record_stream(config, seed=7))
     files = []
-    for name in ("one", "two"):
+    for name, pause_s in (("fast", 0.0), ("slow", 0.0015)):  # the slow one takes > 1 s of wall time
         with Store.open(tmp_path / name, create=True) as store:
-            summary, _ = record_trial(store, "same-id", config, seed=7)
+            with store.recorder(make_header("same-id"), {"scene.xml": SCENE_XML}) as rec:
+                for record in records:
+                    rec.emit(record)
+                    time.sleep(pause_s)
+                summary = rec.finish(make_outcome(records, config.duration_s))
             files.append((store.path / summary.file).read_bytes())
     assert files[0] == files[1]
 
