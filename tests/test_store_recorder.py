@@ -139,7 +139,7 @@ def test_same_records_give_bitwise_identical_files_whatever_the_pace(tmp_path):
     config = StreamConfig(duration_s=2.0, frame_rate_hz=2.0, resolution=64)
     records = list(record_stream(config, seed=7))
     files = []
-    for name, pause_s in (("fast", 0.0), ("slow", 0.0015)):  # the slow one takes > 1 s of wall time
+    for name, pause_s in (("fast", 0.0), ("slow", 0.004)):  # the slow one takes > 1 s of wall time
         with Store.open(tmp_path / name, create=True) as store:
             with store.recorder(make_header("same-id"), {"scene.xml": SCENE_XML}) as rec:
                 for record in records:
