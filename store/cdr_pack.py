@@ -134,3 +134,28 @@ def tf_message(log_time_ns: int, parent: str, transforms: list[tuple[str, np.nda
         _STAMP.pack_into(out, stamp, sec, nanosec)
         _F64x7.pack_into(out, numbers, *(float(v) for v in translation), *rotation_xyzw)
     return bytes(out)
+
+
+@lru_cache(maxsize=64)
+def _image_layout(frame_id: str, height: int, width: int, encoding: str, step: int, size: int):
+    buf = _Buffer()
+    buf.header(0, frame_id)
+    buf.u32(height)
+    buf.u32(width)
+    buf.string(encoding)
+    buf.raw(b"\0")  # is_bigendian
+    buf.u32(step)
+    buf.u32(size)
+    return buf.bytes()
+
+
+def image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
+    """sensor_msgs/Image of a little-endian (H, W[, C]) array; one copy of the pixels."""
+    height, width = pixels.shape[:2]
+    data = memoryview(np.ascontiguousarray(pixels)).cast("B")
+    template = _image_layout(frame_id, height, width, encoding, data.nbytes // height, data.nbytes)
+    out = bytearray(len(template) + data.nbytes)
+    out[: len(template)] = template
+    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+    out[len(template):] = data
+    return bytes(out)

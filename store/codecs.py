@@ -128,11 +128,7 @@ def _cdr(message: Any, typename: str) -> bytes:
 
 
 def _image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
-    height, width = pixels.shape[:2]
-    raw = np.ascontiguousarray(pixels).view(np.uint8).reshape(-1)
-    message = _msg(IMAGE, header=_header(log_time_ns, frame_id), height=height, width=width, encoding=encoding,
-                   is_bigendian=0, step=raw.size // height, data=raw)
-    return _cdr(message, IMAGE)
+    return cdr_pack.image(log_time_ns, frame_id, pixels, encoding)
 
 
 def _camera_info(log_time_ns: int, frame_id: str, k: CameraIntrinsics) -> bytes:

@@ -57,3 +57,18 @@ def test_tf_message_bytes_equal_rosbags(count):
     ]
     reference = TYPESTORE.serialize_cdr(T["tf2_msgs/msg/TFMessage"](transforms=transforms), "tf2_msgs/msg/TFMessage")
     assert cdr_pack.tf_message(t, "world", items) == bytes(reference)
+
+
+@pytest.mark.parametrize("encoding,dtype,channels", [("rgb8", np.uint8, 3), ("32FC1", "<f4", 1), ("32SC1", "<i4", 1),
+                                                     ("mono8", np.uint8, 1)])
+@pytest.mark.parametrize("frame", ["", "endoscope", "cam"])
+def test_image_bytes_equal_rosbags(encoding, dtype, channels, frame):
+    rng = np.random.default_rng(7)
+    shape = (5, 7, channels) if channels > 1 else (5, 7)
+    pixels = (rng.standard_normal(shape) * 100).astype(dtype)
+    t = int(rng.integers(0, 2**40))
+    raw = pixels.view(np.uint8).reshape(-1)
+    reference = TYPESTORE.serialize_cdr(
+        T["sensor_msgs/msg/Image"](header=header(t, frame), height=5, width=7, encoding=encoding, is_bigendian=0,
+                                   step=raw.size // 5, data=raw), "sensor_msgs/msg/Image")
+    assert cdr_pack.image(t, frame, pixels, encoding) == bytes(reference)
