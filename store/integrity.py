@@ -20,12 +20,16 @@ class HashChain:
         self.count = 0
 
     def update(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        self.update_digest(topic, log_time_ns, hashlib.sha256(data).digest())
+
+    def update_digest(self, topic: str, log_time_ns: int, data_sha256: bytes) -> None:
+        """The same step as update(), given sha256(data) computed elsewhere (e.g. beside compression)."""
         digest = hashlib.sha256()
         digest.update(self._head)
         digest.update(topic.encode())
         digest.update(b"\0")
         digest.update(int(log_time_ns).to_bytes(8, "big"))
-        digest.update(hashlib.sha256(data).digest())
+        digest.update(data_sha256)
         self._head = digest.digest()
         self.count += 1
 

@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,6 +39,21 @@ if TYPE_CHECKING:
     from sufia.store.store import Store
 
 log = logging.getLogger(__name__)
+PARALLEL_HASH_BYTES = 256 * 1024
+_hasher: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _hashing_thread() -> ThreadPoolExecutor:
+    """One hashing thread per process (a forked child inherits the executor but not its thread)."""
+    global _hasher
+    if _hasher is None or _hasher[0] != os.getpid():
+        _hasher = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="sufia-chain-hash"))
+    return _hasher[1]
+
+
+def _sha256(data: bytes) -> bytes:
+    return hashlib.sha256(data).digest()
+
 DEFAULT_CHUNK_SIZE = 512 * 1024
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
@@ -163,10 +179,16 @@ class TrialRecorder:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
-        for spec, data in messages:
+        # Large payloads (images) are hashed on a helper thread while mcap compresses: both release the GIL.
+        hasher = _hashing_thread() if any(len(data) >= PARALLEL_HASH_BYTES for _, data in messages) else None
+        digests = [hasher.submit(_sha256, data) if len(data) >= PARALLEL_HASH_BYTES else None for _, data in messages]
+        for (spec, data), digest in zip(messages, digests):
             self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
                                      sequence=self._sequence)
-            self._chain.update(spec.topic, log_time, data)
+            if digest is None:
+                self._chain.update(spec.topic, log_time, data)
+            else:
+                self._chain.update_digest(spec.topic, log_time, digest.result())
             self._sequence += 1
             self.bytes_written += len(data)
         self._last_log_time = log_time

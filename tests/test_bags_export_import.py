@@ -165,11 +165,12 @@ def test_store_survives_pickling_and_fork(trial, tmp_path):
     assert again.get(summary.id) == store.get(summary.id)
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(2) as pool:
-        ids = pool.map(_record_in_worker, [(store, f"forked-{i}") for i in range(2)])
+        ids = pool.map_async(_record_in_worker, [(store, f"forked-{i}") for i in range(2)]).get(timeout=60)
     assert {store.get(i).status for i in ids} == {"complete"}
 
 
 def _record_in_worker(args):
     store, trial_id = args
-    summary, _ = record_trial(store, trial_id, StreamConfig(duration_s=0.2, frame_rate_hz=0, resolution=32))
+    # 512x512 frames: their payloads go through the recorder's hashing thread, which a fork must not inherit dead
+    summary, _ = record_trial(store, trial_id, StreamConfig(duration_s=0.3, frame_rate_hz=5.0, resolution=512))
     return summary.id
