@@ -169,7 +169,9 @@ def measure_recording_overhead(run_one: Callable[[object], object], store: Store
         run_one(store)
         on.append(time.perf_counter() - t0)
     return {"off_s_median": round(median(off), 3), "on_s_median": round(median(on), 3),
-            "ratio": round(median(on) / median(off), 3), "target_ratio": 1.10, "repeats": repeats}
+            "ratio": round(median(on) / median(off), 3),
+            "ratio_of_fastest": round(min(on) / min(off), 3),  # less sensitive to other load on the machine
+            "target_ratio": 1.10, "repeats": repeats}
 
 
 def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0) -> dict | None:
@@ -199,7 +201,7 @@ def main() -> None:
             "machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": round(os.getloadavg()[0], 2)},
             "write": bench_write(root, TYPICAL, repeats),
             "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
-            "recording_overhead": bench_trial_overhead(root, 2 if args.quick else 3),
+            "recording_overhead": bench_trial_overhead(root, 2 if args.quick else 5),
         }
         if result["recording_overhead"] is None:
             result["recording_overhead_note"] = ("needs sufia.runner (simulator + planner); until then see "
