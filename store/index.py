@@ -156,6 +156,15 @@ def _make_engine(db_path: Path) -> Engine:
     return engine
 
 
+def _tables_differ(conn: Connection) -> bool:
+    """True when some table of ours exists with other columns than this code defines."""
+    for table in Base.metadata.sorted_tables:
+        found = [row[1] for row in conn.exec_driver_sql(f"PRAGMA table_info({table.name})")]
+        if found and set(found) != {c.name for c in table.columns}:
+            return True
+    return False
+
+
 class Index:
     def __init__(self, db_path: Path):
         self.db_path = db_path
@@ -166,6 +175,8 @@ class Index:
         self.rebuilt = False
         with self._write() as conn:
             version = conn.exec_driver_sql("PRAGMA user_version").scalar()
+            if version == 0 and _tables_differ(conn):
+                version = -1  # an unversioned index from an earlier layout
             if version not in (0, INDEX_SCHEMA_VERSION):
                 # An index of another layout: it is only a cache of the trial files, so start it afresh.
                 Base.metadata.drop_all(conn)

@@ -233,3 +233,17 @@ def test_llm_request_without_response_and_api_call_without_result_index_and_rein
     with Store.open(path) as store:
         store.reindex()
         assert store.index.dump() == live
+
+
+def test_unversioned_index_of_an_older_layout_is_rebuilt_on_open(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "store"
+    with Store.open(path, create=True) as store:
+        record_trial(store, "old", SMALL)
+        live = store.index.dump()
+    with sqlite3.connect(path / INDEX_FILE) as db:  # what an index from before the header columns looked like
+        db.execute("PRAGMA user_version=0")
+        db.execute("ALTER TABLE trials DROP COLUMN checker")
+    with Store.open(path) as store:
+        assert store.index.rebuilt and store.index.dump() == live
