@@ -4,7 +4,8 @@ Life cycle: ``with store.recorder(header, attachments) as rec: rec.emit(...); re
 Leaving the block by an exception (or without finish) still finishes the file, with outcome
 "interrupted", so nothing emitted so far is lost. A SIGKILL loses at most the chunk in progress:
 chunks are modest, and the recorder flushes after every LLM/code/event record and at least every
-``flush_interval_s`` of wall time.
+``flush_every_sim_s`` of simulated time. Flush points depend only on the records (never on wall
+time), so the same records always give the same file, byte for byte.
 
 log_time is sim time in ns, made monotonic (a record stamped earlier than the previous one is
 logged at the previous time); records at the same time keep emission order in the file, and
@@ -18,6 +19,7 @@ import logging
 import math
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +39,21 @@ if TYPE_CHECKING:
     from sufia.store.store import Store
 
 log = logging.getLogger(__name__)
+PARALLEL_HASH_BYTES = 256 * 1024
+_hasher: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _hashing_thread() -> ThreadPoolExecutor:
+    """One hashing thread per process (a forked child inherits the executor but not its thread)."""
+    global _hasher
+    if _hasher is None or _hasher[0] != os.getpid():
+        _hasher = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="sufia-chain-hash"))
+    return _hasher[1]
+
+
+def _sha256(data: bytes) -> bytes:
+    return hashlib.sha256(data).digest()
+
 DEFAULT_CHUNK_SIZE = 512 * 1024
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
@@ -61,7 +78,7 @@ def file_sha256(path: Path) -> str:
 
 class TrialRecorder:
     def __init__(self, store: "Store", header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_interval_s: float = 0.5):
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5):
         if not isinstance(header, TrialHeader):
             raise RecorderError(f"recorder needs a TrialHeader, got {type(header).__name__}")
         attachments = dict(attachments or {})
@@ -76,7 +93,7 @@ class TrialRecorder:
         self.path = store.trial_file(header.trial_id)
         self.attachments = attachments
         self.chunk_size = chunk_size
-        self.flush_interval_s = flush_interval_s
+        self.flush_every_ns = sim_time_ns(flush_every_sim_s)
         self.bytes_written = 0
         self._file = None
         self._writer: Writer | None = None
@@ -87,7 +104,7 @@ class TrialRecorder:
         self._last_log_time = 0
         self._sequence = 0
         self._started = 0.0
-        self._last_flush = 0.0
+        self._last_flush_ns = 0
         self._summary: TrialSummary | None = None
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
 
@@ -99,7 +116,7 @@ class TrialRecorder:
             self._file = open(self.path, "xb")
         except FileExistsError:
             raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
-        self._started = self._last_flush = time.monotonic()
+        self._started = time.monotonic()
         try:
             self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
             self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
@@ -151,7 +168,7 @@ class TrialRecorder:
             raise RecorderError("the TrialOutcome is given to finish(), not emitted")
         with self._lock:
             self._write(record)
-            if isinstance(record, FLUSH_AFTER) or time.monotonic() - self._last_flush >= self.flush_interval_s:
+            if isinstance(record, FLUSH_AFTER) or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
                 self._flush()
 
     def _write(self, record: Any) -> None:
@@ -162,10 +179,16 @@ class TrialRecorder:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
-        for spec, data in messages:
+        # Large payloads (images) are hashed on a helper thread while mcap compresses: both release the GIL.
+        hasher = _hashing_thread() if any(len(data) >= PARALLEL_HASH_BYTES for _, data in messages) else None
+        digests = [hasher.submit(_sha256, data) if len(data) >= PARALLEL_HASH_BYTES else None for _, data in messages]
+        for (spec, data), digest in zip(messages, digests):
             self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
                                      sequence=self._sequence)
-            self._chain.update(spec.topic, log_time, data)
+            if digest is None:
+                self._chain.update(spec.topic, log_time, data)
+            else:
+                self._chain.update_digest(spec.topic, log_time, digest.result())
             self._sequence += 1
             self.bytes_written += len(data)
         self._last_log_time = log_time
@@ -183,7 +206,7 @@ class TrialRecorder:
         self.bytes_written += len(cdr)
         self._last_log_time = log_time
         self._builder.add(None, log_time)
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
             self._flush()
 
     def _channel_id(self, spec: ChannelSpec) -> int:
@@ -200,7 +223,7 @@ class TrialRecorder:
 
     def _flush(self) -> None:
         self._writer.flush()
-        self._last_flush = time.monotonic()
+        self._last_flush_ns = self._last_log_time
 
     def _wall(self) -> float:
         return time.monotonic() - self._started

@@ -20,7 +20,8 @@ def _back_project(frame, mask):
     v, u = np.nonzero(mask)
     z = frame.depth[v, u]
     k = frame.intrinsics
-    camera = np.column_stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z])
+    # OpenCV convention: pixel centres at integer indices, principal point at (W-1)/2.
+    camera = np.column_stack([(u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z])
     return camera @ frame.world_from_camera[:3, :3].T + frame.world_from_camera[:3, 3]
 
 
@@ -30,7 +31,7 @@ def test_frame_shapes_intrinsics_and_labels(frame_and_workspace):
     assert frame.depth.shape == (512, 512) and frame.depth.dtype == np.float32
     assert frame.segmentation.shape == (512, 512) and frame.segmentation.dtype == np.int32
     assert frame.intrinsics.fx == pytest.approx(0.5 * 512 / np.tan(np.radians(45) / 2))
-    assert (frame.intrinsics.cx, frame.intrinsics.cy) == (256, 256)
+    assert (frame.intrinsics.cx, frame.intrinsics.cy) == (255.5, 255.5)
     rotation = frame.world_from_camera[:3, :3]
     assert np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-9)
     assert sorted(frame.labels.values()) == sorted(["table", "tissue_pad", "PSM1", "PSM2", "needle"])

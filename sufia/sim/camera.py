@@ -43,7 +43,9 @@ class Endoscope:
         self.width, self.height = int(model.vis.global_.offwidth), int(model.vis.global_.offheight)
         fovy = math.radians(float(model.cam_fovy[self.camera_id]))
         f = 0.5 * self.height / math.tan(fovy / 2)
-        self.intrinsics = CameraIntrinsics(self.width, self.height, f, f, self.width / 2, self.height / 2)
+        # Principal point in pixel-index coordinates: pixel c spans [c, c+1), so the optical axis
+        # passes through index (W-1)/2 (measured: W/2 biased back-projection by 0.2 mm in x).
+        self.intrinsics = CameraIntrinsics(self.width, self.height, f, f, (self.width - 1) / 2, (self.height - 1) / 2)
         self.labels = {index: obj.label for index, obj in enumerate(scene.objects)}
         # Lookup tables from MuJoCo (object type, id) to instance id; -1 where no object owns it.
         self._geom_instance = np.full(model.ngeom + 1, -1, dtype=np.int32)

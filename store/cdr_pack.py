@@ -1,0 +1,161 @@
+"""Direct little-endian CDR packing of the three messages recorded at 50 Hz and more
+(sensor_msgs/JointState, geometry_msgs/PoseStamped, tf2_msgs/TFMessage).
+
+rosbags' generic serializer costs about 30 us a message, which at two arms x three topics + /tf
+is most of what recording a trial costs. These packers write the same bytes (tests compare them
+with rosbags' ``serialize_cdr`` byte for byte); everything else goes through rosbags.
+"""
+
+from __future__ import annotations
+
+import struct
+from functools import lru_cache
+
+import numpy as np
+
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_F64x7 = struct.Struct("<7d")
+
+
+class _Buffer:
+    """Body after the encapsulation header; alignment is relative to the body start."""
+
+    __slots__ = ("parts", "size")
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [CDR_LE_HEADER]
+        self.size = 0
+
+    def align(self, n: int) -> None:
+        pad = -self.size % n
+        if pad:
+            self.parts.append(b"\0" * pad)
+            self.size += pad
+
+    def raw(self, data: bytes) -> None:
+        self.parts.append(data)
+        self.size += len(data)
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.raw(_U32.pack(value))
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b"\0"
+        self.u32(len(data))
+        self.raw(data)
+
+    def header(self, log_time_ns: int, frame_id: str) -> None:
+        self.align(4)
+        self.raw(_STAMP.pack(log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000))
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+# Each message's layout depends only on its strings and array lengths, which stay the same for a
+# topic; the layout is computed once and each message only fills in the stamp and the numbers.
+
+
+@lru_cache(maxsize=512)
+def _joint_state_layout(frame_id: str, names: tuple[str, ...], lengths: tuple[int, int, int]):
+    buf = _Buffer()
+    buf.header(0, frame_id)
+    buf.u32(len(names))
+    for name in names:
+        buf.string(name)
+    offsets = []
+    for n in lengths:
+        buf.u32(n)
+        if n:
+            buf.align(8)
+            offsets.append(len(CDR_LE_HEADER) + buf.size)
+            buf.raw(bytes(8 * n))
+        else:
+            offsets.append(None)
+    return buf.bytes(), tuple(offsets)
+
+
+def joint_state(log_time_ns: int, frame_id: str, names: tuple[str, ...] | list[str], position: np.ndarray,
+                velocity: np.ndarray, effort: np.ndarray) -> bytes:
+    arrays = tuple(np.ascontiguousarray(a, dtype="<f8").reshape(-1) for a in (position, velocity, effort))
+    template, offsets = _joint_state_layout(frame_id, tuple(names), tuple(a.size for a in arrays))
+    out = bytearray(template)
+    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+    for offset, values in zip(offsets, arrays):
+        if offset is not None:
+            out[offset: offset + 8 * values.size] = values.tobytes()
+    return bytes(out)
+
+
+@lru_cache(maxsize=64)
+def _pose_layout(frame_id: str):
+    buf = _Buffer()
+    buf.header(0, frame_id)
+    buf.align(8)
+    offset = len(CDR_LE_HEADER) + buf.size
+    buf.raw(bytes(8 * 7))
+    return buf.bytes(), offset
+
+
+def pose_stamped(log_time_ns: int, frame_id: str, position: np.ndarray, quaternion_xyzw: tuple[float, ...]) -> bytes:
+    template, offset = _pose_layout(frame_id)
+    out = bytearray(template)
+    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+    _F64x7.pack_into(out, offset, *(float(v) for v in position), *quaternion_xyzw)
+    return bytes(out)
+
+
+@lru_cache(maxsize=64)
+def _tf_layout(parent: str, children: tuple[str, ...]):
+    buf = _Buffer()
+    buf.u32(len(children))
+    offsets = []
+    for child in children:
+        buf.align(4)
+        stamp = len(CDR_LE_HEADER) + buf.size
+        buf.header(0, parent)
+        buf.string(child)
+        buf.align(8)
+        offsets.append((stamp, len(CDR_LE_HEADER) + buf.size))
+        buf.raw(bytes(8 * 7))
+    return buf.bytes(), tuple(offsets)
+
+
+def tf_message(log_time_ns: int, parent: str, transforms: list[tuple[str, np.ndarray, tuple[float, ...]]]) -> bytes:
+    """transforms: (child frame, translation (3,), rotation as x, y, z, w)."""
+    template, offsets = _tf_layout(parent, tuple(child for child, _, _ in transforms))
+    out = bytearray(template)
+    sec, nanosec = log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000
+    for (stamp, numbers), (_, translation, rotation_xyzw) in zip(offsets, transforms):
+        _STAMP.pack_into(out, stamp, sec, nanosec)
+        _F64x7.pack_into(out, numbers, *(float(v) for v in translation), *rotation_xyzw)
+    return bytes(out)
+
+
+@lru_cache(maxsize=64)
+def _image_layout(frame_id: str, height: int, width: int, encoding: str, step: int, size: int):
+    buf = _Buffer()
+    buf.header(0, frame_id)
+    buf.u32(height)
+    buf.u32(width)
+    buf.string(encoding)
+    buf.raw(b"\0")  # is_bigendian
+    buf.u32(step)
+    buf.u32(size)
+    return buf.bytes()
+
+
+def image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
+    """sensor_msgs/Image of a little-endian (H, W[, C]) array; one copy of the pixels."""
+    height, width = pixels.shape[:2]
+    data = memoryview(np.ascontiguousarray(pixels)).cast("B")
+    template = _image_layout(frame_id, height, width, encoding, data.nbytes // height, data.nbytes)
+    out = bytearray(len(template) + data.nbytes)
+    out[: len(template)] = template
+    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+    out[len(template):] = data
+    return bytes(out)
