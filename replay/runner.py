@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sufia.errors import CheckFailed, UsageError
-from sufia.replay.compare import Divergence, ReplayComparator, first_field_difference, comparable
+from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
 from sufia.store.records import LLMRequest, LLMResponse, SimCheckpoint
 

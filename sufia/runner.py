@@ -8,7 +8,6 @@ from __future__ import annotations
 import getpass
 import platform
 import socket
-import sys
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone

@@ -11,13 +11,12 @@ import numpy as np
 import pytest
 
 from chat_server import ChatServer, Respond
-from sufia.errors import CheckFailed
 from sufia.llm.registry import make_backend
 from sufia.replay.offline import offline_perception_replay
 from sufia.replay.runner import ReplayRefused, replay_trial
 from sufia.runner import TrialSpec, run_trial
 from sufia.sim.types import CameraFrame
-from sufia.store.records import FrameRecord, LLMResponse
+from sufia.store.records import FrameRecord
 from trial_helpers import FAST_RETRY, edit_response, open_store, reference_answer, rewrite_trial
 
 

@@ -12,7 +12,7 @@ from typing import Optional
 import typer
 from typer.core import TyperGroup
 
-from sufia.cli.common import OutputFormat, console, err_console, print_json, resolve_store
+from sufia.cli.common import STORE_OPTION, OutputFormat, console, err_console, open_store, print_json
 from sufia.errors import CheckFailed, UsageError
 
 REVIEW = "review"
@@ -37,26 +37,19 @@ audit_app = typer.Typer(
     help="Review a trial (sufia audit ID --out FILE.html|.md), annotate it, verify its integrity.",
 )
 
-StoreOption = typer.Option(None, "--store", help="Store directory (default $SUFIA_STORE or ./sufia-store).")
-
-
-def _open(store: Path | None):
-    from sufia.store.store import Store
-
-    return Store.open(resolve_store(store))
 
 
 @audit_app.command(REVIEW)
 def review(
     trial_id: str = typer.Argument(..., help="Trial id."),
-    store: Optional[Path] = StoreOption,
+    store: Optional[Path] = STORE_OPTION,
     out: Optional[Path] = typer.Option(None, "--out", help="FILE.html (self-contained) or FILE.md (+ FILE_frames/)."),
 ) -> None:
     """A complete review of one trial: identity, criteria, timeline, key frames, outcome, annotations, integrity."""
     from sufia.reports.audit import build_audit
     from sufia.reports.render_audit import render_audit_markdown, write_audit
 
-    document = build_audit(_open(store), trial_id)
+    document = build_audit(open_store(store), trial_id)
     if out is None:
         text, _ = render_audit_markdown(document, f"{trial_id}_frames")
         typer.echo(text, nl=False)
@@ -71,13 +64,13 @@ def annotate(
     reviewer: str = typer.Option(..., "--reviewer", help="Who is reviewing."),
     verdict: str = typer.Option(..., "--verdict", help="planning, execution, excluded or confirmed."),
     reason: str = typer.Option(..., "--reason", help="Why."),
-    store: Optional[Path] = StoreOption,
+    store: Optional[Path] = STORE_OPTION,
     output_format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Append a reviewer entry (append-only, hash-chained; a later entry supersedes, never erases)."""
     from sufia.reports.annotations import AnnotationLog
 
-    opened = _open(store)
+    opened = open_store(store)
     opened.get(trial_id)  # unknown id -> clear error before anything is written
     entry = AnnotationLog(opened.path).append(trial_id, reviewer, verdict, reason)
     if output_format is OutputFormat.json:
@@ -110,7 +103,7 @@ def _problems(result: dict) -> list[str]:
 def verify(
     trial_id: Optional[str] = typer.Argument(None, help="Trial id (or --all)."),
     all_trials: bool = typer.Option(False, "--all", help="Verify every trial of the store."),
-    store: Optional[Path] = StoreOption,
+    store: Optional[Path] = STORE_OPTION,
     output_format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Recompute file hash, hash chain (and signature) of a trial and compare with its index row; exit 1 on mismatch."""
@@ -118,7 +111,7 @@ def verify(
 
     if (trial_id is None) == (not all_trials):
         raise UsageError("give a trial id or --all (not both)")
-    opened = _open(store)
+    opened = open_store(store)
     ids = [s.id for s in opened.trials()] if all_trials else [trial_id]
     if not all_trials:
         opened.get(trial_id)

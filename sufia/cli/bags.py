@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from sufia.cli.common import OutputFormat, err_console, print_json
-from sufia.cli.store_cmd import FORMAT_OPTION, STORE_OPTION, open_store
+from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, open_store
 
 
 class BagFormatChoice(str, Enum):

@@ -13,6 +13,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
+import typer
 from rich.console import Console
 
 DEFAULT_STORE_DIR = "sufia-store"
@@ -33,6 +34,31 @@ def resolve_store(store: Path | None) -> Path:
         return store
     env = os.environ.get(STORE_ENV)
     return Path(env) if env else Path.cwd() / DEFAULT_STORE_DIR
+
+
+class OutcomeFilter(str, Enum):
+    success = "success"
+    failure = "failure"
+    transferred = "transferred"
+    interrupted = "interrupted"
+    incomplete = "incomplete"
+
+
+# Options shared by every command that reads a store or filters trials (one definition each).
+STORE_OPTION = typer.Option(None, "--store", help="Store directory (default: $SUFIA_STORE, else ./sufia-store).")
+FORMAT_OPTION = typer.Option(OutputFormat.table, "--format", help="table or json (json: stdout holds only the document).")
+TASK_FILTER = typer.Option(None, "--task", help="Only trials of this task.")
+MODEL_FILTER = typer.Option(None, "--model", help="Only trials of this model (registry short name).")
+OUTCOME_FILTER = typer.Option(None, "--outcome", help="Only trials with this outcome.")
+VARIANT_FILTER = typer.Option(None, "--variant", help="Only trials of this needle variant.")
+PERCEPTION_FILTER = typer.Option(None, "--perception", help="Only trials with this perception module.")
+
+
+def open_store(store: Path | None, create: bool = False):
+    """The store named by --store / $SUFIA_STORE / ./sufia-store."""
+    from sufia.store.store import Store
+
+    return Store.open(resolve_store(store), create=create)
 
 
 def print_json(document: Any) -> None:

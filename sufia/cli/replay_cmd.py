@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from sufia.cli.common import OutputFormat, console, err_console, print_json, resolve_store
+from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
 from sufia.errors import UsageError
 
 FILTER_KEYS = ("task", "model", "outcome", "variant", "perception")
@@ -48,8 +48,8 @@ def replay(
     offline: bool = typer.Option(False, help="With --perception: re-run perception on the recorded frames only."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes for --where batches."),
     cache: bool = typer.Option(False, help="Counterfactual: answer requests identical to stored ones from the store."),
-    store: Optional[Path] = typer.Option(None, help="Store directory."),
-    format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    store: Optional[Path] = STORE_OPTION,
+    format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Replay recorded trials and report what changed."""
     from sufia.store.store import Store

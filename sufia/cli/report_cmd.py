@@ -8,7 +8,10 @@ from typing import Optional
 
 import typer
 
-from sufia.cli.common import console, err_console, print_json, resolve_store
+from sufia.cli.common import (
+    MODEL_FILTER, OUTCOME_FILTER, PERCEPTION_FILTER, STORE_OPTION, TASK_FILTER, VARIANT_FILTER,
+    OutcomeFilter, console, err_console, open_store, print_json,
+)
 
 
 class ReportFormat(str, Enum):
@@ -27,19 +30,13 @@ class Grouping(str, Enum):
     perception = "perception"
 
 
-def open_store(store: Path | None):
-    from sufia.store.store import Store
-
-    return Store.open(resolve_store(store))
-
-
 def report(
-    store: Optional[Path] = typer.Option(None, "--store", help="Store directory (default $SUFIA_STORE or ./sufia-store)."),
-    task: Optional[str] = typer.Option(None, "--task", help="Only this task."),
-    model: Optional[str] = typer.Option(None, "--model", help="Only this model (registry short name)."),
-    outcome: Optional[str] = typer.Option(None, "--outcome", help="Only this outcome."),
-    variant: Optional[str] = typer.Option(None, "--variant", help="Only this needle variant."),
-    perception: Optional[str] = typer.Option(None, "--perception", help="Only this perception module."),
+    store: Optional[Path] = STORE_OPTION,
+    task: Optional[str] = TASK_FILTER,
+    model: Optional[str] = MODEL_FILTER,
+    outcome: Optional[OutcomeFilter] = OUTCOME_FILTER,
+    variant: Optional[str] = VARIANT_FILTER,
+    perception: Optional[str] = PERCEPTION_FILTER,
     by: Grouping = typer.Option(Grouping.task, "--by", help="task: Table I; variant: Table II; model / perception: x tasks."),
     compare: Optional[tuple[str, str]] = typer.Option(
         None, "--compare", help="Paired comparison of two sides, e.g. --compare reference gpt-4 or perception:A perception:B."
@@ -53,7 +50,7 @@ def report(
 
     opened = open_store(store)
     result = report_from_store(
-        opened, by=by.value, compare=compare, task=task, model=model, outcome=outcome, variant=variant, perception=perception
+        opened, by=by.value, compare=compare, task=task, model=model, outcome=outcome.value if outcome else None, variant=variant, perception=perception
     )
     if output_format is ReportFormat.table and out is None:
         for table in render_text.rich_tables(result):

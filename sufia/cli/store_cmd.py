@@ -7,19 +7,10 @@ from typing import Optional
 
 import typer
 
-from sufia.cli.common import OutputFormat, console, print_json, resolve_store
+from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, open_store, print_json
 
 store_app = typer.Typer(name="store", help="Maintain a trial store (MCAP files + SQLite index).", no_args_is_help=True)
 
-STORE_OPTION = typer.Option(None, "--store", help="Store directory (default: $SUFIA_STORE, else ./sufia-store).")
-FORMAT_OPTION = typer.Option(OutputFormat.table, "--format", help="table or json (json: stdout holds only the document).")
-
-
-def open_store(store: Optional[Path], create: bool = False):
-    """The store named by --store / $SUFIA_STORE / ./sufia-store (shared by the trial, export and import commands)."""
-    from sufia.store.store import Store
-
-    return Store.open(resolve_store(store), create=create)
 
 
 @store_app.command("reindex")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 from typing import Any, Optional
 
@@ -10,28 +9,22 @@ import typer
 from rich.panel import Panel
 from rich.table import Table
 
-from sufia.cli.common import OutputFormat, console, err_console, print_json
-from sufia.cli.store_cmd import FORMAT_OPTION, STORE_OPTION, open_store
+from sufia.cli.common import (
+    FORMAT_OPTION, MODEL_FILTER, OUTCOME_FILTER, PERCEPTION_FILTER, STORE_OPTION, TASK_FILTER, VARIANT_FILTER,
+    OutcomeFilter, OutputFormat, console, err_console, open_store, print_json,
+)
 
 trial_app = typer.Typer(name="trial", help="Run, list and inspect trials.", no_args_is_help=True)
-
-
-class OutcomeFilter(str, Enum):
-    success = "success"
-    failure = "failure"
-    transferred = "transferred"
-    interrupted = "interrupted"
-    incomplete = "incomplete"
 
 
 @trial_app.command("ls")
 def ls(
     store: Optional[Path] = STORE_OPTION,
-    task: Optional[str] = typer.Option(None, "--task", help="Only trials of this task."),
-    model: Optional[str] = typer.Option(None, "--model", help="Only trials of this model (registry short name)."),
-    outcome: Optional[OutcomeFilter] = typer.Option(None, "--outcome", help="Only trials with this outcome."),
-    variant: Optional[str] = typer.Option(None, "--variant", help="Only trials of this needle variant."),
-    perception: Optional[str] = typer.Option(None, "--perception", help="Only trials with this perception module."),
+    task: Optional[str] = TASK_FILTER,
+    model: Optional[str] = MODEL_FILTER,
+    outcome: Optional[OutcomeFilter] = OUTCOME_FILTER,
+    variant: Optional[str] = VARIANT_FILTER,
+    perception: Optional[str] = PERCEPTION_FILTER,
     parent: Optional[str] = typer.Option(None, "--parent", help="Only replays of this trial."),
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:

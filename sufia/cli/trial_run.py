@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
@@ -13,7 +12,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sufia.cli.common import OutputFormat, console, err_console, print_json, resolve_store
+from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
 from sufia.errors import UsageError
 
 SUMMARY_FIELDS = (
@@ -94,8 +93,8 @@ def run(
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
-    store: Optional[Path] = typer.Option(None, help="Store directory (default $SUFIA_STORE or ./sufia-store)."),
-    format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    store: Optional[Path] = STORE_OPTION,
+    format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Run trials of a task and record each one to the store."""
     from sufia.llm.registry import get_model_spec

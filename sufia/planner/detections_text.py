@@ -7,7 +7,6 @@ state beyond what an LLM would see.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 

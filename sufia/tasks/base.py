@@ -8,7 +8,7 @@ scenario is a pure function of (task, seed, variant).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from sufia.errors import UnknownName
