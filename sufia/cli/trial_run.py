@@ -143,11 +143,14 @@ def run(
         return
     table = Table(title=f"{task} — model {model}" + (" (scripted baseline, not an LLM)" if model == "reference" else ""))
     table.add_column("id", no_wrap=True, min_width=32)  # the handle for show/replay/audit: never cut
-    for column in ("seed", "outcome", "failure mode", "steps", "LLM calls", "sim s", "wall s"):
-        table.add_column(column)
+    table.add_column("seed", justify="right")
+    table.add_column("outcome", no_wrap=True)
+    for column in ("steps", "LLM", "sim s", "wall s"):
+        table.add_column(column, justify="right")
     for t in results:
-        table.add_row(t["id"], str(t["seed"]), t["outcome"], t["failure_mode"] or "-", str(t["planning_steps"]),
-                      str(t["llm_calls"]), f"{t['sim_time_s']:.2f}", f"{t['wall_time_s']:.2f}")
+        outcome = t["outcome"] + (f"/{t['failure_mode']}" if t["failure_mode"] else "")
+        table.add_row(t["id"], str(t["seed"]), outcome, str(t["planning_steps"]), str(t["llm_calls"]),
+                      f"{t['sim_time_s']:.1f}", f"{t['wall_time_s']:.1f}")
     console.print(table)
     s = document["summary"]
     console.print(f"{s['successes']}/{s['n']} succeeded; outcomes {s['outcomes']}; store {store_path}")
