@@ -112,3 +112,22 @@ def test_cli_unknown_trial_id_is_a_clear_error(recorded):
     store, _ = recorded
     done = _cli("replay", "no-such-trial", store=store)
     assert done.returncode == 2 and "no-such-trial" in done.stderr and "Traceback" not in done.stderr
+
+
+PERTURBED = {
+    "moved": TrialSpec(task="needle_lift", seed=5, perturbations=(
+        {"kind": "move_object", "object": "needle", "trigger_distance": 0.03, "offset": [0.012, -0.01]},)),
+    "slipped": TrialSpec(task="needle_lift", seed=2, perturbations=({"kind": "grasp_slip", "object": "needle", "after_s": 0.3},)),
+    "hidden": TrialSpec(task="needle_lift", seed=0, perturbations=({"kind": "hide_object", "object": "needle"},)),
+    "color-N5": TrialSpec(task="needle_lift", seed=1, variant="N5", perception="color"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PERTURBED))
+def test_exact_replay_reproduces_perturbations_and_colour_perception(case, tmp_path):
+    """Perturbations fire on simulated state, so replaying re-creates them at the same instant."""
+    store = open_store(tmp_path)
+    original = run_trial(PERTURBED[case], store)
+    report = replay_trial(store, original.id, strict=True)
+    assert report.identical, report.divergence.describe()
+    assert store.get(report.replay_id).outcome == original.outcome
