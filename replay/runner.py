@@ -126,6 +126,11 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     warnings = provenance_warnings(header, workspace.scene_sha256)
     if warnings and strict and not force:
         raise ReplayRefused(f"strict replay of {trial_id} refused: " + "; ".join(warnings) + " (use --force to replay anyway)")
+    if not exact and model is None and header.model.provider == "recorded":
+        raise UsageError(
+            f"trial {trial_id} is itself an exact replay (of {header.parent_trial_id}); give --model, "
+            "or replay the original"
+        )
     if exact:
         template = _recorded_template(trial, header)
         comparator = ReplayComparator(records)
