@@ -76,14 +76,20 @@ def build_report(
     return Report(by, dict(filters or {}), trials, tables, compare=compare)
 
 
-def report_from_store(store, by: str = "task", compare: tuple[str, str] | None = None, **filters: Any) -> Report:
-    """Report over ``store.trials(**filters)`` with the store's annotations applied."""
+def report_from_store(store, by: str = "task", compare: tuple[str, str] | None = None,
+                      include_exact_replays: bool = False, **filters: Any) -> Report:
+    """Report over ``store.trials(**filters)`` with the store's annotations applied.
+
+    Exact replays (model 'recorded') are checks that a recording reproduces, not new trials of a
+    model: they are left out unless asked for, so they never count twice in a success rate."""
     used = {k: v for k, v in filters.items() if k in FILTER_KEYS and v is not None}
     ignored = None
     if compare is not None and "model" in used:
         # Both sides of a pair must survive the filter; a model filter would remove one of them.
         ignored = used.pop("model")
     summaries = store.trials(**used)
+    if not include_exact_replays:
+        summaries = [s for s in summaries if s.provider != "recorded"]
     annotations = AnnotationLog(store.path).latest_by_trial()
     report = build_report(summaries, annotations, by=by, compare=compare, filters=used)
     if ignored is not None:

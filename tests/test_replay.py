@@ -131,3 +131,15 @@ def test_exact_replay_reproduces_perturbations_and_colour_perception(case, tmp_p
     report = replay_trial(store, original.id, strict=True)
     assert report.identical, report.divergence.describe()
     assert store.get(report.replay_id).outcome == original.outcome
+
+
+def test_reports_leave_exact_replays_out_unless_asked(recorded):
+    """An exact replay repeats its original; counting it would count one scenario twice."""
+    from sufia.reports.report import report_from_store
+
+    store, ids = recorded
+    replay_trial(store, ids["shunt_insertion"])
+    default = report_from_store(store, task="shunt_insertion").as_json()
+    with_replays = report_from_store(store, task="shunt_insertion", include_exact_replays=True).as_json()
+    models = lambda doc: {t["model"] for t in doc["trials"]}  # noqa: E731
+    assert not any("recorded" in m for m in models(default)) and any("recorded" in m for m in models(with_replays))

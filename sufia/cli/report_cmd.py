@@ -43,6 +43,9 @@ def report(
     ),
     output_format: ReportFormat = typer.Option(ReportFormat.table, "--format", help="table, md, csv, json, latex or html."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write to this file instead of stdout."),
+    include_exact_replays: bool = typer.Option(
+        False, "--include-exact-replays", help="Also count exact replays (model 'recorded'), which repeat their originals."
+    ),
 ) -> None:
     """Tables of success rates (Wilson 95 % intervals), failure modes and cost over a store."""
     from sufia.reports import render_text
@@ -50,7 +53,8 @@ def report(
 
     opened = open_store(store)
     result = report_from_store(
-        opened, by=by.value, compare=compare, task=task, model=model, outcome=outcome.value if outcome else None, variant=variant, perception=perception
+        opened, by=by.value, compare=compare, include_exact_replays=include_exact_replays, task=task, model=model,
+        outcome=outcome.value if outcome else None, variant=variant, perception=perception,
     )
     if output_format is ReportFormat.table and out is None:
         for table in render_text.rich_tables(result):

@@ -76,6 +76,7 @@ class PlannerLoop:
     _errors: int = field(default=0, init=False)
     _llm_calls: int = field(default=0, init=False)
     _blocks: int = field(default=0, init=False)
+    _backend_unusable: str | None = field(default=None, init=False)  # asking again cannot help
 
     def _event(self, event: str, message: str, **detail) -> None:
         self.watcher.emit(
@@ -97,6 +98,9 @@ class PlannerLoop:
                     break
                 reply_text = self._ask(messages)
                 if reply_text is None:
+                    if self._backend_unusable is not None:
+                        end_reason = f"the model backend cannot answer: {self._backend_unusable}"
+                        break
                     if self._errors >= self.max_errors:
                         end_reason = f"error limit of {self.max_errors} reached (LLM failures)"
                         self._event("error_limit", end_reason, errors=self._errors)
@@ -139,6 +143,8 @@ class PlannerLoop:
             self._errors += 1
             self.watcher.emit(exc.to_record(call_index, model_id=model_id, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
             self._event("error", f"LLM call failed: {exc}", errors=self._errors)
+            if exc.kind == "config":  # e.g. a recording with no more answers: the same call fails again
+                self._backend_unusable = str(exc)
             return None
         if not reply.model_id:
             reply.model_id = model_id
