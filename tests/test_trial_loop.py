@@ -166,3 +166,16 @@ def test_a_plan_that_never_verifies_loses_the_needle_to_a_slip_and_fails_in_exec
         result = run_trial(TrialSpec(task="needle_lift", seed=2, model="gpt-4-turbo", perturbations=(slip,)), store, backend=backend)
     assert (result.outcome, result.failure_mode) == ("failure", "execution"), result.reason
     assert "lost without open_gripper" in result.reason
+
+
+def test_a_rejected_api_key_ends_the_trial_at_once_with_the_reason(tmp_path, monkeypatch):
+    from chat_server import Status
+
+    monkeypatch.setenv("OPENAI_API_KEY", "wrong-key")
+    store = open_store(tmp_path)
+    with ChatServer([Status(401, "invalid api key")] * 6) as server:
+        backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=0, model="gpt-4-turbo"), store, backend=backend)
+        asked = len(server.chat_requests)
+    assert (asked, result.llm_calls, result.outcome) == (1, 1, "failure")
+    assert "cannot answer" in result.reason and "401" in result.reason

@@ -143,7 +143,8 @@ class PlannerLoop:
             self._errors += 1
             self.watcher.emit(exc.to_record(call_index, model_id=model_id, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
             self._event("error", f"LLM call failed: {exc}", errors=self._errors)
-            if exc.kind == "config":  # e.g. a recording with no more answers: the same call fails again
+            # Asking again cannot help: a recording with no more answers, a rejected key, an unknown model.
+            if exc.kind == "config" or (exc.kind == "http_status" and exc.status in (401, 403, 404)):
                 self._backend_unusable = str(exc)
             return None
         if not reply.model_id:
