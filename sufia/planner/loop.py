@@ -1,7 +1,8 @@
 """The SuFIA planner loop: prompt -> LLM -> code blocks -> sandbox -> API -> feedback.
 
 A trial ends when the LLM calls task_completed(), when control goes back to the surgeon, when
-the error budget is spent (5 errors, the paper's limit), when the turn limit is reached, or
+the error budget is spent (5 errors, the paper's limit), when the turn limit is reached, when
+the model backend cannot answer at all (rejected key, unknown model, exhausted recording), or
 when the surgeon interrupts (Ctrl-C).
 
 Outcome and failure mode (applied automatically; reviewers may override by annotation):
