@@ -143,3 +143,16 @@ def test_reports_leave_exact_replays_out_unless_asked(recorded):
     with_replays = report_from_store(store, task="shunt_insertion", include_exact_replays=True).as_json()
     models = lambda doc: {t["model"] for t in doc["trials"]}  # noqa: E731
     assert not any("recorded" in m for m in models(default)) and any("recorded" in m for m in models(with_replays))
+
+
+def test_counterfactual_replay_with_another_instruction(recorded, tmp_path):
+    store, ids = recorded
+    instruction = tmp_path / "lift_higher.txt"
+    instruction.write_text("Pick up the needle and lift it by at least 3 centimetres.\n")
+    report = replay_trial(store, ids["needle_lift"], prompt_path=instruction)
+    replay = store.get(report.replay_id)
+    header = store.read_trial(report.replay_id).header
+    assert report.mode == "counterfactual" and report.initial_state_identical
+    assert header.prompt.instruction == "Pick up the needle and lift it by at least 3 centimetres."
+    assert replay.changes["prompt"]["to"] == str(instruction) and replay.parent_id == ids["needle_lift"]
+    assert replay.success  # the reference planner uses an instruction only to tell the task
