@@ -200,7 +200,8 @@ def build_timeline(records: list[Any]) -> list[TimelineEntry]:
 def segmentation_colours(segmentation: np.ndarray) -> np.ndarray:
     """Instance ids as fixed colours (background black), so the frame shows what segmentation saw."""
     ids = np.asarray(segmentation, dtype=np.int64)
-    hashed = (ids * 2654435761) % (1 << 24)  # Knuth's multiplicative hash: neighbouring ids differ visibly
+    # Knuth's multiplicative hash (of id + 1, so that id 0 is not black): neighbouring ids differ visibly
+    hashed = ((ids + 1) * 2654435761) % (1 << 24)
     rgb = np.stack([(hashed >> 16) & 255, (hashed >> 8) & 255, hashed & 255], axis=-1).astype(np.uint8)
     rgb[ids < 0] = 0
     return rgb
