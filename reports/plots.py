@@ -13,6 +13,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from sufia.reports.failure import ClassifiedTrial  # noqa: E402
 from sufia.reports.tables import Table, model_label  # noqa: E402
@@ -62,6 +63,8 @@ def latency_plot(trials: list[ClassifiedTrial]) -> str | None:
     names = sorted(wall)  # one row per model on both panels (shared y axis)
     for axis, data, title in ((left, latency, "LLM latency per call (s)"), (right, wall, "wall time per trial (s)")):
         axis.boxplot([data.get(n, []) for n in names], orientation="horizontal", tick_labels=names)
+        axis.xaxis.set_major_locator(MaxNLocator(5))
+        axis.xaxis.set_major_formatter(FuncFormatter(lambda value, _pos: f"{value:.3g}"))
         axis.set_title(title, fontsize=10)
     return _svg(figure)
 
