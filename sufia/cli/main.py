@@ -40,8 +40,8 @@ def main() -> None:
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except typer.Abort:
-        err_console.print("aborted")
+    except (typer.Abort, KeyboardInterrupt):  # Ctrl-C outside a trial; a trial records it itself
+        err_console.print("interrupted")
         sys.exit(130)
     except Exception as exc:  # click usage errors arrive here in non-standalone mode
         # typer 0.29 vendors its own click (typer._click), so match the interface, not the class.

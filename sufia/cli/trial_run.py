@@ -120,7 +120,8 @@ def run(
     ]
     results: list[dict] = []
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=err_console, transient=True) as progress:
+                  console=err_console, transient=True,
+                  disable=surgeon == "interactive") as progress:  # a live bar would hide the surgeon's prompt
         bar = progress.add_task(f"{task} x{trials} ({model})", total=trials)
         if workers == 1:
             from sufia.runner import run_trial
@@ -130,6 +131,9 @@ def run(
                 backend = cached_backend(model, opened) if cache else None
                 results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask, backend=backend)))
                 progress.advance(bar)
+                if results[-1]["outcome"] == "interrupted":  # Ctrl-C: the surgeon took over; stop the batch
+                    err_console.print(f"interrupted: {len(specs) - len(results)} trial(s) not run")
+                    break
         else:
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
                 futures = [pool.submit(_run_one, spec, str(store_path), cache) for spec in specs]
