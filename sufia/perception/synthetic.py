@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from sufia.sim.types import CameraFrame, CameraIntrinsics
+from sufia.sim.camera import pinhole_intrinsics, world_from_camera
+from sufia.sim.types import CameraFrame
 
 IMAGE_SIZE = 512
 # Camera and lights as in the task workspace (sufia/sim/scene.py): an endoscope-like oblique view
@@ -182,20 +183,13 @@ def render_frame(model: mujoco.MjModel, data: mujoco.MjData, renderer: mujoco.Re
 
     camera_id = model.camera(camera).id
     height, width = depth.shape
-    # Pixel centres sit at integer coordinates in the OpenCV model, hence (size - 1) / 2.
-    focal = 0.5 * height / math.tan(math.radians(model.cam_fovy[camera_id]) / 2)
-    intrinsics = CameraIntrinsics(width=width, height=height, fx=focal, fy=focal, cx=(width - 1) / 2, cy=(height - 1) / 2)
-    world_from_camera = np.eye(4)
-    # MuJoCo cameras look along -z with y up; OpenCV looks along +z with y down.
-    world_from_camera[:3, :3] = data.cam_xmat[camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
-    world_from_camera[:3, 3] = data.cam_xpos[camera_id]
     return CameraFrame(
         rgb=rgb,
         depth=depth,
         segmentation=segmentation,
         labels=labels,
-        intrinsics=intrinsics,
-        world_from_camera=world_from_camera,
+        intrinsics=pinhole_intrinsics(model, camera_id, width, height),
+        world_from_camera=world_from_camera(data, camera_id),
         sim_time_s=float(data.time),
         camera_name=camera,
     )

@@ -21,6 +21,21 @@ HIDDEN_GROUP = 5
 _MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 
 
+def pinhole_intrinsics(model: mujoco.MjModel, camera_id: int, width: int, height: int) -> CameraIntrinsics:
+    """Intrinsics of a MuJoCo camera in the OpenCV model: f = 0.5 H / tan(fovy / 2); pixel c spans
+    [c, c+1), so the optical axis passes through index (W-1)/2 (W/2 biased back-projection by 0.2 mm)."""
+    f = 0.5 * height / math.tan(math.radians(float(model.cam_fovy[camera_id])) / 2)
+    return CameraIntrinsics(width, height, f, f, (width - 1) / 2, (height - 1) / 2)
+
+
+def world_from_camera(data: mujoco.MjData, camera_id: int) -> np.ndarray:
+    """4x4 pose of a MuJoCo camera (looks along -z, y up) in the OpenCV convention (+z, y down)."""
+    transform = np.eye(4)
+    transform[:3, :3] = data.cam_xmat[camera_id].reshape(3, 3) @ _MUJOCO_TO_OPENCV
+    transform[:3, 3] = data.cam_xpos[camera_id]
+    return transform
+
+
 def _subtree_bodies(model: mujoco.MjModel, root: int) -> set[int]:
     bodies = {root}
     for body in range(model.nbody):
@@ -41,11 +56,7 @@ class Endoscope:
         if self.camera_id < 0:
             raise ValueError(f"scene has no camera {camera!r}")
         self.width, self.height = int(model.vis.global_.offwidth), int(model.vis.global_.offheight)
-        fovy = math.radians(float(model.cam_fovy[self.camera_id]))
-        f = 0.5 * self.height / math.tan(fovy / 2)
-        # Principal point in pixel-index coordinates: pixel c spans [c, c+1), so the optical axis
-        # passes through index (W-1)/2 (measured: W/2 biased back-projection by 0.2 mm in x).
-        self.intrinsics = CameraIntrinsics(self.width, self.height, f, f, (self.width - 1) / 2, (self.height - 1) / 2)
+        self.intrinsics = pinhole_intrinsics(model, self.camera_id, self.width, self.height)
         self.labels = {index: obj.label for index, obj in enumerate(scene.objects)}
         # Lookup tables from MuJoCo (object type, id) to instance id; -1 where no object owns it.
         self._geom_instance = np.full(model.ngeom + 1, -1, dtype=np.int32)
@@ -82,10 +93,7 @@ class Endoscope:
         return self._renderer
 
     def world_from_camera(self, data: mujoco.MjData) -> np.ndarray:
-        transform = np.eye(4)
-        transform[:3, :3] = data.cam_xmat[self.camera_id].reshape(3, 3) @ _MUJOCO_TO_OPENCV
-        transform[:3, 3] = data.cam_xpos[self.camera_id]
-        return transform
+        return world_from_camera(data, self.camera_id)
 
     def render(self, data: mujoco.MjData, sim_time: float) -> CameraFrame:
         self.update(data)
