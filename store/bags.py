@@ -1,5 +1,5 @@
-"""Interoperability with ROS bags (rosbags): export a trial's robot, camera and tf topics to a
-rosbag2 (MCAP storage) or ROS 1 bag, and import a dVRK recording as a trial for review.
+"""Interoperability with ROS bags (rosbags): export a trial's ROS topics (robot, camera, tf, and the
+viewer channels /tf_static and /rosout) to a rosbag2 (MCAP storage, zstd chunks) or ROS 1 bag, and import a dVRK recording as a trial for review.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Literal
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -79,7 +80,10 @@ def export_trial(store: Store, trial_id: str, to: BagFormat, out: Path) -> Expor
     messages = _ros_messages(store, trial_id)
     report = ExportReport(trial_id, to, str(out))
     if to == "rosbag2":
-        with Ros2Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer = Ros2Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+        # zstd chunks inside the MCAP storage, as `ros2 bag record --storage-preset-profile zstd_fast` writes
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        with writer:
             connections = {}
             for m in messages:
                 if m.topic not in connections:

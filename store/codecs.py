@@ -23,6 +23,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from sufia.sim.types import CameraFrame, CameraIntrinsics
 from sufia.store import cdr_pack
+from sufia.store.ros_channels import VIEWER_PREFIX, camera_name_of, optical_frame, segmentation_ids, segmentation_pixels
 from sufia.store.records import (
     JSON_TOPICS,
     ArmState,
@@ -189,11 +190,12 @@ def _encode_arm(state: ArmState, log_time_ns: int) -> Iterator[tuple[ChannelSpec
 
 def _encode_frame(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     frame = record.frame
-    name = frame.camera_name
+    name = optical_frame(frame.camera_name)  # images and CameraInfo live in the optical frame of /tf_static
     yield ros_channel(Topic.COLOR, IMAGE, "FrameRecord:color"), _image(log_time_ns, name, np.asarray(frame.rgb, np.uint8), "rgb8")
     yield ros_channel(Topic.DEPTH, IMAGE, "FrameRecord:depth"), _image(log_time_ns, name, np.asarray(frame.depth, "<f4"), "32FC1")
+    # 16UC1 (Foxglove displays it; 32SC1 it does not): pixel = instance id of CameraMeta.labels, 65535 = none
     yield (ros_channel(Topic.SEGMENTATION, IMAGE, "FrameRecord:segmentation"),
-           _image(log_time_ns, name, np.asarray(frame.segmentation, "<i4"), "32SC1"))
+           _image(log_time_ns, name, segmentation_pixels(frame.segmentation), "16UC1"))
     yield ros_channel(Topic.CAMERA_INFO, CAMERA_INFO, "FrameRecord:camera_info"), _camera_info(log_time_ns, name, frame.intrinsics)
     yield json_channel(CameraMeta), record.meta.model_dump_json().encode()
 
@@ -219,7 +221,8 @@ def _quat_wxyz(q: Any) -> np.ndarray:
     return np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
 
 
-_IMAGE_DTYPES = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1)}
+_IMAGE_DTYPES = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1),
+                 "16UC1": (np.dtype("<u2"), 1), "mono16": (np.dtype("<u2"), 1)}
 
 
 def image_pixels(message: Any) -> np.ndarray:
@@ -229,16 +232,27 @@ def image_pixels(message: Any) -> np.ndarray:
     return pixels.reshape(shape).copy()
 
 
+def _segmentation(message: Any) -> np.ndarray:
+    pixels = image_pixels(message)
+    return segmentation_ids(pixels) if message.encoding in ("16UC1", "mono16") else pixels.astype(np.int32)
+
+
 class RecordAssembler:
     """Turns messages read in file order back into records, in emission order."""
 
-    def __init__(self) -> None:
+    def __init__(self, epoch_ns: int = 0) -> None:
+        self.epoch_ns = epoch_ns  # log_time and stamps are epoch + sim time (0 in 0.1.0 files)
         self._arm_parts: dict[str, dict[str, Any]] = {}
         self._frame_parts: dict[str, Any] = {}
+
+    def _sim_s(self, header: Any) -> float:
+        return (header.stamp.sec * 1_000_000_000 + header.stamp.nanosec - self.epoch_ns) / 1e9
 
     def feed(self, record_kind: str | None, topic: str, msgtype: str, message_encoding: str, log_time_ns: int,
              data: bytes) -> Any | None:
         """The completed record this message finishes, or None while a record is still partial."""
+        if record_kind and record_kind.startswith(VIEWER_PREFIX):
+            return None  # derived for viewers; the records they come from are the source of truth
         if record_kind is None or record_kind == "":
             message = TYPESTORE.deserialize_cdr(data, msgtype) if message_encoding == "cdr" and msgtype in TYPESTORE.types else data
             return RosMessage(topic, msgtype, log_time_ns, message)
@@ -259,7 +273,7 @@ class RecordAssembler:
                                    _quat_wxyz(t.transform.rotation))
                 for t in message.transforms
             }
-            return ObjectPoses(log_time_ns / 1e9, poses)
+            return ObjectPoses((log_time_ns - self.epoch_ns) / 1e9, poses)
         if record_kind.startswith("ArmState:"):
             _, part, arm = record_kind.split(":", 2)
             parts = self._arm_parts.setdefault(arm, {})
@@ -270,7 +284,7 @@ class RecordAssembler:
             js, cp, jaw = parts["js"], parts["cp"], parts["jaw"]
             position = cp.pose.position
             return ArmState(
-                arm=arm, sim_time_s=stamp_seconds(js.header), joint_names=tuple(js.name),
+                arm=arm, sim_time_s=self._sim_s(js.header), joint_names=tuple(js.name),
                 positions=np.array(js.position, dtype=np.float64), velocities=np.array(js.velocity, dtype=np.float64),
                 tip_position=np.array([position.x, position.y, position.z]),
                 tip_quaternion=_quat_wxyz(cp.pose.orientation),
@@ -290,8 +304,8 @@ class RecordAssembler:
                                       cx=float(info.k[2]), cy=float(info.k[5]))
         frame = CameraFrame(
             rgb=image_pixels(parts["color"]), depth=image_pixels(parts["depth"]).astype(np.float32),
-            segmentation=image_pixels(parts["segmentation"]).astype(np.int32), labels=dict(meta.labels),
+            segmentation=_segmentation(parts["segmentation"]), labels=dict(meta.labels),
             intrinsics=intrinsics, world_from_camera=np.array(meta.world_from_camera, dtype=np.float64),
-            sim_time_s=stamp_seconds(parts["color"].header), camera_name=parts["color"].header.frame_id,
+            sim_time_s=self._sim_s(parts["color"].header), camera_name=camera_name_of(parts["color"].header.frame_id),
         )
         return FrameRecord(frame=frame, meta=meta)

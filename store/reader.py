@@ -19,6 +19,7 @@ from sufia.store.codecs import RECORD_KEY, RecordAssembler
 from sufia.store.errors import CorruptTrialFile
 from sufia.store.integrity import HashChain
 from sufia.store.records import RECORD_SCHEMA_VERSION, Topic, TrialHeader, TrialOutcome
+from sufia.store.ros_channels import CLOCK_METADATA, read_epoch
 
 INTEGRITY_METADATA = "sufia.integrity"
 
@@ -43,7 +44,7 @@ class TrialFile:
     records: list[Any]
     """Every record, deserialized to the types of sufia.store.records, in file (= emission) order."""
     log_times_ns: list[int]
-    """log_time of the last message of each record (same length as records)."""
+    """Sim time (log_time less the clock epoch) of the last message of each record (same length as records)."""
     metadata: dict[str, dict[str, str]]
     outcome: TrialOutcome | None
     complete: bool
@@ -108,6 +109,8 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
                 attachments[item.name] = bytes(item.data)
             elif isinstance(item, Metadata):
                 metadata[item.name] = dict(item.metadata)
+                if item.name == CLOCK_METADATA:
+                    assembler.epoch_ns = read_epoch(metadata[item.name])
             elif isinstance(item, Footer):
                 footer = True
             else:
@@ -123,7 +126,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
                                         item.log_time_ns, item.data)
                 if record is not None:
                     records.append(record)
-                    log_times.append(item.log_time_ns)
+                    log_times.append(item.log_time_ns - assembler.epoch_ns)
     except CRCValidationError as exc:
         raise CorruptTrialFile(path, f"CRC mismatch after {count} messages ({exc})") from exc
     except CorruptTrialFile:

@@ -7,9 +7,11 @@ chunks are modest, and the recorder flushes after every LLM/code/event record an
 ``flush_every_sim_s`` of simulated time. Flush points depend only on the records (never on wall
 time), so the same records always give the same file, byte for byte.
 
-log_time is sim time in ns, made monotonic (a record stamped earlier than the previous one is
-logged at the previous time); records at the same time keep emission order in the file, and
-the MCAP sequence field numbers messages in write order.
+log_time is the trial's start (header.started_at, metadata ``sufia.clock``) plus sim time in ns,
+made monotonic (a record stamped earlier than the previous one is logged at the previous time);
+header stamps use the same clock. Records at the same time keep emission order in the file, and
+the MCAP sequence field numbers messages in write order. Beside the records the recorder writes
+the viewer channels of store/viewer.py (/tf_static, /rosout), which readers skip.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from sufia.store.reader import INTEGRITY_METADATA
 from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
 from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
+from sufia.store.ros_channels import CLOCK_METADATA, clock_metadata, epoch_ns
+from sufia.store.viewer import ViewerChannels
 
 if TYPE_CHECKING:
     from sufia.store.store import Store
@@ -101,7 +105,9 @@ class TrialRecorder:
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._chain = HashChain(header.trial_id)
         self._builder = SummaryBuilder(header, str(self.path.relative_to(store.path)))
-        self._last_log_time = 0
+        self._last_log_time = 0  # sim ns; the file's log_time is epoch + this
+        self.epoch_ns = epoch_ns(header)
+        self._viewer = ViewerChannels()
         self._sequence = 0
         self._started = 0.0
         self._last_flush_ns = 0
@@ -123,7 +129,10 @@ class TrialRecorder:
             for name, data in self.attachments.items():
                 media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
                 self._writer.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=bytes(data))
+            if not self.header.imported:
+                self._writer.add_metadata(CLOCK_METADATA, clock_metadata(self.epoch_ns))
             self._write(self.header)
+            self._write_viewer(self._viewer.start(self.attachments.get("scene.xml"), self.epoch_ns))
             self._flush()  # header and attachments reach the disk before anything else happens
             self.store.index.put_trial(self._builder.summary("incomplete", None),
                                        **self._builder.index_kwargs(None, 0, with_children=False))
@@ -172,9 +181,11 @@ class TrialRecorder:
                 self._flush()
 
     def _write(self, record: Any) -> None:
-        log_time = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
+        sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
+        log_time = self.epoch_ns + sim_ns
         try:
             messages = list(encode(record, log_time))  # all parts first: a record is written whole or not at all
+            messages += self._viewer.messages(record, log_time)
         except RecorderError:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
@@ -191,8 +202,16 @@ class TrialRecorder:
                 self._chain.update_digest(spec.topic, log_time, digest.result())
             self._sequence += 1
             self.bytes_written += len(data)
-        self._last_log_time = log_time
-        self._builder.add(record, log_time)
+        self._last_log_time = sim_ns
+        self._builder.add(record, sim_ns)
+
+    def _write_viewer(self, messages: Any) -> None:
+        log_time = self.epoch_ns + self._last_log_time
+        for spec, data in messages:
+            self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
+            self._chain.update(spec.topic, log_time, data)
+            self._sequence += 1
+            self.bytes_written += len(data)
 
     def write_ros_message(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, msgdef: str) -> None:
         """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""

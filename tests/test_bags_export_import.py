@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
@@ -20,6 +21,7 @@ from sufia.store.store import Store
 from sufia.store.synthetic import StreamConfig, record_trial
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+START_NS = 1_797_148_800 * 10**9  # synthetic header's started_at, 2026-12-13T08:00:00Z
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +57,15 @@ def test_exported_bag_reads_back_with_the_same_joint_states(trial, tmp_path, fmt
         got = joint_states[f"/{arm}/measured_js"]
         assert len(got) == len(sent) == 50
         for (timestamp, names, position), state in zip(got, sent):
-            assert names == state.joint_names and timestamp == round(state.sim_time_s * 1e9)
+            # bag time = the trial's start (wall clock) + sim time
+            assert names == state.joint_names and timestamp == START_NS + round(state.sim_time_s * 1e9)
             np.testing.assert_array_equal(position, state.positions)
     frames = sum(isinstance(r, FrameRecord) for r in emitted)
     assert report.topics["/camera/depth/image_raw"] == frames
     if fmt == "rosbag2":
-        assert any(p.suffix == ".mcap" for p in out.iterdir())
+        (bag_file,) = [p for p in out.iterdir() if p.suffix == ".mcap"]
+        with open(bag_file, "rb") as f:  # zstd chunks inside the MCAP storage (rosbag2's zstd storage presets)
+            assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"zstd"}
 
 
 def test_export_refuses_to_overwrite_and_unknown_format(trial, tmp_path):

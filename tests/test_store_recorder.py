@@ -33,9 +33,20 @@ def recorded(tmp_path_factory):
     store.close()
 
 
+ROSOUT_RECORDS = ("LLMRequest", "LLMResponse", "CodeBlock", "ApiCall", "ApiResult", "Event", "TrialOutcome")
+
+
 def expected_topic_counts(emitted):
-    counts = Counter({Topic.TRIAL: 1, Topic.OUTCOME: 1})
+    """Record channels, plus the viewer channels: one /rosout line per story record (and the outcome),
+    one /tf_static per distinct camera pose."""
+    counts = Counter({Topic.TRIAL: 1, Topic.OUTCOME: 1, "/rosout": 1})
+    poses = set()
     for r in emitted:
+        if type(r).__name__ in ROSOUT_RECORDS:
+            counts["/rosout"] += 1
+        if isinstance(r, FrameRecord) and np.asarray(r.meta.world_from_camera).tobytes() not in poses:
+            poses.add(np.asarray(r.meta.world_from_camera).tobytes())
+            counts["/tf_static"] += 1
         if isinstance(r, ArmState):
             for topic in (Topic.measured_js(r.arm), Topic.measured_cp(r.arm), Topic.jaw_measured_js(r.arm)):
                 counts[topic] += 1

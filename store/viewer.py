@@ -1,0 +1,91 @@
+"""ViewerChannels: the viewer-only messages (store/ros_channels.py) the recorder writes beside each record.
+
+A pure function of the records seen so far, so files stay deterministic.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterator
+
+import numpy as np
+
+from sufia.store import cdr_pack
+from sufia.store.codecs import TYPESTORE, ChannelSpec, ros_channel
+from sufia.store.records import FrameRecord
+from sufia.store.ros_channels import (
+    LOG, ROSOUT_TOPIC, TF_MESSAGE, TF_STATIC_TOPIC, VIEWER_PREFIX, camera_transforms, log_line, stamp,
+)
+
+NODE_NAME = "sufia"
+
+
+def _log_message(log_time_ns: int, level: int, name: str, text: str) -> bytes:
+    sec, nanosec = stamp(log_time_ns)
+    message = TYPESTORE.types[LOG](
+        stamp=TYPESTORE.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+        level=level, name=name, msg=text, file="", function="", line=0)
+    return bytes(TYPESTORE.serialize_cdr(message, LOG))
+
+
+def tf_static_message(log_time_ns: int, transforms: list[tuple[str, str, np.ndarray, tuple]]) -> bytes:
+    """TFMessage with per-transform parents (cdr_pack.tf_message has one parent for all)."""
+    parts = [cdr_pack.tf_message(log_time_ns, parent, [(child, translation, quat)])
+             for parent, child, translation, quat in transforms]
+    if len(parts) == 1:
+        return parts[0]
+    messages = [TYPESTORE.deserialize_cdr(p, TF_MESSAGE).transforms[0] for p in parts]
+    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[TF_MESSAGE](transforms=messages), TF_MESSAGE))
+
+
+def scene_camera_pose(scene_xml: bytes | None, camera: str = "endoscope") -> np.ndarray | None:
+    """world_from_camera (OpenCV) of the scene's camera at its initial state, or None (no scene, no camera)."""
+    if not scene_xml:
+        return None
+    import mujoco
+
+    from sufia.sim.camera import world_from_camera
+
+    try:
+        model = mujoco.MjModel.from_xml_string(scene_xml.decode())
+    except Exception:  # noqa: BLE001 - a scene MuJoCo cannot load simply gets its camera frame later
+        return None
+    camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+    if camera_id < 0:
+        return None
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    return world_from_camera(data, camera_id)
+
+
+class ViewerChannels:
+    def __init__(self) -> None:
+        self._camera_pose: tuple[str, bytes] | None = None
+
+    def start(self, scene_xml: bytes | None, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+        """Messages written right after the header: /tf_static of the scene's endoscope."""
+        pose = scene_camera_pose(scene_xml)
+        if pose is not None:
+            yield from self._camera_tf("endoscope", pose, log_time_ns)
+
+    def messages(self, record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+        """Viewer messages for one record, written right after the record's own messages."""
+        if isinstance(record, FrameRecord):
+            yield from self._tf_static(record, log_time_ns)
+            return
+        line = log_line(record)
+        if line is not None:
+            level, name, text = line
+            yield ros_channel(ROSOUT_TOPIC, LOG, VIEWER_PREFIX + "rosout"), _log_message(log_time_ns, level, name, text)
+
+    def _tf_static(self, record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+        yield from self._camera_tf(record.frame.camera_name, np.asarray(record.meta.world_from_camera), log_time_ns)
+
+    def _camera_tf(self, camera: str, pose: np.ndarray, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+        pose = np.asarray(pose, dtype=np.float64)
+        key = (camera, pose.tobytes())
+        if key == self._camera_pose:
+            return
+        self._camera_pose = key
+        transforms = camera_transforms(camera, pose)
+        yield ros_channel(TF_STATIC_TOPIC, TF_MESSAGE, VIEWER_PREFIX + "tf_static"), tf_static_message(log_time_ns, transforms)
