@@ -105,6 +105,8 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
     model = header.model
     rows = [
         ("Trial id", header.trial_id),
+        ("File status", summary.status + (" (incomplete file rewritten by `sufia store repair`; its outcome was never "
+                                          "recorded)" if summary.status == "repaired" else "")),
         ("Started (UTC)", header.started_at),
         ("Ended (UTC)", _ended_at(header.started_at, summary.wall_time_s)),
         ("Wall time", f"{summary.wall_time_s:.3f} s"),

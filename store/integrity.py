@@ -116,7 +116,9 @@ def verify_trial(store: "Store", trial_id: str) -> IntegrityReport:
     builder = SummaryBuilder(trial.header, row["file"])
     for record, log_time in zip(trial.records, trial.log_times_ns):
         builder.add(record, log_time)
-    from_file = builder.summary("complete" if trial.complete else "incomplete", row["file_sha256"]).model_dump()
+    from_file = builder.summary(
+        "complete" if trial.complete else ("repaired" if "sufia.repair" in trial.metadata else "incomplete"),
+        row["file_sha256"]).model_dump()
     for name, found in from_file.items():
         if name not in SUMMARY_FIELDS_NOT_FROM_FILE:
             report.check(f"index.{name}", row[name], found)

@@ -145,7 +145,10 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
     outcome = next((r for r in reversed(records) if isinstance(r, TrialOutcome)), None)
     complete = footer and INTEGRITY_METADATA in metadata
     if not complete and problem is None:
-        problem = "file has no footer: the recorder did not finish"
+        repair = metadata.get("sufia.repair")
+        problem = (f"repaired by `sufia store repair`: the recorder did not finish; {repair.get('messages')} messages "
+                   f"survived (original sha256 {repair.get('original_sha256')})") if repair else \
+            "file has no footer: the recorder did not finish"
     if require_complete and not complete:
         raise CorruptTrialFile(path, problem)
     return TrialFile(path, header, attachments, records, log_times, metadata, outcome, complete, problem,

@@ -132,7 +132,7 @@ class TrialRecorder:
             if not self.header.imported:
                 self._writer.add_metadata(CLOCK_METADATA, clock_metadata(self.epoch_ns))
             self._write(self.header)
-            self._write_viewer(self._viewer.start(self.attachments.get("scene.xml"), self.epoch_ns))
+            self._write_viewer(self._viewer.start(self.attachments, self.epoch_ns))
             self._flush()  # header and attachments reach the disk before anything else happens
             self.store.index.put_trial(self._builder.summary("incomplete", None),
                                        **self._builder.index_kwargs(None, 0, with_children=False))

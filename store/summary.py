@@ -39,7 +39,7 @@ class TrialSummary(BaseModel):
     operator: str = ""
     file: str = Field(description="Path of the MCAP file relative to the store.")
     file_sha256: str | None = None
-    status: Literal["complete", "incomplete", "missing"] = "complete"
+    status: Literal["complete", "incomplete", "repaired", "missing"] = "complete"
     imported: bool = Field(False, description="Imported from a bag for review; not replayable.")
     parent_id: str | None = None
     changes: dict[str, Any] = Field(default_factory=dict)

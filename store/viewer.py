@@ -11,7 +11,8 @@ import numpy as np
 
 from sufia.store import cdr_pack
 from sufia.store.codecs import TYPESTORE, ChannelSpec, ros_channel
-from sufia.store.records import FrameRecord
+from sufia.store.markers import MARKER_ARRAY, MARKERS_TOPIC, SceneMarkers
+from sufia.store.records import ArmState, FrameRecord, ObjectPoses
 from sufia.store.ros_channels import (
     LOG, ROSOUT_TOPIC, TF_MESSAGE, TF_STATIC_TOPIC, VIEWER_PREFIX, camera_transforms, log_line, stamp,
 )
@@ -61,15 +62,26 @@ def scene_camera_pose(scene_xml: bytes | None, camera: str = "endoscope") -> np.
 class ViewerChannels:
     def __init__(self) -> None:
         self._camera_pose: tuple[str, bytes] | None = None
+        self._markers: SceneMarkers | None = None
 
-    def start(self, scene_xml: bytes | None, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+    def start(self, attachments: dict[str, bytes], log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
         """Messages written right after the header: /tf_static of the scene's endoscope."""
-        pose = scene_camera_pose(scene_xml)
+        self._markers = SceneMarkers.from_attachments(attachments)
+        pose = scene_camera_pose(attachments.get("scene.xml"))
         if pose is not None:
             yield from self._camera_tf("endoscope", pose, log_time_ns)
 
     def messages(self, record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
         """Viewer messages for one record, written right after the record's own messages."""
+        if isinstance(record, ArmState):
+            if self._markers is not None:
+                self._markers.arm_state(record.arm, record.tip_position, record.tip_quaternion, record.jaw_angle)
+            return
+        if isinstance(record, ObjectPoses):
+            if self._markers is not None:
+                yield (ros_channel(MARKERS_TOPIC, MARKER_ARRAY, VIEWER_PREFIX + "markers"),
+                       self._markers.message(log_time_ns, record.poses))
+            return
         if isinstance(record, FrameRecord):
             yield from self._tf_static(record, log_time_ns)
             return

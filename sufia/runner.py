@@ -6,6 +6,7 @@ This is the one place where the pieces are wired together; `sufia trial run` and
 from __future__ import annotations
 
 import getpass
+import json
 import platform
 import socket
 import time
@@ -137,7 +138,8 @@ def run_trial(
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
     )
-    attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode()}
+    attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode(),
+                   "scene_objects.json": json.dumps(workspace.object_bodies(), sort_keys=True).encode()}
     started = time.perf_counter()
     try:
         with store.recorder(header, attachments) as recorder:

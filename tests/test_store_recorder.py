@@ -38,7 +38,7 @@ ROSOUT_RECORDS = ("LLMRequest", "LLMResponse", "CodeBlock", "ApiCall", "ApiResul
 
 def expected_topic_counts(emitted):
     """Record channels, plus the viewer channels: one /rosout line per story record (and the outcome),
-    one /tf_static per distinct camera pose."""
+    one /tf_static per distinct camera pose, one MarkerArray per ObjectPoses."""
     counts = Counter({Topic.TRIAL: 1, Topic.OUTCOME: 1, "/rosout": 1})
     poses = set()
     for r in emitted:
@@ -55,6 +55,7 @@ def expected_topic_counts(emitted):
                 counts[topic] += 1
         elif isinstance(r, ObjectPoses):
             counts[Topic.TF] += 1
+            counts["/scene/markers"] += 1  # the 3D scene at the state rate
         elif isinstance(r, SimCheckpoint):
             counts[Topic.SIM_STATE] += 1
         else:

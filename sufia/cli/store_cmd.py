@@ -30,5 +30,20 @@ def reindex(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_
         console.print(f"[red]corrupt[/]: {name}: {reason}")
 
 
+@store_app.command("repair")
+def repair(trial_id: str = typer.Argument(..., help="Trial id of an incomplete trial (recorder killed)."),
+           store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
+    """Rewrite an incomplete trial file as a complete MCAP (summary, indexes) with every message that survived."""
+    from sufia.store.repair import repair_trial
+
+    with open_store(store) as opened:
+        report = repair_trial(opened, trial_id)
+    if format == OutputFormat.json:
+        print_json(report.as_dict())
+        return
+    console.print(f"repaired {trial_id}: {report.messages} messages and {report.attachments} attachments kept "
+                  f"(reading stopped: {report.stopped}); original kept as {report.backup}")
+
+
 def register(app: typer.Typer) -> None:
     app.add_typer(store_app, name="store")

@@ -186,6 +186,10 @@ class Workspace:
     def object_names(self) -> list[str]:
         return list(self._objects)
 
+    def object_bodies(self) -> dict[str, str]:
+        """Object name (its /tf frame) -> MJCF body name, for viewers that draw the scene from the MJCF."""
+        return {name: o.body for name, o in self._objects.items() if o.body is not None}
+
     def object_pose(self, name: str) -> Pose:
         if name not in self._body_ids:
             raise UnknownName("object", name, sorted(self._body_ids))

@@ -1,0 +1,270 @@
+"""The 3D scene as visualization_msgs/MarkerArray (ROS 2 CDR; Foxglove's 3D panel and RViz 2 draw it).
+
+Geometry comes from the MJCF attached to the trial (scene.xml): every geom of the world's static
+bodies (table, tissue pad, ...) and of each scene object's subtree (needle arc segments, vessel ring
+staves, shunt, tube), as the matching primitive (box -> CUBE, capsule/cylinder -> CYLINDER, sphere
+and ellipsoid -> SPHERE, mesh -> CUBE of its bounding box). Each object's geoms keep their offset
+from the object's body at the model's reference configuration and follow the body's pose from
+ObjectPoses, so a MarkerArray is written at the state rate. The instruments are drawn as two jaws
+at each tool tip (ArmState tip pose and jaw opening). Arm links and flexes are not drawn.
+
+Which body an object is: the attachment ``scene_objects.json`` ({object: body}); without it an
+object's name is taken as its body's name.
+
+Speed: rosbags' serializer costs ~60 us a marker. A marker's CDR layout depends only on its
+strings and array lengths, so each marker is serialized once as a template and later messages
+only patch the stamp, pose and (jaws) scale in place.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from sufia.store.codecs import TYPESTORE
+
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+MARKERS_TOPIC = "/scene/markers"
+CUBE, SPHERE, CYLINDER = 1, 2, 3
+JAW_LENGTH = 0.0102  # tool tip beyond the wrist-yaw axis (sufia/sim/psm.py)
+JAW_SIZE = (0.0016, 0.003)
+JAW_RGBA = (0.75, 0.75, 0.8, 1.0)
+_STAMP = struct.Struct("<iI")
+_POSE = struct.Struct("<7d")
+_SCALE = struct.Struct("<3d")
+_SENTINEL_SEC = 0x5EC0_0001
+
+
+@dataclass(frozen=True)
+class MarkerGeom:
+    ns: str
+    marker_id: int
+    kind: int
+    scale: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+    body: str | None  # object whose pose it follows; None = static in world
+    offset: np.ndarray  # 4x4 body_from_geom (world_from_geom when static)
+
+
+def _mat_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _quat_xyzw(m: np.ndarray) -> tuple[float, float, float, float]:
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(m, dtype=np.float64).reshape(-1))
+    return float(q[1]), float(q[2]), float(q[3]), float(q[0])
+
+
+def _geom_shape(model, g: int) -> tuple[int, tuple[float, float, float]] | None:
+    import mujoco
+
+    t, size = int(model.geom_type[g]), model.geom_size[g]
+    types = mujoco.mjtGeom
+    if t == types.mjGEOM_BOX:
+        return CUBE, (2 * size[0], 2 * size[1], 2 * size[2])
+    if t == types.mjGEOM_PLANE:
+        return CUBE, (2 * size[0] or 1.0, 2 * size[1] or 1.0, 0.0005)
+    if t in (types.mjGEOM_CAPSULE, types.mjGEOM_CYLINDER):
+        length = 2 * size[1] + (2 * size[0] if t == types.mjGEOM_CAPSULE else 0.0)
+        return CYLINDER, (2 * size[0], 2 * size[0], length)
+    if t == types.mjGEOM_SPHERE:
+        return SPHERE, (2 * size[0],) * 3
+    if t == types.mjGEOM_ELLIPSOID:
+        return SPHERE, (2 * size[0], 2 * size[1], 2 * size[2])
+    if t == types.mjGEOM_MESH:
+        half = model.geom_aabb[g][3:]
+        return CUBE, (2 * half[0], 2 * half[1], 2 * half[2])
+    return None
+
+
+def scene_geoms(scene_xml: bytes, objects: dict[str, str]) -> list[MarkerGeom]:
+    """The drawable geoms of a scene; ``objects`` maps object names (the /tf frames) to body names."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(scene_xml.decode())
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    body_of_object = {}
+    for name, body in objects.items():
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid > 0:
+            body_of_object[bid] = name
+    geoms = []
+    for g in range(model.ngeom):
+        shape = _geom_shape(model, g)
+        if shape is None or int(model.geom_group[g]) > 2:  # groups 3+ are collision helpers and sites
+            continue
+        owner, bid = None, int(model.geom_bodyid[g])
+        chain = bid
+        while chain != 0 and owner is None:  # the deepest object body above the geom
+            owner = body_of_object.get(chain)
+            chain = int(model.body_parentid[chain])
+        if owner is None and (bid != 0 and int(model.body_weldid[bid]) != 0):
+            continue  # moving but not an object: arm links (the jaws are drawn from ArmState)
+        world_from_geom = np.eye(4)
+        world_from_geom[:3, :3] = data.geom_xmat[g].reshape(3, 3)
+        world_from_geom[:3, 3] = data.geom_xpos[g]
+        if owner is not None:
+            owner_bid = next(b for b, n in body_of_object.items() if n == owner)
+            world_from_body = np.eye(4)
+            world_from_body[:3, :3] = data.xmat[owner_bid].reshape(3, 3)
+            world_from_body[:3, 3] = data.xpos[owner_bid]
+            offset = np.linalg.inv(world_from_body) @ world_from_geom
+        else:
+            offset = world_from_geom
+        matid = int(model.geom_matid[g])
+        rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g]
+        ns = owner or mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, bid) or "world"
+        geoms.append(MarkerGeom(ns, g, shape[0], tuple(float(v) for v in shape[1]), tuple(float(v) for v in rgba),
+                                owner, offset))
+    return geoms
+
+
+def _marker(ns: str, marker_id: int, kind: int, rgba: tuple, pose: tuple, scale: tuple, stamp: tuple[int, int],
+            frame_id: str = "world"):
+    M = TYPESTORE.types
+    time = M["builtin_interfaces/msg/Time"]
+    empty = np.zeros(0, np.uint8)
+    return M["visualization_msgs/msg/Marker"](
+        header=M["std_msgs/msg/Header"](stamp=time(sec=stamp[0], nanosec=stamp[1]), frame_id=frame_id),
+        ns=ns, id=marker_id, type=kind, action=0,
+        pose=M["geometry_msgs/msg/Pose"](position=M["geometry_msgs/msg/Point"](*pose[:3]),
+                                         orientation=M["geometry_msgs/msg/Quaternion"](*pose[3:])),
+        scale=M["geometry_msgs/msg/Vector3"](*scale), color=M["std_msgs/msg/ColorRGBA"](*rgba),
+        lifetime=M["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False, points=[], colors=[],
+        texture_resource="", texture=M["sensor_msgs/msg/CompressedImage"](
+            header=M["std_msgs/msg/Header"](stamp=time(sec=0, nanosec=0), frame_id=""), format="", data=empty),
+        uv_coordinates=[], text="", mesh_resource="", mesh_file=M["visualization_msgs/msg/MeshFile"](filename="", data=empty),
+        mesh_use_embedded_materials=False)
+
+
+def serialize_markers(markers: list) -> bytes:
+    """rosbags' serializer (the reference the packer is tested against)."""
+    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[MARKER_ARRAY](markers=markers), MARKER_ARRAY))
+
+
+_SENTINEL_POSE = (1.5e-300, 2.5e-300, 3.5e-300, 4.5e-300, 5.5e-300, 6.5e-300, 7.5e-300)
+_SENTINEL_SCALE = (8.5e-300, 9.5e-300, 10.5e-300)
+
+
+def _template(key: tuple, parity: int) -> tuple[bytes, int, int, int]:
+    """One marker's CDR when it starts at a body offset = parity (mod 8), and where its stamp, pose and
+    scale lie. Found by serializing it behind a filler marker that ends at the right alignment."""
+    target = _marker(*key, _SENTINEL_POSE, _SENTINEL_SCALE, (_SENTINEL_SEC, 7))
+    for pad in range(8):
+        filler = _marker("f" * pad, 0, CUBE, (0.0, 0.0, 0.0, 0.0), (0.0,) * 7, (0.0,) * 3, (0, 0))
+        end = len(serialize_markers([filler])) - 4  # body offset where the filler ends
+        start = end + (-end % 4)
+        if start % 8 == parity:
+            body = serialize_markers([filler, target])[4 + start:]
+            return (body, body.index(_STAMP.pack(_SENTINEL_SEC, 7)), body.index(_POSE.pack(*_SENTINEL_POSE)),
+                    body.index(_SCALE.pack(*_SENTINEL_SCALE)))
+    raise AssertionError("no filler aligns the marker")  # unreachable: string lengths cover every residue
+
+
+class _Packer:
+    """MarkerArray bytes from per-marker templates (one per start alignment), byte-equal to rosbags' serializer."""
+
+    def __init__(self) -> None:
+        self._templates: dict[tuple, tuple[bytes, int, int, int]] = {}
+
+    def array(self, markers: list[tuple[tuple, tuple[int, int], tuple, tuple]]) -> bytes:
+        """markers: (key = (ns, id, type, rgba), stamp, pose xyz+xyzw, scale)."""
+        parts = [b"\x00\x01\x00\x00", struct.pack("<I", len(markers))]
+        size = 4  # body offset after the sequence length
+        for key, stamp, pose, scale in markers:
+            pad = -size % 4
+            if pad:
+                parts.append(b"\0" * pad)
+                size += pad
+            parity = size % 8
+            template = self._templates.get((key, parity))
+            if template is None:
+                template = self._templates[(key, parity)] = _template(key, parity)
+            body, at_stamp, at_pose, at_scale = template
+            out = bytearray(body)
+            _STAMP.pack_into(out, at_stamp, *stamp)
+            _POSE.pack_into(out, at_pose, *pose)
+            _SCALE.pack_into(out, at_scale, *scale)
+            parts.append(bytes(out))
+            size += len(out)
+        return b"".join(parts)
+
+
+def _pose_of(world_from: np.ndarray) -> tuple:
+    p = world_from[:3, 3]
+    return (float(p[0]), float(p[1]), float(p[2])) + _quat_xyzw(world_from[:3, :3])
+
+
+class SceneMarkers:
+    """MarkerArray messages for one trial's scene; ``update`` is called with every ObjectPoses."""
+
+    def __init__(self, geoms: list[MarkerGeom], arms: list[str] | None = None) -> None:
+        self.geoms = geoms
+        self._packer = _Packer()
+        self._static = [(g, _pose_of(g.offset)) for g in geoms if g.body is None]
+        self._tips: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+
+    @classmethod
+    def from_attachments(cls, attachments: dict[str, bytes]) -> "SceneMarkers | None":
+        scene = attachments.get("scene.xml")
+        if not scene:
+            return None
+        objects = json.loads(attachments["scene_objects.json"]) if "scene_objects.json" in attachments else None
+        try:
+            if objects is None:
+                import mujoco
+
+                model = mujoco.MjModel.from_xml_string(scene.decode())
+                objects = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b): mujoco.mj_id2name(
+                    model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)
+                    if int(model.body_parentid[b]) == 0 and int(model.body_weldid[b]) != 0}
+            return cls(scene_geoms(scene, objects))
+        except Exception:  # noqa: BLE001 - a scene MuJoCo cannot load is drawn without markers
+            return None
+
+    def arm_state(self, arm: str, tip_position: np.ndarray, tip_quaternion: np.ndarray, jaw_angle: float) -> None:
+        self._tips[arm] = (np.asarray(tip_position, dtype=np.float64), np.asarray(tip_quaternion, dtype=np.float64),
+                           float(jaw_angle))
+
+    def message(self, log_time_ns: int, poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> bytes:
+        stamp = (log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
+        out = []
+        for g, pose in self._static:
+            out.append(((g.ns, g.marker_id, g.kind, g.rgba), stamp, pose, g.scale))
+        frames: dict[str, np.ndarray] = {}
+        for name, (position, quat) in poses.items():
+            world_from_body = np.eye(4)
+            world_from_body[:3, :3] = _mat_from_quat_wxyz(np.asarray(quat, dtype=np.float64))
+            world_from_body[:3, 3] = position
+            frames[name] = world_from_body
+        for g in self.geoms:
+            if g.body is not None and g.body in frames:
+                pose = _pose_of(frames[g.body] @ g.offset)
+                out.append(((g.ns, g.marker_id, g.kind, g.rgba), stamp, pose, g.scale))
+        for index, (arm, (tip, quat, jaw)) in enumerate(sorted(self._tips.items())):
+            out.extend(self._jaws(arm, index, stamp, tip, quat, jaw))
+        return self._packer.array(out)
+
+    def _jaws(self, arm: str, index: int, stamp: tuple[int, int], tip: np.ndarray, quat: np.ndarray, jaw: float):
+        # tip site: z out of the jaws, x the closing direction; the jaws pivot JAW_LENGTH behind the tip
+        r = _mat_from_quat_wxyz(quat)
+        x, y, z = r[:, 0], r[:, 1], r[:, 2]
+        pivot = tip - JAW_LENGTH * z
+        half = max(jaw, 0.0) / 2
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            d = np.cos(half) * z + sign * np.sin(half) * x
+            rotation = np.column_stack([np.cross(y, d), y, d])
+            world = np.eye(4)
+            world[:3, :3] = rotation
+            world[:3, 3] = pivot + d * JAW_LENGTH / 2
+            yield (f"{arm}_jaws", side, CUBE, JAW_RGBA), stamp, _pose_of(world), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH)

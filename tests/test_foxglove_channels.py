@@ -1,0 +1,159 @@
+"""Real trials of every task open the way Foxglove and RViz read them: every ROS 2 message decodes
+with the TypeScript libraries Foxglove itself uses (@mcap/core's seeking reader,
+@foxglove/rosmsg2-serialization) and with rosbags; /tf_static places the endoscope and its optical
+frame; the segmentation is 16UC1; /rosout tells the story; the markers follow the simulated poses;
+log_time is the trial's start plus sim time."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.typesys import get_types_from_msg, Stores, get_typestore
+
+from sufia.runner import TrialSpec, run_trial
+from sufia.store.records import ArmState, Event, LLMResponse, ObjectPoses
+from sufia.store.ros_channels import epoch_ns
+from trial_helpers import open_store
+
+JS = Path(__file__).parent / "js"
+TASKS = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
+VIEWER_TOPICS = ("/tf_static", "/rosout", "/scene/markers")
+
+
+def _decoder_ready() -> str | None:
+    """Why the TypeScript decoder cannot run, or None once `npm ci` has installed it."""
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        return "node/npm are not installed"
+    if not (JS / "node_modules" / "@mcap" / "core").is_dir():
+        result = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=JS, capture_output=True, text=True)
+        if result.returncode != 0:
+            return f"npm ci in tests/js failed: {result.stderr.strip()[-300:]}"
+    return None
+
+
+@pytest.fixture(scope="module")
+def trials(tmp_path_factory):
+    store = open_store(tmp_path_factory.mktemp("foxglove"))
+    out = {task: run_trial(TrialSpec(task=task, seed=1), store) for task in TASKS}
+    yield store, out
+    store.close()
+
+
+def typescript_decode(path: Path) -> dict:
+    result = subprocess.run(["node", str(JS / "decode.mjs"), str(path)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def rosbags_decode(path: Path) -> tuple[Counter, dict[str, list]]:
+    """Every CDR message deserialized by rosbags from the file's own message definitions."""
+    typestore = get_typestore(Stores.EMPTY)
+    counts, decoded = Counter(), {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
+            if channel.message_encoding != "cdr":
+                continue
+            if schema.name not in typestore.types:
+                typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
+            msg = typestore.deserialize_cdr(message.data, schema.name)
+            counts[channel.topic] += 1
+            if channel.topic in VIEWER_TOPICS or channel.topic == "/tf":
+                decoded.setdefault(channel.topic, []).append((message.log_time, msg))
+    return counts, decoded
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_every_ros_message_decodes_with_foxglove_libraries_and_rosbags(trials, task):
+    reason = _decoder_ready()
+    if reason:
+        pytest.skip(f"independent TypeScript decoder unavailable: {reason}")
+    store, summaries = trials
+    path = store.trial_file(summaries[task].id)
+    doc = typescript_decode(path)
+    topics = doc["topics"]
+    assert int(doc["summary_message_count"]) == sum(t["count"] for t in topics.values())  # seeking reader, summary
+    for topic, entry in topics.items():
+        assert entry["decoded"] == entry["count"] > 0, topic
+    cdr = {t: e for t, e in topics.items() if e["encoding"] == "cdr"}
+    assert cdr["/tf_static"]["schema"] == "tf2_msgs/msg/TFMessage"
+    assert cdr["/rosout"]["schema"] == "rcl_interfaces/msg/Log"
+    assert cdr["/scene/markers"]["schema"] == "visualization_msgs/msg/MarkerArray"
+    assert cdr["/scene/markers"]["count"] == cdr["/tf"]["count"]  # at the state rate
+    samples = doc["samples"]
+    assert samples["stamps_match_log_time"]
+    assert [(t["parent"], t["child"]) for t in samples["tf_static"]][:2] == [
+        ("world", "endoscope"), ("endoscope", "endoscope_optical_frame")]
+    images = samples["images"]
+    assert images["/camera/segmentation"]["encoding"] == "16UC1" and images["/camera/depth/image_raw"]["encoding"] == "32FC1"
+    assert {i["frame_id"] for i in images.values()} == {"endoscope_optical_frame"}
+    # rosbags reads the same messages, and the same values
+    counts, decoded = rosbags_decode(path)
+    assert counts == Counter({t: e["count"] for t, e in cdr.items()})
+    assert [m.msg[:200] for _t, m in decoded["/rosout"]] == [r["msg"] for r in samples["rosout"]]
+    header = store.read_trial(summaries[task].id).header
+    assert int(doc["first_log_time_ns"]) == epoch_ns(header) > 1_700_000_000 * 10**9  # a 2023+ date, not 1970
+
+
+def test_tf_static_puts_the_optical_frame_where_the_recorded_camera_pose_is(trials):
+    store, summaries = trials
+    trial = store.read_trial(summaries["needle_lift"].id)
+    _counts, decoded = rosbags_decode(trial.path)
+    (_t, tf), = decoded["/tf_static"]
+    world_from = {}
+    for t in tf.transforms:
+        q = t.transform.rotation
+        r = np.array([[1 - 2 * (q.y**2 + q.z**2), 2 * (q.x*q.y - q.z*q.w), 2 * (q.x*q.z + q.y*q.w)],
+                      [2 * (q.x*q.y + q.z*q.w), 1 - 2 * (q.x**2 + q.z**2), 2 * (q.y*q.z - q.x*q.w)],
+                      [2 * (q.x*q.z - q.y*q.w), 2 * (q.y*q.z + q.x*q.w), 1 - 2 * (q.x**2 + q.y**2)]])
+        m = np.eye(4)
+        m[:3, :3], m[:3, 3] = r, [t.transform.translation.x, t.transform.translation.y, t.transform.translation.z]
+        world_from[t.child_frame_id] = world_from.get(t.header.frame_id, np.eye(4)) @ m
+    frames = [r for r in trial.records if type(r).__name__ == "FrameRecord"]
+    assert frames
+    np.testing.assert_allclose(world_from["endoscope_optical_frame"], frames[0].frame.world_from_camera, atol=1e-9)
+    # REP 103 body frame: x forward = the optical z axis
+    np.testing.assert_allclose(world_from["endoscope"][:3, 0], frames[0].frame.world_from_camera[:3, 2], atol=1e-9)
+
+
+def test_markers_follow_the_simulated_needle_and_jaws(trials):
+    store, summaries = trials
+    trial = store.read_trial(summaries["needle_lift"].id)
+    _counts, decoded = rosbags_decode(trial.path)
+    poses = trial.of_type(ObjectPoses)
+    arms = [r for r in trial.of_type(ArmState) if r.arm == "PSM1"]
+    markers = decoded["/scene/markers"]
+    assert len(markers) == len(poses)
+    for index in (0, len(poses) // 2, len(poses) - 1):
+        array = markers[index][1].markers
+        needle = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in array if m.ns == "needle"])
+        jaws = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in array if m.ns == "PSM1_jaws"])
+        assert len(needle) >= 3 and len(jaws) == 2
+        needle_at = poses[index].poses["needle"][0]
+        assert np.linalg.norm(needle.mean(axis=0) - needle_at) < 0.02  # the arc's segments around its body
+        assert np.all(np.linalg.norm(jaws - arms[index].tip_position, axis=1) < 0.011)  # jaws end at the tip
+    assert {m.ns for m in markers[0][1].markers} >= {"table", "tissue_pad"}
+
+
+def test_rosout_tells_the_trials_story(trials):
+    store, summaries = trials
+    trial = store.read_trial(summaries["needle_lift"].id)
+    _counts, decoded = rosbags_decode(trial.path)
+    lines = [m for _t, m in decoded["/rosout"]]
+    responses = trial.of_type(LLMResponse)
+    events = trial.of_type(Event)
+    assert sum(m.name == "sufia.llm" and m.msg.startswith("response") for m in lines) == len(responses)
+    assert sum(m.name == "sufia.event" for m in lines) == len(events)
+    assert lines[-1].name == "sufia.outcome" and lines[-1].msg.startswith(trial.outcome.outcome)
+    # the Log stamps are the trial clock: epoch + the record's sim time
+    epoch = epoch_ns(trial.header)
+    event_lines = [(t, m) for t, m in decoded["/rosout"] if m.name == "sufia.event"]
+    for (t, m), event in zip(event_lines, events):
+        assert t == m.stamp.sec * 10**9 + m.stamp.nanosec
+        assert abs((t - epoch) / 1e9 - event.sim_time_s) < 1e-9 and event.event in m.msg
