@@ -10,6 +10,7 @@ from sufia.errors import CheckFailed, UsageError
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
 from sufia.store.records import LLMRequest, LLMResponse, SimCheckpoint
+from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 
 class ReplayRefused(CheckFailed):
@@ -163,6 +164,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         scenario=header.scenario,
         template=template,
         prompt_path=prompt_path,
+        video_rate_hz=float(header.config.get("video_rate_hz", DEFAULT_VIDEO_RATE_HZ)),
     )
     if not exact:
         comparator = _InitialStateProbe(records)

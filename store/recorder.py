@@ -29,14 +29,15 @@ from typing import TYPE_CHECKING, Any
 from mcap.writer import CompressionType, Writer
 
 from sufia.store import signing
-from sufia.store.codecs import ChannelSpec, encode, record_sim_time
+from sufia.store.codecs import ChannelSpec, encode, record_sim_time, ros_channel
 from sufia.store.errors import RecorderError, TrialExists
 from sufia.store.integrity import CHAIN_ALGORITHM, HashChain
 from sufia.store.reader import INTEGRITY_METADATA
 from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
 from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
-from sufia.store.ros_channels import CLOCK_METADATA, clock_metadata, epoch_ns
+from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, clock_metadata, epoch_ns, optical_frame
+from sufia.store.video import COMPRESSED_IMAGE, VIDEO_TOPIC, compressed_image
 from sufia.store.viewer import ViewerChannels
 
 if TYPE_CHECKING:
@@ -205,8 +206,9 @@ class TrialRecorder:
         self._last_log_time = sim_ns
         self._builder.add(record, sim_ns)
 
-    def _write_viewer(self, messages: Any) -> None:
-        log_time = self.epoch_ns + self._last_log_time
+    def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
+        log_time = self.epoch_ns + self._last_log_time if log_time is None else log_time
+        self._last_log_time = log_time - self.epoch_ns
         for spec, data in messages:
             self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
             self._chain.update(spec.topic, log_time, data)
@@ -227,6 +229,15 @@ class TrialRecorder:
         self._builder.add(None, log_time)
         if self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
             self._flush()
+
+    def write_video_frame(self, sim_time_s: float, camera_name: str, fmt: str, data: bytes) -> None:
+        """One frame of the endoscope video stream (a viewer channel: not a record, never compared)."""
+        if self._writer is None:
+            raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
+        with self._lock:
+            log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
+            self._write_viewer([(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"),
+                                 compressed_image(log_time, optical_frame(camera_name), fmt, data))], log_time)
 
     def _channel_id(self, spec: ChannelSpec) -> int:
         channel_id = self._channels.get(spec)

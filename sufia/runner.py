@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from sufia import __version__
+from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
+from sufia.video import VideoTap
 
 
 
@@ -39,6 +41,8 @@ class TrialSpec:
     # Replay rebuilds from the recording itself: its scenario (with perturbations) and template.
     scenario: dict[str, Any] | None = None
     template: Any = None
+    # Endoscope video stream (CompressedImage) frames per simulated second; 0 records none.
+    video_rate_hz: float = DEFAULT_VIDEO_RATE_HZ
 
 
 def software_versions() -> dict[str, str]:
@@ -136,7 +140,8 @@ def run_trial(
         started_at=datetime.now(timezone.utc).isoformat(),
         parent_trial_id=spec.parent_trial_id,
         changes=dict(spec.changes),
-        config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
+        config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz,
+                "video_rate_hz": spec.video_rate_hz},
     )
     attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode(),
                    "scene_objects.json": json.dumps(workspace.object_bodies(), sort_keys=True).encode()}
@@ -144,6 +149,8 @@ def run_trial(
     try:
         with store.recorder(header, attachments) as recorder:
             sink = recorder if extra_sink is None else _Tee(recorder, extra_sink)
+            if spec.video_rate_hz > 0 and hasattr(recorder, "write_video_frame"):
+                sink = VideoTap(sink, recorder, workspace, spec.video_rate_hz)
             loop = PlannerLoop(
                 workspace=workspace,
                 task=task,

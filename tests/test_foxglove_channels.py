@@ -24,7 +24,7 @@ from trial_helpers import open_store
 
 JS = Path(__file__).parent / "js"
 TASKS = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
-VIEWER_TOPICS = ("/tf_static", "/rosout", "/scene/markers")
+VIEWER_TOPICS = ("/tf_static", "/rosout", "/scene/markers", "/camera/video/compressed")
 
 
 def _decoder_ready() -> str | None:
@@ -93,6 +93,9 @@ def test_every_ros_message_decodes_with_foxglove_libraries_and_rosbags(trials, t
     images = samples["images"]
     assert images["/camera/segmentation"]["encoding"] == "16UC1" and images["/camera/depth/image_raw"]["encoding"] == "32FC1"
     assert {i["frame_id"] for i in images.values()} == {"endoscope_optical_frame"}
+    video = samples["compressed"]["/camera/video/compressed"]
+    assert video["format"] == "jpeg" and video["frame_id"] == "endoscope_optical_frame"
+    assert video["count"] == int(summaries[task].sim_time_s * 2.0 + 1e-6) + 1  # 2 Hz of sim time from t = 0
     # rosbags reads the same messages, and the same values
     counts, decoded = rosbags_decode(path)
     assert counts == Counter({t: e["count"] for t, e in cdr.items()})
@@ -157,3 +160,49 @@ def test_rosout_tells_the_trials_story(trials):
     for (t, m), event in zip(event_lines, events):
         assert t == m.stamp.sec * 10**9 + m.stamp.nanosec
         assert abs((t - epoch) / 1e9 - event.sim_time_s) < 1e-9 and event.event in m.msg
+
+
+def test_video_stream_is_steady_in_sim_time_and_decodes(trials):
+    import io
+
+    from PIL import Image
+
+    store, summaries = trials
+    trial = store.read_trial(summaries["needle_handover"].id)
+    _counts, decoded = rosbags_decode(trial.path)
+    frames = decoded["/camera/video/compressed"]
+    epoch = epoch_ns(trial.header)
+    times = [(t - epoch) / 1e9 for t, _m in frames]
+    assert times == pytest.approx([k * 0.5 for k in range(len(frames))], abs=1e-9)  # state-rate aligned, 2 Hz
+    for _t, m in frames[:: max(1, len(frames) // 4)]:
+        image = Image.open(io.BytesIO(bytes(m.data)))
+        assert image.format == "JPEG" and image.size == (256, 256)
+    # the stream is viewer-only: the records read back hold no trace of it
+    assert "/camera/video/compressed" not in {getattr(r, "topic", "") for r in trial.records}
+
+
+def test_compressed_image_packing_equals_rosbags():
+    from sufia.store.video import compressed_image
+
+    T = get_typestore(Stores.ROS2_HUMBLE)
+    for frame_id, fmt, data in (("endoscope_optical_frame", "jpeg", b"\xff\xd8abc"), ("a", "png", b""), ("abcd", "jpeg", b"x" * 7)):
+        message = T.types["sensor_msgs/msg/CompressedImage"](
+            header=T.types["std_msgs/msg/Header"](stamp=T.types["builtin_interfaces/msg/Time"](sec=1_797_148_800, nanosec=5),
+                                                  frame_id=frame_id),
+            format=fmt, data=np.frombuffer(data, np.uint8))
+        assert compressed_image(1_797_148_800 * 10**9 + 5, frame_id, fmt, data) == bytes(
+            T.serialize_cdr(message, "sensor_msgs/msg/CompressedImage"))
+
+
+def test_marker_packing_equals_rosbags():
+    from sufia.store import markers as mk
+
+    packer = mk._Packer()
+    items = [(("needle", i, mk.CYLINDER, (1.0, 0.5, 0.2, 1.0)), (1_797_148_800, 123), (0.1 * i, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0),
+              (0.001, 0.001, 0.01)) for i in range(3)]
+    items += [((ns, 0, mk.CUBE, (0.7, 0.7, 0.8, 1.0)), (5, 6), (1.0, 2.0, 3.0, 0.5, 0.5, 0.5, 0.5), (0.1, 0.2, 0.3))
+              for ns in ("a", "ab", "abc", "abcd", "abcde", "PSM1_jaws")]
+    reference = mk.serialize_markers([mk._marker(*key, pose, scale, stamp) for key, stamp, pose, scale in items])
+    assert packer.array(items) == reference
+    assert packer.array(items[::-1]) == mk.serialize_markers(
+        [mk._marker(*key, pose, scale, stamp) for key, stamp, pose, scale in items[::-1]])

@@ -91,6 +91,8 @@ def run(
     prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
+    video_rate: float = typer.Option(2.0, "--video-rate", min=0.0, max=50.0,
+                                     help="Endoscope video frames (JPEG, /camera/video/compressed) per simulated second; 0 for none."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
     store: Optional[Path] = STORE_OPTION,
@@ -115,7 +117,7 @@ def run(
     opened = Store.open(store_path, create=True)
     specs = [
         TrialSpec(task=task, seed=seed + i, variant=variant, model=model, perception=perception, prompt_path=prompt,
-                  surgeon=surgeon, perturbations=parse_perturbations(perturb))
+                  surgeon=surgeon, perturbations=parse_perturbations(perturb), video_rate_hz=video_rate)
         for i in range(trials)
     ]
     results: list[dict] = []

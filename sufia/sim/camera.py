@@ -65,6 +65,7 @@ class Endoscope:
             self._assign(index, obj, hidden)
         self._renderer: mujoco.Renderer | None = None
         self._option = mujoco.MjvOption()
+        self._preview: mujoco.Renderer | None = None
 
     def _assign(self, index: int, obj: SceneObject, hidden: set[str]) -> None:
         model = self.model
@@ -149,7 +150,20 @@ class Endoscope:
             out[flex] = self._flex_instance[np.clip(ids[flex], 0, len(self._flex_instance) - 1)]
         return out
 
+    def preview_rgb(self, data: mujoco.MjData, size: int) -> np.ndarray:
+        """A small colour image (size x size, same camera and visibility), e.g. for a video stream:
+        its own renderer, so the full-size passes perception uses are untouched and the cost is size^2."""
+        if self._preview is None or self._preview.width != size:
+            if self._preview is not None:
+                self._preview.close()
+            self._preview = mujoco.Renderer(self.model, size, size)
+        self._preview.update_scene(data, camera=self.camera_id, scene_option=self._option)
+        return self._preview.render().copy()
+
     def close(self) -> None:
+        if self._preview is not None:
+            self._preview.close()
+            self._preview = None
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -218,6 +218,11 @@ class Workspace:
             sim_time_s=self.sim_time, step=self._step_count, state=state, sha256=hashlib.sha256(state.tobytes()).hexdigest()
         )
 
+    def render_preview(self, size: int):
+        """A small colour image from the endoscope (the video stream's frames)."""
+        self._refresh()
+        return self.camera.preview_rgb(self.data, size)
+
     def render(self) -> CameraFrame:
         self._refresh()
         return self.camera.render(self.data, self.sim_time)

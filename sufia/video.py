@@ -1,0 +1,30 @@
+"""VideoTap: records the endoscope video stream (store/video.py) beside a trial's records.
+
+It sits in front of the trial's sink: every record passes through unchanged, and after each
+ObjectPoses (the last record of a state emission) or checkpoint (the trial's first record, at
+t = 0) at or past the next frame time k / rate, it
+renders a small endoscope RGB image and hands the JPEG to the recorder. The frames never enter the record
+stream, so replay (which compares records) and the sinks behind the tee never see them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sufia.store.records import ObjectPoses, SimCheckpoint
+from sufia.store.video import VIDEO_SIZE, encode_jpeg
+
+
+class VideoTap:
+    def __init__(self, sink: Any, recorder: Any, workspace: Any, rate_hz: float):
+        self.sink, self.recorder, self.workspace = sink, recorder, workspace
+        self.period_s = 1.0 / rate_hz
+        self.frames = 0
+
+    def emit(self, record: Any) -> None:
+        self.sink.emit(record)
+        # half a state period of slack: frame k is the first state at or after k / rate
+        if isinstance(record, (ObjectPoses, SimCheckpoint)) and record.sim_time_s + 1e-6 >= self.frames * self.period_s:
+            rgb = self.workspace.render_preview(VIDEO_SIZE)
+            self.recorder.write_video_frame(record.sim_time_s, self.workspace.camera.camera, "jpeg", encode_jpeg(rgb))
+            self.frames += 1
