@@ -206,3 +206,43 @@ def test_marker_packing_equals_rosbags():
     assert packer.array(items) == reference
     assert packer.array(items[::-1]) == mk.serialize_markers(
         [mk._marker(*key, pose, scale, stamp) for key, stamp, pose, scale in items[::-1]])
+
+
+@pytest.mark.parametrize("task", ["needle_lift", "needle_handover"])
+def test_foxglove_layout_names_only_topics_the_trial_file_has(trials, task, tmp_path):
+    import sys
+
+    from sufia.store.foxglove_layout import named_topics
+
+    store, summaries = trials
+    out = tmp_path / "layout.json"
+    result = subprocess.run([sys.executable, "-m", "sufia.cli", "foxglove-layout", "--trial", summaries[task].id,
+                             "--store", str(store.path), "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    layout = json.loads(out.read_text())
+    with open(store.trial_file(summaries[task].id), "rb") as f:
+        file_topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    named = named_topics(layout)
+    assert named <= file_topics, named - file_topics
+    assert {"/camera/video/compressed", "/scene/markers", "/rosout", "/PSM1/jaw/measured_js"} <= named
+    assert ("/PSM2/measured_cp" in named) == (task == "needle_handover")  # one-arm trials get no PSM2 lines
+    panels = set(layout["configById"])
+    in_tree, stack = set(), [layout["layout"]]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, str):
+            in_tree.add(node)
+        else:
+            stack += [node["first"], node["second"]]
+    assert in_tree == panels and {p.split("!")[0] for p in panels} == {"Image", "3D", "Plot", "RosOut"}
+
+
+def test_foxglove_layout_of_an_unknown_trial_is_a_usage_error(tmp_path):
+    import sys
+
+    from sufia.store.store import Store
+
+    Store.open(tmp_path / "s", create=True).close()
+    result = subprocess.run([sys.executable, "-m", "sufia.cli", "foxglove-layout", "--trial", "nope",
+                             "--store", str(tmp_path / "s")], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "nope" in result.stderr and result.stdout == ""
