@@ -93,3 +93,43 @@ def test_reindex_export_and_import_commands(store_path, tmp_path):
     assert imported.returncode == 0, imported.stderr
     listed = json.loads(sufia("trial", "ls", "--store", other, "--format", "json").stdout)["trials"]
     assert len(listed) == 1 and listed[0]["imported"] is True and listed[0]["task"] == "imported"
+
+
+def test_trial_ls_piped_shows_every_id_and_column_whole(store_path):
+    result = sufia("trial", "ls", "--store", store_path)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0].split() == ["id", "task", "model", "variant", "seed", "outcome", "steps", "llm", "sim", "s", "status"]
+    assert sorted(line.split()[0] for line in lines[1:]) == ["t-handover", "t-lift"]
+    assert "…" not in result.stdout
+    handover = next(line for line in lines if line.startswith("t-handover"))
+    assert "needle_handover" in handover and "failure/execution" in handover and "mixtral" in handover
+
+
+def test_trial_ls_in_a_narrow_terminal_drops_columns_but_keeps_ids_whole(store_path):
+    import pty
+
+    from sufia.cli.trial import LS_COLUMNS, fit_columns
+
+    rows = [{c: "x" * 5 for c in LS_COLUMNS} | {"id": "20261215T212113302353Z-8200b612"}]
+    assert fit_columns(LS_COLUMNS, rows, 200) == list(LS_COLUMNS)
+    narrow = fit_columns(LS_COLUMNS, rows, 60)
+    assert narrow[0] == "id" and "outcome" in narrow and len(narrow) < len(LS_COLUMNS)
+    # a real terminal 50 columns wide: the table fits, no cell is cut
+    env = dict(os.environ, COLUMNS="50", LINES="40", TERM="xterm")
+    pid, fd = pty.fork()
+    if pid == 0:
+        os.execve(sys.executable, [sys.executable, "-m", "sufia.cli", "trial", "ls", "--store", str(store_path)], env)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(fd, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        out += chunk
+    os.waitpid(pid, 0)
+    text = out.decode(errors="replace")
+    assert "t-handover" in text and "t-lift" in text and "outcome" in text and "…" not in text
+    assert "left out" in text and max(len(line) for line in text.splitlines() if "│" in line) <= 50

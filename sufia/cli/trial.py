@@ -35,14 +35,47 @@ def ls(
     if format == OutputFormat.json:
         print_json({"trials": [t.model_dump(mode="json") for t in trials]})
         return
+    rows = [{"id": t.id, "task": t.task, "model": t.model, "variant": t.variant or "", "seed": str(t.seed),
+             "outcome": t.outcome + (f"/{t.failure_mode}" if t.failure_mode else ""), "steps": str(t.planning_steps),
+             "llm": str(t.llm_calls), "sim s": f"{t.sim_time_s:.2f}",
+             "status": t.status + (" (imported)" if t.imported else "")} for t in trials]
+    if not console.is_terminal:  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
+        console.out(plain_columns(LS_COLUMNS, rows), highlight=False)
+        return
+    columns = fit_columns(LS_COLUMNS, rows, console.width)
     table = Table(title=f"{len(trials)} trial(s) in {opened.path}")
-    for column in ("id", "task", "model", "variant", "seed", "outcome", "steps", "llm", "sim s", "status"):
-        table.add_column(column, no_wrap=column == "id")
-    for t in trials:
-        outcome_text = t.outcome + (f"/{t.failure_mode}" if t.failure_mode else "")
-        table.add_row(t.id, t.task, t.model, t.variant or "", str(t.seed), outcome_text, str(t.planning_steps),
-                      str(t.llm_calls), f"{t.sim_time_s:.2f}", t.status + (" (imported)" if t.imported else ""))
+    for column in columns:
+        table.add_column(column, no_wrap=True, justify="right" if column in NUMERIC_COLUMNS else "left")
+    for row in rows:
+        table.add_row(*(row[c] for c in columns))
     console.print(table)
+    if len(columns) < len(LS_COLUMNS):
+        left_out = ", ".join(c for c in LS_COLUMNS if c not in columns)
+        err_console.print(f"(narrow terminal: {left_out} left out; --format json has every field)", highlight=False)
+
+
+LS_COLUMNS = ("id", "task", "model", "variant", "seed", "outcome", "steps", "llm", "sim s", "status")
+NUMERIC_COLUMNS = {"seed", "steps", "llm", "sim s"}
+# Dropped first when a terminal is too narrow (the id and the outcome always stay, whole).
+DROP_ORDER = ("variant", "llm", "steps", "seed", "sim s", "status", "model", "task")
+
+
+def plain_columns(columns: tuple[str, ...], rows: list[dict[str, str]]) -> str:
+    widths = {c: max([len(c)] + [len(r[c]) for r in rows]) for c in columns}
+    lines = ["  ".join(c.ljust(widths[c]) for c in columns).rstrip()]
+    lines += ["  ".join(r[c].ljust(widths[c]) for c in columns).rstrip() for r in rows]
+    return "\n".join(lines)
+
+
+def fit_columns(columns: tuple[str, ...], rows: list[dict[str, str]], width: int) -> list[str]:
+    """The columns that fit a rich table of ``width`` without truncating any cell (borders + 2 padding each)."""
+    kept = list(columns)
+    need = lambda cols: 1 + sum(max([len(c)] + [len(r[c]) for r in rows]) + 3 for c in cols)  # noqa: E731
+    for column in DROP_ORDER:
+        if need(kept) <= width:
+            break
+        kept.remove(column)
+    return kept
 
 
 def timeline_entries(records: list[Any]) -> list[dict[str, Any]]:
