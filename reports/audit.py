@@ -1,9 +1,10 @@
 """A regulatory-style review of one trial, reconstructed from its recorded file alone.
 
-``build_audit(store, trial_id)`` gathers identity, the success criteria in force, the complete
-timeline, key frames at each perception query, outcome and classification, reviewer
-annotations and the integrity check into an :class:`AuditDocument`; render_audit.py turns it
-into html or markdown.
+``build_audit(store, trial_id)`` gathers the reviewer's summary (audit_summary.py), identity,
+the success criteria in force, plots over sim time (audit_plots.py), the complete timeline, key
+frames at each perception query with the detections drawn (audit_frames.py), outcome and
+classification, reviewer annotations and the integrity check into an :class:`AuditDocument`;
+render_audit.py turns it into html or markdown.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 
 from sufia.errors import SufiaError
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
+from sufia.reports.audit_plots import trial_plots
+from sufia.reports.audit_summary import audit_summary
 from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
 from sufia.store.records import (
@@ -51,6 +54,7 @@ class KeyFrame:
     height: int
     segmentation_uri: str = ""
     labels: dict[int, str] = field(default_factory=dict)
+    overlay: Any = None  # audit_frames.FrameAnnotation: what is drawn on the colour image
 
 
 @dataclass
@@ -68,6 +72,9 @@ class AuditDocument:
     integrity: dict[str, Any]
     record_counts: dict[str, int] = field(default_factory=dict)
     attachments: dict[str, int] = field(default_factory=dict)
+    summary_rows: list[tuple[str, str, str]] = field(default_factory=list)
+    """What a reviewer reads first (audit_summary.audit_summary): (label, value, tone)."""
+    plots_svg: str | None = None
 
 
 def _pretty(value: Any) -> str:
@@ -209,19 +216,22 @@ def segmentation_colours(segmentation: np.ndarray) -> np.ndarray:
     return rgb
 
 
-def key_frames(records: list[Any], size: int = 320) -> list[KeyFrame]:
+def key_frames(records: list[Any], size: int = 384, perception: str | None = None) -> list[KeyFrame]:
+    """The frames of perception queries; with ``perception``, the detections drawn on them (audit_frames)."""
+    from sufia.reports.audit_frames import annotated_frames
     from sufia.reports.thumbnails import png_data_uri
 
+    drawn = annotated_frames(records, perception) if perception else {}
     frames = []
     for record in records:
         if isinstance(record, FrameRecord) and record.meta.reason == "perception":
-            rgb = record.frame.rgb
+            rgb, overlay = drawn.get(record.meta.frame_index, (record.frame.rgb, None))
             height, width = rgb.shape[:2]
             scale = min(size / width, size / height, 1.0)
             frames.append(KeyFrame(record.meta.frame_index, record.meta.sim_time_s, record.meta.query,
                                    png_data_uri(rgb, (size, size)), max(1, round(width * scale)), max(1, round(height * scale)),
                                    png_data_uri(segmentation_colours(record.frame.segmentation), (size, size)),
-                                   dict(sorted(record.meta.labels.items()))))
+                                   dict(sorted(record.meta.labels.items())), overlay))
     return frames
 
 
@@ -275,18 +285,23 @@ def build_audit(store, trial_id: str) -> AuditDocument:
     latest = annotations[-1].model_dump() if annotations else None
     outcomes = [r for r in records if isinstance(r, TrialOutcome)]
     attachments = getattr(trial_file, "attachments", {}) or {}
+    outcome = outcomes[-1] if outcomes else None
+    classification = classify(summary, latest)
+    criteria = success_criteria_for(header.task)
     return AuditDocument(
         summary=summary,
         header=header,
         identity=_identity(header, summary, [r for r in records if isinstance(r, LLMResponse)]),
-        success_criteria=success_criteria_for(header.task),
+        success_criteria=criteria,
         timeline=build_timeline(records),
-        key_frames=key_frames(records),
-        outcome=outcomes[-1] if outcomes else None,
-        classification=classify(summary, latest),
+        key_frames=key_frames(records, perception=None if header.imported else header.perception),
+        outcome=outcome,
+        classification=classification,
         annotations=annotations,
         annotation_problem=problem,
         integrity=run_verify(store, trial_id),
         record_counts=_count_records(records),
         attachments={name: len(data) for name, data in sorted(attachments.items())},
+        summary_rows=audit_summary(summary, outcome, classification, criteria, records),
+        plots_svg=trial_plots(records),
     )

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from sufia import __version__
+from sufia.store.records import Event
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 from sufia.video import VideoTap
 
@@ -149,6 +150,7 @@ def run_trial(
     try:
         with store.recorder(header, attachments) as recorder:
             sink = recorder if extra_sink is None else _Tee(recorder, extra_sink)
+            sink = _WallStamp(sink, lambda: time.perf_counter() - started)
             if spec.video_rate_hz > 0 and hasattr(recorder, "write_video_frame"):
                 sink = VideoTap(sink, recorder, workspace, spec.video_rate_hz)
             loop = PlannerLoop(
@@ -172,6 +174,19 @@ def run_trial(
             return recorder.finish(result.outcome)
     finally:
         workspace.close()
+
+
+class _WallStamp:
+    """Gives events from the simulator (grasp, release, perturbation), which know only sim time, the
+    trial's wall time when they are emitted; replay does not compare wall times."""
+
+    def __init__(self, sink, clock):
+        self.sink, self.clock = sink, clock
+
+    def emit(self, record) -> None:
+        if isinstance(record, Event) and record.wall_time_s == 0.0:
+            record = record.model_copy(update={"wall_time_s": self.clock()})
+        self.sink.emit(record)
 
 
 class _Tee:
