@@ -174,17 +174,20 @@ def measure_recording_overhead(run_one: Callable[[object], object], store: Store
             "target_ratio": 1.10, "repeats": repeats}
 
 
-def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0) -> dict | None:
-    """Recording overhead of a real reference trial (needs sufia.runner: the simulator and planner)."""
+def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0,
+                         video_rate_hz: float | None = None) -> dict | None:
+    """Recording overhead of a real reference trial (needs sufia.runner: the simulator and planner).
+    ``video_rate_hz`` None = the default endoscope video rate; 0 = no video stream."""
     try:
         from sufia.runner import TrialSpec, run_trial
     except ImportError:
         return None
-    store = Store.open(root / "overhead", create=True)
-    spec = TrialSpec(task=task, seed=seed)
+    store = Store.open(root / f"overhead-{video_rate_hz}", create=True)
+    spec = TrialSpec(task=task, seed=seed) if video_rate_hz is None else TrialSpec(task=task, seed=seed,
+                                                                                    video_rate_hz=video_rate_hz)
     result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats)
     recorded = store.trials()[-1]
-    result.update(task=task, seed=seed, sim_time_s=recorded.sim_time_s,
+    result.update(task=task, seed=seed, sim_time_s=recorded.sim_time_s, video_rate_hz=spec.video_rate_hz,
                   file_MB=round((store.path / recorded.file).stat().st_size / 1e6, 3))
     store.close()
     return result
@@ -202,6 +205,7 @@ def main() -> None:
             "write": bench_write(root, TYPICAL, repeats),
             "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
             "recording_overhead": bench_trial_overhead(root, 2 if args.quick else 5),
+            "recording_overhead_without_video": bench_trial_overhead(root, 2 if args.quick else 5, video_rate_hz=0.0),
         }
         if result["recording_overhead"] is None:
             result["recording_overhead_note"] = ("needs sufia.runner (simulator + planner); until then see "
