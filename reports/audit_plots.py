@@ -45,12 +45,9 @@ def trial_plots(records: list[Any]) -> str | None:
         for event in events:
             axis.axvline(event.sim_time_s, color=EVENT_COLOURS.get(event.event, "#9e9e9e"), linewidth=0.9,
                          linestyle="--", alpha=0.8)
-    top = axes[0]
-    seen = set()
-    for event in events:  # one label per event, on the top panel
-        top.annotate(event.event, (event.sim_time_s, 1.0), xycoords=("data", "axes fraction"), rotation=90,
-                     fontsize=7, va="top", ha="right", color=EVENT_COLOURS.get(event.event, "#616161"))
-        seen.add(event.event)
+    for event in events:  # each event named once, on the top panel
+        axes[0].annotate(event.event, (event.sim_time_s, 1.0), xycoords=("data", "axes fraction"), rotation=90,
+                         fontsize=7, va="top", ha="right", color=EVENT_COLOURS.get(event.event, "#616161"))
     axes[2].set_xlabel("simulated time (s); dashed lines: events", fontsize=9)
     figure.tight_layout()
     return _svg(figure)

@@ -19,6 +19,7 @@ only patch the stamp, pose and (jaws) scale in place.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from dataclasses import dataclass
 
@@ -179,6 +180,11 @@ class _Packer:
 
     def array(self, markers: list[tuple[tuple, tuple[int, int], tuple, tuple]]) -> bytes:
         """markers: (key = (ns, id, type, rgba), stamp, pose xyz+xyzw, scale)."""
+        return self.array_and_offsets(markers)[0]
+
+    def array_and_offsets(self, markers) -> tuple[bytes, list[tuple[int, int]]]:
+        """The array and, per marker, the byte offsets (in the message) of its stamp and its pose."""
+        offsets = []
         parts = [b"\x00\x01\x00\x00", struct.pack("<I", len(markers))]
         size = 4  # body offset after the sequence length
         for key, stamp, pose, scale in markers:
@@ -195,9 +201,33 @@ class _Packer:
             _STAMP.pack_into(out, at_stamp, *stamp)
             _POSE.pack_into(out, at_pose, *pose)
             _SCALE.pack_into(out, at_scale, *scale)
+            offsets.append((4 + size + at_stamp, 4 + size + at_pose))
             parts.append(bytes(out))
             size += len(out)
-        return b"".join(parts)
+        return b"".join(parts), offsets
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """A whole MarkerArray whose markers keep their order and sizes: later messages patch stamps and poses."""
+
+    template: bytes
+    stamp_index: np.ndarray  # flat byte indices of every marker's (sec, nanosec)
+    pose_index: np.ndarray  # flat byte indices of every marker's 7 pose doubles
+
+    @classmethod
+    def of(cls, packer: _Packer, entries: list[tuple[tuple, tuple]]) -> "_Layout":
+        template, offsets = packer.array_and_offsets([(key, (0, 0), (0.0,) * 6 + (1.0,), scale) for key, scale in entries])
+        stamps = np.array([o[0] for o in offsets], dtype=np.intp)
+        poses = np.array([o[1] for o in offsets], dtype=np.intp)
+        return cls(template, (stamps[:, None] + np.arange(8)).ravel(), (poses[:, None] + np.arange(56)).ravel())
+
+    def message(self, stamp: tuple[int, int], poses: np.ndarray) -> bytes:
+        out = np.frombuffer(bytearray(self.template), dtype=np.uint8)
+        n = len(self.stamp_index) // 8
+        out[self.stamp_index] = np.tile(np.frombuffer(_STAMP.pack(*stamp), dtype=np.uint8), n)
+        out[self.pose_index] = np.ascontiguousarray(poses, dtype="<f8").view(np.uint8).ravel()
+        return out.tobytes()
 
 
 def _pose_of(world_from: np.ndarray) -> tuple:
@@ -205,14 +235,48 @@ def _pose_of(world_from: np.ndarray) -> tuple:
     return (float(p[0]), float(p[1]), float(p[2])) + _quat_xyzw(world_from[:3, :3])
 
 
-class SceneMarkers:
-    """MarkerArray messages for one trial's scene; ``update`` is called with every ObjectPoses."""
+def _quat_wxyz_of(m: np.ndarray) -> np.ndarray:
+    x, y, z, w = _quat_xyzw(m)
+    return np.array([w, x, y, z])
 
-    def __init__(self, geoms: list[MarkerGeom], arms: list[str] | None = None) -> None:
+
+def _left_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
+    """L(q) with L(q) @ b = q * b (Hamilton product, wxyz)."""
+    w, x, y, z = q
+    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
+
+
+def _unit(q) -> tuple[float, float, float, float]:
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / n, x / n, y / n, z / n
+
+
+def _rotation(q: tuple[float, float, float, float]) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+class SceneMarkers:
+    """MarkerArray messages for one trial's scene; ``message`` is called with every ObjectPoses."""
+
+    def __init__(self, geoms: list[MarkerGeom]) -> None:
         self.geoms = geoms
         self._packer = _Packer()
-        self._static = [(g, _pose_of(g.offset)) for g in geoms if g.body is None]
+        self._static = [g for g in geoms if g.body is None]
+        self._static_rows = np.array([_pose_of(g.offset) for g in self._static]).reshape(-1, 7)
+        self._by_object: dict[str, tuple[list[MarkerGeom], np.ndarray, np.ndarray]] = {}
+        for g in geoms:
+            if g.body is not None:
+                self._by_object.setdefault(g.body, ([], [], []))
+        for name in self._by_object:
+            members = [g for g in geoms if g.body == name]
+            self._by_object[name] = (members, np.array([g.offset[:3, 3] for g in members]),
+                                     np.array([_quat_wxyz_of(g.offset[:3, :3]) for g in members]))
         self._tips: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+        self._layouts: dict[tuple, _Layout] = {}
 
     @classmethod
     def from_attachments(cls, attachments: dict[str, bytes]) -> "SceneMarkers | None":
@@ -237,34 +301,41 @@ class SceneMarkers:
                            float(jaw_angle))
 
     def message(self, log_time_ns: int, poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> bytes:
+        """Static geoms, each object's geoms at the object's pose, and each arm's two jaws."""
         stamp = (log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
-        out = []
-        for g, pose in self._static:
-            out.append(((g.ns, g.marker_id, g.kind, g.rgba), stamp, pose, g.scale))
-        frames: dict[str, np.ndarray] = {}
-        for name, (position, quat) in poses.items():
-            world_from_body = np.eye(4)
-            world_from_body[:3, :3] = _mat_from_quat_wxyz(np.asarray(quat, dtype=np.float64))
-            world_from_body[:3, 3] = position
-            frames[name] = world_from_body
-        for g in self.geoms:
-            if g.body is not None and g.body in frames:
-                pose = _pose_of(frames[g.body] @ g.offset)
-                out.append(((g.ns, g.marker_id, g.kind, g.rgba), stamp, pose, g.scale))
-        for index, (arm, (tip, quat, jaw)) in enumerate(sorted(self._tips.items())):
-            out.extend(self._jaws(arm, index, stamp, tip, quat, jaw))
-        return self._packer.array(out)
+        entries = [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in self._static]
+        rows = [self._static_rows]
+        for name, (members, offset_p, offset_q) in self._by_object.items():
+            if name not in poses:
+                continue
+            position, quat = poses[name]
+            q = _unit(quat)
+            world_p = offset_p @ _rotation(q).T + np.asarray(position)
+            world_q = offset_q @ _left_matrix(q).T  # q * offset, row by row
+            rows.append(np.concatenate([world_p, world_q[:, 1:], world_q[:, :1]], axis=1))
+            entries += [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in members]
+        for arm, (tip, quat, jaw) in sorted(self._tips.items()):
+            rows.append(self._jaw_rows(tip, quat, jaw))
+            entries += [((f"{arm}_jaws", side, CUBE, JAW_RGBA), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH)) for side in (0, 1)]
+        key = tuple(k for k, _ in entries)
+        layout = self._layouts.get(key)
+        if layout is None:
+            layout = self._layouts[key] = _Layout.of(self._packer, entries)
+        return layout.message(stamp, np.concatenate(rows) if rows else np.zeros((0, 7)))
 
-    def _jaws(self, arm: str, index: int, stamp: tuple[int, int], tip: np.ndarray, quat: np.ndarray, jaw: float):
-        # tip site: z out of the jaws, x the closing direction; the jaws pivot JAW_LENGTH behind the tip
-        r = _mat_from_quat_wxyz(quat)
-        x, y, z = r[:, 0], r[:, 1], r[:, 2]
-        pivot = tip - JAW_LENGTH * z
+    @staticmethod
+    def _jaw_rows(tip: np.ndarray, quat: np.ndarray, jaw: float) -> np.ndarray:
+        """Tip site: z out of the jaws, x the closing direction; each jaw pivots JAW_LENGTH behind the tip
+        and turns by half the opening about the tip's y axis (plain floats: two markers, numpy would cost more)."""
+        w, x, y, z = _unit(quat)
+        r = _rotation((w, x, y, z))
         half = max(jaw, 0.0) / 2
-        for side, sign in ((0, 1.0), (1, -1.0)):
-            d = np.cos(half) * z + sign * np.sin(half) * x
-            rotation = np.column_stack([np.cross(y, d), y, d])
-            world = np.eye(4)
-            world[:3, :3] = rotation
-            world[:3, 3] = pivot + d * JAW_LENGTH / 2
-            yield (f"{arm}_jaws", side, CUBE, JAW_RGBA), stamp, _pose_of(world), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH)
+        c, s = math.cos(half / 2), math.sin(half / 2)
+        rows = []
+        for sign in (1.0, -1.0):
+            local = (sign * math.sin(half) * JAW_LENGTH / 2, 0.0, -JAW_LENGTH + math.cos(half) * JAW_LENGTH / 2)
+            position = [float(tip[i]) + r[i][0] * local[0] + r[i][2] * local[2] for i in range(3)]
+            by = sign * s  # q * (c, 0, by, 0)
+            qw, qx, qy, qz = w * c - y * by, x * c - z * by, y * c + w * by, z * c + x * by
+            rows.append(position + [qx, qy, qz, qw])
+        return np.array(rows)

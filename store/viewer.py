@@ -9,7 +9,6 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from sufia.store import cdr_pack
 from sufia.store.codecs import TYPESTORE, ChannelSpec, ros_channel
 from sufia.store.markers import MARKER_ARRAY, MARKERS_TOPIC, SceneMarkers
 from sufia.store.records import ArmState, FrameRecord, ObjectPoses
@@ -29,13 +28,18 @@ def _log_message(log_time_ns: int, level: int, name: str, text: str) -> bytes:
 
 
 def tf_static_message(log_time_ns: int, transforms: list[tuple[str, str, np.ndarray, tuple]]) -> bytes:
-    """TFMessage with per-transform parents (cdr_pack.tf_message has one parent for all)."""
-    parts = [cdr_pack.tf_message(log_time_ns, parent, [(child, translation, quat)])
-             for parent, child, translation, quat in transforms]
-    if len(parts) == 1:
-        return parts[0]
-    messages = [TYPESTORE.deserialize_cdr(p, TF_MESSAGE).transforms[0] for p in parts]
-    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[TF_MESSAGE](transforms=messages), TF_MESSAGE))
+    """TFMessage with a parent per transform (cdr_pack.tf_message has one parent for all; this one is rare)."""
+    T = TYPESTORE.types
+    sec, nanosec = stamp(log_time_ns)
+    message = T[TF_MESSAGE](transforms=[
+        T["geometry_msgs/msg/TransformStamped"](
+            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=parent),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](*(float(v) for v in translation)),
+                rotation=T["geometry_msgs/msg/Quaternion"](*quat)))
+        for parent, child, translation, quat in transforms])
+    return bytes(TYPESTORE.serialize_cdr(message, TF_MESSAGE))
 
 
 def scene_camera_pose(scene_xml: bytes | None, camera: str = "endoscope") -> np.ndarray | None:

@@ -156,7 +156,12 @@ class Endoscope:
         if self._preview is None or self._preview.width != size:
             if self._preview is not None:
                 self._preview.close()
-            self._preview = mujoco.Renderer(self.model, size, size)
+            # no multisampling: on a CPU GL it is 60 % of a small frame's cost, and a preview need not be smooth
+            samples, self.model.vis.quality.offsamples = self.model.vis.quality.offsamples, 0
+            try:
+                self._preview = mujoco.Renderer(self.model, size, size)
+            finally:
+                self.model.vis.quality.offsamples = samples
         self._preview.update_scene(data, camera=self.camera_id, scene_option=self._option)
         return self._preview.render().copy()
 
