@@ -11,9 +11,11 @@ at each tool tip (ArmState tip pose and jaw opening). Arm links and flexes are n
 Which body an object is: the attachment ``scene_objects.json`` ({object: body}); without it an
 object's name is taken as its body's name.
 
-Speed: rosbags' serializer costs ~60 us a marker. A marker's CDR layout depends only on its
-strings and array lengths, so each marker is serialized once as a template and later messages
-only patch the stamp, pose and (jaws) scale in place.
+Speed: rosbags' serializer costs ~60 us a marker, which at the state rate would be most of the
+recording cost. A CDR layout depends only on strings and array lengths, which stay the same for
+a trial, so rosbags serializes the array once with a distinct sentinel stamp and pose per marker,
+and each message only patches the stamps and poses found there (byte-equal to rosbags, tested),
+the poses computed for all of an object's geoms at once.
 """
 
 from __future__ import annotations
@@ -35,7 +37,6 @@ JAW_SIZE = (0.0016, 0.003)
 JAW_RGBA = (0.75, 0.75, 0.8, 1.0)
 _STAMP = struct.Struct("<iI")
 _POSE = struct.Struct("<7d")
-_SCALE = struct.Struct("<3d")
 _SENTINEL_SEC = 0x5EC0_0001
 
 
@@ -48,13 +49,6 @@ class MarkerGeom:
     rgba: tuple[float, float, float, float]
     body: str | None  # object whose pose it follows; None = static in world
     offset: np.ndarray  # 4x4 body_from_geom (world_from_geom when static)
-
-
-def _mat_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def _quat_xyzw(m: np.ndarray) -> tuple[float, float, float, float]:
@@ -87,11 +81,10 @@ def _geom_shape(model, g: int) -> tuple[int, tuple[float, float, float]] | None:
     return None
 
 
-def scene_geoms(scene_xml: bytes, objects: dict[str, str]) -> list[MarkerGeom]:
-    """The drawable geoms of a scene; ``objects`` maps object names (the /tf frames) to body names."""
+def scene_geoms(model, objects: dict[str, str]) -> list[MarkerGeom]:
+    """The drawable geoms of a compiled scene; ``objects`` maps object names (the /tf frames) to body names."""
     import mujoco
 
-    model = mujoco.MjModel.from_xml_string(scene_xml.decode())
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     body_of_object = {}
@@ -153,60 +146,6 @@ def serialize_markers(markers: list) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[MARKER_ARRAY](markers=markers), MARKER_ARRAY))
 
 
-_SENTINEL_POSE = (1.5e-300, 2.5e-300, 3.5e-300, 4.5e-300, 5.5e-300, 6.5e-300, 7.5e-300)
-_SENTINEL_SCALE = (8.5e-300, 9.5e-300, 10.5e-300)
-
-
-def _template(key: tuple, parity: int) -> tuple[bytes, int, int, int]:
-    """One marker's CDR when it starts at a body offset = parity (mod 8), and where its stamp, pose and
-    scale lie. Found by serializing it behind a filler marker that ends at the right alignment."""
-    target = _marker(*key, _SENTINEL_POSE, _SENTINEL_SCALE, (_SENTINEL_SEC, 7))
-    for pad in range(8):
-        filler = _marker("f" * pad, 0, CUBE, (0.0, 0.0, 0.0, 0.0), (0.0,) * 7, (0.0,) * 3, (0, 0))
-        end = len(serialize_markers([filler])) - 4  # body offset where the filler ends
-        start = end + (-end % 4)
-        if start % 8 == parity:
-            body = serialize_markers([filler, target])[4 + start:]
-            return (body, body.index(_STAMP.pack(_SENTINEL_SEC, 7)), body.index(_POSE.pack(*_SENTINEL_POSE)),
-                    body.index(_SCALE.pack(*_SENTINEL_SCALE)))
-    raise AssertionError("no filler aligns the marker")  # unreachable: string lengths cover every residue
-
-
-class _Packer:
-    """MarkerArray bytes from per-marker templates (one per start alignment), byte-equal to rosbags' serializer."""
-
-    def __init__(self) -> None:
-        self._templates: dict[tuple, tuple[bytes, int, int, int]] = {}
-
-    def array(self, markers: list[tuple[tuple, tuple[int, int], tuple, tuple]]) -> bytes:
-        """markers: (key = (ns, id, type, rgba), stamp, pose xyz+xyzw, scale)."""
-        return self.array_and_offsets(markers)[0]
-
-    def array_and_offsets(self, markers) -> tuple[bytes, list[tuple[int, int]]]:
-        """The array and, per marker, the byte offsets (in the message) of its stamp and its pose."""
-        offsets = []
-        parts = [b"\x00\x01\x00\x00", struct.pack("<I", len(markers))]
-        size = 4  # body offset after the sequence length
-        for key, stamp, pose, scale in markers:
-            pad = -size % 4
-            if pad:
-                parts.append(b"\0" * pad)
-                size += pad
-            parity = size % 8
-            template = self._templates.get((key, parity))
-            if template is None:
-                template = self._templates[(key, parity)] = _template(key, parity)
-            body, at_stamp, at_pose, at_scale = template
-            out = bytearray(body)
-            _STAMP.pack_into(out, at_stamp, *stamp)
-            _POSE.pack_into(out, at_pose, *pose)
-            _SCALE.pack_into(out, at_scale, *scale)
-            offsets.append((4 + size + at_stamp, 4 + size + at_pose))
-            parts.append(bytes(out))
-            size += len(out)
-        return b"".join(parts), offsets
-
-
 @dataclass(frozen=True)
 class _Layout:
     """A whole MarkerArray whose markers keep their order and sizes: later messages patch stamps and poses."""
@@ -216,10 +155,13 @@ class _Layout:
     pose_index: np.ndarray  # flat byte indices of every marker's 7 pose doubles
 
     @classmethod
-    def of(cls, packer: _Packer, entries: list[tuple[tuple, tuple]]) -> "_Layout":
-        template, offsets = packer.array_and_offsets([(key, (0, 0), (0.0,) * 6 + (1.0,), scale) for key, scale in entries])
-        stamps = np.array([o[0] for o in offsets], dtype=np.intp)
-        poses = np.array([o[1] for o in offsets], dtype=np.intp)
+    def of(cls, entries: list[tuple[tuple, tuple]]) -> "_Layout":
+        """Serialize the array once with a distinct sentinel stamp and pose per marker, and find them."""
+        sentinels = [(tuple((8 * i + k + 1) * 1e-300 for k in range(7)), (_SENTINEL_SEC, i)) for i in range(len(entries))]
+        template = serialize_markers([_marker(*key, pose, scale, stamp)
+                                      for (key, scale), (pose, stamp) in zip(entries, sentinels)])
+        stamps = np.array([template.index(_STAMP.pack(*stamp)) for _pose, stamp in sentinels], dtype=np.intp)
+        poses = np.array([template.index(_POSE.pack(*pose)) for pose, _stamp in sentinels], dtype=np.intp)
         return cls(template, (stamps[:, None] + np.arange(8)).ravel(), (poses[:, None] + np.arange(56)).ravel())
 
     def message(self, stamp: tuple[int, int], poses: np.ndarray) -> bytes:
@@ -264,7 +206,6 @@ class SceneMarkers:
 
     def __init__(self, geoms: list[MarkerGeom]) -> None:
         self.geoms = geoms
-        self._packer = _Packer()
         self._static = [g for g in geoms if g.body is None]
         self._static_rows = np.array([_pose_of(g.offset) for g in self._static]).reshape(-1, 7)
         self._by_object: dict[str, tuple[list[MarkerGeom], np.ndarray, np.ndarray]] = {}
@@ -279,22 +220,17 @@ class SceneMarkers:
         self._layouts: dict[tuple, _Layout] = {}
 
     @classmethod
-    def from_attachments(cls, attachments: dict[str, bytes]) -> "SceneMarkers | None":
-        scene = attachments.get("scene.xml")
-        if not scene:
-            return None
-        objects = json.loads(attachments["scene_objects.json"]) if "scene_objects.json" in attachments else None
-        try:
-            if objects is None:
-                import mujoco
+    def from_scene(cls, model, attachments: dict[str, bytes]) -> "SceneMarkers":
+        """The markers of a compiled scene; the objects come from ``scene_objects.json`` when attached."""
+        import mujoco
 
-                model = mujoco.MjModel.from_xml_string(scene.decode())
-                objects = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b): mujoco.mj_id2name(
-                    model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)
-                    if int(model.body_parentid[b]) == 0 and int(model.body_weldid[b]) != 0}
-            return cls(scene_geoms(scene, objects))
-        except Exception:  # noqa: BLE001 - a scene MuJoCo cannot load is drawn without markers
-            return None
+        if "scene_objects.json" in attachments:
+            objects = json.loads(attachments["scene_objects.json"])
+        else:  # free top-level bodies, named as themselves
+            names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(model.nbody)]
+            objects = {names[b]: names[b] for b in range(1, model.nbody)
+                       if int(model.body_parentid[b]) == 0 and int(model.body_weldid[b]) != 0 and names[b]}
+        return cls(scene_geoms(model, objects))
 
     def arm_state(self, arm: str, tip_position: np.ndarray, tip_quaternion: np.ndarray, jaw_angle: float) -> None:
         self._tips[arm] = (np.asarray(tip_position, dtype=np.float64), np.asarray(tip_quaternion, dtype=np.float64),
@@ -320,7 +256,7 @@ class SceneMarkers:
         key = tuple(k for k, _ in entries)
         layout = self._layouts.get(key)
         if layout is None:
-            layout = self._layouts[key] = _Layout.of(self._packer, entries)
+            layout = self._layouts[key] = _Layout.of(entries)
         return layout.message(stamp, np.concatenate(rows) if rows else np.zeros((0, 7)))
 
     @staticmethod

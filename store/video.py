@@ -17,7 +17,9 @@ from sufia.store.cdr_pack import CDR_LE_HEADER
 
 VIDEO_TOPIC = "/camera/video/compressed"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-DEFAULT_VIDEO_RATE_HZ = 2.0  # the default keeps bench/record.py's recording overhead within its budget
+# Off by default: on a CPU GL a trial's first frame costs ~130 ms (a GL context) and each further one
+# ~10-20 ms, ~15 % of a needle-lift trial at 2 Hz, past bench/record.py's 1.10 budget. `--video-rate 2`.
+DEFAULT_VIDEO_RATE_HZ = 0.0
 VIDEO_SIZE = 256  # pixels a side; rendering on a CPU GL costs ~size^2
 JPEG_QUALITY = 80
 

@@ -5,6 +5,7 @@ A pure function of the records seen so far, so files stay deterministic.
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Iterator
 
 import numpy as np
@@ -16,7 +17,7 @@ from sufia.store.ros_channels import (
     LOG, ROSOUT_TOPIC, TF_MESSAGE, TF_STATIC_TOPIC, VIEWER_PREFIX, camera_transforms, log_line, stamp,
 )
 
-NODE_NAME = "sufia"
+log = logging.getLogger(__name__)
 
 
 def _log_message(log_time_ns: int, level: int, name: str, text: str) -> bytes:
@@ -42,18 +43,24 @@ def tf_static_message(log_time_ns: int, transforms: list[tuple[str, str, np.ndar
     return bytes(TYPESTORE.serialize_cdr(message, TF_MESSAGE))
 
 
-def scene_camera_pose(scene_xml: bytes | None, camera: str = "endoscope") -> np.ndarray | None:
-    """world_from_camera (OpenCV) of the scene's camera at its initial state, or None (no scene, no camera)."""
+def load_scene(scene_xml: bytes | None):
+    """The attached MJCF compiled, or None (no scene, or one MuJoCo cannot load: drawn without it)."""
     if not scene_xml:
         return None
     import mujoco
 
+    try:
+        return mujoco.MjModel.from_xml_string(scene_xml.decode())
+    except Exception:  # noqa: BLE001 - mujoco raises ValueError, and decode UnicodeDecodeError
+        return None
+
+
+def scene_camera_pose(model, camera: str = "endoscope") -> np.ndarray | None:
+    """world_from_camera (OpenCV) of the scene's camera at the model's reference state, or None."""
+    import mujoco
+
     from sufia.sim.camera import world_from_camera
 
-    try:
-        model = mujoco.MjModel.from_xml_string(scene_xml.decode())
-    except Exception:  # noqa: BLE001 - a scene MuJoCo cannot load simply gets its camera frame later
-        return None
     camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
     if camera_id < 0:
         return None
@@ -69,9 +76,16 @@ class ViewerChannels:
         self._markers: SceneMarkers | None = None
 
     def start(self, attachments: dict[str, bytes], log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
-        """Messages written right after the header: /tf_static of the scene's endoscope."""
-        self._markers = SceneMarkers.from_attachments(attachments)
-        pose = scene_camera_pose(attachments.get("scene.xml"))
+        """Messages written right after the header: /tf_static of the scene's endoscope (and the scene
+        compiled once for the markers)."""
+        model = load_scene(attachments.get("scene.xml"))
+        if model is None:
+            return
+        try:
+            self._markers = SceneMarkers.from_scene(model, attachments)
+        except Exception:  # noqa: BLE001 - a viewer-only channel never stops a recording
+            log.exception("no /scene/markers for this trial: its scene could not be drawn")
+        pose = scene_camera_pose(model)
         if pose is not None:
             yield from self._camera_tf("endoscope", pose, log_time_ns)
 

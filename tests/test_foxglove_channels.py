@@ -41,7 +41,7 @@ def _decoder_ready() -> str | None:
 @pytest.fixture(scope="module")
 def trials(tmp_path_factory):
     store = open_store(tmp_path_factory.mktemp("foxglove"))
-    out = {task: run_trial(TrialSpec(task=task, seed=1), store) for task in TASKS}
+    out = {task: run_trial(TrialSpec(task=task, seed=1, video_rate_hz=2.0), store) for task in TASKS}
     yield store, out
     store.close()
 
@@ -194,18 +194,19 @@ def test_compressed_image_packing_equals_rosbags():
             T.serialize_cdr(message, "sensor_msgs/msg/CompressedImage"))
 
 
-def test_marker_packing_equals_rosbags():
+def test_marker_array_patching_equals_rosbags():
+    """The per-trial layout, patched with new stamps and poses, is the bytes rosbags would serialize."""
     from sufia.store import markers as mk
 
-    packer = mk._Packer()
-    items = [(("needle", i, mk.CYLINDER, (1.0, 0.5, 0.2, 1.0)), (1_797_148_800, 123), (0.1 * i, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0),
-              (0.001, 0.001, 0.01)) for i in range(3)]
-    items += [((ns, 0, mk.CUBE, (0.7, 0.7, 0.8, 1.0)), (5, 6), (1.0, 2.0, 3.0, 0.5, 0.5, 0.5, 0.5), (0.1, 0.2, 0.3))
-              for ns in ("a", "ab", "abc", "abcd", "abcde", "PSM1_jaws")]
-    reference = mk.serialize_markers([mk._marker(*key, pose, scale, stamp) for key, stamp, pose, scale in items])
-    assert packer.array(items) == reference
-    assert packer.array(items[::-1]) == mk.serialize_markers(
-        [mk._marker(*key, pose, scale, stamp) for key, stamp, pose, scale in items[::-1]])
+    entries = [(("needle", i, mk.CYLINDER, (1.0, 0.5, 0.2, 1.0)), (0.001, 0.001, 0.01)) for i in range(3)]
+    entries += [((ns, 0, mk.CUBE, (0.7, 0.7, 0.8, 1.0)), (0.1, 0.2, 0.3)) for ns in ("a", "ab", "abc", "abcd", "abcde", "PSM1_jaws")]
+    layout = mk._Layout.of(entries)
+    rng = np.random.default_rng(3)
+    for stamp in ((1_797_148_800, 123), (1_797_148_805, 999_999_999)):
+        poses = rng.normal(size=(len(entries), 7))
+        expected = mk.serialize_markers([mk._marker(*key, tuple(pose), scale, stamp)
+                                         for (key, scale), pose in zip(entries, poses)])
+        assert layout.message(stamp, poses) == expected
 
 
 @pytest.mark.parametrize("task", ["needle_lift", "needle_handover"])
@@ -246,3 +247,14 @@ def test_foxglove_layout_of_an_unknown_trial_is_a_usage_error(tmp_path):
     result = subprocess.run([sys.executable, "-m", "sufia.cli", "foxglove-layout", "--trial", "nope",
                              "--store", str(tmp_path / "s")], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "nope" in result.stderr and result.stdout == ""
+
+
+def test_layout_of_a_file_without_video_shows_the_perception_frames():
+    from sufia.store.foxglove_layout import layout_for, named_topics
+
+    topics = {"/camera/color/image_raw", "/camera/color/camera_info", "/scene/markers", "/rosout", "/tf", "/tf_static",
+              "/PSM1/measured_cp", "/PSM1/jaw/measured_js", "/PSM1/measured_js"}
+    layout = layout_for(topics)
+    assert layout["configById"]["Image!endoscope"]["imageMode"]["imageTopic"] == "/camera/color/image_raw"
+    assert named_topics(layout) <= topics
+    assert "RosOut!log" not in layout_for(topics - {"/rosout"})["configById"]

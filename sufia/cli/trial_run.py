@@ -91,8 +91,9 @@ def run(
     prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
-    video_rate: float = typer.Option(2.0, "--video-rate", min=0.0, max=50.0,
-                                     help="Endoscope video frames (JPEG, /camera/video/compressed) per simulated second; 0 for none."),
+    video_rate: float = typer.Option(0.0, "--video-rate", min=0.0, max=50.0,
+                                     help="Endoscope video frames (JPEG, /camera/video/compressed) per simulated second, "
+                                          "e.g. 2; 0 (default) records none."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
     store: Optional[Path] = STORE_OPTION,
