@@ -11,7 +11,8 @@ log_time is the trial's start (header.started_at, metadata ``sufia.clock``) plus
 made monotonic (a record stamped earlier than the previous one is logged at the previous time);
 header stamps use the same clock. Records at the same time keep emission order in the file, and
 the MCAP sequence field numbers messages in write order. Beside the records the recorder writes
-the viewer channels of store/viewer.py (/tf_static, /rosout), which readers skip.
+the viewer channels of store/viewer.py (/tf_static, /rosout, /scene/markers; the video stream
+through write_video_frame), which readers skip.
 """
 
 from __future__ import annotations
