@@ -7,6 +7,7 @@ from importlib import resources
 import jinja2
 
 from sufia.errors import SufiaError
+from sufia.text_safety import neutralise_controls
 from sufia.reports.plots import comparison_plot, latency_plot, success_rate_plot
 from sufia.reports.report import Report
 from sufia.reports.tables import model_label, trials_table
@@ -22,6 +23,8 @@ def template_environment() -> jinja2.Environment:
         autoescape=jinja2.select_autoescape(["html", "j2"]),
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
+        # Recorded text comes from the LLM and its code: escape sequences are shown, never obeyed.
+        finalize=lambda value: neutralise_controls(value) if isinstance(value, str) else value,
     )
 
 

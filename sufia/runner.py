@@ -113,7 +113,22 @@ def run_trial(
     from sufia.planner.loop import PlannerLoop
     from sufia.store.records import ModelInfo, TrialHeader
 
+    from sufia.planner.sandbox_process import SandboxLimits, check_confinement
+    from sufia.planner.sandbox_server import fork_server
+
+    fork_server()  # starts importing now, while the scene is built
+    limits = SandboxLimits.from_env()
     task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend, workspace)
+    try:
+        # The scripted planner is ours and may run unconfined; an LLM's code may not, unless the user says so.
+        confinement_warning = check_confinement(trusted=bool(backend.info.scripted))
+    except Exception:
+        workspace.close()
+        raise
+    if confinement_warning:
+        import sys
+
+        print(f"warning: {confinement_warning}", file=sys.stderr)
     template, instruction = resolved.template, resolved.instruction
     trial_id = store.new_trial_id()
     info: ModelInfo = backend.info
@@ -154,6 +169,8 @@ def run_trial(
                 clock=lambda: time.perf_counter() - started,
                 surgeon=spec.surgeon,
                 ask_surgeon=ask_surgeon,
+                sandbox_limits=limits,
+                require_seccomp=confinement_warning is None,
             )
             sink.emit(workspace.checkpoint())
             result = loop.run()

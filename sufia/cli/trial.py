@@ -6,9 +6,11 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from rich.markup import escape
 from rich.panel import Panel
 from rich.table import Table
 
+from sufia.text_safety import neutralise_controls
 from sufia.cli.common import (
     FORMAT_OPTION, MODEL_FILTER, OUTCOME_FILTER, PERCEPTION_FILTER, STORE_OPTION, TASK_FILTER, VARIANT_FILTER,
     OutcomeFilter, OutputFormat, console, err_console, open_store, print_json,
@@ -116,7 +118,7 @@ def show(
         print_json({"trial": summary.model_dump(mode="json"), "problem": problem, "timeline": entries})
         return
     fields = summary.model_dump(mode="json")
-    body = "\n".join(f"[bold]{k}[/]: {v}" for k, v in fields.items() if v not in (None, {}, ""))
+    body = "\n".join(f"[bold]{k}[/]: {escape(neutralise_controls(str(v)))}" for k, v in fields.items() if v not in (None, {}, ""))
     console.print(Panel(body, title=f"trial {summary.id}", expand=False), highlight=False)
     if problem:
         err_console.print(f"[yellow]warning:[/] {problem}")
@@ -127,7 +129,8 @@ def show(
     for entry in entries:
         text = _describe(entry, limit) if entry["kind"] in {"llm_request", "llm_response", "code", "api_call", "api_result",
                                                             "event", "outcome"} else str(entry)
-        console.out(f"{entry.get('sim_time_s', 0.0):8.3f}s  {text}", highlight=False)
+        # Recorded text comes from the LLM and its code: a terminal must show escape sequences, not obey them.
+        console.out(f"{entry.get('sim_time_s', 0.0):8.3f}s  {neutralise_controls(text)}", highlight=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -1,4 +1,8 @@
-"""The SuFIA planner loop: prompt -> LLM -> code blocks -> sandbox -> API -> feedback.
+"""The SuFIA planner loop: prompt -> LLM -> code blocks -> confined worker -> API -> feedback.
+
+The code runs in a worker process (sufia.planner.sandbox_process); its API calls come back here,
+where they are validated, executed and recorded. A limit the code reached (deadline, memory, API
+calls, waypoints) or a worker that died is an error like any exception, told to the LLM.
 
 A trial ends when the LLM calls task_completed(), when control goes back to the surgeon, when
 the error budget is spent (5 errors, the paper's limit), when the turn limit is reached, when
@@ -24,7 +28,7 @@ from typing import Callable
 from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
-from sufia.planner.sandbox import run_code
+from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
 from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
 
 MAX_ERRORS = 5
@@ -74,6 +78,8 @@ class PlannerLoop:
     ask_surgeon: Callable[[str], str] | None = None
     max_errors: int = MAX_ERRORS
     max_turns: int = MAX_TURNS
+    sandbox_limits: SandboxLimits | None = None
+    require_seccomp: bool = True  # False only where the caller accepted unconfined code (check_confinement)
     _errors: int = field(default=0, init=False)
     _llm_calls: int = field(default=0, init=False)
     _blocks: int = field(default=0, init=False)
@@ -88,7 +94,10 @@ class PlannerLoop:
         self.watcher = _GraspWatcher(self.sink)
         self.workspace.sink = self.watcher
         self.api = RobotAPI(self.workspace, self.perception, self.watcher, self.clock)
-        namespace: dict = {}
+        with CodeWorker(self.sandbox_limits, require_seccomp=self.require_seccomp) as self.code_worker:
+            return self._run()
+
+    def _run(self) -> LoopResult:
         messages = [ChatMessage(role="system", content=self.system_prompt), ChatMessage(role="user", content=self.instruction)]
         end_reason = ""
         try:
@@ -108,7 +117,7 @@ class PlannerLoop:
                         break
                     continue
                 messages.append(ChatMessage(role="assistant", content=reply_text))
-                feedback = self._execute(reply_text, namespace)
+                feedback = self._execute(reply_text)
                 if self.api.state.transferred:
                     follow_up = self._surgeon_follow_up()
                     if follow_up is None:
@@ -153,7 +162,7 @@ class PlannerLoop:
         self.watcher.emit(reply.to_record(call_index, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
         return reply.text
 
-    def _execute(self, text: str, namespace: dict) -> str:
+    def _execute(self, text: str) -> str:
         """Run the answer's code blocks in order; return the feedback message for the LLM."""
         blocks = extract_code_blocks(text)
         if not blocks:
@@ -166,7 +175,7 @@ class PlannerLoop:
             block_index = self._blocks
             self._blocks += 1
             self.api.block_index = block_index
-            result = run_code(code, self.api.functions(), namespace=namespace)
+            result = self.code_worker.run(code, self.api.functions())
             self.watcher.emit(
                 result.to_record(code, call_index=self._llm_calls - 1, block_index=block_index,
                                  sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())

@@ -45,6 +45,7 @@ from typing import Any
 
 from sufia.planner.sandbox_modules import (
     CHECK_HOOK,
+    FORMAT_HOOK,
     MUL_HOOK,
     POW_HOOK,
     TICK_HOOK,
@@ -54,6 +55,7 @@ from sufia.planner.sandbox_modules import (
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code
 from sufia.store.records import CodeBlock
+from sufia.text_safety import escape_surrogates
 
 __all__ = [
     "DEFAULT_MAX_STEPS",
@@ -70,6 +72,7 @@ DEFAULT_MAX_STEPS = 1_000_000
 DEFAULT_TIME_LIMIT_S = 10.0
 DEFAULT_MEMORY_LIMIT_MB = 2048.0
 MAX_STDOUT_CHARS = 20_000
+MAX_EXCEPTION_CHARS = 2_000  # of the exception's message; a 10 MB message must not reach the LLM
 MAX_TRACEBACK_FRAMES = 20
 NO_OUTPUT_FEEDBACK = "The code ran without errors and printed nothing."
 
@@ -112,11 +115,12 @@ class ExecResult:
         return CodeBlock(
             call_index=call_index,
             block_index=block_index,
-            code=code,
+            code=escape_surrogates(code),
             accepted=self.accepted,
-            rejection=self.rejection,
-            stdout=self.stdout,
-            exception=self.exception if self.signal is None else f"interrupted by {type(self.signal).__name__}",
+            rejection=None if self.rejection is None else escape_surrogates(self.rejection),
+            stdout=escape_surrogates(self.stdout),
+            exception=(None if self.exception is None else escape_surrogates(self.exception))
+            if self.signal is None else f"interrupted by {type(self.signal).__name__}",
             duration_s=self.duration_s,
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
@@ -185,7 +189,10 @@ def run_code(
     except SandboxRejected as rejected:
         return ExecResult(accepted=False, rejection=str(rejected), duration_s=time.perf_counter() - started)
 
-    compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
+    try:
+        compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
+    except (SyntaxError, ValueError) as error:  # compile-stage errors: top-level return, bad global...
+        return ExecResult(accepted=False, rejection=_syntax_rejection(error), duration_s=time.perf_counter() - started)
     output = _CappedOutput()
     budget = _Budget(max_steps, time_limit_s, memory_limit_mb)
     namespace.update({name: budget.wrap_api(function) for name, function in api.items()})
@@ -213,6 +220,12 @@ def run_code(
         stopped=budget.stopped,
         signal=signal,
     )
+
+
+def _syntax_rejection(error: Exception) -> str:
+    if isinstance(error, SyntaxError):
+        return str(SandboxRejected(f"SyntaxError: {error.msg}; the code did not run", error.lineno))
+    return f"the code could not be compiled: {error}"
 
 
 class _Budget:
@@ -275,6 +288,10 @@ class _Budget:
             entered = time.perf_counter()
             try:
                 return function(*args, **kwargs)
+            except BudgetExceeded as stop:  # the evaluator refused the call: a limit was reached
+                if self.stopped is None:
+                    self.stopped = str(stop)
+                raise
             finally:
                 self.api_time_s += time.perf_counter() - entered
 
@@ -284,13 +301,19 @@ class _Budget:
 _PAGE_MB = resource.getpagesize() / 2**20
 
 
+_statm_readable = True  # False in a confined worker, which may not open files
+
+
 def _rss_mb() -> float:
     """Current resident memory of the process (Linux /proc; elsewhere the peak, which only grows)."""
-    try:
-        with open("/proc/self/statm", "rb") as statm:
-            return int(statm.read().split()[1]) * _PAGE_MB
-    except (OSError, IndexError, ValueError):
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    global _statm_readable
+    if _statm_readable:
+        try:
+            with open("/proc/self/statm", "rb") as statm:
+                return int(statm.read().split()[1]) * _PAGE_MB
+        except (OSError, IndexError, ValueError):
+            _statm_readable = False
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _hook(name: str) -> ast.Call:
@@ -303,6 +326,13 @@ class _Instrument(ast.NodeTransformer):
     Hook names start with a double underscore, which the policy forbids in the LLM's code, so
     the code can neither call nor rebind them.
     """
+
+    def visit_Attribute(self, node: ast.Attribute) -> ast.AST:
+        self.generic_visit(node)
+        if node.attr not in ("format", "format_map") or not isinstance(node.ctx, ast.Load):
+            return node
+        return ast.Call(func=ast.Name(id=FORMAT_HOOK, ctx=ast.Load()), args=[node.value, ast.Constant(node.attr)],
+                        keywords=[])
 
     def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
         self.generic_visit(node)
@@ -389,5 +419,7 @@ def _trimmed_traceback(error: BaseException, sources: dict[str, str]) -> str:
     # StackSummary.format folds repeated frames ("[Previous line repeated 990 more times]").
     text += "".join(traceback.StackSummary.from_list(frames[-MAX_TRACEBACK_FRAMES:]).format())
     message = str(error)
+    if len(message) > MAX_EXCEPTION_CHARS:
+        message = message[:MAX_EXCEPTION_CHARS] + f" [message cut after {MAX_EXCEPTION_CHARS} characters]"
     text += f"{type(error).__name__}: {message}\n" if message else f"{type(error).__name__}\n"
     return text

@@ -1,9 +1,10 @@
 """What the LLM's code can reach at run time: restricted builtins and module proxies.
 
-No real module object is ever handed to the code. ``math`` and ``numpy`` are read-only proxies
-that expose the public functions, classes and constants of the module, and only the submodules
-listed here (themselves proxies); numpy's file, foreign-memory and global-state functions are
-left out. ``import numpy as np`` works through a restricted ``__import__`` that only hands out
+No real module object is ever handed to the code. ``math`` and ``numpy`` are read-only proxies:
+math's public names, and numpy's allow-list (sufia.planner.sandbox_numpy) with the linalg and fft
+submodules (themselves proxies). Every ``.format``/``.format_map`` the code looks up and the
+``format`` builtin go through :func:`guarded_format_attribute` / :func:`guarded_format`, which check
+the format string at run time, whoever built it. ``import numpy as np`` works through a restricted ``__import__`` that only hands out
 these proxies.
 """
 
@@ -17,7 +18,8 @@ from typing import Any
 
 import numpy
 
-from sufia.planner.sandbox_policy import FORBIDDEN_ATTRIBUTES
+from sufia.planner.sandbox_numpy import FFT_NAMES, LINALG_NAMES, NUMPY_NAMES, allowed_attributes
+from sufia.planner.sandbox_policy import FORBIDDEN_ATTRIBUTES, check_format_spec, check_format_string
 
 MAX_INT_POWER_BITS = 100_000
 MAX_SEQUENCE_ITEMS = 10_000_000
@@ -73,9 +75,9 @@ def _public_attributes(module: types.ModuleType, submodules: dict[str, SafeModul
 
 
 def _build_numpy() -> SafeModule:
-    linalg = SafeModule("numpy.linalg", _public_attributes(numpy.linalg, {}))
-    fft = SafeModule("numpy.fft", _public_attributes(numpy.fft, {}))
-    return SafeModule("numpy", _public_attributes(numpy, {"linalg": linalg, "fft": fft}))
+    linalg = SafeModule("numpy.linalg", allowed_attributes(numpy.linalg, LINALG_NAMES))
+    fft = SafeModule("numpy.fft", allowed_attributes(numpy.fft, FFT_NAMES))
+    return SafeModule("numpy", {**allowed_attributes(numpy, NUMPY_NAMES), "linalg": linalg, "fft": fft})
 
 
 SAFE_MATH = SafeModule("math", _public_attributes(math, {}))
@@ -145,8 +147,37 @@ def guarded_iter(iterable: Any) -> Any:
     return iter(iterable)
 
 
+def guarded_format_attribute(value: Any, attr: str) -> Any:
+    """``value.format`` / ``value.format_map`` as the code looks it up: the format string is
+    checked when it is called (it may have been built at run time), also for ``str.format(fmt, x)``."""
+    method = getattr(value, attr)
+    if isinstance(value, str):
+        def bound_format(*args: Any, **kwargs: Any) -> Any:
+            check_format_string(value)
+            return method(*args, **kwargs)
+
+        bound_format.__name__ = bound_format.__qualname__ = attr
+        return bound_format
+    if isinstance(value, type) and issubclass(value, str):
+        def unbound_format(template: Any = None, *args: Any, **kwargs: Any) -> Any:
+            if isinstance(template, str):
+                check_format_string(template)
+            return method(template, *args, **kwargs) if template is not None else method(*args, **kwargs)
+
+        unbound_format.__name__ = unbound_format.__qualname__ = attr
+        return unbound_format
+    return method
+
+
+def guarded_format(value: Any, spec: Any = "") -> str:
+    """``format(value, spec)``: the spec is checked like a format string's field spec."""
+    if isinstance(spec, str):
+        check_format_spec(spec)
+    return builtins.format(value, spec)
+
+
 # Error messages such as "iter() takes 1 positional argument" should name what the code called.
-for _function, _name in ((guarded_iter, "iter"), (guarded_range, "range"), (guarded_pow, "pow")):
+for _function, _name in ((guarded_iter, "iter"), (guarded_range, "range"), (guarded_pow, "pow"), (guarded_format, "format")):
     _function.__name__ = _function.__qualname__ = _name
 
 
@@ -164,6 +195,7 @@ _SAFE_BUILTIN_NAMES = (
 POW_HOOK = "__sufia_pow__"
 MUL_HOOK = "__sufia_mul__"
 TICK_HOOK = "__sufia_step__"
+FORMAT_HOOK = "__sufia_format__"
 CHECK_HOOK = "__sufia_check__"
 
 
@@ -176,7 +208,9 @@ def restricted_builtins(print_function: Callable[..., None]) -> dict[str, Any]:
             "range": guarded_range,
             "iter": guarded_iter,
             "pow": guarded_pow,
+            "format": guarded_format,
             "__import__": safe_import,
+            FORMAT_HOOK: guarded_format_attribute,
             POW_HOOK: guarded_pow,
             MUL_HOOK: guarded_mul,
             "SandboxLimitError": SandboxLimitError,

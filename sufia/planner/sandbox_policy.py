@@ -9,6 +9,7 @@ what was refused, on which line, and what to do instead.
 
 from __future__ import annotations
 
+import _string
 import ast
 import re
 
@@ -61,6 +62,44 @@ ALLOWED_DUNDER_NAMES = frozenset({"__name__"})
 _FORMAT_ATTRIBUTE = re.compile(r"\{[^{}]*[.\[]\s*_")
 
 
+MAX_FORMAT_WIDTH = 10_000  # '{:>8000000000}'.format('x') asks for 8 GB in one C call
+_SPEC_NUMBERS = re.compile(r"^(?:.?[<>=^])?[-+ ]?z?#?0?(\d*)[,_]?(?:\.(\d+))?")
+
+
+class FormatRefused(Exception):
+    """A format string read an attribute the code may not read, or asked for a huge field."""
+
+
+def check_format_string(template: str) -> None:
+    """Refuse a format string (literal or built at run time) whose fields read attributes
+    starting with '_' or forbidden ones, or whose width or precision is huge."""
+    try:
+        for _literal, field, spec, _conversion in _string.formatter_parser(template):
+            if field is not None:
+                _check_format_field(field)
+            if spec:
+                check_format_spec(spec)
+    except ValueError:
+        return  # malformed: str.format raises the same error before it reads anything further
+
+
+def _check_format_field(field: str) -> None:
+    _first, rest = _string.formatter_field_name_split(field)
+    for is_attribute, key in rest:
+        if is_attribute and (str(key).startswith("_") or key in FORBIDDEN_ATTRIBUTES):
+            raise FormatRefused(f"format fields may not read the attribute '{key}'")
+
+
+def check_format_spec(spec: str) -> None:
+    if "{" in spec:  # nested fields: '{:{width}}'
+        check_format_string(spec)
+        return
+    match = _SPEC_NUMBERS.match(spec)
+    for number in (match.group(1), match.group(2)) if match else ():
+        if number and len(number) > 6 or (number and int(number) > MAX_FORMAT_WIDTH):
+            raise FormatRefused(f"format width or precision {number} is over the limit of {MAX_FORMAT_WIDTH}")
+
+
 class SandboxRejected(SufiaError):
     """The code was refused before it ran; the message is meant for the LLM."""
 
@@ -81,6 +120,10 @@ def check_code(code: str, filename: str = "<code>") -> ast.Module:
     except ValueError as error:  # e.g. null bytes
         raise SandboxRejected(f"the code could not be parsed: {error}") from None
     _PolicyVisitor().visit(tree)
+    try:  # what only the compiler sees: 'return' outside a function, a late 'global'...
+        compile(tree, filename, "exec", dont_inherit=True)
+    except SyntaxError as error:
+        raise SandboxRejected(f"SyntaxError: {error.msg}; the code did not run", error.lineno) from None
     return tree
 
 
@@ -136,6 +179,12 @@ class _PolicyVisitor(ast.NodeVisitor):
         if attr in FORBIDDEN_ATTRIBUTES:
             hint = f"; {_HINTS[attr]}" if attr in _HINTS else ""
             self._reject(node, f"the attribute '{attr}' is not available in this environment{hint}")
+
+    def visit_Global(self, node: ast.Global) -> None:
+        for name in node.names:
+            self._check_binding(node, name)
+
+    visit_Nonlocal = visit_Global
 
     def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
         self._check_binding(node, node.name)
