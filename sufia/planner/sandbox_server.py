@@ -208,7 +208,10 @@ def main() -> None:  # pragma: no cover - the server process
     _libc_prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # the evaluator gone: stop, and the workers with it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     control = socket.socket(fileno=int(sys.argv[1]))
-    serve(control)
+    try:
+        serve(control)
+    except (OSError, wire.WireError):  # the evaluator went away: nothing to tell anyone
+        pass
 
 
 if __name__ == "__main__":

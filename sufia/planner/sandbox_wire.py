@@ -90,8 +90,10 @@ def _read_exactly(sock: socket.socket, count: int) -> bytes:
 # ---- values ----------------------------------------------------------------------------------
 def encode(value: Any, depth: int = 0) -> Any:
     """A JSON-able form of ``value`` that :func:`decode` turns back into the same types."""
-    if value is None or isinstance(value, (bool, str, float)) or (type(value) is int and value.bit_length() <= 1024):
+    if value is None or type(value) in (bool, str, float) or (type(value) is int and value.bit_length() <= 1024):
         return value
+    if isinstance(value, np.generic) and value.dtype.kind in _NUMERIC_KINDS:
+        return {"t": "scalar", "dtype": value.dtype.str, "v": value.item()}
     if depth > 8:
         return _opaque(value)
     if type(value) is list:
@@ -102,8 +104,6 @@ def encode(value: Any, depth: int = 0) -> Any:
         return {"t": "dict", "v": {key: encode(item, depth + 1) for key, item in value.items()}}
     if isinstance(value, np.ndarray) and value.dtype.kind in _NUMERIC_KINDS and value.size <= 100_000:
         return {"t": "ndarray", "dtype": value.dtype.str, "shape": list(value.shape), "v": value.ravel().tolist()}
-    if isinstance(value, np.generic) and value.dtype.kind in _NUMERIC_KINDS:
-        return {"t": "scalar", "dtype": value.dtype.str, "v": value.item()}
     return _opaque(value)
 
 
