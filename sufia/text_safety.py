@@ -23,6 +23,17 @@ def escape_surrogates(text: str) -> str:
         return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
+def escape_surrogates_in(value):
+    """:func:`escape_surrogates` applied to every string inside JSON-like data (dicts, lists)."""
+    if isinstance(value, str):
+        return escape_surrogates(value)
+    if isinstance(value, dict):
+        return {escape_surrogates_in(key): escape_surrogates_in(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [escape_surrogates_in(item) for item in value]
+    return value
+
+
 def neutralise_controls(text: str) -> str:
     """``text`` with control characters (ESC, CR, BEL, backspace, C1...) shown as ``\\xNN``."""
     return _CONTROLS.sub(lambda match: f"\\x{ord(match.group()):02x}", escape_surrogates(text))

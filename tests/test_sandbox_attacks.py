@@ -75,7 +75,7 @@ def test_honest_mistakes_are_code_errors_told_to_the_llm(tmp_path):
     mistakes = [
         "detect_object('needle')\nreturn",
         "def lift():\n    height = 0.03\n    global height",
-        "print('ok', chr(0xd800))\nx = [1][3]",
+        "print('ok', chr(0xd800))  # a lone surrogate in the answer itself: \ud800\nx = [1][3]",
         "global __sufia_step__",
         "x = = 1",
     ]
@@ -127,3 +127,8 @@ def test_no_state_crosses_trials_and_recorded_text_is_bounded_and_inert(tmp_path
     shown = _sufia("trial", "show", run.trials[0]["id"], "--store", str(run.store), "--full", cwd=tmp_path)
     assert shown.returncode == 0 and "\x1b" not in shown.stdout and "\x07" not in shown.stdout
     assert "\\x1b[2J" in shown.stdout
+    audit = tmp_path / "audit.html"
+    audited = _sufia("audit", run.trials[0]["id"], "--store", str(run.store), "--out", str(audit), cwd=tmp_path)
+    assert audited.returncode == 0, audited.stderr
+    page = audit.read_text(encoding="utf-8")
+    assert "\x1b" not in page and "\x07" not in page and "\\x1b[2J" in page

@@ -29,6 +29,7 @@ from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
+from sufia.text_safety import escape_surrogates_in
 from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
 
 MAX_ERRORS = 5
@@ -159,6 +160,8 @@ class PlannerLoop:
             return None
         if not reply.model_id:
             reply.model_id = model_id
+        # A lone surrogate in the answer (JSON allows "\ud800") must not stop the recorder.
+        reply.text, reply.raw = escape_surrogates_in(reply.text), escape_surrogates_in(reply.raw)
         self.watcher.emit(reply.to_record(call_index, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
         return reply.text
 

@@ -98,7 +98,16 @@ def _set_rlimits(keep_fd: int, limits: Limits) -> None:
     resource.setrlimit(resource.RLIMIT_NPROC, (0, 0))
 
 
-def _install_seccomp() -> None:
+_prepared = None  # the filter, built once in the fork server; each forked worker only loads it
+
+
+def prepare_seccomp() -> None:
+    """Build the filter now (a few milliseconds), so that a worker forked later only loads it."""
+    global _prepared
+    _prepared = _build_seccomp()
+
+
+def _build_seccomp():
     import pyseccomp as seccomp
 
     sandbox = seccomp.SyscallFilter(seccomp.ERRNO(errno.EPERM))
@@ -107,12 +116,15 @@ def _install_seccomp() -> None:
     # Memory may be mapped and protected, never made executable (no code from data).
     for name in ("mmap", "mprotect"):
         _add(sandbox, seccomp.ALLOW, name, seccomp.Arg(2, seccomp.MASKED_EQ, PROT_EXEC, 0))
-    # getrlimit only (prlimit64 without a new limit), signals only to itself (abort()).
+    # getrlimit only: prlimit64 on itself without a new limit.
     _add(sandbox, seccomp.ALLOW, "prlimit64", seccomp.Arg(0, seccomp.EQ, 0), seccomp.Arg(2, seccomp.EQ, 0))
-    _add(sandbox, seccomp.ALLOW, "tgkill", seccomp.Arg(0, seccomp.EQ, os.getpid()))
     for name in _KILLING_SYSCALLS:
         _add(sandbox, seccomp.KILL_PROCESS, name)
-    sandbox.load()
+    return sandbox
+
+
+def _install_seccomp() -> None:
+    (_prepared or _build_seccomp()).load()
 
 
 def _add(sandbox, action: int, name: str, *args) -> None:
@@ -135,9 +147,11 @@ def _max_fd() -> int:
     return soft if soft != resource.RLIM_INFINITY and soft < 1 << 20 else 1 << 16
 
 
+_libc = ctypes.CDLL(None, use_errno=True)
+
+
 def _libc_prctl(option: int, value: int) -> None:
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(option, value, 0, 0, 0)
+    _libc.prctl(option, value, 0, 0, 0)
 
 
 class _Discard:

@@ -300,6 +300,32 @@ class CodeWorker:
                           duration_s=time.perf_counter() - started, api_time_s=api_time_s, stopped=stopped)
 
 
+class InProcessCode:
+    """Today's in-process sandbox behind the CodeWorker interface: the baseline of
+    bench/bench_sandbox.py, never used for a trial (it confines nothing)."""
+
+    def __init__(self, limits: SandboxLimits | None = None, *, require_seccomp: bool = True):
+        from sufia.planner.sandbox import new_namespace
+
+        self.limits = limits or SandboxLimits()
+        self.namespace = new_namespace()
+
+    def run(self, code: str, api: dict[str, Callable[..., Any]]) -> ExecResult:
+        from sufia.planner.sandbox import run_code
+
+        return run_code(code, api, namespace=self.namespace, max_steps=self.limits.max_steps,
+                        time_limit_s=self.limits.time_limit_s)
+
+    def close(self) -> None:
+        return None
+
+    def __enter__(self) -> "InProcessCode":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        return None
+
+
 def _text(value: Any) -> str | None:
     if value is None:
         return None

@@ -25,7 +25,8 @@ from dataclasses import asdict
 from typing import Any
 
 from sufia.planner import sandbox_wire as wire
-from sufia.planner.sandbox_confine import PR_SET_PDEATHSIG, Limits, _libc_prctl, seccomp_status
+from sufia.planner import sandbox_worker
+from sufia.planner.sandbox_confine import PR_SET_PDEATHSIG, Limits, _libc_prctl, confine, seccomp_status
 
 # Exercised once before forking, so that the lazy imports of numpy and of traceback formatting
 # are done: a confined worker cannot open a module file.
@@ -75,6 +76,9 @@ def serve(control: socket.socket) -> None:
     available, why = seccomp_status()
     if available:
         import pyseccomp  # noqa: F401 - loaded before forking, a worker cannot open it
+        import sufia.planner.sandbox_confine as confinement
+
+        confinement.prepare_seccomp()
     empty_dir = tempfile.mkdtemp(prefix="sufia-worker-")
     os.chmod(empty_dir, 0o555)
     children: set[int] = set()
@@ -118,9 +122,7 @@ def _spawn(control: socket.socket, empty_dir: str, limits: Limits, use_seccomp: 
         try:
             control.close()
             parent_end.close()
-            from sufia.planner import sandbox_worker
-
-            why = sandbox_worker_confine(child_end, empty_dir, limits, use_seccomp)
+            why = confine(child_end.fileno(), empty_dir, limits, use_seccomp)
             wire.send(child_end, {"op": "ready", "confined": why is None, "why": why or ""})
             sandbox_worker.serve(child_end)
         except BaseException:  # noqa: BLE001 - a worker never returns into the server's loop
@@ -129,12 +131,6 @@ def _spawn(control: socket.socket, empty_dir: str, limits: Limits, use_seccomp: 
             os._exit(status)
     child_end.close()
     return pid, parent_end
-
-
-def sandbox_worker_confine(sock: socket.socket, empty_dir: str, limits: Limits, use_seccomp: bool) -> str | None:
-    from sufia.planner.sandbox_confine import confine
-
-    return confine(sock.fileno(), empty_dir, limits, use_seccomp)
 
 
 # ---- the evaluator's side ------------------------------------------------------------------
