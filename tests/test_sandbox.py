@@ -263,3 +263,49 @@ def test_no_file_or_foreign_memory_access_reachable_through_numpy():
     exposed = sorted(name for name in reachable if risky.search(name) and name not in FORBIDDEN_ATTRIBUTES)
     assert exposed == []
     assert {"load", "save", "fromfile", "tofile", "memmap", "loadtxt", "savetxt"} <= FORBIDDEN_ATTRIBUTES
+
+
+def test_numpy_is_an_allow_list_without_runners_raw_memory_object_dtypes_or_module_state():
+    """What the red team used is not there; what plans use is; arrays over raw memory cannot be made."""
+    import numpy
+
+    from sufia.planner.sandbox_modules import SAFE_NUMPY
+
+    exposed = set(dir(SAFE_NUMPY)) | {f"linalg.{n}" for n in dir(SAFE_NUMPY.linalg)} | {f"fft.{n}" for n in dir(SAFE_NUMPY.fft)}
+    for absent in ("test", "linalg.test", "fft.test", "testing", "typecodes", "sctypeDict", "set_printoptions",
+                   "printoptions", "seterr", "errstate", "object_", "void", "dtype", "frombuffer", "recarray",
+                   "memmap", "frompyfunc", "lib", "ctypeslib", "fromfile"):
+        assert absent not in exposed, absent
+    assert {"array", "linspace", "cross", "linalg.norm", "arctan2", "pi", "float64", "fft.fft"} <= exposed
+    assert exposed - {"ndarray", "linalg", "fft"} <= {n for n in dir(numpy)} | {f"linalg.{n}" for n in dir(numpy.linalg)} | {
+        f"fft.{n}" for n in dir(numpy.fft)}
+    result = run_code("a = np.zeros(3)\nprint(isinstance(a, np.ndarray), np.float64(1.5) * 2)\nb = np.ndarray((2,), 'O')", {})
+    assert result.stdout == "True 3.0\n" and "NumpyRefused: np.ndarray(...) cannot be called" in result.exception
+    for code in ("np.array([1, 2], dtype='O')", "np.empty(2, list)", "np.full(2, 0, [('a', 'O')])",
+                 "np.asarray([1], dtype=dict)", "np.array([1]).reshape(1)\nnp.copy(np.zeros(2), buffer=1)"):
+        assert "NumpyRefused" in run_code(code, {}).exception, code
+
+
+@pytest.mark.parametrize("code", [
+    "fmt = '{0.' + '_' * 2 + 'class' + '_' * 2 + '}'\nprint(fmt.format(1))",
+    "print(str.format('{0.' + chr(95) * 2 + 'init' + chr(95) * 2 + '}', 1))",
+    "f = ('{x.' + chr(95) + 'y}').format_map\nf({'x': 1})",
+    "print(('{0.gi' + '_frame}').format((i for i in [1])))",
+    "print(format('x', '>' + '9' * 12))",
+    "print(('{:>' + '8' * 10 + '}').format('x'))",
+])
+def test_every_format_call_checks_its_format_string_at_run_time(code):
+    result = run_code(code, {})
+    assert result.accepted and "FormatRefused" in result.exception, result
+
+
+def test_ordinary_formatting_is_untouched():
+    result = run_code("print('{:.3f} {} {x}'.format(1.23456, [1], x='y'), format(2.5, '>6'), '{a}'.format_map({'a': 1}))", {})
+    assert result.ok and result.stdout == "1.235 [1] y    2.5 1\n"
+
+
+def test_compile_stage_syntax_errors_are_refusals():
+    for code, message in (("return 1", "'return' outside function"), ("def f():\n    x = 1\n    global x", "global"),
+                          ("yield 1", "'yield' outside function"), ("nonlocal x", "nonlocal")):
+        result = run_code(code, {})
+        assert not result.accepted and message in result.rejection, (code, result)

@@ -1,32 +1,29 @@
-"""Run the LLM's untrusted code against the API library.
+"""Check and run one block of the LLM's code against the API library (inside the code worker).
 
-Three layers, each catching what the one before cannot:
+This module is what runs *inside* the confined worker process (sufia.planner.sandbox_worker);
+the evaluator's side is sufia.planner.sandbox_process, and the kernel confinement that is the
+real boundary is sufia.planner.sandbox_confine. Here are the first lines, each catching what the
+one before cannot:
 
 1. :func:`check_code` (sufia.planner.sandbox_policy): a syntax-tree check before anything runs:
    imports only from math/numpy, no dunder names or attributes, no exec/eval/open/getattr...,
-   no frame or file attributes, no classes or async code.
+   no frame or file attributes, no classes or async code; then a compile, so errors only the
+   compiler sees (a top-level ``return``, a late ``global``) are refusals too.
 2. Restricted globals (sufia.planner.sandbox_modules): safe builtins, ``print`` captured,
-   math/numpy as read-only proxies, ``**``/``*``/``range`` guarded against huge results.
+   math and an allow-listed numpy as read-only proxies, ``**``/``*``/``range`` guarded against
+   huge results, and every ``.format``/``.format_map``/``format()`` checked at run time.
 3. A budget: the checked syntax tree is rewritten so that every loop iteration, function call
    and comprehension item of the LLM's code counts one step (deterministic: the same code stops
    at the same step on every machine), and a wall-clock limit backs it up. Time spent inside API
-   calls (which step the simulator) counts against neither, and library code runs untouched.
+   calls (which step the simulator) counts against neither. What a single C call does is bounded
+   by the worker's rlimits and the evaluator's deadline, which kills the worker.
    (``sys.settrace`` was tried first: CPython unsets the tracer when it raises, so a bare
    ``except:`` inside ``while True`` escaped it.)
 
 A rejected block and a raised exception both come back as text for the LLM; a traceback is
-trimmed to the lines of the LLM's own code. Variables persist across the blocks of one trial
-through ``namespace``.
-
-Limits of this design, stated plainly: it runs in the calling process, so it guards against the
-mistakes and accidents of generated code, not a determined attacker with a CPython exploit; a
-single C-level call that never returns cannot be interrupted, and memory is watched (growth of
-the process's resident memory, every 64 steps) rather than capped, so one huge numpy allocation in a
-single statement is caught only if the allocation itself fails. ``"{0.__class__}".format(x)``
-on a format string built at run time can still *read* attribute names into a string (the
-policy refuses it for literal format strings); no object is reachable that way.
-Stdout is captured with ``contextlib.redirect_stdout``, so run one trial per process or thread
-that does not print concurrently (the trial runner uses worker processes).
+trimmed to the lines of the LLM's own code and an exception's message is cut at
+MAX_EXCEPTION_CHARS. Variables persist across the blocks of one trial through ``namespace``.
+Stdout is captured with ``contextlib.redirect_stdout``: one block at a time per process.
 """
 
 from __future__ import annotations
