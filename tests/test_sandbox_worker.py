@@ -102,3 +102,28 @@ def test_api_limits_end_the_block_and_cannot_be_caught(limits, code, message):
     with CodeWorker(limits, require_seccomp=seccomp_status()[0]) as worker:
         result = worker.run(guarded, _api(seen))
     assert message in result.exception and "swallowed" not in result.stdout
+
+
+def test_what_a_worker_sends_is_read_as_plain_data_only():
+    """The evaluator's reader refuses oversized, deeply nested and non-object messages, and
+    values decode to plain numbers, strings, tuples, numeric arrays or an inert repr."""
+    import json
+    import socket
+    import struct
+
+    from sufia.planner import sandbox_wire as wire
+
+    ours, theirs = socket.socketpair()
+    with ours, theirs:
+        for payload in (b"[" * 100_000 + b"]" * 100_000, b"[1, 2]", b"not json"):
+            theirs.sendall(struct.pack("!I", len(payload)) + payload)
+            with pytest.raises(wire.WireError):
+                wire.receive(ours)
+        theirs.sendall(struct.pack("!I", wire.MAX_MESSAGE_BYTES + 1))
+        with pytest.raises(wire.WireError, match="over the limit"):
+            wire.receive(ours)
+    opaque = wire.decode(json.loads(json.dumps(wire.encode(lambda: 0))))
+    assert isinstance(opaque, wire.Opaque) and repr(opaque).startswith("<function")
+    with pytest.raises(wire.WireError):
+        wire.decode({"t": "ndarray", "dtype": "O", "shape": [1], "v": [0]})
+    assert wire.decode({"t": "dict", "v": {"k\ud800": "v\ud800"}}) == {"k\\ud800": "v\\ud800"}

@@ -206,7 +206,7 @@ class CodeWorker:
             how = self._stop()
             return self._lost(f"Stopped: the code ran past its deadline of {deadline_s:g} s (not counting API calls) "
                               f"and its worker process was ended ({how})", printed, started, api_time_s, "deadline")
-        except (wire.WireError, OSError, KeyError, TypeError, ValueError) as error:
+        except (wire.WireError, OSError, KeyError, TypeError, ValueError, RecursionError) as error:  # a malformed message
             how = self._ended() if isinstance(error, wire.WireError) else self._stop()
             return self._lost(f"The code's worker process ended ({how})", printed, started, api_time_s, None)
         except KeyboardInterrupt as interrupt:  # Ctrl-C while the worker computed: the surgeon takes over

@@ -69,7 +69,7 @@ def receive(sock: socket.socket, limit: int = MAX_MESSAGE_BYTES) -> dict[str, An
         raise WireError(f"message of {length} bytes is over the limit of {limit}")
     try:
         message = json.loads(_read_exactly(sock, length).decode("utf-8", "backslashreplace"))
-    except ValueError as error:
+    except (ValueError, RecursionError) as error:  # RecursionError: JSON nested deeper than the stack
         raise WireError(f"not a message: {error}") from None
     if not isinstance(message, dict):
         raise WireError("not a message: not a JSON object")
