@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 import os
 import signal
 import socket
@@ -330,17 +329,3 @@ def _text(value: Any) -> str | None:
     if value is None:
         return None
     return wire.decode(str(value))
-
-
-def worker_start_ms(samples: int = 20) -> float:
-    """Median time to start a confined worker and get its first answer (for bench/bench_sandbox.py)."""
-    import statistics
-
-    times = []
-    for _ in range(samples):
-        worker = CodeWorker(require_seccomp=False)
-        began = time.perf_counter()
-        worker._start()
-        times.append(time.perf_counter() - began)
-        worker.close()
-    return statistics.median(times) * 1e3 if times else math.nan
