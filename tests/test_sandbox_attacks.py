@@ -10,8 +10,13 @@ import subprocess
 import sys
 
 import pytest
-
-from sandbox_attack_helpers import CANARY, assert_contained, code_blocks, error_text, run_attack
+from sandbox_attack_helpers import (
+    CANARY,
+    assert_contained,
+    code_blocks,
+    error_text,
+    run_attack,
+)
 
 pytestmark = pytest.mark.timeout(300)
 

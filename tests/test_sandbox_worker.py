@@ -14,8 +14,8 @@ import pytest
 
 from sufia.errors import SufiaError
 from sufia.planner.sandbox import new_namespace, run_code
-from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
 from sufia.planner.sandbox_confine import seccomp_status
+from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
 
 
 class ApiError(SufiaError):

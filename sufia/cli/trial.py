@@ -10,11 +10,11 @@ from rich.markup import escape
 from rich.panel import Panel
 from rich.table import Table
 
-from sufia.text_safety import neutralise_controls
 from sufia.cli.common import (
     FORMAT_OPTION, MODEL_FILTER, OUTCOME_FILTER, PERCEPTION_FILTER, STORE_OPTION, TASK_FILTER, VARIANT_FILTER,
     OutcomeFilter, OutputFormat, console, err_console, open_store, print_json,
 )
+from sufia.text_safety import neutralise_controls
 
 trial_app = typer.Typer(name="trial", help="Run, list and inspect trials.", no_args_is_help=True)
 

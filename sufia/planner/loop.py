@@ -29,8 +29,8 @@ from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
-from sufia.text_safety import escape_surrogates_in
 from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
+from sufia.text_safety import escape_surrogates_in
 
 MAX_ERRORS = 5
 MAX_TURNS = 15

@@ -26,7 +26,7 @@ from typing import Any
 
 from sufia.planner import sandbox_wire as wire
 from sufia.planner import sandbox_worker
-from sufia.planner.sandbox_confine import PR_SET_PDEATHSIG, Limits, _libc_prctl, confine, seccomp_status
+from sufia.planner.sandbox_confine import PR_SET_PDEATHSIG, Limits, _libc_prctl, confine, prepare_seccomp, seccomp_status
 
 # Exercised once before forking, so that the lazy imports of numpy and of traceback formatting
 # are done: a confined worker cannot open a module file.
@@ -75,10 +75,7 @@ def serve(control: socket.socket) -> None:
     _warm_up()
     available, why = seccomp_status()
     if available:
-        import pyseccomp  # noqa: F401 - loaded before forking, a worker cannot open it
-        import sufia.planner.sandbox_confine as confinement
-
-        confinement.prepare_seccomp()
+        prepare_seccomp()  # pyseccomp loaded and the filter built before forking: a worker cannot open files
     empty_dir = tempfile.mkdtemp(prefix="sufia-worker-")
     os.chmod(empty_dir, 0o555)
     children: set[int] = set()
