@@ -5,6 +5,7 @@ from __future__ import annotations
 from importlib import resources
 
 import jinja2
+import markupsafe
 
 from sufia.errors import SufiaError
 from sufia.text_safety import neutralise_controls
@@ -17,6 +18,13 @@ MAX_THUMBNAILS = 24
 FAILED = ("planning", "execution", "handed_back")
 
 
+def _inert(value):
+    """Control characters shown as escapes; markup the report made itself (Markup) stays markup."""
+    if isinstance(value, markupsafe.Markup):
+        return markupsafe.Markup(neutralise_controls(str(value)))
+    return neutralise_controls(value) if isinstance(value, str) else value
+
+
 def template_environment() -> jinja2.Environment:
     return jinja2.Environment(
         loader=jinja2.PackageLoader("sufia.reports", "templates"),
@@ -24,7 +32,7 @@ def template_environment() -> jinja2.Environment:
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
         # Recorded text comes from the LLM and its code: escape sequences are shown, never obeyed.
-        finalize=lambda value: neutralise_controls(value) if isinstance(value, str) else value,
+        finalize=_inert,
     )
 
 
