@@ -127,3 +127,12 @@ def test_what_a_worker_sends_is_read_as_plain_data_only():
     with pytest.raises(wire.WireError):
         wire.decode({"t": "ndarray", "dtype": "O", "shape": [1], "v": [0]})
     assert wire.decode({"t": "dict", "v": {"k\ud800": "v\ud800"}}) == {"k\\ud800": "v\\ud800"}
+
+
+def test_ctrl_c_while_the_worker_computes_is_the_blocks_signal_and_the_host_goes_on():
+    with CodeWorker(SandboxLimits(max_steps=10**12), require_seccomp=seccomp_status()[0]) as worker:
+        assert worker.run("print('before')", {}).ok
+        threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        result = worker.run("while True:\n    pass", {})
+        assert isinstance(result.signal, KeyboardInterrupt) and result.exception is None
+        assert worker.run("print('after')", {}).stdout == "after\n"  # a fresh worker
