@@ -132,9 +132,12 @@ class CodeWorker:
         """End the worker (if any) and say how it ended."""
         if self._pid is None:
             return "not running"
-        if self._pidfd is not None:
-            with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError):
+            if self._pidfd is not None:
                 signal.pidfd_send_signal(self._pidfd, signal.SIGKILL)
+            else:  # no pidfd (Linux < 5.3): the pid is safe to signal, the server has not reaped it
+                os.kill(self._pid, signal.SIGKILL)
+        if self._pidfd is not None:
             os.close(self._pidfd)
         if self._sock is not None:
             self._sock.close()
