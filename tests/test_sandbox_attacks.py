@@ -112,7 +112,9 @@ def test_bombs_in_one_c_call_end_within_the_deadline(tmp_path):
     assert "deadline of 2 s" in errors[1] and "deadline of 2 s" in errors[2]
     assert "FormatRefused" in errors[3]
     assert "limit of 40 detect_object/verify_object calls per block" in errors[4]
-    assert max(block["duration_s"] for block in blocks) < 6.0  # the deadline, 2 s, plus ending the worker
+    # The deadline is 2 s of the worker's own time, then the worker is ended; the last block's 40
+    # detect_object calls are simulator time, which the deadline leaves out (they are capped instead).
+    assert max(block["duration_s"] for block in blocks[:4]) < 6.0
 
 
 def test_no_state_crosses_trials_and_recorded_text_is_bounded_and_inert(tmp_path):
