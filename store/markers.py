@@ -217,7 +217,7 @@ class SceneMarkers:
             self._by_object[name] = (members, np.array([g.offset[:3, 3] for g in members]),
                                      np.array([_quat_wxyz_of(g.offset[:3, :3]) for g in members]))
         self._tips: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
-        self._layouts: dict[tuple, _Layout] = {}
+        self._layouts: dict[tuple[tuple[str, ...], tuple[str, ...]], _Layout] = {}
 
     @classmethod
     def from_scene(cls, model, attachments: dict[str, bytes]) -> "SceneMarkers":
@@ -239,25 +239,28 @@ class SceneMarkers:
     def message(self, log_time_ns: int, poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> bytes:
         """Static geoms, each object's geoms at the object's pose, and each arm's two jaws."""
         stamp = (log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
-        entries = [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in self._static]
+        present = tuple(name for name in self._by_object if name in poses)
+        arms = tuple(sorted(self._tips))
+        layout = self._layouts.get((present, arms))
+        if layout is None:  # which markers there are changes rarely: the layout is built once for each set
+            entries = [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in self._static]
+            for name in present:
+                entries += [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in self._by_object[name][0]]
+            for arm in arms:
+                entries += [((f"{arm}_jaws", side, CUBE, JAW_RGBA), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH))
+                            for side in (0, 1)]
+            layout = self._layouts[(present, arms)] = _Layout.of(entries)
         rows = [self._static_rows]
-        for name, (members, offset_p, offset_q) in self._by_object.items():
-            if name not in poses:
-                continue
+        for name in present:
+            _members, offset_p, offset_q = self._by_object[name]
             position, quat = poses[name]
             q = _unit(quat)
             world_p = offset_p @ _rotation(q).T + np.asarray(position)
             world_q = offset_q @ _left_matrix(q).T  # q * offset, row by row
             rows.append(np.concatenate([world_p, world_q[:, 1:], world_q[:, :1]], axis=1))
-            entries += [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in members]
-        for arm, (tip, quat, jaw) in sorted(self._tips.items()):
-            rows.append(self._jaw_rows(tip, quat, jaw))
-            entries += [((f"{arm}_jaws", side, CUBE, JAW_RGBA), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH)) for side in (0, 1)]
-        key = tuple(k for k, _ in entries)
-        layout = self._layouts.get(key)
-        if layout is None:
-            layout = self._layouts[key] = _Layout.of(entries)
-        return layout.message(stamp, np.concatenate(rows) if rows else np.zeros((0, 7)))
+        for arm in arms:
+            rows.append(self._jaw_rows(*self._tips[arm]))
+        return layout.message(stamp, np.concatenate(rows))
 
     @staticmethod
     def _jaw_rows(tip: np.ndarray, quat: np.ndarray, jaw: float) -> np.ndarray:
