@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from sufia.errors import UsageError
-from sufia.planner.detections_text import parse_observed_positions
+from sufia.perception.detections_text import parse_observed_positions
 from sufia.store.records import ApiResult, FrameRecord, ObjectPoses
 
 

@@ -96,7 +96,8 @@ def replay_trial(
     cache: bool = False,
 ) -> ReplayReport:
     """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
-    from sufia.tasks.base import Scenario, get_task
+    from sufia.sim.scenario import Scenario
+    from sufia.tasks.base import get_task
 
     summary = store.get(trial_id)
     if summary.imported:
@@ -146,7 +147,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
             from sufia.llm.registry import make_backend
             from sufia.replay.cache import CachingBackend, store_lookup
 
-            backend = CachingBackend(make_backend(model or header.model.name), store_lookup(store))
+            backend = CachingBackend(make_backend(model or header.model.name, task=header.task), store_lookup(store))
         # A new --prompt may be a template or a plain instruction; resolve_prompt tells them apart.
         template = None if prompt_path is not None else _recorded_template(trial, header)
     spec = TrialSpec(

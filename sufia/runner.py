@@ -61,14 +61,15 @@ def build_trial(spec: TrialSpec, backend=None, workspace=None):
     from sufia.llm.prompt import ResolvedPrompt, render_system_prompt, resolve_prompt
     from sufia.llm.registry import get_model_spec, make_backend
     from sufia.perception.base import get_perception
-    from sufia.tasks.base import Scenario, get_task
+    from sufia.sim.scenario import Scenario
+    from sufia.tasks.base import get_task
 
     task = get_task(spec.task)
     variant = task.resolve_variant(spec.variant)
     perception = get_perception(spec.perception)
-    backend = backend or make_backend(spec.model)
+    backend = backend or make_backend(spec.model, task=spec.task)
     parameters = get_model_spec(spec.model).request_parameters() if spec.parameters is None else dict(spec.parameters)
-    resolved = resolve_prompt(spec.prompt_path, spec.task)
+    resolved = resolve_prompt(spec.prompt_path, task.instruction, f"task {task.name}")
     if spec.template is not None:
         resolved = ResolvedPrompt(spec.template, resolved.instruction, resolved.instruction_source)
     if spec.instruction is not None:

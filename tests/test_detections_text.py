@@ -3,7 +3,7 @@
 import numpy as np
 
 from sufia.perception.base import CircleFit, Detection, GraspCandidate
-from sufia.planner.detections_text import format_detections, parse_detections
+from sufia.perception.detections_text import format_detections, parse_detections
 
 
 def _needle(x: float) -> Detection:

@@ -1,4 +1,4 @@
-"""Prompt templates (data, versioned, hashed) and the paper's task instructions."""
+"""Prompt templates (data, versioned, hashed) and the paper's task instructions, which their tasks own."""
 
 import hashlib
 from importlib import resources
@@ -7,13 +7,13 @@ import pytest
 
 from sufia.errors import UnknownName, UsageError
 from sufia.llm.prompt import (
-    default_instruction,
     is_template_text,
     load_template,
     prompt_info,
     render_system_prompt,
     resolve_prompt,
 )
+from sufia.tasks.base import get_task
 
 TWO_ARMS = {
     "robots": [
@@ -67,13 +67,13 @@ def test_missing_environment_is_a_clear_error(tmp_path):
     assert render_system_prompt(load_template(custom), {**TWO_ARMS, "tool_name": "LND"}) == "Arms: 2; LND\n"
 
 
-def test_the_paper_prompts_verbatim():
-    assert default_instruction("needle_lift") == "Pick up the needle and lift it."
-    assert default_instruction("shunt_insertion").startswith("Lift the small shunt from the middle")
-    assert "15 millimeters below the left point" in default_instruction("vessel_dilation")
-    assert default_instruction("needle_handover").endswith("release the needle from the first robot and stay put.")
+def test_the_paper_prompts_verbatim_in_their_tasks():
+    assert get_task("needle_lift").instruction == "Pick up the needle and lift it."
+    assert get_task("shunt_insertion").instruction.startswith("Lift the small shunt from the middle")
+    assert "15 millimeters below the left point" in get_task("vessel_dilation").instruction
+    assert get_task("needle_handover").instruction.endswith("release the needle from the first robot and stay put.")
     with pytest.raises(UnknownName, match="needle_lift"):
-        default_instruction("knot_tying")
+        get_task("knot_tying")
 
 
 def test_prompt_file_is_a_template_or_an_instruction(tmp_path):
@@ -83,11 +83,11 @@ def test_prompt_file_is_a_template_or_an_instruction(tmp_path):
     instruction_file.write_text("Lift the needle by 3 cm.\n")
     assert is_template_text(template_file.read_text()) and not is_template_text(instruction_file.read_text())
 
-    with_template = resolve_prompt(template_file, "needle_lift")
+    with_template = resolve_prompt(template_file, "Pick up the needle and lift it.", "task needle_lift")
     assert with_template.template.version == "2b" and with_template.template.path == str(template_file)
     assert with_template.instruction == "Pick up the needle and lift it."
 
-    with_instruction = resolve_prompt(instruction_file, "needle_lift")
+    with_instruction = resolve_prompt(instruction_file, "Pick up the needle and lift it.", "task needle_lift")
     assert with_instruction.template == load_template()
     assert with_instruction.instruction == "Lift the needle by 3 cm."
     assert with_instruction.instruction_source == str(instruction_file)
@@ -117,7 +117,7 @@ def test_bad_templates_name_the_file_and_problem(tmp_path, text, message):
 
 def test_missing_and_instruction_files_given_as_templates(tmp_path):
     with pytest.raises(UsageError, match="does not exist"):
-        resolve_prompt(tmp_path / "nope.md", "needle_lift")
+        resolve_prompt(tmp_path / "nope.md", "Lift it.", "task needle_lift")
     plain = tmp_path / "plain.txt"
     plain.write_text("Lift it.")
     with pytest.raises(UsageError, match="is not a template"):
@@ -125,4 +125,4 @@ def test_missing_and_instruction_files_given_as_templates(tmp_path):
     empty = tmp_path / "empty.txt"
     empty.write_text("  \n")
     with pytest.raises(UsageError, match="empty"):
-        resolve_prompt(empty, "needle_lift")
+        resolve_prompt(empty, "Lift it.", "task needle_lift")

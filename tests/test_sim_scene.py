@@ -6,7 +6,7 @@ import pytest
 from sufia.sim.psm import ARM_JOINTS, ARM_LIMITS, JAW_JOINTS
 from sufia.sim.scene import OBJECT_COLLISION, PAD_TOP, SceneObject, build_scene
 from sufia.sim.workspace import Workspace
-from sufia.tasks.base import Scenario
+from sufia.sim.scenario import Scenario
 
 BOX = f'<body name="block" pos="0.01 0 {PAD_TOP + 0.002}"><freejoint/><geom type="box" size="0.003 0.003 0.002" mass="0.002" rgba="0.15 0.3 0.9 1" {OBJECT_COLLISION}/></body>'
 

@@ -143,7 +143,7 @@ def test_grasp_slip_is_caught_after_the_lift_and_the_needle_regrasped(tmp_path):
 
 def test_a_plan_that_never_verifies_loses_the_needle_to_a_slip_and_fails_in_execution(tmp_path, monkeypatch):
     """Without verify_object the slip goes unnoticed: the plan was sound, the physics failed it."""
-    from sufia.planner.detections_text import parse_detections
+    from sufia.perception.detections_text import parse_detections
 
     monkeypatch.setenv("OPENAI_API_KEY", "test-key")
 

@@ -15,10 +15,10 @@ from sufia.store.store import Store
 FAST_RETRY = RetryPolicy(max_attempts=2, initial_backoff_s=0.01, max_backoff_s=0.05, timeout_s=5.0)
 
 
-def reference_answer(body: Any) -> str:
-    """What the reference policy answers to a chat-completions request body."""
+def reference_answer(body: Any, task: str = "needle_lift") -> str:
+    """What the reference policy of ``task`` answers to a chat-completions request body."""
     messages = [ChatMessage(role=m["role"], content=m["content"]) for m in body["messages"]]
-    return ReferencePlanner().answer(messages)
+    return ReferencePlanner(task=task).answer(messages)
 
 
 def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None) -> str:

@@ -1,4 +1,4 @@
-"""``sufia sim``: run a task's expert solution, render a scene."""
+"""``sufia sim``: run a task's expert solution, render a scene, list the tasks."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
         format: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
     ) -> None:
         """Run the task's state-based expert and its success checker."""
-        from sufia.sim.run import solve
+        from sufia.tasks.run import solve
 
         err_console.print(f"solving {task} seed {seed} with the expert...")
         result = solve(task, seed, variant)
@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
         format: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
     ) -> None:
         """Render the scenario's initial endoscope frame to PNG files."""
-        from sufia.sim.run import render
+        from sufia.tasks.run import render
 
         result = render(task, seed, out, variant)
         if format is OutputFormat.json:
@@ -51,5 +51,25 @@ def register(app: typer.Typer) -> None:
         else:
             for kind, path in result["files"].items():
                 console.print(f"{kind}: {path}", highlight=False)
+
+    @sim.command("tasks")
+    def tasks_cmd(
+        tag: str = typer.Option(None, "--tag", help="Only tasks with this tag, e.g. needle, two-arm."),
+        format: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
+    ) -> None:
+        """The registered tasks: arms, needle variants, tags and the default instruction."""
+        from rich.table import Table
+
+        from sufia.tasks.run import describe_tasks
+
+        rows = describe_tasks(tag)
+        if format is OutputFormat.json:
+            print_json({"tasks": rows})
+            return
+        table = Table("task", "arms", "variants", "tags", "instruction")
+        for row in rows:
+            table.add_row(row["name"], " ".join(row["arms"]), " ".join(row["variants"]) or "-", ", ".join(row["tags"]),
+                          row["instruction"])
+        console.print(table)
 
     app.add_typer(sim, name="sim")

@@ -57,15 +57,15 @@ def _run_one(spec, store_path: str, cache: bool) -> dict:
     from sufia.store.store import Store
 
     store = Store.open(Path(store_path), create=True)
-    return trial_json(run_trial(spec, store, backend=cached_backend(spec.model, store) if cache else None))
+    return trial_json(run_trial(spec, store, backend=cached_backend(spec.model, spec.task, store) if cache else None))
 
 
-def cached_backend(model: str, store):
-    """The model's backend behind the store's response cache (--cache)."""
+def cached_backend(model: str, task: str, store):
+    """The model's backend (for a trial of ``task``) behind the store's response cache (--cache)."""
     from sufia.llm.registry import make_backend
     from sufia.replay.cache import CachingBackend, store_lookup
 
-    return CachingBackend(make_backend(model), store_lookup(store))
+    return CachingBackend(make_backend(model, task=task), store_lookup(store))
 
 
 def parse_perturbations(values: list[str]) -> tuple[dict, ...]:
@@ -82,12 +82,12 @@ def parse_perturbations(values: list[str]) -> tuple[dict, ...]:
 
 
 def run(
-    task: str = typer.Option("needle_lift", help="needle_lift, needle_handover, vessel_dilation or shunt_insertion."),
+    task: str = typer.Option("needle_lift", help="Task name: needle_lift, needle_handover, vessel_dilation, shunt_insertion or an installed plugin (sufia plugins)."),
     model: str = typer.Option("reference", help="Model registry name; 'reference' is the scripted baseline (offline)."),
     trials: int = typer.Option(1, min=1, help="Number of trials; seeds are seed, seed+1, ..."),
     seed: int = typer.Option(0, help="Seed of the first trial."),
     variant: Optional[str] = typer.Option(None, help="Needle variant N1-N5 (needle tasks)."),
-    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation or color."),
+    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation, color or an installed plugin."),
     prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
@@ -128,7 +128,7 @@ def run(
 
             for spec in specs:
                 ask = _ask_surgeon if surgeon == "interactive" else None
-                backend = cached_backend(model, opened) if cache else None
+                backend = cached_backend(model, task, opened) if cache else None
                 results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask, backend=backend)))
                 progress.advance(bar)
                 if results[-1]["outcome"] == "interrupted":  # Ctrl-C: the surgeon took over; stop the batch

@@ -25,6 +25,8 @@ _UNSENT_PARAMETERS = frozenset({"seed"})
 
 
 class AnthropicBackend(LLMBackend):
+    remote = True
+
     def __init__(self, spec, *, api_key: str | None = None, retry: RetryPolicy | None = None, sleep=time.sleep):
         if not api_key:
             raise UsageError(f"model {spec.name!r} needs an API key (api_key_env in the model registry)")

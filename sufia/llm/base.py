@@ -21,7 +21,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 from sufia.errors import SufiaError
 from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
@@ -161,9 +161,14 @@ def with_retries(
 
 
 class LLMBackend(ABC):
-    """A model: takes the conversation, returns the next assistant message."""
+    """A model: takes the conversation, returns the next assistant message.
+
+    A provider's class is built by the model registry as ``Class(spec, **options)``.
+    """
 
     info: ModelInfo
+    remote: ClassVar[bool] = False  # talks to a server: the registry gives it an API key and a retry policy
+    plays_one_task: ClassVar[bool] = False  # a scripted planner: the registry gives it the trial's task name
 
     @abstractmethod
     def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:

@@ -27,6 +27,8 @@ LOCAL_SERVER_KEY = "not-needed"  # the SDK insists on a key; local servers ignor
 
 
 class OpenAIBackend(LLMBackend):
+    remote = True
+
     def __init__(self, spec, *, api_key: str | None = None, retry: RetryPolicy | None = None, sleep=time.sleep):
         self.spec = spec
         self.retry = retry or RetryPolicy()

@@ -1,4 +1,7 @@
-"""System prompt templates and the surgeon's task instructions.
+"""System prompt templates, and the choice between a template and an instruction for ``--prompt``.
+
+The surgeon's default instruction belongs to its task (``Task.instruction``); prompts/ holds only
+templates.
 
 A template is a Jinja2 text (StrictUndefined: a variable the caller did not give is an error, not
 an empty string) that starts with a front-matter block::
@@ -21,7 +24,6 @@ template. :func:`resolve_prompt` does this for the CLI.
 from __future__ import annotations
 
 import hashlib
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -30,11 +32,10 @@ from typing import Any
 import jinja2
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from sufia.errors import UnknownName, UsageError
+from sufia.errors import UsageError
 from sufia.store.records import PromptInfo
 
 BUILTIN_TEMPLATE = "system.md"
-TASKS_FILE = "tasks.toml"
 FRONT_MATTER_FENCE = "---"
 
 
@@ -95,7 +96,7 @@ class ResolvedPrompt:
 
     template: PromptTemplate
     instruction: str
-    instruction_source: str  # "tasks.toml:<task>" or the instruction file's path
+    instruction_source: str  # where the instruction came from: "task <name>" or the instruction file's path
 
 
 def load_template(path: Path | None = None) -> PromptTemplate:
@@ -123,13 +124,14 @@ def is_template_text(text: str) -> bool:
     return first_line == FRONT_MATTER_FENCE
 
 
-def resolve_prompt(path: Path | None, task: str) -> ResolvedPrompt:
-    """Template and instruction for a trial of ``task`` given the ``--prompt`` option."""
+def resolve_prompt(path: Path | None, default_instruction: str, default_source: str) -> ResolvedPrompt:
+    """Template and instruction given the ``--prompt`` option; without an instruction file the
+    instruction is ``default_instruction`` (the task's), from ``default_source``."""
     if path is None:
-        return ResolvedPrompt(load_template(), default_instruction(task), f"{TASKS_FILE}:{task}")
+        return ResolvedPrompt(load_template(), default_instruction, default_source)
     text = _read(path)
     if is_template_text(text):
-        return ResolvedPrompt(load_template(path), default_instruction(task), f"{TASKS_FILE}:{task}")
+        return ResolvedPrompt(load_template(path), default_instruction, default_source)
     instruction = text.strip()
     if not instruction:
         raise UsageError(f"prompt file {path} is empty")
@@ -150,20 +152,6 @@ def render_system_prompt(template: PromptTemplate, environment: dict[str, Any] |
         raise UsageError(f"prompt template {template.name} uses an undefined variable: {error.message}") from None
     except jinja2.TemplateError as error:
         raise UsageError(f"prompt template {template.name} cannot be rendered: {error}") from None
-
-
-def default_instruction(task: str) -> str:
-    """The paper's instruction for ``task`` (prompts/tasks.toml)."""
-    instructions = task_instructions()
-    if task not in instructions:
-        raise UnknownName("task", task, sorted(instructions))
-    return instructions[task]
-
-
-def task_instructions() -> dict[str, str]:
-    text = resources.files("sufia.prompts").joinpath(TASKS_FILE).read_text(encoding="utf-8")
-    table = tomllib.loads(text)
-    return {name: entry["instruction"] for name, entry in table.items() if isinstance(entry, dict)}
 
 
 def prompt_info(resolved: ResolvedPrompt, rendered_system: str) -> PromptInfo:

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from sufia.errors import UnknownName, UsageError
 from sufia.llm.base import DEFAULT_PARAMETERS, LLMBackend, RetryPolicy
-from sufia.llm.providers import PROVIDERS, load_provider
+from sufia.llm.providers import load_provider, provider_names
 from sufia.store.records import ModelInfo
 
 MODELS_ENV = "SUFIA_MODELS"
@@ -106,13 +106,15 @@ def make_backend(
     model_id: str | None = None,
     retry: RetryPolicy | None = None,
     user_file: Path | None = None,
+    task: str | None = None,
     **options: Any,
 ) -> LLMBackend:
     """The backend for registry entry ``name``; the keyword arguments override the entry.
 
-    Remote providers (openai, anthropic) get the API key from the entry's ``api_key_env`` and a
-    retry policy (``retry``, else one built from the entry's timeout_s/max_attempts). The other
-    providers' classes are called as ``Class(spec, **options)``.
+    The provider's class is called as ``Class(spec, **options)``. Remote providers (openai,
+    anthropic) get the API key from the entry's ``api_key_env`` and a retry policy (``retry``,
+    else one built from the entry's timeout_s/max_attempts). A scripted planner, which plays one
+    task (``plays_one_task``), gets ``task``, the trial's task name; other providers never see it.
     """
     spec = get_model_spec(name, user_file)
     updates: dict[str, Any] = {"parameters": spec.request_parameters(parameters)}
@@ -121,11 +123,14 @@ def make_backend(
     if model_id is not None:
         updates["model_id"] = model_id
     spec = spec.model_copy(update=updates)
-    provider = PROVIDERS[spec.provider]
     factory = load_provider(spec.provider)
-    if provider.remote:
+    if factory.remote:
         options.setdefault("api_key", _api_key(spec))
         options.setdefault("retry", retry or _retry_policy(spec))
+    if factory.plays_one_task:
+        if task is None:
+            raise UsageError(f"model {spec.name!r} is a scripted planner for one task: name the task")
+        options["task"] = task
     return factory(spec, **options)
 
 
@@ -179,6 +184,7 @@ def _spec(name: str, fields: dict[str, Any]) -> ModelSpec:
     except ValidationError as error:
         problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in error.errors())
         raise UsageError(f"model registry {source}: entry {name!r} is invalid: {problems}") from None
-    if spec.provider not in PROVIDERS:
-        raise UnknownName(f"provider (model {name!r} in {source})", spec.provider, sorted(PROVIDERS))
+    providers = provider_names()
+    if spec.provider not in providers:
+        raise UnknownName(f"provider (model {name!r} in {source})", spec.provider, providers)
     return spec

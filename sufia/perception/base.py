@@ -1,4 +1,8 @@
-"""The perception contract: a module turns a camera frame and an object name into detections."""
+"""The perception contract: a module turns a camera frame and an object name into detections.
+
+Modules are plugins in the ``sufia.perception`` entry-point group (sufia's own are declared in
+pyproject.toml), discovered and loaded like every plugin kind (:mod:`sufia.plugins`).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from sufia.errors import UnknownName
+from sufia.plugins import PluginRegistry, subclass_check
 from sufia.sim.types import CameraFrame
 
 
@@ -52,22 +56,14 @@ class PerceptionModule(ABC):
         """Every instance of ``object_name`` visible in the frame; [] when none is."""
 
 
-_REGISTRY: dict[str, type[PerceptionModule]] = {}
-
-
-def register_perception(cls: type[PerceptionModule]) -> type[PerceptionModule]:
-    _REGISTRY[cls.name] = cls
-    return cls
+PERCEPTION: PluginRegistry[type[PerceptionModule]] = PluginRegistry(
+    "perception module", "sufia.perception", subclass_check("perception module", PerceptionModule)
+)
 
 
 def perception_names() -> list[str]:
-    from sufia.perception import sim_segmentation, color  # noqa: F401
-
-    return sorted(_REGISTRY)
+    return PERCEPTION.names()
 
 
 def get_perception(name: str) -> PerceptionModule:
-    names = perception_names()
-    if name not in _REGISTRY:
-        raise UnknownName("perception module", name, names)
-    return _REGISTRY[name]()
+    return PERCEPTION.load(name)()

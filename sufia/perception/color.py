@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from sufia.errors import UnknownName
-from sufia.perception.base import Detection, PerceptionModule, register_perception
+from sufia.perception.base import Detection, PerceptionModule
 from sufia.perception.occlusion import merge_occluded_pieces
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
 from sufia.sim.types import CameraFrame
@@ -171,7 +171,6 @@ def segment_class(frame: CameraFrame, object_class: str) -> list[np.ndarray]:
     return [mask for mask in masks if np.count_nonzero(mask) >= spec.min_pixels]
 
 
-@register_perception
 class ColorPerception(PerceptionModule):
     name = "color"
     uses_ground_truth_masks = False

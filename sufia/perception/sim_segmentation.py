@@ -6,12 +6,11 @@ back-projection and fitting alone.
 
 from __future__ import annotations
 
-from sufia.perception.base import Detection, PerceptionModule, register_perception
+from sufia.perception.base import Detection, PerceptionModule
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
 from sufia.sim.types import CameraFrame
 
 
-@register_perception
 class SimSegmentationPerception(PerceptionModule):
     name = "sim-segmentation"
     uses_ground_truth_masks = True

@@ -80,7 +80,7 @@ class Controller:
 
     def move_through(self, arm: str, waypoints: Sequence[Sequence[float]], speed: float | None = None) -> None:
         """Straight lines through ``waypoints``, each (x, y, z) or (x, y, z, yaw)."""
-        self.ws._arm(arm)
+        self.ws.check_arm(arm)
         speed = self._speed(speed)
         if len(waypoints) == 0:
             raise UsageError("move_through needs at least one waypoint")

@@ -13,6 +13,8 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
+import mujoco
+
 from sufia.sim.scene import SECTIONS  # the top-level sections a piece may add to
 
 
@@ -27,6 +29,21 @@ class MjcfPiece:
         for name, xml in other.sections.items():
             merged[name] = merged.get(name, "") + xml
         return MjcfPiece(merged)
+
+
+def piece_from_spec(spec: mujoco.MjSpec) -> MjcfPiece:
+    """The piece an MJCF asset adds to a scene: its section children, as ``spec`` writes them.
+
+    An asset file is loaded with ``mujoco.MjSpec.from_file``, its parameters (a body's pose drawn
+    from the seed, a size) are set on the spec's elements, and this turns the result into scene
+    sections. Elements outside the sections (``<compiler>``, the model name) are the scene's own.
+    """
+    root = ET.fromstring(spec.to_xml())
+    sections = {}
+    for section in root:
+        if section.tag in SECTIONS and len(section):
+            sections[section.tag] = "".join(ET.tostring(child, encoding="unicode") for child in section)
+    return MjcfPiece(sections)
 
 
 def merge_pieces(scene_xml: str, *pieces: MjcfPiece) -> str:

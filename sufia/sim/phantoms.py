@@ -13,25 +13,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from sufia.sim.mjcf_pieces import MjcfPiece
-from sufia.tasks.base import Scenario
+from sufia.sim.scenario import Scenario
+from sufia.sim.scene import SceneObject, build_scene
+from sufia.sim.workspace import Workspace
 
 # One-arm phantoms sit at the pad centre: inside PSM1's comfortable reach (scene.py: +-50 mm).
-NOMINAL_XY = (0.0, 0.0)
+PHANTOM_NOMINAL_XY = (0.0, 0.0)
 # Each arm starts 45 mm above the pad, beside the phantoms, jaws closing along world y. The
 # vessel's leftmost wall runs along y, so a plan must turn the jaws (yaw 0) to pinch it: the
 # paper's most common vessel_dilation planning failure is not rotating the gripper.
 HOME = {"PSM1": (0.03, 0.0, 0.045, math.pi / 2), "PSM2": (-0.03, 0.0, 0.045, math.pi / 2)}
-
-
-def surface_z() -> float:
-    """Height of the tissue pad's top, where the phantoms stand."""
-    from sufia.sim.scene import PAD_TOP
-
-    return PAD_TOP
-
-
-def nominal_object_xy(arms: Sequence[str]) -> tuple[float, float]:
-    return NOMINAL_XY
 
 
 def yaw_closing_along(direction: np.ndarray) -> float:
@@ -39,18 +30,10 @@ def yaw_closing_along(direction: np.ndarray) -> float:
     return math.atan2(float(direction[1]), float(direction[0]))
 
 
-def jaw_half_width(arm: str) -> float:
-    """Half the jaws' extent across their closing direction (metres)."""
-    from sufia.sim.psm import JAW_HALF_WIDTH
-
-    return JAW_HALF_WIDTH
-
-
-def build_workspace(scenario: Scenario, arms: tuple[str, ...], pieces: Sequence[MjcfPiece], objects):
-    """A Workspace with the standard scene plus ``pieces``; ``objects`` are sim SceneObjects."""
-    from sufia.sim.scene import build_scene
-    from sufia.sim.workspace import Workspace
-
+def build_workspace(
+    scenario: Scenario, arms: tuple[str, ...], pieces: Sequence[MjcfPiece], objects: Sequence[SceneObject]
+) -> Workspace:
+    """A Workspace with the standard scene plus ``pieces``, whose parts ``objects`` declare."""
     merged = MjcfPiece()
     for piece in pieces:
         merged = merged + piece

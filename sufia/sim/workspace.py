@@ -30,6 +30,7 @@ from sufia.sim.grasp import GraspChange, GraspManager
 from sufia.sim.ik import ArmIK
 from sufia.sim.perturbations import Perturbations
 from sufia.sim.psm import JAW_OPEN, jaw_joint_names, joint_names, tip_site
+from sufia.sim.scenario import Scenario
 from sufia.sim.scene import Scene
 from sufia.sim.types import CameraFrame, Pose
 from sufia.store.records import ArmState, Event, NullSink, ObjectPoses, RecordSink, SimCheckpoint
@@ -44,7 +45,7 @@ class Workspace:
     state_rate_hz: float = 50.0
     checkpoint_rate_hz: float = 5.0
 
-    def __init__(self, scene: Scene, scenario, home: Mapping[str, tuple[float, float, float, float]]):
+    def __init__(self, scene: Scene, scenario: Scenario, home: Mapping[str, tuple[float, float, float, float]]):
         from sufia.sim.controller import Controller  # controller imports workspace types
 
         self.scene = scene
@@ -140,14 +141,14 @@ class Workspace:
 
     # --- commands (used by the Controller) ----------------------------------------------------
     def set_arm_target(self, arm: str, q: np.ndarray) -> None:
-        self.data.ctrl[self._arm_act[self._arm(arm)]] = q
+        self.data.ctrl[self._arm_act[self.check_arm(arm)]] = q
 
     def arm_target(self, arm: str) -> np.ndarray:
-        return self.data.ctrl[self._arm_act[self._arm(arm)]].copy()
+        return self.data.ctrl[self._arm_act[self.check_arm(arm)]].copy()
 
     def set_jaw_command(self, arm: str, angle: float) -> None:
         """Command the jaw opening angle; closing arms the grasp, opening releases it."""
-        arm = self._arm(arm)
+        arm = self.check_arm(arm)
         previous = self._jaw_command[arm]
         self._jaw_command[arm] = float(angle)
         self.data.ctrl[self._jaw_act[arm]] = float(angle) / 2
@@ -160,28 +161,28 @@ class Workspace:
                 self._emit_grasp_change(change)
 
     def jaw_command(self, arm: str) -> float:
-        return self._jaw_command[self._arm(arm)]
+        return self._jaw_command[self.check_arm(arm)]
 
     # --- state --------------------------------------------------------------------------------
     def joint_positions(self, arm: str) -> np.ndarray:
-        return self.data.qpos[self._arm_qpos[self._arm(arm)]].copy()
+        return self.data.qpos[self._arm_qpos[self.check_arm(arm)]].copy()
 
     def joint_velocities(self, arm: str) -> np.ndarray:
-        return self.data.qvel[self._arm_dof[self._arm(arm)]].copy()
+        return self.data.qvel[self._arm_dof[self.check_arm(arm)]].copy()
 
     def tip_pose(self, arm: str) -> Pose:
         self._refresh()
-        sid = self._tip_site[self._arm(arm)]
+        sid = self._tip_site[self.check_arm(arm)]
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, self.data.site_xmat[sid])
         return Pose(self.data.site_xpos[sid].copy(), quat)
 
     def tip_rotation(self, arm: str) -> np.ndarray:
         self._refresh()
-        return self.data.site_xmat[self._tip_site[self._arm(arm)]].reshape(3, 3).copy()
+        return self.data.site_xmat[self._tip_site[self.check_arm(arm)]].reshape(3, 3).copy()
 
     def jaw_angle(self, arm: str) -> float:
-        return float(self.data.qpos[self._jaw_qpos[self._arm(arm)]].sum())
+        return float(self.data.qpos[self._jaw_qpos[self.check_arm(arm)]].sum())
 
     def object_names(self) -> list[str]:
         return list(self._objects)
@@ -200,7 +201,7 @@ class Workspace:
         return self.data.xmat[self._body_ids[name]].reshape(3, 3).copy()
 
     def grasped_object(self, arm: str) -> str | None:
-        return self.grasp.grips[self._arm(arm)].held
+        return self.grasp.grips[self.check_arm(arm)].held
 
     def holders(self, obj: str) -> list[str]:
         """Arms currently holding ``obj``."""
@@ -307,7 +308,8 @@ class Workspace:
         d.qvel[dof : dof + 6] = 0.0
         self._kinematics_stale = True
 
-    def _arm(self, arm: str) -> str:
+    def check_arm(self, arm: str) -> str:
+        """``arm`` if this workspace has it, else UnknownName naming the arms it has."""
         if arm not in self.arms:
             raise UnknownName("arm", arm, self.arms)
         return arm

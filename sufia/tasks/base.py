@@ -1,51 +1,27 @@
 """What every task provides, and the registry the CLI and the tests iterate over.
 
-A task module subclasses :class:`Task` and decorates it with :func:`register_task`.
-All randomness comes from the integer seed (``numpy.random.default_rng(seed)``), so a
-scenario is a pure function of (task, seed, variant).
+A task is one module with a :class:`Task` subclass (and its MJCF), declared as an entry point in
+the ``sufia.tasks`` group (sufia's own in pyproject.toml); a third-party package declares its
+tasks the same way. The class owns the task's instruction, success criteria, checker, expert and
+reference plan. All randomness comes from the integer seed (``numpy.random.default_rng(seed)``),
+so a scenario is a pure function of (task, seed, variant).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from sufia.errors import UnknownName
+from sufia.plugins import PluginRegistry, subclass_check
+from sufia.sim.scenario import Scenario
 
 if TYPE_CHECKING:
     from sufia.sim.types import CheckResult
     from sufia.sim.workspace import Workspace
+    from sufia.tasks.plan_text import Conversation
 
-
-@dataclass(frozen=True)
-class Scenario:
-    """Everything that varies between trials of one task; JSON-able so it is recorded."""
-
-    task: str
-    seed: int
-    variant: str | None
-    params: dict[str, Any]
-    perturbations: tuple[dict[str, Any], ...] = ()
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "task": self.task,
-            "seed": self.seed,
-            "variant": self.variant,
-            "params": self.params,
-            "perturbations": list(self.perturbations),
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Scenario":
-        return cls(
-            task=data["task"],
-            seed=int(data["seed"]),
-            variant=data.get("variant"),
-            params=dict(data["params"]),
-            perturbations=tuple(data.get("perturbations", ())),
-        )
+__all__ = ["Scenario", "Task", "TASKS", "get_task", "task_names"]
 
 
 class Task(ABC):
@@ -53,15 +29,9 @@ class Task(ABC):
     arms: ClassVar[tuple[str, ...]]
     variants: ClassVar[tuple[str, ...]] = ()
     default_variant: ClassVar[str | None] = None
+    instruction: ClassVar[str]  # the surgeon's default instruction (for the paper's tasks, its prompt verbatim)
     success_criteria: ClassVar[str]  # the documented thresholds, in words, for reports and audits
-    tags: ClassVar[frozenset[str]] = frozenset()
-
-    @property
-    def instruction(self) -> str:
-        """The surgeon's default instruction (the paper's prompt), kept once, in prompts/tasks.toml."""
-        from sufia.llm.prompt import default_instruction
-
-        return default_instruction(self.name)
+    tags: ClassVar[frozenset[str]] = frozenset()  # for listing and filtering: task_names(tag=...)
 
     def resolve_variant(self, variant: str | None) -> str | None:
         if variant is None:
@@ -86,41 +56,22 @@ class Task(ABC):
     def expert(self, workspace: "Workspace") -> None:
         """State-based scripted solution through the controller (proves solvability)."""
 
-
-_REGISTRY: dict[str, type[Task]] = {}
-
-
-def register_task(cls: type[Task]) -> type[Task]:
-    if cls.name in _REGISTRY:
-        raise ValueError(f"task {cls.name!r} registered twice")
-    _REGISTRY[cls.name] = cls
-    return cls
+    @abstractmethod
+    def reference_plan(self, conversation: "Conversation") -> str:
+        """The ``reference`` planner's next answer: a pure function of the conversation text
+        (see :mod:`sufia.tasks.plan_text`); it never reads simulator state."""
 
 
-TASK_MODULES = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
+TASKS: PluginRegistry[type[Task]] = PluginRegistry("task", "sufia.tasks", subclass_check("task", Task))
 
 
-def _load_task_modules() -> None:
-    # Importing the modules runs their @register_task decorators. A task module that does not
-    # exist yet is skipped; an import error inside an existing module is raised as it is.
-    import importlib
-
-    for name in TASK_MODULES:
-        module = f"sufia.tasks.{name}"
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-
-
-def task_names() -> list[str]:
-    _load_task_modules()
-    return sorted(_REGISTRY)
+def task_names(tag: str | None = None) -> list[str]:
+    """Every registered task; with ``tag``, those whose ``tags`` hold it (which loads them)."""
+    names = TASKS.names()
+    if tag is None:
+        return names
+    return [name for name in names if tag in TASKS.load(name).tags]
 
 
 def get_task(name: str) -> Task:
-    _load_task_modules()
-    if name not in _REGISTRY:
-        raise UnknownName("task", name, sorted(_REGISTRY))
-    return _REGISTRY[name]()
+    return TASKS.load(name)()

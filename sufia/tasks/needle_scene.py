@@ -10,7 +10,7 @@ import numpy as np
 
 from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.sim.workspace import Workspace
-from sufia.tasks.base import Scenario
+from sufia.sim.scenario import Scenario
 from sufia.tasks.needles import NeedleSpec, needle_spec
 
 NEEDLE = "needle"

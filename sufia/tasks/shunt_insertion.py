@@ -12,9 +12,26 @@ import math
 import mujoco
 import numpy as np
 
-from sufia.sim.tubes import LIFT_HEIGHT, SHUNT_BODY, LargeTubeGeometry, ShuntGeometry, ShuntState, tube_for_shunt
+from sufia.perception.detections_text import parse_detections
+from sufia.sim.phantoms import PHANTOM_NOMINAL_XY, build_workspace, yaw_closing_along
+from sufia.sim.psm import JAW_HALF_WIDTH
+from sufia.sim.scenario import Scenario
+from sufia.sim.scene import PAD_TOP, SceneObject
+from sufia.sim.tubes import (
+    LIFT_HEIGHT,
+    SHUNT_BODY,
+    TUBE_BODY,
+    LargeTubeGeometry,
+    ShuntGeometry,
+    ShuntState,
+    large_tube_piece,
+    shunt_piece,
+    tube_for_shunt,
+)
 from sufia.sim.types import CheckResult
-from sufia.tasks.base import Scenario, Task, register_task
+from sufia.sim.workspace import Workspace
+from sufia.tasks.base import Task
+from sufia.tasks.plan_text import GRASP_DEPTH_M, Conversation, box_axis_yaw, code, fmt, give_up, half_turn, observe, world_extent
 
 ARM = "PSM1"
 MIN_LENGTH_INSIDE = 0.008  # success: at least this much of the shunt's length lies inside the bore
@@ -24,6 +41,7 @@ YAW_JITTER = 0.35  # +- radians about the bore's direction
 SHUNT_OFFSET = (-0.045, -0.004)  # nominal shunt centre relative to the tube centre
 APPROACH_GAP = 0.005  # the shunt's tip stops this far left of the opening before insertion
 JAW_CLEARANCE = 0.002  # the jaws stop this far short of the opening's face
+PLAN_JAW_CLEARANCE = 0.004  # the reference plan, which sees only the tube's box, keeps the jaws this far off its face
 
 
 def geometries(scenario: Scenario, base_z: float) -> tuple[ShuntGeometry, LargeTubeGeometry]:
@@ -76,10 +94,13 @@ def yaw_of(direction: np.ndarray) -> float:
     return math.atan2(direction[1], direction[0])
 
 
-@register_task
 class ShuntInsertion(Task):
     name = "shunt_insertion"
     arms = (ARM,)
+    instruction = (
+        "Lift the small shunt from the middle and insert it into the left opening of the large tube. Approach the large "
+        "tube from the left. Only lift the tube by 8 millimeters and move horizontally to insert."
+    )
     success_criteria = (
         f"After the gripper has released the shunt and the scene has settled for {SETTLE_S:g} s, at least "
         f"{MIN_LENGTH_INSIDE * 1e3:.0f} mm of the shunt's axis lies inside the large tube's bore (past the left "
@@ -89,35 +110,25 @@ class ShuntInsertion(Task):
 
     def sample_scenario(self, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> Scenario:
         self.resolve_variant(variant)
-        from sufia.sim.phantoms import nominal_object_xy
+        return Scenario(self.name, seed, None, sample_shunt_params(seed, PHANTOM_NOMINAL_XY), tuple(perturbations))
 
-        return Scenario(self.name, seed, None, sample_shunt_params(seed, nominal_object_xy(self.arms)), tuple(perturbations))
-
-    def build(self, scenario: Scenario):
-        from sufia.sim.phantoms import build_workspace, surface_z
-        from sufia.sim.scene import SceneObject
-        from sufia.sim.tubes import TUBE_BODY, large_tube_piece, shunt_piece
-
-        shunt, tube = geometries(scenario, surface_z())
+    def build(self, scenario: Scenario) -> Workspace:
+        shunt, tube = geometries(scenario, PAD_TOP)
         objects = [SceneObject("shunt", "shunt", body=SHUNT_BODY, graspable=True), SceneObject("tube", "tube", body=TUBE_BODY)]
         return build_workspace(scenario, self.arms, [shunt_piece(shunt), large_tube_piece(tube)], objects)
 
-    def geometries(self, workspace) -> tuple[ShuntGeometry, LargeTubeGeometry]:
-        from sufia.sim.phantoms import surface_z
+    def geometries(self, workspace: Workspace) -> tuple[ShuntGeometry, LargeTubeGeometry]:
+        return geometries(workspace.scenario, PAD_TOP)
 
-        return geometries(workspace.scenario, surface_z())
-
-    def check(self, workspace) -> CheckResult:
+    def check(self, workspace: Workspace) -> CheckResult:
         _, tube = self.geometries(workspace)
         held = workspace.grasped_object(ARM) == "shunt"
         settled = settled_copy(workspace.model, workspace.data, SETTLE_S)
         return check_shunt(ShuntState(workspace.model, settled, tube), held)
 
-    def expert(self, workspace) -> None:
+    def expert(self, workspace: Workspace) -> None:
         """approach above the middle -> rotate -> descend -> close -> lift 8 mm -> rotate onto the bore axis
         -> move left of the opening -> move horizontally in -> open -> retract."""
-        from sufia.sim.phantoms import jaw_half_width, yaw_closing_along
-
         ctl = workspace.controller
         shunt_geo, tube = self.geometries(workspace)
         state = ShuntState(workspace.model, workspace.data, tube)
@@ -137,7 +148,45 @@ class ShuntInsertion(Task):
         ctl.rotate(ARM, insert_yaw)
         half = shunt_geo.length / 2
         ctl.move_to(ARM, (tube.opening_x - half - APPROACH_GAP, tube.centre[1], lifted_z), yaw=insert_yaw)
-        ctl.move_to(ARM, (tube.opening_x - jaw_half_width(ARM) - JAW_CLEARANCE, tube.centre[1], lifted_z), yaw=insert_yaw)
+        ctl.move_to(ARM, (tube.opening_x - JAW_HALF_WIDTH - JAW_CLEARANCE, tube.centre[1], lifted_z), yaw=insert_yaw)
         ctl.open_jaw(ARM)
-        ctl.move_to(ARM, (tube.opening_x - jaw_half_width(ARM) - JAW_CLEARANCE, tube.centre[1], lifted_z + 0.015), yaw=insert_yaw)
+        ctl.move_to(ARM, (tube.opening_x - JAW_HALF_WIDTH - JAW_CLEARANCE, tube.centre[1], lifted_z + 0.015), yaw=insert_yaw)
         ctl.hold(SETTLE_S)
+
+    def reference_plan(self, conversation: Conversation) -> str:
+        last = conversation.last
+        if conversation.last_step != "locate" or "detect_object('tube')" not in last:
+            return observe("locate", "shunt", "locate the small shunt and the large tube", extra=["detect_object('tube')"])
+        shunts, tubes = parse_detections(last, "shunt"), parse_detections(last, "tube")
+        if not shunts or not tubes:
+            missing = "shunt" if not shunts else "large tube"
+            return give_up(f"the {missing} is not visible to the perception module")
+        shunt = min(shunts, key=lambda s: float(np.prod(s.dimensions)))
+        tube = max(tubes, key=lambda t: float(np.prod(t.dimensions)))
+        axis_yaw = box_axis_yaw(shunt)
+        grasp_yaw = half_turn(axis_yaw + math.pi / 2)  # jaws close across the shunt
+        insert_yaw = grasp_yaw + half_turn(-axis_yaw)  # turns the shunt's axis onto world x
+        grasp = shunt.position - [0, 0, GRASP_DEPTH_M]
+        lifted_z = grasp[2] + LIFT_HEIGHT
+        tube_low, _ = world_extent(tube)
+        opening_x, half = tube_low[0], shunt.dimensions[0] / 2
+        return (
+            "Step: insert\nPlan: grasp the shunt from the middle, lift it by 8 mm only, turn it onto the tube's axis,\n"
+            "approach the large tube's left opening from the left, move horizontally in, release and back off upward.\n\n"
+            + code(
+                [
+                    "open_gripper(0)",
+                    f"move_gripper(0, [{fmt(grasp + [0, 0, 0.012])}])",
+                    f"rotate_gripper(0, {grasp_yaw:.4f})",
+                    f"move_gripper(0, [{fmt(grasp)}])",
+                    "close_gripper(0)",
+                    f"move_gripper(0, [{fmt([grasp[0], grasp[1], lifted_z])}])",
+                    f"rotate_gripper(0, {insert_yaw:.4f})",
+                    f"move_gripper(0, [{fmt([opening_x - half - APPROACH_GAP, tube.position[1], lifted_z])}])",
+                    f"move_gripper(0, [{fmt([opening_x - PLAN_JAW_CLEARANCE, tube.position[1], lifted_z])}])",
+                    "open_gripper(0)",
+                    f"move_gripper(0, [{fmt([opening_x - PLAN_JAW_CLEARANCE, tube.position[1], lifted_z + 0.015])}])",
+                    "task_completed()",
+                ]
+            )
+        )

@@ -16,9 +16,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from sufia.perception.detections_text import parse_detections
+from sufia.sim.phantoms import PHANTOM_NOMINAL_XY, build_workspace, yaw_closing_along
+from sufia.sim.scenario import Scenario
+from sufia.sim.scene import PAD_TOP, SceneObject
 from sufia.sim.types import CheckResult
-from sufia.sim.vessel import VESSEL_BODY, VesselGeometry, VesselState, segment_body
-from sufia.tasks.base import Scenario, Task, register_task
+from sufia.sim.vessel import CLAMPS_BODY, VESSEL_BODY, VesselGeometry, VesselState, segment_body, vessel_piece
+from sufia.sim.workspace import Workspace
+from sufia.tasks.base import Task
+from sufia.tasks.plan_text import Conversation, code, fmt, give_up, observe, world_extent
 
 ARM = "PSM1"
 RIM_OBJECT = "vessel_rim"  # the scene object a grasp of the vessel's leftmost wall holds
@@ -28,6 +34,7 @@ MIN_RIM_DISPLACEMENT = 0.004  # success: grasped stave at least this far outward
 MIN_WIDTH_INCREASE = 0.004  # success: opening at least this much wider along the pull axis
 POSITION_JITTER = 0.008  # +- metres in x and y around the nominal centre
 HEIGHT_RANGE = (0.022, 0.028)  # vessel wall height, metres
+PLAN_WALL_INSET = 0.00075  # the reference plan centres the jaws half a typical phantom wall inside its outer face
 
 
 def vessel_geometry(scenario: Scenario, base_z: float) -> VesselGeometry:
@@ -63,10 +70,13 @@ def check_vessel(state: VesselState, held_by_arm: bool) -> CheckResult:
     return CheckResult(True, f"vessel dilated: rim {rim * 1e3:.2f} mm outward, opening {width_gain * 1e3:.2f} mm wider, held", metrics)
 
 
-@register_task
 class VesselDilation(Task):
     name = "vessel_dilation"
     arms = (ARM,)
+    instruction = (
+        "Grasp the vessel from its leftmost side with robot 0 and pull it backward to the left by 5 millimeters while "
+        "holding on to it to dilate. When grasping the vessel, grasp it 15 millimeters below the left point."
+    )
     success_criteria = (
         f"Fully dilated at the end of the trial: the grasped leftmost rim point is displaced at least "
         f"{MIN_RIM_DISPLACEMENT * 1e3:.0f} mm outward from its rest radius, the opening's width along the pull axis "
@@ -76,16 +86,10 @@ class VesselDilation(Task):
 
     def sample_scenario(self, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> Scenario:
         self.resolve_variant(variant)
-        from sufia.sim.phantoms import nominal_object_xy
+        return Scenario(self.name, seed, None, sample_vessel_params(seed, PHANTOM_NOMINAL_XY), tuple(perturbations))
 
-        return Scenario(self.name, seed, None, sample_vessel_params(seed, nominal_object_xy(self.arms)), tuple(perturbations))
-
-    def build(self, scenario: Scenario):
-        from sufia.sim.phantoms import build_workspace, surface_z
-        from sufia.sim.scene import SceneObject
-        from sufia.sim.vessel import CLAMPS_BODY, vessel_piece
-
-        geo = vessel_geometry(scenario, surface_z())
+    def build(self, scenario: Scenario) -> Workspace:
+        geo = vessel_geometry(scenario, PAD_TOP)
         objects = [
             # The graspable rim point is the leftmost stave (a grasp weld needs one body). It is
             # listed before the whole vessel, which re-labels its pixels, so the camera shows one
@@ -96,18 +100,14 @@ class VesselDilation(Task):
         ]
         return build_workspace(scenario, self.arms, [vessel_piece(geo)], objects)
 
-    def state(self, workspace) -> VesselState:
-        from sufia.sim.phantoms import surface_z
+    def state(self, workspace: Workspace) -> VesselState:
+        return VesselState(workspace.model, workspace.data, vessel_geometry(workspace.scenario, PAD_TOP))
 
-        return VesselState(workspace.model, workspace.data, vessel_geometry(workspace.scenario, surface_z()))
-
-    def check(self, workspace) -> CheckResult:
+    def check(self, workspace: Workspace) -> CheckResult:
         return check_vessel(self.state(workspace), workspace.grasped_object(ARM) == RIM_OBJECT)
 
-    def expert(self, workspace) -> None:
+    def expert(self, workspace: Workspace) -> None:
         """approach above the left point -> rotate -> descend 15 mm below it -> close -> pull 5 mm left -> hold."""
-        from sufia.sim.phantoms import yaw_closing_along
-
         ctl = workspace.controller
         left = self.state(workspace).left_point()
         grasp = left - np.array([0.0, 0.0, GRASP_BELOW_LEFT_POINT])
@@ -119,3 +119,33 @@ class VesselDilation(Task):
         ctl.close_jaw(ARM)
         ctl.move_to(ARM, (grasp[0] - PULL_DISTANCE, grasp[1], grasp[2]), yaw=yaw)
         ctl.hold(0.5)
+
+    def reference_plan(self, conversation: Conversation) -> str:
+        last = conversation.last
+        if conversation.last_step != "locate" or "detect_object('vessel')" not in last:
+            return observe("locate", "vessel", "locate the vessel phantom to find its leftmost point")
+        vessels = parse_detections(last, "vessel")
+        if not vessels:
+            return give_up("the vessel is not visible to the perception module")
+        vessel = max(vessels, key=lambda v: float(np.prod(v.dimensions)))
+        low, high = world_extent(vessel)
+        left_point = np.array([low[0] + PLAN_WALL_INSET, vessel.position[1], high[2]])
+        grasp = left_point - [0, 0, GRASP_BELOW_LEFT_POINT]
+        above = np.array([grasp[0], grasp[1], left_point[2] + 0.012])
+        pulled = grasp - [PULL_DISTANCE, 0, 0]
+        return (
+            "Step: dilate\nPlan: the vessel stands upright, held by the clamps, so no lifting. Robot 0 turns its jaws to\n"
+            "close across the wall (along x), comes down over the leftmost point of the rim, descends 15 mm below it,\n"
+            "closes, and pulls 5 mm to the left while holding on.\n\n"
+            + code(
+                [
+                    "open_gripper(0)",
+                    f"move_gripper(0, [{fmt(above)}])",
+                    "rotate_gripper(0, 0.0)",
+                    f"move_gripper(0, [{fmt(grasp)}])",
+                    "close_gripper(0)",
+                    f"move_gripper(0, [{fmt(pulled)}])",
+                    "task_completed()",
+                ]
+            )
+        )

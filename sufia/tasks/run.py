@@ -1,4 +1,4 @@
-"""Public entry points behind ``sufia sim``: run a task's expert, render a task's first frame."""
+"""Public entry points behind ``sufia sim``: run a task's expert, render a task's first frame, describe tasks."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from sufia.sim.images import instance_colours, write_frame_images
-from sufia.tasks.base import get_task
+from sufia.tasks.base import get_task, task_names
 
 
 def solve(task_name: str, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> dict:
@@ -46,3 +46,22 @@ def render(task_name: str, seed: int, out_dir: Path, variant: str | None = None)
         "segmentation_colours": instance_colours(frame.labels),
         "intrinsics": {"fx": frame.intrinsics.fx, "fy": frame.intrinsics.fy, "cx": frame.intrinsics.cx, "cy": frame.intrinsics.cy},
     }
+
+
+def describe_tasks(tag: str | None = None) -> list[dict]:
+    """Each registered task (with ``tag``: those tagged so): arms, variants, tags, instruction, criteria."""
+    rows = []
+    for name in task_names(tag):
+        task = get_task(name)
+        rows.append(
+            {
+                "name": name,
+                "arms": list(task.arms),
+                "variants": list(task.variants),
+                "default_variant": task.default_variant,
+                "tags": sorted(task.tags),
+                "instruction": task.instruction,
+                "success_criteria": task.success_criteria,
+            }
+        )
+    return rows
