@@ -3,8 +3,6 @@ the distribution that declares it. Reads only metadata: no plugin is imported.""
 
 from __future__ import annotations
 
-from typing import Optional
-
 import typer
 from rich.table import Table
 
@@ -38,7 +36,7 @@ def list_plugins(kind: str | None = None) -> list[dict]:
 def register(app: typer.Typer) -> None:
     @app.command("plugins")
     def plugins(
-        kind: Optional[str] = typer.Option(None, "--kind", help="Only this kind: task, perception or provider."),
+        kind: str | None = typer.Option(None, "--kind", help="Only this kind: task, perception or provider."),
         format: OutputFormat = FORMAT_OPTION,
     ) -> None:
         """List the installed tasks, perception modules and LLM providers (entry points)."""

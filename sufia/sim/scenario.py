@@ -29,7 +29,7 @@ class Scenario:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Scenario":
+    def from_dict(cls, data: dict[str, Any]) -> Scenario:
         return cls(
             task=data["task"],
             seed=int(data["seed"]),

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from sufia.sim.workspace import Workspace
     from sufia.tasks.plan_text import Conversation
 
-__all__ = ["Scenario", "Task", "TASKS", "get_task", "task_names"]
+__all__ = ["TASKS", "Scenario", "Task", "get_task", "task_names"]
 
 
 class Task(ABC):
@@ -45,19 +45,19 @@ class Task(ABC):
         """Scenario for this seed; same seed, same scenario, in any process."""
 
     @abstractmethod
-    def build(self, scenario: Scenario) -> "Workspace":
+    def build(self, scenario: Scenario) -> Workspace:
         """A ready workspace (MJCF compiled, initial state set) for the scenario."""
 
     @abstractmethod
-    def check(self, workspace: "Workspace") -> "CheckResult":
+    def check(self, workspace: Workspace) -> CheckResult:
         """Success checker, applied to the end state of a trial."""
 
     @abstractmethod
-    def expert(self, workspace: "Workspace") -> None:
+    def expert(self, workspace: Workspace) -> None:
         """State-based scripted solution through the controller (proves solvability)."""
 
     @abstractmethod
-    def reference_plan(self, conversation: "Conversation") -> str:
+    def reference_plan(self, conversation: Conversation) -> str:
         """The ``reference`` planner's next answer: a pure function of the conversation text
         (see :mod:`sufia.tasks.plan_text`); it never reads simulator state."""
 

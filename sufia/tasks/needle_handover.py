@@ -18,7 +18,14 @@ from sufia.sim.scenario import Scenario
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Task
-from sufia.tasks.needle_scene import NEEDLE, build_needle_workspace, grasp_target, needle_lowest_point, pick, sample_needle_params
+from sufia.tasks.needle_scene import (
+    NEEDLE,
+    build_needle_workspace,
+    grasp_target,
+    needle_lowest_point,
+    pick,
+    sample_needle_params,
+)
 from sufia.tasks.needles import VARIANTS, needle_spec
 from sufia.tasks.plan_text import (
     APPROACH_HEIGHT_M,

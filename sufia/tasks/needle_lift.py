@@ -13,9 +13,25 @@ from sufia.sim.scenario import Scenario
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Task
-from sufia.tasks.needle_scene import NEEDLE, build_needle_workspace, grasp_target, needle_lowest_point, pick, sample_needle_params
+from sufia.tasks.needle_scene import (
+    NEEDLE,
+    build_needle_workspace,
+    grasp_target,
+    needle_lowest_point,
+    pick,
+    sample_needle_params,
+)
 from sufia.tasks.needles import VARIANTS, needle_spec
-from sufia.tasks.plan_text import HELD_VERIFY_TOLERANCE_M, Conversation, code, fmt, give_up, grasp_lines, observe, pick_needle
+from sufia.tasks.plan_text import (
+    HELD_VERIFY_TOLERANCE_M,
+    Conversation,
+    code,
+    fmt,
+    give_up,
+    grasp_lines,
+    observe,
+    pick_needle,
+)
 
 LIFT_THRESHOLD = 0.020  # m: the needle's lowest point must be at least this far above the table
 NOMINAL_POSITION = (0.01, 0.0)

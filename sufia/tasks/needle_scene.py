@@ -8,9 +8,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from sufia.sim.scenario import Scenario
 from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.sim.workspace import Workspace
-from sufia.sim.scenario import Scenario
 from sufia.tasks.needles import NeedleSpec, needle_spec
 
 NEEDLE = "needle"

@@ -48,7 +48,7 @@ class Conversation:
     last: str  # the message after the latest answer (what its code printed); "" before the first
 
     @classmethod
-    def of(cls, messages: Sequence[Message]) -> "Conversation":
+    def of(cls, messages: Sequence[Message]) -> Conversation:
         system = next((m.content for m in messages if m.role == "system"), "")
         previous = [m.content for m in messages if m.role == "assistant"]
         last_step = None

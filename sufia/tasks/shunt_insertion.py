@@ -31,7 +31,17 @@ from sufia.sim.tubes import (
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Task
-from sufia.tasks.plan_text import GRASP_DEPTH_M, Conversation, box_axis_yaw, code, fmt, give_up, half_turn, observe, world_extent
+from sufia.tasks.plan_text import (
+    GRASP_DEPTH_M,
+    Conversation,
+    box_axis_yaw,
+    code,
+    fmt,
+    give_up,
+    half_turn,
+    observe,
+    world_extent,
+)
 
 ARM = "PSM1"
 MIN_LENGTH_INSIDE = 0.008  # success: at least this much of the shunt's length lies inside the bore

@@ -21,10 +21,24 @@ from sufia.sim.phantoms import PHANTOM_NOMINAL_XY, build_workspace, yaw_closing_
 from sufia.sim.scenario import Scenario
 from sufia.sim.scene import PAD_TOP, SceneObject
 from sufia.sim.types import CheckResult
-from sufia.sim.vessel import CLAMPS_BODY, VESSEL_BODY, VesselGeometry, VesselState, segment_body, vessel_piece
+from sufia.sim.vessel import (
+    CLAMPS_BODY,
+    VESSEL_BODY,
+    VesselGeometry,
+    VesselState,
+    segment_body,
+    vessel_piece,
+)
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Task
-from sufia.tasks.plan_text import Conversation, code, fmt, give_up, observe, world_extent
+from sufia.tasks.plan_text import (
+    Conversation,
+    code,
+    fmt,
+    give_up,
+    observe,
+    world_extent,
+)
 
 ARM = "PSM1"
 RIM_OBJECT = "vessel_rim"  # the scene object a grasp of the vessel's leftmost wall holds

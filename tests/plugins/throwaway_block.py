@@ -20,7 +20,16 @@ from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Task
-from sufia.tasks.plan_text import GRASP_DEPTH_M, Conversation, box_axis_yaw, code, fmt, give_up, half_turn, observe
+from sufia.tasks.plan_text import (
+    GRASP_DEPTH_M,
+    Conversation,
+    box_axis_yaw,
+    code,
+    fmt,
+    give_up,
+    half_turn,
+    observe,
+)
 
 MJCF = Path(__file__).with_suffix(".xml")
 BLOCK = "block"
