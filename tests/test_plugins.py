@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from sufia.errors import UsageError
 from sufia.llm.providers import PROVIDERS
 from sufia.perception.base import PERCEPTION
 from sufia.plugins import DuplicatePlugin, PluginUnavailable
@@ -132,3 +133,18 @@ def test_tags_filter_the_task_list():
     assert done.returncode == 0, done.stderr
     (row,) = json.loads(done.stdout)["tasks"]
     assert row["name"] == "vessel_dilation" and row["instruction"] == get_task("vessel_dilation").instruction
+
+
+def test_the_register_call_declares_a_plugin_loaded_when_chosen(monkeypatch):
+    monkeypatch.syspath_prepend(str(PLUGINS))
+    TASKS.register("throwaway_block_lift", "throwaway_block:ThrowawayBlockLift")
+    try:
+        assert "throwaway_block_lift" in task_names(tag="test")
+        assert "throwaway_block" in sys.modules  # reading the tags loaded it
+        task = get_task("throwaway_block_lift")
+        assert task.instruction == "Pick up the block and lift it." and task.arms == ("PSM1",)
+        with pytest.raises(UsageError, match="must be 'module:attribute'"):
+            TASKS.register("nameless", "throwaway_block")
+    finally:
+        TASKS.unregister("throwaway_block_lift")
+    assert "throwaway_block_lift" not in task_names()

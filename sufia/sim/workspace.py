@@ -26,6 +26,7 @@ import numpy as np
 
 from sufia.errors import UnknownName
 from sufia.sim.camera import Endoscope
+from sufia.sim.controller import Controller
 from sufia.sim.grasp import GraspChange, GraspManager
 from sufia.sim.ik import ArmIK
 from sufia.sim.perturbations import Perturbations
@@ -46,8 +47,6 @@ class Workspace:
     checkpoint_rate_hz: float = 5.0
 
     def __init__(self, scene: Scene, scenario: Scenario, home: Mapping[str, tuple[float, float, float, float]]):
-        from sufia.sim.controller import Controller  # controller imports workspace types
-
         self.scene = scene
         self.mjcf = scene.mjcf
         self.scene_sha256 = scene.sha256
