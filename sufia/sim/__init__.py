@@ -10,6 +10,10 @@ Modules, one concern each:
 - ``grasp``          SurRoL-style activated weld grasp (``GraspManager``)
 - ``perturbations``  scenario perturbations (move / hide an object, grasp slip)
 - ``camera``         the endoscope's RGB, depth and segmentation (``Endoscope``)
+- ``scenario``       what varies between trials of a task (``Scenario``); tasks sample it
 - ``workspace``      one trial's simulation, the only place physics advances (``Workspace``)
-- ``images``, ``run`` what ``sufia sim solve`` / ``sufia sim render`` do
+- ``images``         PNG files of a camera frame (``sufia sim render``)
+- ``mjcf_pieces``, ``phantoms``, ``vessel``, ``tubes``  the phantom objects as MJCF pieces
+
+Nothing here imports a task: tasks build on the simulator, not the other way round.
 """
