@@ -2,7 +2,8 @@
 
 For every registered task scene: physics steps per second (arms holding still, recording off and
 with a ListSink attached), the real-time factor that gives, and the expert solves' wall time
-divided by simulated time. For the endoscope: milliseconds per 512x512 RGB, depth and
+divided by simulated time, and the time to build a workspace (scene assembly, compilation,
+renderer). For the endoscope: milliseconds per 512x512 RGB, depth and
 segmentation frame. Medians over repeats, all measured in this one run.
 
     python bench/sim.py [--repeats 3] [--seeds 3]
@@ -66,9 +67,13 @@ def bench_task(name: str, repeats: int, seeds: int) -> dict:
         result["steps_per_s_listsink"] = round(list_rate)
         result["real_time_factor_listsink"] = round(list_rate * timestep, 2)
         result["render_ms"] = _render_ms(ws, repeats)
-    ratios, successes = [], 0
+    ratios, successes, builds = [], 0, []
     for seed in range(seeds):
-        with task.build(task.sample_scenario(seed)) as ws:
+        scenario = task.sample_scenario(seed)
+        started = time.perf_counter()
+        workspace = task.build(scenario)  # scene assembly, compilation, renderer
+        builds.append((time.perf_counter() - started) * 1000)
+        with workspace as ws:
             ws.sink = ListSink()
             started = time.perf_counter()
             task.expert(ws)
@@ -77,6 +82,7 @@ def bench_task(name: str, repeats: int, seeds: int) -> dict:
             ratios.append(wall / ws.sim_time)
     result["expert_wall_over_sim_time"] = round(statistics.median(ratios), 4)
     result["expert_successes"] = f"{successes}/{seeds}"
+    result["build_ms"] = round(statistics.median(builds), 1)
     return result
 
 

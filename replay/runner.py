@@ -68,7 +68,8 @@ def _plain(value: Any) -> Any:
         return repr(value)
 
 
-def provenance_warnings(header, task_scene_sha256: str) -> list[str]:
+def provenance_warnings(header, attachments: dict[str, bytes], workspace) -> list[str]:
+    """What differs between the recording's software and scene and this software's."""
     from sufia.runner import software_versions
 
     warnings = []
@@ -76,11 +77,25 @@ def provenance_warnings(header, task_scene_sha256: str) -> list[str]:
     for key in ("sufia", "mujoco"):
         if header.versions.get(key) != now.get(key):
             warnings.append(f"recorded with {key} {header.versions.get(key)}, replaying with {key} {now.get(key)}")
-    if header.scene_sha256 != task_scene_sha256:
+    if recorded_model_bytes(attachments) != workspace.model_bytes:
         warnings.append(
-            f"scene differs: recorded scene sha256 {header.scene_sha256[:12]}…, this software builds {task_scene_sha256[:12]}…"
+            f"scene differs: the recorded scene (sha256 {header.scene_sha256[:12]}…) compiles to another model than the "
+            f"one this software builds (scene sha256 {workspace.scene_sha256[:12]}…)"
         )
     return warnings
+
+
+def recorded_model_bytes(attachments: dict[str, bytes]) -> bytes | None:
+    """The compiled model a trial ran: its scene.mjb, or for files without one (sufia 0.1.0) its scene.xml compiled."""
+    if "scene.mjb" in attachments:
+        return attachments["scene.mjb"]
+    if "scene.xml" not in attachments:
+        return None
+    import mujoco
+
+    from sufia.sim.scene import model_bytes
+
+    return model_bytes(mujoco.MjModel.from_xml_string(attachments["scene.xml"].decode()))
 
 
 def replay_trial(
@@ -124,7 +139,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         changes["prompt"] = {"from": header.prompt.template_name, "to": str(prompt_path)}
     if perception is not None and perception != header.perception:
         changes["perception"] = {"from": header.perception, "to": perception}
-    warnings = provenance_warnings(header, workspace.scene_sha256)
+    warnings = provenance_warnings(header, trial.attachments, workspace)
     if warnings and strict and not force:
         raise ReplayRefused(f"strict replay of {trial_id} refused: " + "; ".join(warnings) + " (use --force to replay anyway)")
     if not exact and model is None and header.model.provider == "recorded":

@@ -138,7 +138,9 @@ def run_trial(
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
     )
-    attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode()}
+    # scene.xml is readable MJCF (MuJoCo writes 6 significant digits); scene.mjb is the exact model that ran.
+    attachments = {"scene.xml": workspace.mjcf.encode(), "scene.mjb": workspace.model_bytes,
+                   "prompt_template": template.text.encode()}
     started = time.perf_counter()
     try:
         with store.recorder(header, attachments) as recorder:

@@ -2,6 +2,8 @@
 
 import math
 
+from functools import partial
+
 import numpy as np
 import pytest
 
@@ -131,12 +133,12 @@ def two_needle_workspace():
     """The real workspace (arms, pad, lights, endoscope) with an N1 and an N3 needle."""
     task = get_task("needle_lift")
     scenario = task.sample_scenario(0)
-    bodies, objects = [], []
+    builders, objects = [], []
     for name, variant, xy, yaw in (("needle", "N1", (-0.02, 0.01), 0.4), ("needle_b", "N3", (0.035, -0.01), 2.2)):
         spec = needle_spec(variant)
-        bodies.append(spec.body_xml(name, (*xy, PAD_TOP + spec.wire_radius), yaw))
+        builders.append(partial(spec.add_to, name=name, position=(*xy, PAD_TOP + spec.wire_radius), yaw=yaw))
         objects.append(SceneObject(name, "needle", body=name, graspable=True))
-    scene = build_scene(task.arms, objects, {"worldbody": "".join(bodies)})
+    scene = build_scene(task.arms, objects, builders=builders)
     with Workspace(scene, scenario, HOME) as workspace:
         yield workspace
 

@@ -85,8 +85,15 @@ def test_counterfactual_replay_through_a_new_llm_starts_from_the_same_state_and_
 
 def test_strict_replay_refuses_a_trial_from_another_scene(recorded):
     store, ids = recorded
-    # As if recorded by an older release whose scene differed.
-    other = rewrite_trial(store, ids["needle_lift"], lambda _i, r: r, scene_edit=lambda xml: xml + b"<!-- older scene -->")
+    # As if recorded by an older release whose scene differed (a file with only its scene.xml, as 0.1.0 wrote).
+    def older_scene(xml: bytes) -> bytes:
+        assert b'timestep="0.001"' in xml
+        return xml.replace(b'timestep="0.001"', b'timestep="0.002"')
+
+    other = rewrite_trial(store, ids["needle_lift"], lambda _i, r: r, scene_edit=older_scene, drop=("scene.mjb",))
+    # A changed text with the same exact model (scene.mjb) is the same scene.
+    commented = rewrite_trial(store, ids["needle_lift"], lambda _i, r: r, scene_edit=lambda xml: xml + b"<!-- a comment -->")
+    assert not any("scene differs" in w for w in replay_trial(store, commented, strict=True).warnings)
     with pytest.raises(ReplayRefused, match="scene differs"):
         replay_trial(store, other, strict=True)
     forced = replay_trial(store, other, strict=True, force=True)

@@ -8,9 +8,10 @@ from sufia.errors import UnknownName
 from sufia.tasks.needles import NEEDLES, VARIANTS, needle_spec
 
 
-def _compile(spec):
-    xml = f"<mujoco><worldbody>{spec.body_xml('needle', (0, 0, 0.01), 0.7)}</worldbody></mujoco>"
-    return mujoco.MjModel.from_xml_string(xml)
+def _compile(needle):
+    spec = mujoco.MjSpec()
+    needle.add_to(spec, "needle", (0, 0, 0.01), 0.7)
+    return spec.compile()
 
 
 def test_five_variants_three_semicircles_of_increasing_size():

@@ -8,8 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sufia.sim.mjcf_pieces import merge_pieces
-from sufia.sim.tubes import LIFT_HEIGHT, ShuntGeometry, ShuntState, large_tube_piece, shunt_piece, tube_for_shunt
+from sufia.sim.tubes import LIFT_HEIGHT, ShuntGeometry, ShuntState, add_large_tube, add_shunt, tube_for_shunt
 
 PROBE_SCENE = """<mujoco><option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="10"/><worldbody>
 <geom name="pad" type="box" size="0.08 0.06 0.005" pos="0 0 0.005"/>
@@ -21,8 +20,10 @@ class ProbedShunt:
     def __init__(self, yaw: float = 0.25):
         self.shunt = ShuntGeometry(position=(-0.04, 0.005), yaw=yaw, base_z=0.01)
         self.tube = tube_for_shunt((0.02, 0.0), self.shunt)
-        xml = merge_pieces(PROBE_SCENE, shunt_piece(self.shunt), large_tube_piece(self.tube))
-        self.model = mujoco.MjModel.from_xml_string(xml)
+        spec = mujoco.MjSpec.from_string(PROBE_SCENE)
+        add_shunt(spec, self.shunt)
+        add_large_tube(spec, self.tube)
+        self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
         self.state = ShuntState(self.model, self.data, self.tube)

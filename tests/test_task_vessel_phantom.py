@@ -6,8 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sufia.sim.mjcf_pieces import merge_pieces
-from sufia.sim.vessel import VesselGeometry, VesselState, segment_body, vessel_piece
+from sufia.sim.vessel import VesselGeometry, VesselState, add_vessel, segment_body
 
 PROBE_SCENE = """<mujoco><option timestep="0.001" integrator="implicitfast"/><worldbody>
 <geom name="pad" type="box" size="0.05 0.05 0.005" pos="0 0 0.005"/>
@@ -22,8 +21,9 @@ class ProbedVessel:
         self.geo = VesselGeometry(centre=(0.01, -0.02), base_z=0.01)
         target = self.geo.leftmost_segment if target is None else target
         self.target = target
-        xml = merge_pieces(PROBE_SCENE.format(target=segment_body(target)), vessel_piece(self.geo))
-        self.model = mujoco.MjModel.from_xml_string(xml)
+        spec = mujoco.MjSpec.from_string(PROBE_SCENE.format(target=segment_body(target)))
+        add_vessel(spec, self.geo)
+        self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
         self.state = VesselState(self.model, self.data, self.geo)

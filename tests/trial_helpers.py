@@ -21,13 +21,14 @@ def reference_answer(body: Any, task: str = "needle_lift") -> str:
     return ReferencePlanner(task=task).answer(messages)
 
 
-def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None) -> str:
+def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None, drop: tuple[str, ...] = ()) -> str:
     """Copy a recorded trial into a new trial file, passing every record through ``edit(index,
     record)`` (return the record, a changed copy, or None to drop it) and the attached scene
-    through ``scene_edit(bytes) -> bytes``. Returns the new id."""
+    through ``scene_edit(bytes) -> bytes``, leaving out the attachments named in ``drop``.
+    Returns the new id."""
     trial = store.read_trial(trial_id)
     new_id = store.new_trial_id()
-    attachments = dict(trial.attachments)
+    attachments = {name: data for name, data in trial.attachments.items() if name not in drop}
     header: TrialHeader = trial.header.model_copy(update={"trial_id": new_id})
     if scene_edit is not None:
         attachments["scene.xml"] = scene_edit(attachments["scene.xml"])

@@ -3,8 +3,8 @@
 Modules, one concern each:
 
 - ``palette``        scene colours (what perception's colour segmentation relies on)
-- ``psm``            the PSM arm as MJCF: RCM kinematics, dVRK limits, joint names, actuators
-- ``scene``          the whole scene as one MJCF string (``build_scene``, ``SceneObject``, ``Scene``)
+- ``psm``            the PSM arm (assets/psm.xml): RCM kinematics, dVRK limits, joint names, actuators
+- ``scene``          the whole scene (assets/scene.xml + arms + objects) as one MjSpec (``build_scene``)
 - ``ik``             inverse kinematics of one arm (``ArmIK``), refusing unreachable targets
 - ``controller``     Cartesian moves at bounded speed, jaw open/close, hold (``Controller``)
 - ``grasp``          SurRoL-style activated weld grasp (``GraspManager``)
@@ -13,7 +13,8 @@ Modules, one concern each:
 - ``scenario``       what varies between trials of a task (``Scenario``); tasks sample it
 - ``workspace``      one trial's simulation, the only place physics advances (``Workspace``)
 - ``images``         PNG files of a camera frame (``sufia sim render``)
-- ``mjcf_pieces``, ``phantoms``, ``vessel``, ``tubes``  the phantom objects as MJCF pieces
+- ``spec_values``    numbers set on an MjSpec, rounded as the scene always rounded them
+- ``phantoms``, ``vessel``, ``tubes``  the phantom objects, added to the scene's MjSpec
 
 Nothing here imports a task: tasks build on the simulator, not the other way round.
 """

@@ -38,6 +38,6 @@ PALETTE: dict[str, tuple[float, float, float, float]] = {
 }
 
 
-def rgba(name: str) -> str:
-    """MJCF ``rgba`` attribute text for a palette entry."""
-    return " ".join(f"{v:g}" for v in PALETTE[name])
+def rgba_values(name: str) -> list[float]:
+    """A palette entry as the four numbers an ``MjSpec`` element takes (rounded as the MJCF text had them)."""
+    return [float(f"{v:g}") for v in PALETTE[name]]

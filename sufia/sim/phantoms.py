@@ -1,8 +1,9 @@
 """Glue between the phantom objects (vessel, shunt, large tube) and the sim's workspace.
 
-The phantoms are MJCF pieces (sufia/sim/vessel.py, sufia/sim/tubes.py); this module places them
-in the standard dVRK scene (sufia/sim/scene.py), declares them as scene objects (segmentation
-instances, graspable parts) and opens a Workspace on the result.
+The phantoms are added to the scene's MjSpec by functions of sufia/sim/vessel.py and
+sufia/sim/tubes.py; this module places them in the standard dVRK scene (sufia/sim/scene.py),
+declares them as scene objects (segmentation instances, graspable parts) and opens a Workspace
+on the result.
 """
 
 from __future__ import annotations
@@ -12,9 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sufia.sim.mjcf_pieces import MjcfPiece
 from sufia.sim.scenario import Scenario
-from sufia.sim.scene import SceneObject, build_scene
+from sufia.sim.scene import SceneObject, SpecBuilder, build_scene
 from sufia.sim.workspace import Workspace
 
 # One-arm phantoms sit at the pad centre: inside PSM1's comfortable reach (scene.py: +-50 mm).
@@ -31,11 +31,8 @@ def yaw_closing_along(direction: np.ndarray) -> float:
 
 
 def build_workspace(
-    scenario: Scenario, arms: tuple[str, ...], pieces: Sequence[MjcfPiece], objects: Sequence[SceneObject]
+    scenario: Scenario, arms: tuple[str, ...], builders: Sequence[SpecBuilder], objects: Sequence[SceneObject]
 ) -> Workspace:
-    """A Workspace with the standard scene plus ``pieces``, whose parts ``objects`` declare."""
-    merged = MjcfPiece()
-    for piece in pieces:
-        merged = merged + piece
-    scene = build_scene(arms, objects, merged.sections)
+    """A Workspace with the standard scene plus what ``builders`` add, whose parts ``objects`` declare."""
+    scene = build_scene(arms, objects, builders=builders)
     return Workspace(scene, scenario, {arm: HOME[arm] for arm in scene.arms})

@@ -1,5 +1,6 @@
-"""The dVRK workspace scene as one self-contained MJCF string: table, tissue pad, lights, the
-endoscope camera, one or two PSMs, and the task's objects.
+"""The dVRK workspace scene: sufia/sim/assets/scene.xml (table, tissue pad, lights, the endoscope
+camera), one or two PSMs attached from sufia/sim/assets/psm.xml, and the task's objects, composed
+with ``mujoco.MjSpec``.
 
 World frame: z up, the table surface at z = 0, metres. The tissue pad is centred on the origin
 with its top at ``PAD_TOP``. PSM1 is the right arm (+x, on the right of the endoscope image),
@@ -7,21 +8,32 @@ PSM2 the left one (-x). Their RCMs sit ``RCM_HEIGHT`` above the table, ``RCM_OFF
 side, so every point within about +/-50 mm of the pad centre is reachable with the gripper
 pointing down.
 
+Task objects are added by ``builders``: functions that add elements to the scene's spec through
+the MjSpec API (the needles, the vessel, the shunt and the large tube), or attach an asset file
+of their own. The model a workspace runs is compiled from the spec. ``Scene.mjcf`` is the spec
+written out as one self-contained MJCF text; MuJoCo's writer keeps 6 significant digits, so the
+exact model travels with a trial as ``model_bytes`` (MuJoCo's binary model) too.
+
 Collision groups (contype / conaffinity bits): bit 1 = scene and objects, bit 2 = jaws. Objects
 use conaffinity 3 so both the scene and the jaws touch them; the table too (jaws stop on it); the
 tissue pad only touches objects (it is a soft phantom, jaw tips may sink into it by a millimetre).
-Task objects should use ``contype="1" conaffinity="3"`` (``OBJECT_COLLISION``).
+Task objects should use ``contype=1, conaffinity=3`` (``OBJECT_CONTYPE``, ``OBJECT_CONAFFINITY``).
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 
-from sufia.sim.palette import rgba
-from sufia.sim.psm import ArmMount, psm_actuator_xml, psm_body_xml, psm_contact_xml
+import mujoco
+import numpy as np
 
+from sufia.sim.palette import rgba_values
+from sufia.sim.psm import ArmMount, psm_spec, tool_body
+
+SCENE_XML = Path(__file__).parent / "assets" / "scene.xml"
 TIMESTEP = 0.001
 PAD_TOP = 0.004
 PAD_HALF_SIZE = (0.075, 0.055)
@@ -31,9 +43,10 @@ CAMERA_NAME = "endoscope"
 IMAGE_SIZE = 512
 CAMERA_FOVY = 45.0
 CAMERA_POS = (0.0, -0.09, 0.21)
-OBJECT_COLLISION = 'contype="1" conaffinity="3"'
+OBJECT_CONTYPE, OBJECT_CONAFFINITY = 1, 3
+GEOM_SOLREF = (0.004, 1.0)  # every geom's (the scene's main default); welds use it too
 
-SECTIONS = ("default", "asset", "worldbody", "contact", "equality", "tendon", "actuator", "sensor")
+SpecBuilder = Callable[[mujoco.MjSpec], None]
 
 
 @dataclass(frozen=True)
@@ -54,13 +67,24 @@ class SceneObject:
 
 @dataclass(frozen=True)
 class Scene:
-    mjcf: str
+    spec: mujoco.MjSpec = field(repr=False)
     arms: tuple[str, ...]
     objects: tuple[SceneObject, ...]
+    mjcf: str = field(repr=False)  # the spec as MJCF text, attached to trial files
 
     @property
     def sha256(self) -> str:
         return hashlib.sha256(self.mjcf.encode()).hexdigest()
+
+    def compile(self) -> mujoco.MjModel:
+        return self.spec.compile()
+
+
+def model_bytes(model: mujoco.MjModel) -> bytes:
+    """MuJoCo's binary form of a compiled model (what ``mj_saveModel`` writes): equal bytes, equal model."""
+    buffer = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buffer)
+    return buffer.tobytes()
 
 
 def default_mounts(arms: Sequence[str]) -> tuple[ArmMount, ...]:
@@ -82,15 +106,11 @@ def weld_name(arm: str, obj: str) -> str:
 def build_scene(
     arms: Sequence[str],
     objects: Sequence[SceneObject] = (),
-    sections: Mapping[str, str] | None = None,
+    builders: Sequence[SpecBuilder] = (),
     mounts: Sequence[ArmMount] | None = None,
 ) -> Scene:
-    """Compose the scene. ``sections`` holds the task objects' MJCF children per top-level
-    section ("worldbody", "asset", "equality", ...), e.g. ``MjcfPiece.sections``."""
-    sections = dict(sections or {})
-    unknown = set(sections) - set(SECTIONS)
-    if unknown:
-        raise ValueError(f"unknown MJCF section(s) {sorted(unknown)}; valid: {', '.join(SECTIONS)}")
+    """Compose the scene, in this order (the compiled model's element order): the base asset, the
+    arms, a weld per (graspable object, arm), then what each of ``builders`` adds to the spec."""
     mounts = tuple(mounts) if mounts is not None else default_mounts(arms)
     arms = tuple(m.arm for m in mounts)
     base_objects = (
@@ -102,65 +122,43 @@ def build_scene(
     names = [o.name for o in all_objects]
     if len(set(names)) != len(names):
         raise ValueError(f"scene object names must be unique: {names}")
-
     for o in objects:
         if o.graspable and o.body is None:
             raise ValueError(f"graspable scene object {o.name!r} needs a body to weld to")
-    welds = "\n".join(
-        f'<weld name="{weld_name(arm, o.name)}" body1="{o.body}" body2="{arm}_wrist_yaw_link" active="false" solref="0.004 1"/>'
-        for o in objects
-        if o.graspable
-        for arm in arms
-    )
+
+    spec = base_spec()
+    for mount in mounts:
+        spec.worldbody.add_frame().attach_body(psm_spec(mount).body("base"), f"{mount.arm}_", "")
+    for o in objects:
+        if o.graspable:
+            for arm in arms:
+                add_weld(spec, weld_name(arm, o.name), o.body, tool_body(arm))
+    for build in builders:
+        build(spec)
+    return Scene(spec=spec, arms=arms, objects=all_objects, mjcf=spec.to_xml())
+
+
+def base_spec() -> mujoco.MjSpec:
+    """scene.xml with this module's parameters: step, image size, camera, pad, colours."""
+    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
+    spec.option.timestep = TIMESTEP
+    spec.visual.global_.offwidth = spec.visual.global_.offheight = IMAGE_SIZE
+    camera = spec.camera(CAMERA_NAME)
     cam_x, cam_y, cam_z = CAMERA_POS
-    mjcf = f"""<mujoco model="sufia_dvrk_workspace">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
-  <visual>
-    <global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/>
-    <quality shadowsize="0"/>
-    <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0.1 0.1 0.1"/>
-    <map znear="0.01" zfar="20"/>
-  </visual>
-  <default>
-    <geom solref="0.004 1"/>
-    {sections.get("default", "")}
-  </default>
-  <asset>
-    {sections.get("asset", "")}
-  </asset>
-  <worldbody>
-    <light name="top" pos="0 0 0.6" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.45 0.45 0.45" specular="0.2 0.2 0.2"/>
-    <light name="side" pos="0.3 -0.3 0.5" dir="-0.5 0.5 -0.8" castshadow="false" diffuse="0.15 0.15 0.15"/>
-    <camera name="{CAMERA_NAME}" pos="{cam_x:g} {cam_y:g} {cam_z:g}" xyaxes="1 0 0 0 {cam_z:g} {-cam_y:g}" fovy="{CAMERA_FOVY:g}"/>
-    <body name="table">
-      <geom name="table_top" type="box" size="0.35 0.3 0.02" pos="0 0 -0.02" rgba="{rgba("table")}" contype="1" conaffinity="3"/>
-    </body>
-    <body name="tissue_pad">
-      <geom name="tissue_pad_geom" type="box" size="{PAD_HALF_SIZE[0]:g} {PAD_HALF_SIZE[1]:g} {PAD_TOP / 2:g}" pos="0 0 {PAD_TOP / 2:g}"
-            rgba="{rgba("tissue_pad")}" contype="1" conaffinity="1" friction="0.8 0.01 0.001"/>
-    </body>
-    {"".join(psm_body_xml(m) for m in mounts)}
-    {sections.get("worldbody", "")}
-  </worldbody>
-  <contact>
-    {"".join(psm_contact_xml(a) for a in arms)}
-    {sections.get("contact", "")}
-  </contact>
-  <equality>
-    {welds}
-    {sections.get("equality", "")}
-  </equality>
-  <tendon>
-    {sections.get("tendon", "")}
-  </tendon>
-  <actuator>
-    {"".join(psm_actuator_xml(a) for a in arms)}
-    {sections.get("actuator", "")}
-  </actuator>
-  <sensor>
-    {sections.get("sensor", "")}
-  </sensor>
-</mujoco>
-"""
-    return Scene(mjcf=mjcf, arms=arms, objects=all_objects)
+    camera.pos = [cam_x, cam_y, cam_z]
+    camera.alt.xyaxes = [1.0, 0.0, 0.0, 0.0, cam_z, -cam_y]
+    camera.fovy = CAMERA_FOVY
+    pad = spec.geom("tissue_pad_geom")
+    pad.size = [PAD_HALF_SIZE[0], PAD_HALF_SIZE[1], PAD_TOP / 2]
+    pad.pos = [0.0, 0.0, PAD_TOP / 2]
+    pad.rgba = rgba_values("tissue_pad")
+    spec.geom("table_top").rgba = rgba_values("table")
+    return spec
+
+
+def add_weld(spec: mujoco.MjSpec, name: str, body: str, tool: str) -> None:
+    """A deactivated weld of ``body`` to an arm's tool body; the grasp logic sets its relative pose."""
+    weld = spec.add_equality(name=name, type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                             name1=body, name2=tool, active=False, solref=list(GEOM_SOLREF))
+    # As MJCF's <weld> without anchor or relpose: all zero, torque scale 1.
+    weld.data = [0.0] * 10 + [1.0, 0.0]

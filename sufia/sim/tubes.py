@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sufia.sim.mjcf_pieces import MjcfPiece, fmt
 from sufia.sim.palette import PALETTE
-from sufia.sim.scene import OBJECT_COLLISION
+from sufia.sim.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE
+from sufia.sim.spec_values import stable
 
 SHUNT_RGBA = PALETTE["shunt"]  # blue
 TUBE_RGBA = PALETTE["tube"]  # light green
@@ -69,47 +69,41 @@ def tube_for_shunt(centre: tuple[float, float], shunt: ShuntGeometry) -> LargeTu
     return LargeTubeGeometry(centre=centre, base_z=shunt.base_z, axis_height=shunt.radius + LIFT_HEIGHT)
 
 
-def shunt_piece(geo: ShuntGeometry) -> MjcfPiece:
+def add_shunt(spec: mujoco.MjSpec, geo: ShuntGeometry) -> None:
+    """Add the shunt to ``spec``: a free cylinder lying on the surface, with a site at each end."""
     h = geo.length / 2
-    quat = (math.cos(geo.yaw / 2), 0.0, 0.0, math.sin(geo.yaw / 2))
-    body = (
-        f'<body name="{SHUNT_BODY}" pos="{fmt(geo.position[0], geo.position[1], geo.rest_centre_z)}" quat="{fmt(*quat)}">'
-        f'<freejoint name="shunt_free"/>'
-        f'<geom name="shunt_geom" type="cylinder" fromto="{fmt(-h, 0, 0, h, 0, 0)}" size="{fmt(geo.radius)}"'
-        f' rgba="{fmt(*SHUNT_RGBA)}" mass="{geo.mass}" friction="1.2 0.02 0.002" condim="4" {OBJECT_COLLISION}/>'
-        f'<site name="shunt_end_a" pos="{fmt(-h, 0, 0)}" size="0.0003" rgba="{fmt(*SHUNT_RGBA)}"/>'
-        f'<site name="shunt_end_b" pos="{fmt(h, 0, 0)}" size="0.0003" rgba="{fmt(*SHUNT_RGBA)}"/>'
-        "</body>"
-    )
-    return MjcfPiece({"worldbody": body})
+    colour = stable(SHUNT_RGBA)
+    body = spec.worldbody.add_body(name=SHUNT_BODY, pos=stable((geo.position[0], geo.position[1], geo.rest_centre_z)),
+                                   quat=stable((math.cos(geo.yaw / 2), 0.0, 0.0, math.sin(geo.yaw / 2))))
+    body.add_freejoint(name="shunt_free")
+    body.add_geom(name="shunt_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, fromto=stable((-h, 0, 0, h, 0, 0)),
+                  size=[*stable((geo.radius,)), 0.0, 0.0], rgba=colour, mass=geo.mass, friction=[1.2, 0.02, 0.002], condim=4,
+                  contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY)
+    for name, x in (("shunt_end_a", -h), ("shunt_end_b", h)):
+        site = body.add_site(name=name, pos=stable((x, 0, 0)), rgba=colour)
+        site.size = [0.0003, *list(site.size)[1:]]
 
 
-def large_tube_piece(geo: LargeTubeGeometry) -> MjcfPiece:
+def add_large_tube(spec: mujoco.MjSpec, geo: LargeTubeGeometry) -> None:
+    """Add the large tube to ``spec``: a ring of wall boxes along world x, carried by two saddles."""
     mid = geo.bore_radius + geo.wall_thickness / 2
     # Each wall box is a little wider than its chord so the ring has no cracks.
     half_width = 1.15 * mid * math.tan(math.pi / geo.n_wall)
-    rgba = fmt(*TUBE_RGBA)
-    walls = []
+    colour = stable(TUBE_RGBA)
+    body = spec.worldbody.add_body(name=TUBE_BODY, pos=stable((geo.centre[0], geo.centre[1], geo.axis_z)))
     for k in range(geo.n_wall):
         a = 2 * math.pi * (k + 0.5) / geo.n_wall  # angle about the tube axis (x), 0 = +y
-        pos = (0.0, mid * math.cos(a), mid * math.sin(a))
-        # rotate about x so the box's local z (its thickness) points radially
-        quat = (math.cos((a - math.pi / 2) / 2), math.sin((a - math.pi / 2) / 2), 0.0, 0.0)
-        walls.append(
-            f'<geom name="large_tube_wall{k}" type="box" pos="{fmt(*pos)}" quat="{fmt(*quat)}"'
-            f' size="{fmt(geo.length / 2, half_width, geo.wall_thickness / 2)}" rgba="{rgba}" friction="1 0.02 0.002" {OBJECT_COLLISION}/>'
-        )
+        # rotated about x so the box's local z (its thickness) points radially
+        body.add_geom(name=f"large_tube_wall{k}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=stable((0.0, mid * math.cos(a), mid * math.sin(a))),
+                      quat=stable((math.cos((a - math.pi / 2) / 2), math.sin((a - math.pi / 2) / 2), 0.0, 0.0)),
+                      size=stable((geo.length / 2, half_width, geo.wall_thickness / 2)), rgba=colour, friction=[1.0, 0.02, 0.002],
+                      contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY)
     # Two saddles carry the tube off the pad (its axis must sit LIFT_HEIGHT above the lying shunt).
     saddle_h = max(geo.axis_height - geo.outer_radius, 0.0) / 2 + 0.002
-    saddles = "".join(
-        f'<geom name="large_tube_saddle{s}" type="box" pos="{fmt(x, 0, -geo.axis_height + saddle_h)}"'
-        f' size="{fmt(0.003, 0.5 * geo.outer_radius, saddle_h)}" rgba="{rgba}" {OBJECT_COLLISION}/>'
-        for s, x in enumerate((-0.3 * geo.length, 0.3 * geo.length))
-    )
-    body = (
-        f'<body name="{TUBE_BODY}" pos="{fmt(geo.centre[0], geo.centre[1], geo.axis_z)}">' + "".join(walls) + saddles + "</body>"
-    )
-    return MjcfPiece({"worldbody": body})
+    for index, x in enumerate((-0.3 * geo.length, 0.3 * geo.length)):
+        body.add_geom(name=f"large_tube_saddle{index}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=stable((x, 0, -geo.axis_height + saddle_h)),
+                      size=stable((0.003, 0.5 * geo.outer_radius, saddle_h)), rgba=colour,
+                      contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY)
 
 
 class ShuntState:

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sufia.sim.mjcf_pieces import MjcfPiece, fmt
 from sufia.sim.palette import PALETTE
-from sufia.sim.scene import OBJECT_COLLISION
+from sufia.sim.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE
+from sufia.sim.spec_values import stable
 
 VESSEL_RGBA = PALETTE["vessel"]  # yellow
 CLAMP_RGBA = (0.42, 0.30, 0.16, 1.0)  # bronze-brown spring clamps, distinct from every other class
@@ -82,67 +82,63 @@ def segment_joints(index: int) -> tuple[str, str, str]:
     return (f"vessel_seg{index}_radial", f"vessel_seg{index}_tangential", f"vessel_seg{index}_vertical")
 
 
-def vessel_piece(geo: VesselGeometry) -> MjcfPiece:
-    """MJCF for the phantom and its clamps, to merge into a scene."""
+def add_vessel(spec: mujoco.MjSpec, geo: VesselGeometry) -> None:
+    """Add the phantom and its clamps to ``spec``: the staves on their springs, the hoop tendons
+    between neighbours, and the contact exclusions between overlapping staves."""
     n = geo.n_segments
     chord = 2.0 * geo.radius * math.sin(math.pi / n)
     # Staves 15% wider than their chord overlap their neighbours (whose contacts are excluded),
     # so the wall is closed: jaws can only pinch it across its thickness, not edge-on.
-    half = (geo.wall_thickness / 2, 1.15 * chord / 2, geo.height / 2)
-    rgba = fmt(*VESSEL_RGBA)
-    bodies = []
+    half = stable((geo.wall_thickness / 2, 1.15 * chord / 2, geo.height / 2))
+    colour = stable(VESSEL_RGBA)
+    centre = stable((geo.centre[0], geo.centre[1], geo.base_z))
+    vessel = spec.worldbody.add_body(name=VESSEL_BODY, pos=centre)
     for i in range(n):
         a = geo.segment_angle(i)
-        pos = (geo.radius * math.cos(a), geo.radius * math.sin(a), geo.clearance + geo.height / 2)
-        quat = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))
-        geom = (
-            f'<geom name="vessel_seg{i}_geom" type="box" size="{fmt(*half)}" rgba="{rgba}" mass="{geo.stave_mass}"'
-            f' friction="1.5 0.02 0.002" {OBJECT_COLLISION}/>'
-        )
-        site = f'<site name="vessel_seg{i}_site" size="0.0004" rgba="{rgba}"/>'
-        if i in geo.clamp_segments:
-            bodies.append(f'<body name="{segment_body(i)}" pos="{fmt(*pos)}" quat="{fmt(*quat)}">{geom}{site}</body>')
-            continue
-        radial, tangential, vertical = segment_joints(i)
-        joint_common = f'type="slide" damping="{geo.damping}" springref="0" limited="true"'
-        joints = (
-            f'<joint name="{radial}" axis="1 0 0" stiffness="{geo.radial_stiffness}" range="-0.004 0.015" {joint_common}/>'
-            f'<joint name="{tangential}" axis="0 1 0" stiffness="{geo.tangential_stiffness}" range="-0.006 0.006" {joint_common}/>'
-            f'<joint name="{vertical}" axis="0 0 1" stiffness="{geo.vertical_stiffness}" range="-0.0002 0.01" {joint_common}/>'
-        )
-        bodies.append(
-            f'<body name="{segment_body(i)}" pos="{fmt(*pos)}" quat="{fmt(*quat)}" gravcomp="1">{joints}{geom}{site}</body>'
-        )
-    centre = fmt(geo.centre[0], geo.centre[1], geo.base_z)
-    worldbody = (
-        f'<body name="{VESSEL_BODY}" pos="{centre}">' + "".join(bodies) + "</body>"
-        f'<body name="{CLAMPS_BODY}" pos="{centre}">' + "".join(_clamp_geoms(i, geo) for i in geo.clamp_segments) + "</body>"
-    )
-    tendons = "".join(
-        f'<spatial name="vessel_hoop{i}" stiffness="{geo.hoop_stiffness}" springlength="{fmt(chord)}" damping="0.05"'
-        f' width="0.0003" rgba="{rgba}"><site site="vessel_seg{i}_site"/><site site="vessel_seg{(i + 1) % n}_site"/></spatial>'
-        for i in range(n)
-    )
+        pos = stable((geo.radius * math.cos(a), geo.radius * math.sin(a), geo.clearance + geo.height / 2))
+        quat = stable((math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)))
+        clamped = i in geo.clamp_segments
+        stave = vessel.add_body(name=segment_body(i), pos=pos, quat=quat, gravcomp=0.0 if clamped else 1.0)
+        if not clamped:
+            limits = {"radial": (-0.004, 0.015), "tangential": (-0.006, 0.006), "vertical": (-0.0002, 0.01)}
+            stiffness = {"radial": geo.radial_stiffness, "tangential": geo.tangential_stiffness, "vertical": geo.vertical_stiffness}
+            for joint, axis in zip(segment_joints(i), ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])):
+                kind = joint.rsplit("_", 1)[1]
+                stave.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis, stiffness=stiffness[kind],
+                                range=list(limits[kind]), damping=geo.damping, springref=0.0,
+                                limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        stave.add_geom(name=f"vessel_seg{i}_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=half, rgba=colour, mass=geo.stave_mass,
+                       friction=[1.5, 0.02, 0.002], contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY)
+        site = stave.add_site(name=f"vessel_seg{i}_site", rgba=colour)
+        site.size = [0.0004, *list(site.size)[1:]]
+    clamps = spec.worldbody.add_body(name=CLAMPS_BODY, pos=centre)
+    for i in geo.clamp_segments:
+        _add_clamp(clamps, i, geo)
+    for i in range(n):
+        hoop = spec.add_tendon(name=f"vessel_hoop{i}", stiffness=geo.hoop_stiffness, springlength=stable((chord, chord)),
+                               damping=0.05, width=0.0003, rgba=colour)
+        hoop.wrap_site(f"vessel_seg{i}_site")
+        hoop.wrap_site(f"vessel_seg{(i + 1) % n}_site")
     # Neighbouring staves overlap by design (a closed wall); their contacts would jam the ring.
-    excludes = "".join(
-        f'<exclude body1="{segment_body(i)}" body2="{segment_body((i + 1) % n)}"/>' for i in range(n)
-    )
-    return MjcfPiece({"worldbody": worldbody, "tendon": tendons, "contact": excludes})
+    for i in range(n):
+        spec.add_exclude(bodyname1=segment_body(i), bodyname2=segment_body((i + 1) % n))
 
 
-def _clamp_geoms(index: int, geo: VesselGeometry) -> str:
+def _add_clamp(clamps: mujoco.MjsBody, index: int, geo: VesselGeometry) -> None:
     """A spring clamp gripping stave ``index`` from outside, on a post standing on the surface
     (visual only: the clamped staves are fixed to the world)."""
     t = geo.wall_thickness
     a = geo.segment_angle(index)
-    jaw = f'type="box" rgba="{fmt(*CLAMP_RGBA)}" contype="0" conaffinity="0" mass="0.001"'
-    frame = f'<frame pos="{fmt(geo.radius * math.cos(a), geo.radius * math.sin(a), geo.clearance + geo.height / 2)}" quat="{fmt(math.cos(a / 2), 0, 0, math.sin(a / 2))}">'
-    return frame + (
-        f'<geom name="vessel_clamp{index}_jaw" {jaw} pos="{fmt(t / 2 + 0.0015, 0, 0.004)}" size="{fmt(0.0015, 0.003, 0.004)}"/>'
-        f'<geom name="vessel_clamp{index}_spring" {jaw} pos="{fmt(t / 2 + 0.004, 0, 0.004)}" size="{fmt(0.001, 0.0015, 0.0025)}"/>'
-        f'<geom name="vessel_clamp{index}_post" {jaw} pos="{fmt(t / 2 + 0.0055, 0, -geo.height / 4)}"'
-        f' size="{fmt(0.0012, 0.0012, geo.height / 4 + 0.004)}"/>'
-    ) + "</frame>"
+    frame = clamps.add_frame(pos=stable((geo.radius * math.cos(a), geo.radius * math.sin(a), geo.clearance + geo.height / 2)),
+                             quat=stable((math.cos(a / 2), 0, 0, math.sin(a / 2))))
+    parts = {
+        "jaw": ((t / 2 + 0.0015, 0, 0.004), (0.0015, 0.003, 0.004)),
+        "spring": ((t / 2 + 0.004, 0, 0.004), (0.001, 0.0015, 0.0025)),
+        "post": ((t / 2 + 0.0055, 0, -geo.height / 4), (0.0012, 0.0012, geo.height / 4 + 0.004)),
+    }
+    for part, (pos, size) in parts.items():
+        frame.add_geom(name=f"vessel_clamp{index}_{part}", type=mujoco.mjtGeom.mjGEOM_BOX, rgba=stable(CLAMP_RGBA),
+                       contype=0, conaffinity=0, mass=0.001, pos=stable(pos), size=stable(size))
 
 
 class VesselState:

@@ -32,7 +32,7 @@ from sufia.sim.ik import ArmIK
 from sufia.sim.perturbations import Perturbations
 from sufia.sim.psm import JAW_OPEN, jaw_joint_names, joint_names, tip_site
 from sufia.sim.scenario import Scenario
-from sufia.sim.scene import Scene
+from sufia.sim.scene import Scene, model_bytes
 from sufia.sim.types import CameraFrame, Pose
 from sufia.store.records import ArmState, Event, NullSink, ObjectPoses, RecordSink, SimCheckpoint
 
@@ -52,7 +52,8 @@ class Workspace:
         self.scene_sha256 = scene.sha256
         self.scenario = scenario
         self.arms = scene.arms
-        self.model = mujoco.MjModel.from_xml_string(scene.mjcf)
+        self.model = scene.compile()
+        self.model_bytes = model_bytes(self.model)  # as compiled, before any grasp writes eq_data
         self.data = mujoco.MjData(self.model)
         self.sink: RecordSink = NullSink()
         self._objects = {o.name: o for o in scene.objects if o.name not in _STATIC_OBJECTS and o.name not in self.arms}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from functools import partial
 
 import numpy as np
 
@@ -36,8 +37,8 @@ def build_needle_workspace(
 ) -> Workspace:
     spec = needle_spec(scenario.variant)
     x, y = scenario.params["needle_position"]
-    body = spec.body_xml(NEEDLE, (x, y, PAD_TOP + spec.wire_radius), scenario.params["needle_yaw"])
-    scene = build_scene(arms, [SceneObject(NEEDLE, "needle", body=NEEDLE, graspable=True)], {"worldbody": body})
+    needle = partial(spec.add_to, name=NEEDLE, position=(x, y, PAD_TOP + spec.wire_radius), yaw=scenario.params["needle_yaw"])
+    scene = build_scene(arms, [SceneObject(NEEDLE, "needle", body=NEEDLE, graspable=True)], builders=[needle])
     return Workspace(scene, scenario, home)
 
 

@@ -12,11 +12,13 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
+import mujoco
 import numpy as np
 
 from sufia.errors import UnknownName
-from sufia.sim.palette import rgba
-from sufia.sim.scene import OBJECT_COLLISION
+from sufia.sim.palette import rgba_values
+from sufia.sim.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE
+from sufia.sim.spec_values import stable, stable_scalar
 
 SEGMENTS_PER_RADIAN = 4.0  # capsule chain resolution along arcs
 
@@ -61,20 +63,23 @@ class NeedleSpec:
         tangent = (b - a) / np.linalg.norm(b - a)
         return a + t * (b - a), tangent
 
-    def body_xml(self, name: str, position, yaw: float) -> str:
-        """The needle as a free body at ``position`` (body origin) turned by ``yaw`` about z."""
+    def add_to(self, spec: mujoco.MjSpec, name: str, position, yaw: float) -> None:
+        """Add the needle to ``spec`` as a free body ``name`` at ``position`` (body origin), turned by ``yaw`` about z."""
+        body = spec.worldbody.add_body(name=name, pos=stable(position), quat=stable((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))))
+        body.add_freejoint(name=f"{name}_free")
         segments = len(self.points) - 1
-        geoms = "\n".join(
-            f'  <geom name="{name}_seg{i}" type="capsule" fromto="{_f(*a)} {_f(*b)}" size="{self.wire_radius:g}" '
-            f'mass="{self.mass / segments:.6g}" rgba="{rgba("needle")}" {OBJECT_COLLISION} friction="0.8 0.01 0.001"/>'
-            for i, (a, b) in enumerate(zip(self.points[:-1], self.points[1:]))
-        )
-        quat = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        return f'<body name="{name}" pos="{_f(*position)}" quat="{_f(*quat)}">\n  <freejoint name="{name}_free"/>\n{geoms}\n</body>'
-
-
-def _f(*values: float) -> str:
-    return " ".join(f"{float(v):.7g}" for v in values)
+        for i, (a, b) in enumerate(zip(self.points[:-1], self.points[1:])):
+            body.add_geom(
+                name=f"{name}_seg{i}",
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=stable([*a, *b]),
+                size=[stable_scalar(self.wire_radius, 6), 0.0, 0.0],
+                mass=stable_scalar(self.mass / segments, 6),
+                rgba=rgba_values("needle"),
+                contype=OBJECT_CONTYPE,
+                conaffinity=OBJECT_CONAFFINITY,
+                friction=[0.8, 0.01, 0.001],
+            )
 
 
 def _semicircle(radius: float) -> tuple[tuple[float, float], ...]:

@@ -8,6 +8,7 @@ along world x, 8 mm above the lying shunt's axis (sufia/sim/tubes.py), so the in
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import mujoco
 import numpy as np
@@ -24,8 +25,8 @@ from sufia.sim.tubes import (
     LargeTubeGeometry,
     ShuntGeometry,
     ShuntState,
-    large_tube_piece,
-    shunt_piece,
+    add_large_tube,
+    add_shunt,
     tube_for_shunt,
 )
 from sufia.sim.types import CheckResult
@@ -125,7 +126,7 @@ class ShuntInsertion(Task):
     def build(self, scenario: Scenario) -> Workspace:
         shunt, tube = geometries(scenario, PAD_TOP)
         objects = [SceneObject("shunt", "shunt", body=SHUNT_BODY, graspable=True), SceneObject("tube", "tube", body=TUBE_BODY)]
-        return build_workspace(scenario, self.arms, [shunt_piece(shunt), large_tube_piece(tube)], objects)
+        return build_workspace(scenario, self.arms, [partial(add_shunt, geo=shunt), partial(add_large_tube, geo=tube)], objects)
 
     def geometries(self, workspace: Workspace) -> tuple[ShuntGeometry, LargeTubeGeometry]:
         return geometries(workspace.scenario, PAD_TOP)

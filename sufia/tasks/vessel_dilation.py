@@ -14,6 +14,8 @@ Scene objects: "vessel" (the whole phantom; one segmentation instance, labelled 
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from sufia.perception.detections_text import parse_detections
@@ -27,7 +29,7 @@ from sufia.sim.vessel import (
     VesselGeometry,
     VesselState,
     segment_body,
-    vessel_piece,
+    add_vessel,
 )
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Task
@@ -112,7 +114,7 @@ class VesselDilation(Task):
             SceneObject("vessel", "vessel", body=VESSEL_BODY),
             SceneObject("vessel_clamps", "clamp", body=CLAMPS_BODY),
         ]
-        return build_workspace(scenario, self.arms, [vessel_piece(geo)], objects)
+        return build_workspace(scenario, self.arms, [partial(add_vessel, geo=geo)], objects)
 
     def state(self, workspace: Workspace) -> VesselState:
         return VesselState(workspace.model, workspace.data, vessel_geometry(workspace.scenario, PAD_TOP))

@@ -8,13 +8,13 @@ metadata (tests/test_plugin_task.py writes that metadata into a temporary direct
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from sufia.perception.detections_text import parse_detections
-from sufia.sim.mjcf_pieces import piece_from_spec
 from sufia.sim.scenario import Scenario
 from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.sim.types import CheckResult
@@ -32,11 +32,23 @@ from sufia.tasks.plan_text import (
 )
 
 MJCF = Path(__file__).with_suffix(".xml")
-BLOCK = "block"
+BLOCK = "block"  # the scene object (what detect_object is asked for)
+PREFIX = "throwaway_"  # the asset's names in the scene: body "throwaway_block", ...
 HALF_HEIGHT = 0.0015  # the block's half size along z (throwaway_block.xml)
 LIFT_THRESHOLD = 0.015  # success: the block's lowest point at least this far above the table
 LIFT = 0.03
 HOME = {"PSM1": (0.05, 0.0, 0.06, 0.0)}
+
+
+def add_block(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    """The asset, its pose set from the scenario, attached to the scene's spec."""
+    asset = mujoco.MjSpec.from_file(str(MJCF))
+    x, y = scenario.params["position"]
+    yaw = scenario.params["yaw"]
+    block = asset.body(BLOCK)
+    block.pos = [x, y, PAD_TOP + HALF_HEIGHT]
+    block.quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    spec.worldbody.add_frame().attach_body(block, PREFIX, "")
 
 
 class ThrowawayBlockLift(Task):
@@ -54,14 +66,8 @@ class ThrowawayBlockLift(Task):
         return Scenario(self.name, int(seed), None, params, tuple(perturbations))
 
     def build(self, scenario: Scenario) -> Workspace:
-        spec = mujoco.MjSpec.from_file(str(MJCF))
-        x, y = scenario.params["position"]
-        yaw = scenario.params["yaw"]
-        block = spec.body(BLOCK)
-        block.pos = [x, y, PAD_TOP + HALF_HEIGHT]
-        block.quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-        objects = [SceneObject(BLOCK, BLOCK, body=BLOCK, graspable=True)]
-        return Workspace(build_scene(self.arms, objects, piece_from_spec(spec).sections), scenario, HOME)
+        objects = [SceneObject(BLOCK, BLOCK, body=PREFIX + BLOCK, graspable=True)]
+        return Workspace(build_scene(self.arms, objects, builders=[partial(add_block, scenario=scenario)]), scenario, HOME)
 
     def check(self, workspace: Workspace) -> CheckResult:
         lowest = float(workspace.object_pose(BLOCK).position[2]) - HALF_HEIGHT

@@ -1,5 +1,6 @@
 <!-- A throw-away task's one object: a small block lying on the tissue pad. Its pose comes from
-     the scenario and is set through mujoco.MjSpec (tests/plugins/throwaway_block.py). -->
+     the scenario and is set through mujoco.MjSpec, which attaches the body to the scene
+     with the prefix "throwaway_" (tests/plugins/throwaway_block.py). -->
 <mujoco model="throwaway_block">
   <worldbody>
     <body name="block">
