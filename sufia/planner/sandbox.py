@@ -1,32 +1,29 @@
-"""Run the LLM's untrusted code against the API library.
+"""Check and run one block of the LLM's code against the API library (inside the code worker).
 
-Three layers, each catching what the one before cannot:
+This module is what runs *inside* the confined worker process (sufia.planner.sandbox_worker);
+the evaluator's side is sufia.planner.sandbox_process, and the kernel confinement that is the
+real boundary is sufia.planner.sandbox_confine. Here are the first lines, each catching what the
+one before cannot:
 
 1. :func:`check_code` (sufia.planner.sandbox_policy): a syntax-tree check before anything runs:
    imports only from math/numpy, no dunder names or attributes, no exec/eval/open/getattr...,
-   no frame or file attributes, no classes or async code.
+   no frame or file attributes, no classes or async code; then a compile, so errors only the
+   compiler sees (a top-level ``return``, a late ``global``) are refusals too.
 2. Restricted globals (sufia.planner.sandbox_modules): safe builtins, ``print`` captured,
-   math/numpy as read-only proxies, ``**``/``*``/``range`` guarded against huge results.
+   math and an allow-listed numpy as read-only proxies, ``**``/``*``/``range`` guarded against
+   huge results, and every ``.format``/``.format_map``/``format()`` checked at run time.
 3. A budget: the checked syntax tree is rewritten so that every loop iteration, function call
    and comprehension item of the LLM's code counts one step (deterministic: the same code stops
    at the same step on every machine), and a wall-clock limit backs it up. Time spent inside API
-   calls (which step the simulator) counts against neither, and library code runs untouched.
+   calls (which step the simulator) counts against neither. What a single C call does is bounded
+   by the worker's rlimits and the evaluator's deadline, which kills the worker.
    (``sys.settrace`` was tried first: CPython unsets the tracer when it raises, so a bare
    ``except:`` inside ``while True`` escaped it.)
 
 A rejected block and a raised exception both come back as text for the LLM; a traceback is
-trimmed to the lines of the LLM's own code. Variables persist across the blocks of one trial
-through ``namespace``.
-
-Limits of this design, stated plainly: it runs in the calling process, so it guards against the
-mistakes and accidents of generated code, not a determined attacker with a CPython exploit; a
-single C-level call that never returns cannot be interrupted, and memory is watched (growth of
-the process's resident memory, every 64 steps) rather than capped, so one huge numpy allocation in a
-single statement is caught only if the allocation itself fails. ``"{0.__class__}".format(x)``
-on a format string built at run time can still *read* attribute names into a string (the
-policy refuses it for literal format strings); no object is reachable that way.
-Stdout is captured with ``contextlib.redirect_stdout``, so run one trial per process or thread
-that does not print concurrently (the trial runner uses worker processes).
+trimmed to the lines of the LLM's own code and an exception's message is cut at
+MAX_EXCEPTION_CHARS. Variables persist across the blocks of one trial through ``namespace``.
+Stdout is captured with ``contextlib.redirect_stdout``: one block at a time per process.
 """
 
 from __future__ import annotations
@@ -45,6 +42,7 @@ from typing import Any
 
 from sufia.planner.sandbox_modules import (
     CHECK_HOOK,
+    FORMAT_HOOK,
     MUL_HOOK,
     POW_HOOK,
     TICK_HOOK,
@@ -54,6 +52,7 @@ from sufia.planner.sandbox_modules import (
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code
 from sufia.store.records import CodeBlock
+from sufia.text_safety import escape_surrogates
 
 __all__ = [
     "DEFAULT_MAX_STEPS",
@@ -70,6 +69,7 @@ DEFAULT_MAX_STEPS = 1_000_000
 DEFAULT_TIME_LIMIT_S = 10.0
 DEFAULT_MEMORY_LIMIT_MB = 2048.0
 MAX_STDOUT_CHARS = 20_000
+MAX_EXCEPTION_CHARS = 2_000  # of the exception's message; a 10 MB message must not reach the LLM
 MAX_TRACEBACK_FRAMES = 20
 NO_OUTPUT_FEEDBACK = "The code ran without errors and printed nothing."
 
@@ -112,11 +112,12 @@ class ExecResult:
         return CodeBlock(
             call_index=call_index,
             block_index=block_index,
-            code=code,
+            code=escape_surrogates(code),
             accepted=self.accepted,
-            rejection=self.rejection,
-            stdout=self.stdout,
-            exception=self.exception if self.signal is None else f"interrupted by {type(self.signal).__name__}",
+            rejection=None if self.rejection is None else escape_surrogates(self.rejection),
+            stdout=escape_surrogates(self.stdout),
+            exception=(None if self.exception is None else escape_surrogates(self.exception))
+            if self.signal is None else f"interrupted by {type(self.signal).__name__}",
             duration_s=self.duration_s,
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
@@ -185,7 +186,10 @@ def run_code(
     except SandboxRejected as rejected:
         return ExecResult(accepted=False, rejection=str(rejected), duration_s=time.perf_counter() - started)
 
-    compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
+    try:
+        compiled = compile(ast.fix_missing_locations(_Instrument().visit(tree)), filename, "exec")
+    except (SyntaxError, ValueError) as error:  # compile-stage errors: top-level return, bad global...
+        return ExecResult(accepted=False, rejection=_syntax_rejection(error), duration_s=time.perf_counter() - started)
     output = _CappedOutput()
     budget = _Budget(max_steps, time_limit_s, memory_limit_mb)
     namespace.update({name: budget.wrap_api(function) for name, function in api.items()})
@@ -213,6 +217,12 @@ def run_code(
         stopped=budget.stopped,
         signal=signal,
     )
+
+
+def _syntax_rejection(error: Exception) -> str:
+    if isinstance(error, SyntaxError):
+        return str(SandboxRejected(f"SyntaxError: {error.msg}; the code did not run", error.lineno))
+    return f"the code could not be compiled: {error}"
 
 
 class _Budget:
@@ -275,6 +285,10 @@ class _Budget:
             entered = time.perf_counter()
             try:
                 return function(*args, **kwargs)
+            except BudgetExceeded as stop:  # the evaluator refused the call: a limit was reached
+                if self.stopped is None:
+                    self.stopped = str(stop)
+                raise
             finally:
                 self.api_time_s += time.perf_counter() - entered
 
@@ -284,13 +298,19 @@ class _Budget:
 _PAGE_MB = resource.getpagesize() / 2**20
 
 
+_statm_readable = True  # False in a confined worker, which may not open files
+
+
 def _rss_mb() -> float:
     """Current resident memory of the process (Linux /proc; elsewhere the peak, which only grows)."""
-    try:
-        with open("/proc/self/statm", "rb") as statm:
-            return int(statm.read().split()[1]) * _PAGE_MB
-    except (OSError, IndexError, ValueError):
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    global _statm_readable
+    if _statm_readable:
+        try:
+            with open("/proc/self/statm", "rb") as statm:
+                return int(statm.read().split()[1]) * _PAGE_MB
+        except (OSError, IndexError, ValueError):
+            _statm_readable = False
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _hook(name: str) -> ast.Call:
@@ -303,6 +323,13 @@ class _Instrument(ast.NodeTransformer):
     Hook names start with a double underscore, which the policy forbids in the LLM's code, so
     the code can neither call nor rebind them.
     """
+
+    def visit_Attribute(self, node: ast.Attribute) -> ast.AST:
+        self.generic_visit(node)
+        if node.attr not in ("format", "format_map") or not isinstance(node.ctx, ast.Load):
+            return node
+        return ast.Call(func=ast.Name(id=FORMAT_HOOK, ctx=ast.Load()), args=[node.value, ast.Constant(node.attr)],
+                        keywords=[])
 
     def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
         self.generic_visit(node)
@@ -389,5 +416,7 @@ def _trimmed_traceback(error: BaseException, sources: dict[str, str]) -> str:
     # StackSummary.format folds repeated frames ("[Previous line repeated 990 more times]").
     text += "".join(traceback.StackSummary.from_list(frames[-MAX_TRACEBACK_FRAMES:]).format())
     message = str(error)
+    if len(message) > MAX_EXCEPTION_CHARS:
+        message = message[:MAX_EXCEPTION_CHARS] + f" [message cut after {MAX_EXCEPTION_CHARS} characters]"
     text += f"{type(error).__name__}: {message}\n" if message else f"{type(error).__name__}\n"
     return text
