@@ -15,19 +15,20 @@ from sufia.store.store import Store
 FAST_RETRY = RetryPolicy(max_attempts=2, initial_backoff_s=0.01, max_backoff_s=0.05, timeout_s=5.0)
 
 
-def reference_answer(body: Any) -> str:
-    """What the reference policy answers to a chat-completions request body."""
+def reference_answer(body: Any, task: str = "needle_lift") -> str:
+    """What the reference policy of ``task`` answers to a chat-completions request body."""
     messages = [ChatMessage(role=m["role"], content=m["content"]) for m in body["messages"]]
-    return ReferencePlanner().answer(messages)
+    return ReferencePlanner(task=task).answer(messages)
 
 
-def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None) -> str:
+def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None, drop: tuple[str, ...] = ()) -> str:
     """Copy a recorded trial into a new trial file, passing every record through ``edit(index,
     record)`` (return the record, a changed copy, or None to drop it) and the attached scene
-    through ``scene_edit(bytes) -> bytes``. Returns the new id."""
+    through ``scene_edit(bytes) -> bytes``, leaving out the attachments named in ``drop``.
+    Returns the new id."""
     trial = store.read_trial(trial_id)
     new_id = store.new_trial_id()
-    attachments = dict(trial.attachments)
+    attachments = {name: data for name, data in trial.attachments.items() if name not in drop}
     header: TrialHeader = trial.header.model_copy(update={"trial_id": new_id})
     if scene_edit is not None:
         attachments["scene.xml"] = scene_edit(attachments["scene.xml"])
