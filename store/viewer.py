@@ -43,16 +43,19 @@ def tf_static_message(log_time_ns: int, transforms: list[tuple[str, str, np.ndar
     return bytes(TYPESTORE.serialize_cdr(message, TF_MESSAGE))
 
 
-def load_scene(scene_xml: bytes | None):
-    """The attached MJCF compiled, or None (no scene, or one MuJoCo cannot load: drawn without it)."""
-    if not scene_xml:
-        return None
+def load_scene(attachments: dict[str, bytes]):
+    """The trial's model: its exact binary (scene.mjb) when attached, else scene.xml compiled; None when
+    there is no scene or MuJoCo cannot load it (the file is then written without /tf_static and markers)."""
     import mujoco
 
     try:
-        return mujoco.MjModel.from_xml_string(scene_xml.decode())
+        if attachments.get("scene.mjb"):
+            return mujoco.MjModel.from_binary_path("scene.mjb", {"scene.mjb": bytes(attachments["scene.mjb"])})
+        if attachments.get("scene.xml"):
+            return mujoco.MjModel.from_xml_string(bytes(attachments["scene.xml"]).decode())
     except Exception:  # noqa: BLE001 - mujoco raises ValueError, and decode UnicodeDecodeError
         return None
+    return None
 
 
 def scene_camera_pose(model, camera: str = "endoscope") -> np.ndarray | None:
@@ -72,13 +75,13 @@ def scene_camera_pose(model, camera: str = "endoscope") -> np.ndarray | None:
 
 class ViewerChannels:
     def __init__(self) -> None:
-        self._camera_pose: tuple[str, bytes] | None = None
+        self._camera_pose: tuple[str, np.ndarray] | None = None
         self._markers: SceneMarkers | None = None
 
     def start(self, attachments: dict[str, bytes], log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
         """Messages written right after the header: /tf_static of the scene's endoscope (and the scene
         compiled once for the markers)."""
-        model = load_scene(attachments.get("scene.xml"))
+        model = load_scene(attachments)
         if model is None:
             return
         try:
@@ -113,9 +116,9 @@ class ViewerChannels:
 
     def _camera_tf(self, camera: str, pose: np.ndarray, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
         pose = np.asarray(pose, dtype=np.float64)
-        key = (camera, pose.tobytes())
-        if key == self._camera_pose:
-            return
-        self._camera_pose = key
+        if self._camera_pose is not None and self._camera_pose[0] == camera and np.allclose(
+                self._camera_pose[1], pose, rtol=0.0, atol=1e-9):
+            return  # the same pose (to well below a viewer's precision) is not repeated
+        self._camera_pose = (camera, pose)
         transforms = camera_transforms(camera, pose)
         yield ros_channel(TF_STATIC_TOPIC, TF_MESSAGE, VIEWER_PREFIX + "tf_static"), tf_static_message(log_time_ns, transforms)
