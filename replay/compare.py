@@ -17,7 +17,8 @@ from sufia.store.recorder import sim_time_ns
 from sufia.store.records import ArmState, FrameRecord, ObjectPoses, SimCheckpoint
 
 # Host-dependent fields: never part of the trial's behaviour.
-IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint"})
+IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint",
+                            "stream_chunks", "time_to_first_token_s"})
 
 
 def stream_of(record: Any) -> str:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sufia.llm.base import LLMBackend, LLMError, LLMReply, request_sha256
+from sufia.llm.base import LLMBackend, LLMError, LLMReply, error_from_record, request_sha256
 from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo
 
 
@@ -52,7 +52,7 @@ class RecordedModel(LLMBackend):
         if recorded_request is None or index not in self.responses:
             raise LLMError(
                 f"the recording has no LLM response #{index}: the replayed trial asked more than the original",
-                kind="config",
+                kind="config", cause="recording exhausted",
             )
         replayed_hash = request_sha256(self.info.model_id, messages, parameters)
         if replayed_hash != recorded_request.request_sha256 and self.divergence is None:
@@ -60,7 +60,7 @@ class RecordedModel(LLMBackend):
         response = self.responses[index]
         self._check_consistent(index, response)
         if response.error is not None:
-            raise LLMError(f"recorded failure replayed: {response.error}", kind="config")
+            raise error_from_record(response)
         return LLMReply.from_record(response)
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sufia.errors import UsageError
+from sufia.reports.configuration import scenario_of as _root
 from sufia.reports.failure import ClassifiedTrial
 from sufia.reports.stats import mcnemar_exact, wilson_interval
 from sufia.reports.tables import SCRIPTED_LABEL, Column, Table
@@ -61,16 +62,8 @@ class Pair:
         }
 
 
-def _root(trial: TrialSummary, by_id: dict[str, TrialSummary]) -> str:
-    seen = set()
-    while trial.parent_id and trial.parent_id in by_id and trial.id not in seen:
-        seen.add(trial.id)
-        trial = by_id[trial.parent_id]
-    return trial.parent_id or trial.id
-
-
-def find_pairs(trials: list[ClassifiedTrial], a: Side, b: Side) -> tuple[list[Pair], list[str]]:
-    """Pairs of (A, B) on the same scenario, and notes on what was left out and why."""
+def find_pairs(trials: list[ClassifiedTrial], a: Side, b: Side) -> tuple[list[Pair], list[str], dict[str, Any]]:
+    """Pairs of (A, B) on the same scenario, notes on what was left out and why, and those counts."""
     by_id = {t.summary.id: t.summary for t in trials}
     groups: dict[str, list[ClassifiedTrial]] = defaultdict(list)
     for trial in trials:
@@ -78,13 +71,17 @@ def find_pairs(trials: list[ClassifiedTrial], a: Side, b: Side) -> tuple[list[Pa
             raise UsageError(f"trial {trial.summary.id} matches both sides {a} and {b}; name sides that differ")
         groups[_root(trial.summary, by_id)].append(trial)
     pairs, notes = [], []
-    unpaired = excluded = mismatched = 0
+    unpaired = mismatched = 0
+    excluded: dict[str, int] = defaultdict(int)
+    only = {"A": 0, "B": 0}
     for root in sorted(groups):
         members = sorted(groups[root], key=lambda t: (t.summary.started_at, t.summary.id))
         side_a = [t for t in members if a.matches(t.summary)]
         side_b = [t for t in members if b.matches(t.summary)]
         if not side_a or not side_b:
-            unpaired += bool(side_a or side_b)
+            if side_a or side_b:
+                unpaired += 1
+                only["A" if side_a else "B"] += 1
             continue
         first_a, first_b = side_a[0], side_b[0]
         if (first_a.summary.task, first_a.summary.seed, first_a.summary.variant) != (
@@ -93,16 +90,24 @@ def find_pairs(trials: list[ClassifiedTrial], a: Side, b: Side) -> tuple[list[Pa
             mismatched += 1
             continue
         if not (first_a.counted and first_b.counted):
-            excluded += 1
+            for side in (first_a, first_b):
+                if not side.counted:
+                    excluded[side.excluded_because or "excluded"] += 1
+                    break
             continue
         pairs.append(Pair(first_a, first_b))
     if unpaired:
-        notes.append(f"{unpaired} scenario(s) have only one side and are not paired.")
+        notes.append(f"{unpaired} scenario(s) have only one side and are not paired "
+                     f"(only A: {only['A']}, only B: {only['B']}).")
     if excluded:
-        notes.append(f"{excluded} pair(s) dropped because one side is excluded (interrupted or by a reviewer).")
+        causes = ", ".join(f"{cause} {n}" for cause, n in sorted(excluded.items()))
+        notes.append(f"excluded: {sum(excluded.values())} ({causes}): pair(s) dropped because one side is not counted "
+                     "(an infrastructure error, interrupted, or excluded by a reviewer).")
     if mismatched:
         notes.append(f"{mismatched} pair(s) dropped because task, seed or variant differ.")
-    return pairs, notes
+    counts = {"only_a": only["A"], "only_b": only["B"], "excluded": sum(excluded.values()),
+              "excluded_causes": dict(sorted(excluded.items())), "mismatched": mismatched}
+    return pairs, notes, counts
 
 
 def comparison_stats(pairs: list[Pair]) -> dict[str, Any]:
@@ -125,7 +130,7 @@ def comparison_stats(pairs: list[Pair]) -> dict[str, Any]:
 
 
 def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
-    pairs, notes = find_pairs(trials, a, b)
+    pairs, notes, counts = find_pairs(trials, a, b)
     by_task: dict[str, list[Pair]] = defaultdict(list)
     for pair in pairs:
         by_task[pair.a.summary.task].append(pair)
@@ -134,6 +139,7 @@ def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
     for row in rows:
         if row["task"] == "all":
             row["flips"] = [p.as_json() for p in pairs if p.a.success != p.b.success]
+            row["unpaired"] = counts
 
     def rate(key: str, count: str):
         return lambda r: "–" if not r["pairs"] else f"{100 * r[key]:.0f} % ({r[count]}/{r['pairs']})"
@@ -161,7 +167,7 @@ def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
 
 def flips_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
     """Every scenario whose result differs between A and B, with both trial ids."""
-    pairs, _ = find_pairs(trials, a, b)
+    pairs, _, _ = find_pairs(trials, a, b)
     rows = [
         {**p.as_json(), "direction": "A ✓ → B ✗" if p.a.success else "A ✗ → B ✓",
          "a_classification": p.a.final, "b_classification": p.b.final}

@@ -7,7 +7,11 @@ The rule (applied in this order to the recorded outcome; the report renders this
    counted as *handed back*: the fail-safe worked, so it is neither a planning nor an
    execution failure, but it is not a success either.
 3. A trial that did not finish (outcome ``interrupted`` or ``incomplete``) is *excluded* from
-   success rates: it says nothing about the planner.
+   success rates: it says nothing about the planner. A trial ended by the infrastructure
+   (outcome ``error``: the LLM endpoint refused the connection, failed DNS or TLS, answered
+   401/403/404, spoke another protocol, or timed out after its retries) is *infrastructure*:
+   excluded from rates and pairs and counted apart with its cause ("excluded: N (cause)").
+   It says nothing about the model.
 4. A failure that reached the error limit (``errors >= 5``, or the reason says "error limit")
    is a **planning** failure: the generated code kept failing.
 5. Otherwise the failure mode recorded by the planner loop (from the task's checker) is used
@@ -37,7 +41,9 @@ EXECUTION_WORDS = re.compile(
     r"\b(grasp (was )?lost|lost (the |its )?grasp|drop(s|ped)?|slip(s|ped|page)?|fell|fall(s|en)?|"
     r"collision|collided|unreachable|out of reach|joint limit|released early|not held|physics)\b"
 )
-Classification = Literal["success", "planning", "execution", "handed_back", "excluded"]
+Classification = Literal["success", "planning", "execution", "handed_back", "excluded", "infrastructure"]
+NOT_COUNTED = ("excluded", "infrastructure")
+_CAUSE = re.compile(r"^infrastructure error \(([^)]*)\)")
 VERDICTS = ("planning", "execution", "excluded", "confirmed")
 
 
@@ -53,7 +59,18 @@ class ClassifiedTrial:
 
     @property
     def counted(self) -> bool:
-        return self.final != "excluded"
+        return self.final not in NOT_COUNTED
+
+    @property
+    def excluded_because(self) -> str | None:
+        """Why the trial is not counted: its infrastructure cause, 'interrupted', 'reviewer'..."""
+        if self.counted:
+            return None
+        if self.final == "infrastructure":
+            return infrastructure_cause(self.summary)
+        if self.automatic == "excluded":
+            return self.summary.outcome
+        return "reviewer"
 
     @property
     def success(self) -> bool:
@@ -68,6 +85,8 @@ def classify_automatic(trial: TrialSummary) -> tuple[Classification, str]:
         return "handed_back", "2: control handed back to the surgeon"
     if trial.outcome in ("interrupted", "incomplete"):
         return "excluded", f"3: trial {trial.outcome}"
+    if trial.outcome == "error":
+        return "infrastructure", f"3: infrastructure error ({infrastructure_cause(trial)})"
     reason = trial.reason.lower()
     if trial.errors >= ERROR_LIMIT or "error limit" in reason:
         return "planning", "4: error limit reached"
@@ -78,6 +97,12 @@ def classify_automatic(trial: TrialSummary) -> tuple[Classification, str]:
     return "planning", "6: reason describes no physical failure"
 
 
+def infrastructure_cause(trial: TrialSummary) -> str:
+    """The cause the planner loop wrote at the start of an infrastructure error's reason."""
+    found = _CAUSE.match(trial.reason)
+    return found.group(1) if found else "infrastructure"
+
+
 def classify(trial: TrialSummary, annotation: dict | None = None) -> ClassifiedTrial:
     """Apply the rule, then the latest reviewer annotation (if any)."""
     automatic, rule = classify_automatic(trial)
@@ -85,8 +110,9 @@ def classify(trial: TrialSummary, annotation: dict | None = None) -> ClassifiedT
     if annotation is not None:
         verdict = annotation["verdict"]
         if verdict in ("planning", "execution"):
-            # A reviewer can reclassify a failure, never turn a checked success into a failure mode silently.
-            final = verdict if automatic != "success" else automatic
+            # A reviewer can reclassify a failure, never turn a checked success (or an endpoint
+            # that failed: the model was never heard) into a failure mode silently.
+            final = verdict if automatic not in ("success", "infrastructure") else automatic
         elif verdict == "excluded":
             final = "excluded"
     return ClassifiedTrial(trial, automatic, rule, final, annotation)

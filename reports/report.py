@@ -9,6 +9,7 @@ from sufia.errors import UnknownName
 from sufia.reports.annotations import Annotation, AnnotationLog
 from sufia.reports.compare import Side, comparison_table, flips_table
 from sufia.reports.failure import ClassifiedTrial, classify, rule_text
+from sufia.reports.taxonomy import rule_text as taxonomy_rule_text
 from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
 from sufia.store.summary import TrialSummary
 
@@ -45,6 +46,7 @@ class Report:
                 for t in self.trials
             ],
             "classification_rule": self.rule,
+            "error_taxonomy_rule": taxonomy_rule_text(),
         }
 
 
@@ -62,7 +64,9 @@ def build_report(
     by: str = "task",
     compare: tuple[str, str] | None = None,
     filters: dict[str, Any] | None = None,
+    taxonomy: dict | None = None,
 ) -> Report:
+    """``taxonomy``: trial id -> error-category counts (reports/taxonomy.py), for ``by="model"``."""
     if by not in TABLE_BUILDERS:
         raise UnknownName("report grouping", by, sorted(TABLE_BUILDERS))
     trials = classify_all(sorted(summaries, key=lambda s: (s.started_at, s.id)), annotations)
@@ -70,7 +74,7 @@ def build_report(
         a, b = Side.parse(compare[0]), Side.parse(compare[1])
         tables = [comparison_table(trials, a, b), flips_table(trials, a, b)]
     else:
-        tables = [TABLE_BUILDERS[by](trials)]
+        tables = [TABLE_BUILDERS[by](trials, taxonomy)]
     if not trials:
         tables[0].notes.insert(0, "No trials match the filters" + (f" {filters}." if filters else "."))
     return Report(by, dict(filters or {}), trials, tables, compare=compare)
@@ -91,7 +95,12 @@ def report_from_store(store, by: str = "task", compare: tuple[str, str] | None =
     if not include_exact_replays:
         summaries = [s for s in summaries if s.provider != "recorded"]
     annotations = AnnotationLog(store.path).latest_by_trial()
-    report = build_report(summaries, annotations, by=by, compare=compare, filters=used)
+    taxonomy = None
+    if by == "model" and compare is None:
+        from sufia.reports.taxonomy import trial_taxonomy
+
+        taxonomy = trial_taxonomy(store.index)
+    report = build_report(summaries, annotations, by=by, compare=compare, filters=used, taxonomy=taxonomy)
     if ignored is not None:
         report.tables[0].notes.append(f"--model {ignored} was ignored: the sides of --compare choose the models.")
     return report

@@ -7,15 +7,18 @@ compute anything.
 
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
-from sufia.reports.failure import ClassifiedTrial
+from sufia.reports.configuration import (SCRIPTED_LABEL, Configuration, model_label, once_per_scenario,
+                                         prompt_instructions)
+from sufia.reports.failure import ERROR_LIMIT, ClassifiedTrial
 from sufia.reports.stats import median_or_none, wilson_interval
+from sufia.reports.taxonomy import CATEGORY_LABELS
 from sufia.store.summary import TrialSummary
 
-SCRIPTED_LABEL = "scripted baseline"
+__all__ = ["SCRIPTED_LABEL", "model_label", "Column", "Table", "TABLE_BUILDERS", "group_stats"]
 
 
 @dataclass(frozen=True)
@@ -54,13 +57,6 @@ class Table:
         }
 
 
-def model_label(trial: TrialSummary) -> str:
-    """The model's short name; the scripted planner is always labelled as the baseline it is."""
-    if trial.imported:
-        return f"{trial.model} (imported recording)"
-    return f"{trial.model} ({SCRIPTED_LABEL})" if trial.scripted else trial.model
-
-
 # ---- aggregate statistics of one group ---------------------------------------------------------
 
 def group_stats(trials: Iterable[ClassifiedTrial]) -> dict[str, Any]:
@@ -85,6 +81,7 @@ def group_stats(trials: Iterable[ClassifiedTrial]) -> dict[str, Any]:
         "execution_failures": sum(1 for t in counted if t.final == "execution"),
         "handed_back": sum(1 for t in counted if t.final == "handed_back"),
         "excluded": len(trials) - n,
+        "excluded_causes": dict(sorted(Counter(t.excluded_because for t in trials if not t.counted).items())),
         "llm_calls": llm_calls,
         "tokens": sum(t.summary.prompt_tokens + t.summary.completion_tokens for t in counted),
         "llm_latency_per_call_s": latency / llm_calls if llm_calls else None,
@@ -97,6 +94,13 @@ def _rate(row: dict[str, Any]) -> str:
     if not row["n"]:
         return "–"
     return f"{100 * row['success_rate']:.0f} % ({row['successes']}/{row['n']})"
+
+
+def _excluded(row: dict[str, Any]) -> str:
+    causes = row.get("excluded_causes") or {}
+    if not row["excluded"]:
+        return "0"
+    return f"{row['excluded']} (" + ", ".join(f"{cause} {n}" if len(causes) > 1 else cause for cause, n in causes.items()) + ")"
 
 
 def _interval(row: dict[str, Any]) -> str:
@@ -130,29 +134,77 @@ COST_COLUMNS = [
 
 # ---- the tables --------------------------------------------------------------------------------
 
-def table_by_task(trials: list[ClassifiedTrial]) -> Table:
-    """The paper's Table I: one row per task (and model, so that a baseline is never mixed in)."""
-    groups: dict[tuple[str, str], list[ClassifiedTrial]] = defaultdict(list)
-    for trial in trials:
-        groups[(trial.summary.task, model_label(trial.summary))].append(trial)
-    rows = [{"task": task, "model": model, **group_stats(members)} for (task, model), members in sorted(groups.items())]
+@dataclass
+class Grouping:
+    """Trials grouped by configuration key, each scenario once per group (configuration.py)."""
+
+    groups: dict[tuple, list[ClassifiedTrial]]
+    repeats_dropped: int
+
+    @classmethod
+    def of(cls, trials: list[ClassifiedTrial], key: Callable[[Configuration], tuple]) -> "Grouping":
+        by_id = {t.summary.id: t.summary for t in trials}
+        raw: dict[tuple, list[ClassifiedTrial]] = defaultdict(list)
+        for trial in trials:
+            raw[key(Configuration.of(trial.summary))].append(trial)
+        groups, dropped = {}, 0
+        for group_key, members in raw.items():
+            groups[group_key], repeats = once_per_scenario(members, by_id)
+            dropped += repeats
+        return cls(groups, dropped)
+
+    def notes(self) -> list[str]:
+        if not self.repeats_dropped:
+            return []
+        return [f"{self.repeats_dropped} repeated trial(s) of a scenario already counted in the same row are left out "
+                "(a scenario counts once per row: its earliest trial)."]
+
+
+def _prompt_legend(trials: list[ClassifiedTrial]) -> list[str]:
+    legend = prompt_instructions(trials)
+    return [f"Prompt {label}: template sha256 {v['template_sha256'][:12]}…, instruction {v['instruction']!r}"
+            for label, v in sorted(legend.items())]
+
+
+CONFIG_COLUMNS = {
+    "task": Column("task", "Experiment", align="left"),
+    "model": Column("model", "Model", align="left"),
+    "prompt": Column("prompt", "Prompt", align="left"),
+    "perception": Column("perception", "Perception", align="left"),
+    "variant": Column("variant", "Variant", align="left"),
+}
+
+
+def table_by_task(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
+    """The paper's Table I: one row per configuration (task x model x prompt x perception x variant)."""
+    grouping = Grouping.of(trials, lambda c: (c.task, c.model, c.prompt, c.perception, c.variant))
+    rows = [{"task": k[0], "model": k[1], "prompt": k[2], "perception": k[3], "variant": k[4], **group_stats(members)}
+            for k, members in sorted(grouping.groups.items())]
+    # Task and model always; prompt, perception and variant where they vary (else one note says them).
+    shown = [d for d in CONFIG_COLUMNS if d in ("task", "model") or len({r[d] for r in rows}) > 1]
+    constant = [d for d in CONFIG_COLUMNS if d not in shown and rows]
     columns = [
-        Column("task", "Experiment", align="left"),
-        Column("model", "Model", align="left"),
+        *(CONFIG_COLUMNS[d] for d in shown),
         Column("success_rate", "Success rate", _rate),
         Column("ci_low", "95 % Wilson CI", _interval),
         Column("planning_steps_min", "Planning steps", _steps),
         Column("planning_failures", "(P)"),
         Column("execution_failures", "(E)"),
         Column("handed_back", "Handed back"),
-        Column("excluded", "Excluded"),
+        Column("excluded", "Excluded", _excluded),
         *COST_COLUMNS,
     ]
     notes = [
+        "One row per configuration: task x model x prompt (template and instruction) x perception x variant.",
         "(P) planning and (E) execution failures, classified by the rule below; reviewer annotations override it.",
-        "Excluded: interrupted or incomplete trials, or trials a reviewer excluded; not counted in n.",
+        "Excluded: interrupted or incomplete trials, trials a reviewer excluded, and trials ended by the "
+        "infrastructure (the LLM endpoint failed; cause in brackets); not counted in n.",
+        *grouping.notes(),
+        *_prompt_legend(trials),
     ]
-    return Table("by_task", "Success rate and planning steps per task (Table I)", columns, rows, notes)
+    if constant:
+        notes.insert(1, "Same in every row: " + ", ".join(f"{d} {rows[0][d]}" for d in constant) + ".")
+    return Table("by_task", "Success rate and planning steps per configuration (Table I)", columns, rows, notes)
 
 
 def _cell(row: dict[str, Any], key: str) -> str:
@@ -162,59 +214,135 @@ def _cell(row: dict[str, Any], key: str) -> str:
     return f"{cell['successes']} / {cell['n']}"
 
 
+ROW_LABELS = {"model": "Model", "perception": "Perception module", "prompt": "Prompt", "task": "Experiment",
+              "variant": "Variant"}
+
+
 def matrix_table(
     trials: list[ClassifiedTrial],
     name: str,
     title: str,
-    row_label: str,
-    row_key: Callable[[TrialSummary], str],
-    col_key: Callable[[TrialSummary], str],
+    lead: str,
+    column: str,
     with_cost: bool = True,
+    extra: Callable[[list[ClassifiedTrial]], dict[str, Any]] | None = None,
+    extra_columns: list[Column] = (),
 ) -> Table:
-    """Successes / n for every (row, column) pair, plus totals (and cost) per row."""
-    by_row: dict[str, list[ClassifiedTrial]] = defaultdict(list)
-    col_names: set[str] = set()
+    """Successes / n per (configuration without ``column``, value of ``column``), and totals per row.
+
+    The row is the rest of the configuration, ``lead`` dimension first, so no row pools two models,
+    prompts, perception modules or variants; each scenario counts once per cell and per row."""
+    # A variant belongs to its task: with tasks as columns, the variant goes with the column.
+    folded = {column} | ({"variant"} if column == "task" else set())
+    others = [d for d in ("task", "model", "prompt", "perception", "variant") if d not in folded]
+    order = [lead] + [d for d in others if d != lead]
+
+    def row_key(c: Configuration) -> tuple:
+        return tuple(getattr(c, d) for d in order)
+
+    variants_of: dict[str, set[str]] = defaultdict(set)
     for trial in trials:
-        by_row[row_key(trial.summary)].append(trial)
-        col_names.add(col_key(trial.summary))
-    cols = sorted(col_names)
+        variants_of[trial.summary.task].add(trial.summary.variant or "–")
+
+    def col_value(c: Configuration) -> str:
+        if column == "task" and len(variants_of[c.task]) > 1:  # one variant only: the task names the column
+            return f"{c.task} {c.variant}"
+        return getattr(c, column)
+
+    grouping = Grouping.of(trials, lambda c: (*row_key(c), col_value(c)))
+    by_row: dict[tuple, dict[str, list[ClassifiedTrial]]] = defaultdict(dict)
+    for key, members in grouping.groups.items():
+        by_row[key[:-1]][key[-1]] = members
+    cols = sorted({key[-1] for key in grouping.groups})
     rows = []
-    for row_name, members in sorted(by_row.items()):
-        row: dict[str, Any] = {"row": row_name}
+    for key, cells in sorted(by_row.items()):
+        row: dict[str, Any] = {"row": key[0], **dict(zip(order, key))}
+        members = [t for cell in cells.values() for t in cell]
         for col in cols:
-            stats = group_stats(t for t in members if col_key(t.summary) == col)
+            stats = group_stats(cells.get(col, []))
             row[col] = {k: stats[k] for k in ("n", "successes", "success_rate", "ci_low", "ci_high")}
         row.update(group_stats(members))
+        if extra is not None:
+            row.update(extra(members))
         rows.append(row)
-    columns = [Column("row", row_label, align="left")]
+    shown = [d for d in order if d == lead or len({r[d] for r in rows}) > 1]  # constant dimensions go to a note
+    columns = [Column(d, ROW_LABELS[d], align="left") for d in shown]
     columns += [Column(col, col, (lambda r, c=col: _cell(r, c))) for col in cols]
     columns.append(Column("success_rate", "All", _rate))
     columns.append(Column("ci_low", "95 % Wilson CI", _interval))
+    columns.append(Column("excluded", "Excluded", _excluded))
+    columns += list(extra_columns)
     if with_cost:
         columns += COST_COLUMNS
-    return Table(name, title, columns, rows, ["Cells are successes / n."])
+    notes = ["Cells are successes / n; a row is one configuration (all but the column dimension)."]
+    constant = [d for d in order if d not in shown and rows]
+    if constant:
+        notes.append("Same in every row: " + ", ".join(f"{ROW_LABELS[d].lower()} {rows[0][d]}" for d in constant) + ".")
+    notes += grouping.notes()
+    if "prompt" in shown:
+        notes += _prompt_legend(trials)
+    return Table(name, title, columns, rows, notes)
 
 
-def table_by_variant(trials: list[ClassifiedTrial]) -> Table:
+def table_by_variant(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
     """The paper's Table II: needle variant x perception module."""
     with_variant = [t for t in trials if t.summary.variant is not None]
     table = matrix_table(
         with_variant, "by_variant", "Successes per needle variant and perception module (Table II)",
-        "Perception module", lambda s: s.perception, lambda s: s.variant or "", with_cost=False,
+        "perception", "variant", with_cost=False,
     )
     if len(with_variant) < len(trials):
         table.notes.append(f"{len(trials) - len(with_variant)} trial(s) of tasks without variants are not shown.")
     return table
 
 
-def table_by_model(trials: list[ClassifiedTrial]) -> Table:
-    return matrix_table(trials, "by_model", "Model comparison (models x tasks)", "Model", model_label, lambda s: s.task)
+def llm_comparison(taxonomy: dict[str, Counter]) -> Callable[[list[ClassifiedTrial]], dict[str, Any]]:
+    """The paper's comparison of LLMs: errors per trial, error-limit endings, the error taxonomy."""
+
+    def stats(members: list[ClassifiedTrial]) -> dict[str, Any]:
+        counted = [t for t in members if t.counted]
+        totals: Counter = Counter()
+        for t in counted:
+            totals.update(taxonomy.get(t.summary.id, Counter()))
+        errors = sum(t.summary.errors for t in counted)
+        limit = sum(1 for t in counted if t.summary.errors >= ERROR_LIMIT or "error limit of" in t.summary.reason)
+        return {
+            "errors": errors,
+            "errors_per_trial": errors / len(counted) if counted else None,
+            "error_limit_trials": limit,
+            "taxonomy": {key: totals[key] for key in CATEGORY_LABELS},
+            "verify_mismatches": totals["verify_mismatch"],
+            "replans": totals["replan"],
+        }
+
+    return stats
 
 
-def table_by_perception(trials: list[ClassifiedTrial]) -> Table:
-    return matrix_table(
-        trials, "by_perception", "Perception modules x tasks", "Perception module", lambda s: s.perception, lambda s: s.task
-    )
+def _taxonomy_cell(key: str) -> Callable[[dict[str, Any]], str]:
+    return lambda row: str(row["taxonomy"][key])
+
+
+def table_by_model(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
+    taxonomy = taxonomy or {}
+    extra_columns = [
+        Column("errors_per_trial", "Errors / trial", lambda r: "–" if r["errors_per_trial"] is None else f"{r['errors_per_trial']:.2f}"),
+        Column("error_limit_trials", "Error limit"),
+        *(Column(f"taxonomy.{key}", label, _taxonomy_cell(key)) for key, label in CATEGORY_LABELS.items()),
+        Column("verify_mismatches", "Verify mismatch"),
+        Column("replans", "Replans"),
+    ]
+    table = matrix_table(trials, "by_model", "Model comparison (models x tasks)", "model", "task",
+                         extra=llm_comparison(taxonomy), extra_columns=extra_columns)
+    table.notes.append("Errors are classified by the error taxonomy rule below (from the recorded error events).")
+    return table
+
+
+def table_by_perception(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
+    return matrix_table(trials, "by_perception", "Perception modules x tasks", "perception", "task")
+
+
+def table_by_prompt(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
+    return matrix_table(trials, "by_prompt", "Prompts x tasks", "prompt", "task")
 
 
 def trials_table(trials: list[ClassifiedTrial]) -> Table:
@@ -235,9 +363,10 @@ def trials_table(trials: list[ClassifiedTrial]) -> Table:
     return Table("trials", "Trials", columns, rows)
 
 
-TABLE_BUILDERS: dict[str, Callable[[list[ClassifiedTrial]], Table]] = {
+TABLE_BUILDERS: dict[str, Callable[..., Table]] = {
     "task": table_by_task,
     "model": table_by_model,
     "variant": table_by_variant,
     "perception": table_by_perception,
+    "prompt": table_by_prompt,
 }

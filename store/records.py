@@ -144,6 +144,8 @@ class LLMResponse(JsonRecord):
     cache_hit: bool = False
     error: str | None = Field(None, description="Set when no usable answer came back (timeout, HTTP error).")
     raw: dict[str, Any] | None = Field(None, description="Provider payload as received.")
+    stream_chunks: int | None = Field(None, description="Streamed answers: SSE chunks received.")
+    time_to_first_token_s: float | None = Field(None, description="Streamed answers: seconds to the first text.")
 
 
 class CodeBlock(JsonRecord):
@@ -187,6 +189,7 @@ EventType = Literal[
     "release",
     "surgeon",
     "interrupted",
+    "infrastructure_error",
     "note",
 ]
 
@@ -203,9 +206,11 @@ class TrialOutcome(JsonRecord):
 
     kind: Literal["outcome"] = "outcome"
     success: bool
-    outcome: Literal["success", "failure", "transferred", "interrupted"]
+    outcome: Literal["success", "failure", "transferred", "interrupted", "error"]
     failure_mode: Literal["planning", "execution"] | None = None
     reason: str
+    error_cause: str | None = Field(
+        None, description="Outcome 'error' (infrastructure: the LLM endpoint failed): the short cause, e.g. 'connection refused'.")
     planning_steps: int = Field(description="Number of API calls that command the robot or perception.")
     llm_calls: int
     errors: int

@@ -81,7 +81,7 @@ class SummaryBuilder:
         common = dict(
             id=h.trial_id, task=h.task, seed=h.seed, variant=h.variant, model=h.model.name, provider=h.model.provider,
             model_id=h.model.model_id, scripted=h.model.scripted, perception=h.perception, surgeon=h.surgeon,
-            prompt_sha256=h.prompt.template_sha256, scene_sha256=h.scene_sha256, started_at=h.started_at, host=h.host,
+            prompt_sha256=h.prompt.template_sha256, instruction=h.prompt.instruction, scene_sha256=h.scene_sha256, started_at=h.started_at, host=h.host,
             operator=h.operator, file=self.file, file_sha256=file_sha256, status=status, imported=h.imported,
             parent_id=h.parent_trial_id, changes=h.changes, versions=h.versions,
             prompt_tokens=self._usage[0], completion_tokens=self._usage[1], llm_latency_s=self._usage[2],

@@ -20,10 +20,11 @@ class TrialSummary(BaseModel):
     scripted: bool = Field(False, description="True for the scripted reference baseline (not an LLM).")
     perception: str
     surgeon: str = "scripted"
-    prompt_sha256: str
+    prompt_sha256: str = Field(description="sha256 of the prompt template.")
+    instruction: str = Field("", description="The surgeon's instruction sent with the template.")
     scene_sha256: str
     success: bool | None = Field(None, description="None while a trial is incomplete.")
-    outcome: Literal["success", "failure", "transferred", "interrupted", "incomplete"]
+    outcome: Literal["success", "failure", "transferred", "interrupted", "incomplete", "error"]
     failure_mode: Literal["planning", "execution"] | None = None
     reason: str = ""
     planning_steps: int = 0

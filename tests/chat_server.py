@@ -8,8 +8,10 @@ request it receives::
         ...
         assert server.requests[0].body["temperature"] == 0
 
-Behaviours: :class:`Reply` (an answer), :class:`Delay` (sleep, then answer: triggers client
-timeouts), :class:`Status` (an HTTP error status such as 500 or 429, optional Retry-After),
+Behaviours: :class:`Reply` (an answer; streamed as server-sent events, as Ollama, vLLM and
+llama.cpp server stream, when the request says ``"stream": true`` or the Reply says so),
+:class:`Delay` (sleep, then answer: triggers client timeouts), :class:`Drip` (send the headers,
+then the body one byte at a time: a hung server that never trips a read timeout), :class:`Status` (an HTTP error status such as 500 or 429, optional Retry-After),
 :class:`Malformed` (any body, e.g. not JSON or JSON without choices). When the script runs out the
 server answers 500 with "script exhausted", which a test sees as a failure. GET /v1/models lists
 the model names given. POST /v1/messages serves the same script in the Anthropic Messages format
@@ -35,6 +37,14 @@ class Reply:
     finish_reason: str = "stop"
     fingerprint: str | None = "fp_sufia_chat_server"
     usage: tuple[int, int] | None = None  # (prompt, completion); default: characters / 4
+    stream: bool | None = None  # None: stream when the request asks for it
+    stream_usage: bool | None = None  # None: a usage chunk when stream_options.include_usage is set
+
+
+@dataclass(frozen=True)
+class Drip:
+    then: "Reply"
+    bytes_per_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -65,7 +75,7 @@ class Respond:
     answer: Callable[[Any], str]
 
 
-Behaviour = Union[Reply, Delay, Status, Malformed, Respond]
+Behaviour = Union[Reply, Delay, Status, Malformed, Respond, Drip]
 
 
 @dataclass(frozen=True)
@@ -194,6 +204,35 @@ def completion_body(reply: Reply, request: Any, model: str) -> dict[str, Any]:
 _ANSWERING_ROUTES = ("/chat/completions", "/messages")
 
 
+def stream_pieces(text: str | None) -> list[str]:
+    """How the server splits an answer into deltas: words with their trailing space, as tokens come."""
+    if not text:
+        return []
+    pieces, current = [], ""
+    for char in text:
+        current += char
+        if char in " \n":
+            pieces.append(current)
+            current = ""
+    return pieces + ([current] if current else [])
+
+
+def stream_events(reply: Reply, request: Any, model: str, with_usage: bool) -> list[str]:
+    """The SSE lines of a streamed chat completion: a role delta with the first piece, one chunk
+    per piece, a finish chunk, a usage chunk (when asked for), then [DONE]."""
+    whole = completion_body(reply, request, model)
+    base = {"id": whole["id"], "object": "chat.completion.chunk", "created": 0, "model": model,
+            "system_fingerprint": reply.fingerprint}
+    chunks = []
+    for index, piece in enumerate(stream_pieces(reply.text)):
+        delta = {"role": "assistant", "content": piece} if index == 0 else {"content": piece}
+        chunks.append({**base, "choices": [{"index": 0, "delta": delta, "finish_reason": None}]})
+    chunks.append({**base, "choices": [{"index": 0, "delta": {}, "finish_reason": reply.finish_reason}]})
+    if with_usage:
+        chunks.append({**base, "choices": [], "usage": whole["usage"]})
+    return [f"data: {json.dumps(chunk)}\n\n" for chunk in chunks] + ["data: [DONE]\n\n"]
+
+
 def anthropic_body(reply: Reply, request: Any, model: str) -> dict[str, Any]:
     openai_style = completion_body(reply, request, model)
     usage = openai_style["usage"]
@@ -243,10 +282,17 @@ def _handler_for(server: ChatServer) -> type[BaseHTTPRequestHandler]:
             model = body.get("model", "unknown") if isinstance(body, dict) else "unknown"
             if behaviour is None:
                 self._send(500, json.dumps({"error": {"message": "chat_server: script exhausted"}}))
-            elif isinstance(behaviour, Reply):
-                self._send(200, json.dumps(answer(behaviour, body, model)))
-            elif isinstance(behaviour, Respond):
-                self._send(200, json.dumps(answer(Reply(behaviour.answer(body)), body, model)))
+            elif isinstance(behaviour, Drip):
+                self._drip(json.dumps(answer(behaviour.then, body, model)).encode(), behaviour.bytes_per_s)
+            elif isinstance(behaviour, (Reply, Respond)):
+                reply = behaviour if isinstance(behaviour, Reply) else Reply(behaviour.answer(body))
+                asked = isinstance(body, dict) and bool(body.get("stream"))
+                if (asked if reply.stream is None else reply.stream) and answer is completion_body:
+                    options = body.get("stream_options") if isinstance(body, dict) else None
+                    usage = bool((options or {}).get("include_usage")) if reply.stream_usage is None else reply.stream_usage
+                    self._stream(stream_events(reply, body, model, usage))
+                else:
+                    self._send(200, json.dumps(answer(reply, body, model)))
             elif isinstance(behaviour, Delay):
                 time.sleep(behaviour.seconds)
                 late = behaviour.then or Reply("late answer")
@@ -262,6 +308,36 @@ def _handler_for(server: ChatServer) -> type[BaseHTTPRequestHandler]:
                 self._send(behaviour.code, json.dumps(error), headers)
             else:
                 self._send(behaviour.code, behaviour.body, {}, behaviour.content_type)
+
+        def _stream(self, events: list[str]) -> None:
+            """Server-sent events, chunked, flushed event by event (as a token stream arrives)."""
+            try:
+                self.send_response(200)
+                self.send_header("Content-Type", "text/event-stream")
+                self.send_header("Cache-Control", "no-cache")
+                self.send_header("Transfer-Encoding", "chunked")
+                self.end_headers()
+                for event in events:
+                    data = event.encode("utf-8")
+                    self.wfile.write(f"{len(data):x}\r\n".encode() + data + b"\r\n")
+                    self.wfile.flush()
+                self.wfile.write(b"0\r\n\r\n")
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+
+        def _drip(self, data: bytes, bytes_per_s: float) -> None:
+            try:
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.flush()
+                for index in range(len(data)):
+                    time.sleep(1.0 / bytes_per_s)
+                    self.wfile.write(data[index:index + 1])
+                    self.wfile.flush()
+            except (BrokenPipeError, ConnectionResetError, OSError):
+                pass  # the client gave up at its deadline
 
         def _send(self, code: int, text: str, headers: dict[str, str] | None = None,
                   content_type: str = "application/json") -> None:

@@ -1,9 +1,10 @@
 """The OpenAI-compatible backend against a real HTTP server on 127.0.0.1."""
 
 import json
+import time
 
 import pytest
-from chat_server import FIXTURES, ChatServer, Delay, Reply, Status, load_script
+from chat_server import FIXTURES, ChatServer, Delay, Drip, Reply, Status, load_script, stream_pieces
 
 from sufia.llm.base import LLMError, RetryPolicy, request_record, request_sha256
 from sufia.llm.registry import make_backend
@@ -128,13 +129,72 @@ def test_null_content_is_an_empty_reply():
     assert reply.text == "" and reply.finish_reason == "content_filter"
 
 
-def test_connection_refused_is_an_llm_error():
+def test_connection_refused_is_an_llm_error_at_once():
     with ChatServer() as server:
         url = server.base_url
-    backend = make_backend("mixtral", base_url=url, retry=FAST)
+    # The default policy's backoff ladder would take seconds; a refused port must not wait for it.
+    backend = make_backend("mixtral", base_url=url)
+    started = time.monotonic()
     with pytest.raises(LLMError) as caught:
         backend.complete(MESSAGES, {})
-    assert caught.value.kind == "connection" and caught.value.attempts == 3
+    assert time.monotonic() - started < 2.0
+    assert caught.value.kind == "connection" and caught.value.attempts == 1
+    assert caught.value.cause == "connection refused"
+
+
+def test_a_dripping_server_ends_within_the_deadline():
+    """One byte a second resets every read timeout; the attempt's total deadline still ends it."""
+    policy = RetryPolicy(max_attempts=2, initial_backoff_s=0.01, max_backoff_s=0.05, timeout_s=1.5, call_budget_s=10)
+    with ChatServer([Drip(Reply("never finished"), bytes_per_s=1.0)] * 2) as server, backend_for(server, policy) as backend:
+        started = time.monotonic()
+        with pytest.raises(LLMError) as caught:
+            backend.complete(MESSAGES, {})
+        elapsed = time.monotonic() - started
+        assert len(server.chat_requests) == 2
+    assert caught.value.kind == "timeout" and caught.value.cause == "timeout"
+    assert 2 * 1.5 <= elapsed < 2 * 1.5 + 1.5, elapsed  # two attempts of 1.5 s, not the body's 300 s
+
+
+def test_the_call_budget_bounds_all_attempts_together():
+    policy = RetryPolicy(max_attempts=10, initial_backoff_s=0.01, max_backoff_s=0.05, timeout_s=0.5, call_budget_s=1.2)
+    with ChatServer([Delay(3.0)] * 10) as server, backend_for(server, policy) as backend:
+        started = time.monotonic()
+        with pytest.raises(LLMError) as caught:
+            backend.complete(MESSAGES, {})
+        elapsed = time.monotonic() - started
+        assert len(server.chat_requests) == 2  # a third attempt could not end inside 1.2 s
+    assert elapsed < 1.2 and "call budget 1.2 s" in str(caught.value)
+
+
+def test_the_default_policy_bounds_a_call_to_minutes():
+    policy = RetryPolicy()
+    worst = min(policy.call_budget_s, policy.max_attempts * policy.timeout_s + sum(policy.delay(i) for i in range(policy.max_attempts - 1)))
+    assert worst <= 180
+
+
+@pytest.mark.parametrize("usage", [True, False])
+def test_a_streamed_answer_is_assembled(usage):
+    answer = "Plan: detect the needle.\n```python\ndetect_object('needle')\n```"
+    with ChatServer([Reply(answer, stream_usage=usage)]) as server, backend_for(server) as backend:
+        reply = backend.complete(MESSAGES, {"stream": True})
+    [request] = server.chat_requests
+    assert request.body["stream"] is True
+    assert reply.text == answer and reply.finish_reason == "stop"
+    assert reply.fingerprint == "fp_sufia_chat_server" and backend.info.fingerprint == "fp_sufia_chat_server"
+    assert reply.stream_chunks == len(stream_pieces(answer)) + 1 + usage  # pieces, the finish chunk, usage
+    assert reply.time_to_first_token_s is not None and 0 < reply.time_to_first_token_s <= reply.latency_s
+    expected_usage = (len("You are SuFIA.") + len("Pick up the needle and lift it.")) // 4 if usage else 0
+    assert reply.usage.prompt_tokens == expected_usage
+    record = reply.to_record(call_index=0)
+    assert record.stream_chunks == reply.stream_chunks and record.text == answer
+
+
+def test_a_stream_answered_to_a_plain_request_is_a_protocol_mismatch():
+    with ChatServer([Reply("hello", stream=True)]) as server, backend_for(server) as backend:
+        with pytest.raises(LLMError) as caught:
+            backend.complete(MESSAGES, {})
+    assert caught.value.kind == "malformed" and caught.value.cause == "protocol mismatch"
+    assert "stream = true" in str(caught.value)
 
 
 def test_models_endpoint_lists_the_models():

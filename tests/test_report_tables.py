@@ -123,10 +123,11 @@ def test_formats_render_the_same_numbers():
     report = build_report([s.summary() for s in table1_specs()], {}, by="task")
     latex = render_text.to_latex(report)
     assert r"\toprule" in latex and r"\midrule" in latex and r"\bottomrule" in latex
-    assert r"needle\_handover & gpt-4 & 90 \% (9/10) & 59.6--98.2 \%" in latex
+    # A row names its configuration; the variant varies here (N1 for the lift, none for the handover).
+    assert r"needle\_handover & gpt-4 & -- & 90 \% (9/10) & 59.6--98.2 \%" in latex
     parsed = list(csv.reader(io.StringIO(render_text.to_csv(report))))
     handover = next(r for r in parsed if r[1] == "needle_handover")
-    assert handover[3:8] == ["90 % (9/10)", "59.6–98.2 %", "14 - 16", "1", "0"]
+    assert handover[3:9] == ["–", "90 % (9/10)", "59.6–98.2 %", "14 - 16", "1", "0"]
     doc = json.loads(render_text.to_json_text(report))
     assert (doc["format"], doc["version"]) == ("sufia-report", 1)
     assert {r["task"]: r["successes"] for r in doc["tables"][0]["rows"]}["shunt_insertion"] == 7

@@ -69,18 +69,30 @@ def test_five_errors_end_the_trial_as_a_planning_failure(tmp_path, monkeypatch):
     assert "TypeError" in last_feedback and "error 4 of 5" in last_feedback
 
 
-def test_malformed_answer_and_answer_without_code_are_errors_told_to_the_llm(tmp_path, monkeypatch):
+def test_an_answer_without_code_is_an_error_told_to_the_llm(tmp_path, monkeypatch):
     monkeypatch.setenv("OPENAI_API_KEY", "test-key")
     store = open_store(tmp_path)
-    script = [Malformed("{not json"), Reply("I would pick up the needle."), Respond(reference_answer), Respond(reference_answer)]
+    script = [Reply("I would pick up the needle."), Respond(reference_answer), Respond(reference_answer), Respond(reference_answer)]
     with ChatServer(script) as server:
         backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
         result = run_trial(TrialSpec(task="needle_lift", seed=1, model="gpt-4-turbo"), store, backend=backend)
-    assert result.success and result.errors == 2, result.reason
+    assert result.success and result.errors == 1, result.reason
     requests = [r for r in store.read_trial(result.id).records if isinstance(r, LLMRequest)]
+    assert "no ```python code block" in requests[1].messages[-1].content
+
+
+def test_a_malformed_payload_is_an_infrastructure_error_not_a_model_mistake(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+    store = open_store(tmp_path)
+    with ChatServer([Malformed("{not json"), Respond(reference_answer)]) as server:
+        backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
+        result = run_trial(TrialSpec(task="needle_lift", seed=1, model="gpt-4-turbo"), store, backend=backend)
+        asked = len(server.chat_requests)
+    assert (asked, result.outcome, result.failure_mode, result.errors) == (1, "error", None, 0)
+    assert result.reason.startswith("infrastructure error (protocol mismatch)")
     responses = [r for r in store.read_trial(result.id).records if isinstance(r, LLMResponse)]
-    assert "malformed" in responses[0].error.lower() or "json" in responses[0].error.lower()
-    assert "no ```python code block" in requests[2].messages[-1].content
+    assert "not json" in responses[0].error.lower()
+    assert [e.event for e in _events(store, result.id)][-1] == "infrastructure_error"
 
 
 def test_needle_moved_mid_approach_is_caught_by_verify_and_replanned(tmp_path):
@@ -177,5 +189,5 @@ def test_a_rejected_api_key_ends_the_trial_at_once_with_the_reason(tmp_path, mon
         backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
         result = run_trial(TrialSpec(task="needle_lift", seed=0, model="gpt-4-turbo"), store, backend=backend)
         asked = len(server.chat_requests)
-    assert (asked, result.llm_calls, result.outcome) == (1, 1, "failure")
-    assert "cannot answer" in result.reason and "401" in result.reason
+    assert (asked, result.llm_calls, result.outcome) == (1, 1, "error")
+    assert result.reason.startswith("infrastructure error (HTTP 401)") and "invalid api key" in result.reason

@@ -34,7 +34,8 @@ for _name in COMMAND_MODULES:
 def main() -> None:
     """Run the CLI; SufiaError becomes a one-line message on stderr and its exit code."""
     try:
-        app(standalone_mode=False)
+        # Without standalone mode click *returns* the code of a typer.Exit instead of raising it.
+        returned = app(standalone_mode=False)
     except SufiaError as exc:
         err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
         sys.exit(exc.exit_code)
@@ -49,3 +50,4 @@ def main() -> None:
             exc.show()
             sys.exit(exc.exit_code)
         raise
+    sys.exit(returned if isinstance(returned, int) else 0)

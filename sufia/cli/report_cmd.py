@@ -28,6 +28,7 @@ class Grouping(str, Enum):
     model = "model"
     variant = "variant"
     perception = "perception"
+    prompt = "prompt"
 
 
 def report(
@@ -37,7 +38,7 @@ def report(
     outcome: Optional[OutcomeFilter] = OUTCOME_FILTER,
     variant: Optional[str] = VARIANT_FILTER,
     perception: Optional[str] = PERCEPTION_FILTER,
-    by: Grouping = typer.Option(Grouping.task, "--by", help="task: Table I; variant: Table II; model / perception: x tasks."),
+    by: Grouping = typer.Option(Grouping.task, "--by", help="task: Table I; variant: Table II; model / perception / prompt: x tasks."),
     compare: Optional[tuple[str, str]] = typer.Option(
         None, "--compare", help="Paired comparison of two sides, e.g. --compare reference gpt-4 or perception:A perception:B."
     ),

@@ -4,9 +4,12 @@ Failure semantics (the planner loop relies on them):
 
 * :class:`LLMError` means no usable reply came back from the provider: timeouts, connection
   failures, 429 and 5xx after the retries are spent, any other HTTP error status at once (401,
-  404: retrying does not help), and a malformed payload (not JSON, no ``choices``, no message).
-  Its ``kind`` is ``"timeout"``, ``"connection"``, ``"http_status"``, ``"malformed"`` or
-  ``"config"``.
+  404: retrying does not help), a refused connection, a DNS or TLS failure at once (they do not
+  pass by waiting), and a malformed payload (not JSON, no ``choices``, no message: a protocol
+  mismatch). Its ``kind`` is ``"timeout"``, ``"connection"``, ``"http_status"``, ``"malformed"``
+  or ``"config"``; its ``cause`` is a short phrase for reports ("connection refused", "HTTP 401",
+  "timeout"...). The planner loop ends the trial with the infrastructure outcome ``error`` on
+  any LLMError: the endpoint failed, not the model.
 * A well-formed reply whose text is empty (``content`` null or ``""``, e.g. a content filter or
   ``finish_reason == "length"`` before any text) is returned as an :class:`LLMReply` with
   ``text == ""``; the loop tells the model its answer was empty and counts it as one of the
@@ -35,8 +38,10 @@ ErrorKind = Literal["timeout", "connection", "http_status", "malformed", "config
 class LLMError(SufiaError):
     """No usable reply from the model provider; the message says why and after how many attempts."""
 
-    def __init__(self, message: str, *, kind: ErrorKind, attempts: int = 1, status: int | None = None):
+    def __init__(self, message: str, *, kind: ErrorKind, attempts: int = 1, status: int | None = None,
+                 cause: str | None = None):
         self.kind, self.attempts, self.status = kind, attempts, status
+        self.cause = cause or default_cause(kind, status)
         super().__init__(message)
 
     def to_record(self, call_index: int, *, model_id: str = "", sim_time_s: float = 0.0,
@@ -48,9 +53,28 @@ class LLMError(SufiaError):
             model_id=model_id,
             attempts=self.attempts,
             error=f"{self.kind}: {self}",
+            # What exact replay needs to raise the same error again (raw is not compared).
+            raw={"error": {"kind": self.kind, "cause": self.cause, "status": self.status, "message": str(self)}},
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
         )
+
+
+def default_cause(kind: str, status: int | None) -> str:
+    """The short cause of an LLMError when the backend did not name a finer one."""
+    if kind == "http_status" and status is not None:
+        return f"HTTP {status}"
+    return {"timeout": "timeout", "connection": "connection failed", "malformed": "protocol mismatch",
+            "config": "backend unusable", "http_status": "HTTP error"}.get(kind, kind)
+
+
+def error_from_record(response: LLMResponse) -> LLMError:
+    """The LLMError a recorded failed call raised (exact replay raises it again, word for word)."""
+    saved = (response.raw or {}).get("error") if isinstance(response.raw, dict) else None
+    if isinstance(saved, dict) and saved.get("kind") and saved.get("message") is not None:
+        return LLMError(str(saved["message"]), kind=saved["kind"], status=saved.get("status"),
+                        cause=saved.get("cause"), attempts=response.attempts)
+    return LLMError(f"recorded failure replayed: {response.error}", kind="config", attempts=response.attempts)
 
 
 @dataclass
@@ -66,6 +90,8 @@ class LLMReply:
     parameters: dict[str, Any] = field(default_factory=dict)  # exactly what was sent
     retry_errors: list[str] = field(default_factory=list)  # what failed before the answer came
     cache_hit: bool = False  # answered from the store's response cache, no provider call
+    stream_chunks: int | None = None  # streamed answers: SSE chunks received
+    time_to_first_token_s: float | None = None  # streamed answers: request sent -> first text
 
     @classmethod
     def from_record(cls, response: LLMResponse, *, attempts: int | None = None, cache_hit: bool = False) -> "LLMReply":
@@ -94,6 +120,8 @@ class LLMReply:
             attempts=self.attempts,
             raw=self.raw,
             cache_hit=self.cache_hit,
+            stream_chunks=self.stream_chunks,
+            time_to_first_token_s=self.time_to_first_token_s,
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
         )
@@ -105,13 +133,19 @@ class RetryPolicy:
 
     No jitter, so a run with the same failures waits the same times. A 429's Retry-After header is
     honoured when it is shorter than ``max_backoff_s``.
+
+    ``timeout_s`` is a total deadline per attempt, from sending the request to the last byte of
+    the body (a server that drips its answer is cut off there). ``call_budget_s`` bounds one call,
+    attempts and waits together: no retry starts that could not finish inside it. With the
+    defaults a call takes at most 3 x 60 s + 3 s of backoff, cut to 150 s by the budget.
     """
 
-    max_attempts: int = 4
+    max_attempts: int = 3
     initial_backoff_s: float = 1.0
     multiplier: float = 2.0
     max_backoff_s: float = 20.0
-    timeout_s: float = 120.0
+    timeout_s: float = 60.0
+    call_budget_s: float = 150.0
 
     def delay(self, retry_index: int) -> float:
         return min(self.max_backoff_s, self.initial_backoff_s * self.multiplier**retry_index)
@@ -120,8 +154,10 @@ class RetryPolicy:
 class RetryableError(Exception):
     """Raised by a provider's single attempt when trying again may help."""
 
-    def __init__(self, message: str, *, kind: ErrorKind, status: int | None = None, retry_after_s: float | None = None):
+    def __init__(self, message: str, *, kind: ErrorKind, status: int | None = None, retry_after_s: float | None = None,
+                 cause: str | None = None):
         self.kind, self.status, self.retry_after_s = kind, status, retry_after_s
+        self.cause = cause or default_cause(kind, status)
         super().__init__(message)
 
 
@@ -129,7 +165,8 @@ T = TypeVar("T")
 
 
 def with_retries(
-    attempt: Callable[[], T], policy: RetryPolicy, *, describe: str, sleep: Callable[[float], None] = time.sleep
+    attempt: Callable[[], T], policy: RetryPolicy, *, describe: str, sleep: Callable[[float], None] = time.sleep,
+    clock: Callable[[], float] = time.monotonic,
 ) -> tuple[T, int, list[str]]:
     """Run ``attempt`` until it succeeds; returns (result, attempts, errors of the failed attempts).
 
@@ -138,21 +175,26 @@ def with_retries(
     LLMError naming ``describe`` (the model and endpoint).
     """
     errors: list[str] = []
+    started = clock()
     for index in range(policy.max_attempts):
         try:
             return attempt(), index + 1, errors
         except RetryableError as error:
             errors.append(str(error))
-            if index + 1 == policy.max_attempts:
-                raise LLMError(
-                    f"{describe}: {error} (gave up after {policy.max_attempts} attempts)",
-                    kind=error.kind,
-                    attempts=policy.max_attempts,
-                    status=error.status,
-                ) from None
             delay = policy.delay(index)
             if error.retry_after_s is not None:
                 delay = min(max(error.retry_after_s, 0.0), policy.max_backoff_s)
+            # A retry that may not end inside the call's budget is not started.
+            over_budget = clock() - started + delay + policy.timeout_s > policy.call_budget_s
+            if index + 1 == policy.max_attempts or over_budget:
+                why = f"{index + 1} attempts" + (f", call budget {policy.call_budget_s:g} s" if over_budget and index + 1 < policy.max_attempts else "")
+                raise LLMError(
+                    f"{describe}: {error} (gave up after {why})",
+                    kind=error.kind,
+                    attempts=index + 1,
+                    status=error.status,
+                    cause=error.cause,
+                ) from None
             sleep(delay)
         except LLMError as error:
             error.attempts = index + 1

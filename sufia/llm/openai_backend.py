@@ -4,17 +4,25 @@ One backend for OpenAI itself and every server that speaks the protocol: Ollama,
 server. The SDK's own retries are off (``max_retries=0``) so that every attempt is ours to count,
 time and record; the payload is parsed from the HTTP body here, so a malformed answer is reported
 as such instead of surfacing as an attribute error deep in the loop.
+
+``timeout_s`` is a total deadline per attempt, body included (sufia.llm.deadline). A refused
+connection, a DNS failure and a TLS failure end the call at once: waiting does not fix them.
+With ``stream = true`` in the parameters the answer is read as server-sent events (sse.py).
 """
 
 from __future__ import annotations
 
 import json
+import socket
+import ssl
 import time
 from typing import Any
 
 import openai
 
 from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, with_retries
+from sufia.llm.deadline import AttemptDeadline
+from sufia.llm.sse import read_stream
 from sufia.store.records import ChatMessage, TokenUsage
 
 # Sent as named SDK arguments; anything else in the parameters goes into the JSON body as is
@@ -32,11 +40,13 @@ class OpenAIBackend(LLMBackend):
         self.retry = retry or RetryPolicy()
         self.info = spec.model_info()
         self._sleep = sleep
+        self._deadline = AttemptDeadline()
         self._client = openai.OpenAI(
             api_key=api_key or LOCAL_SERVER_KEY,
             base_url=spec.base_url,
             timeout=self.retry.timeout_s,
             max_retries=0,
+            http_client=openai.DefaultHttpxClient(event_hooks={"response": [self._deadline.on_response]}),
         )
 
     def close(self) -> None:
@@ -44,32 +54,85 @@ class OpenAIBackend(LLMBackend):
 
     def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:
         sent = self.spec.request_parameters(parameters)
+        stream = bool(sent.get("stream"))
         named = {key: value for key, value in sent.items() if key in _NAMED_PARAMETERS}
-        extra = {key: value for key, value in sent.items() if key not in _NAMED_PARAMETERS}
+        extra = {key: value for key, value in sent.items() if key not in _NAMED_PARAMETERS and key != "stream"}
         payload = [{"role": message.role, "content": message.content} for message in messages]
         describe = f"model {self.spec.name!r} ({self.spec.model_id} at {self.spec.base_url})"
+        timeout = self.retry.timeout_s
 
-        def attempt() -> tuple[dict[str, Any], float]:
+        def attempt() -> LLMReply:
             started = time.perf_counter()
             try:
-                response = self._client.chat.completions.with_raw_response.create(
-                    model=self.spec.model_id, messages=payload, extra_body=extra or None, **named
-                )
+                with self._deadline(timeout) as deadline:
+                    try:
+                        if stream:
+                            reply = self._streamed(payload, named, extra, describe, started)
+                        else:
+                            response = self._client.chat.completions.with_raw_response.create(
+                                model=self.spec.model_id, messages=payload, extra_body=extra or None, **named
+                            )
+                            reply = _reply_from_body(_parse_body(response.http_response.text, describe), describe)
+                    except LLMError:
+                        raise
+                    except Exception:
+                        if deadline.fired:
+                            raise _deadline_error(timeout) from None
+                        raise
             except openai.APITimeoutError:
-                raise RetryableError(f"timed out after {self.retry.timeout_s:g} s", kind="timeout") from None
+                raise _deadline_error(timeout) from None
             except openai.APIConnectionError as error:
-                raise RetryableError(f"connection failed: {error}", kind="connection") from None
+                raise _connection_error(error, describe) from None
             except openai.APIStatusError as error:
                 raise _status_error(error, describe) from None
-            latency = time.perf_counter() - started
-            return _parse_body(response.http_response.text, describe), latency
+            except (OSError, ValueError) as error:  # the body broke off (httpx's stream errors)
+                raise RetryableError(f"connection broke while reading the answer: {error}", kind="connection") from None
+            reply.latency_s = time.perf_counter() - started
+            return reply
 
-        (body, latency), attempts, errors = with_retries(attempt, self.retry, describe=describe, sleep=self._sleep)
-        reply = _reply_from_body(body, describe)
-        reply.latency_s, reply.attempts, reply.parameters, reply.retry_errors = latency, attempts, sent, errors
+        reply, attempts, errors = with_retries(attempt, self.retry, describe=describe, sleep=self._sleep)
+        reply.attempts, reply.parameters, reply.retry_errors = attempts, sent, errors
         if reply.fingerprint:
             self.info = self.info.model_copy(update={"fingerprint": reply.fingerprint})
         return reply
+
+    def _streamed(self, payload, named, extra, describe: str, started: float) -> LLMReply:
+        with self._client.chat.completions.with_streaming_response.create(
+            model=self.spec.model_id, messages=payload, stream=True, stream_options={"include_usage": True},
+            extra_body=extra or None, **named,
+        ) as response:
+            if "text/event-stream" not in response.headers.get("content-type", ""):
+                # Some servers answer a stream request with one JSON body: read it as such.
+                return _reply_from_body(_parse_body(response.http_response.read().decode("utf-8", "replace"), describe), describe)
+            assembled = read_stream(response.iter_lines(), describe, started)
+        return LLMReply(
+            text=assembled.text, finish_reason=assembled.finish_reason, usage=assembled.usage, latency_s=0.0,
+            model_id=assembled.model_id, fingerprint=assembled.fingerprint, attempts=1, raw=assembled.raw(),
+            stream_chunks=assembled.chunks, time_to_first_token_s=assembled.time_to_first_token_s,
+        )
+
+
+def _deadline_error(timeout: float) -> RetryableError:
+    return RetryableError(f"timed out after {timeout:g} s (total deadline of an attempt, body included)", kind="timeout")
+
+
+def _connection_error(error: openai.APIConnectionError, describe: str) -> Exception:
+    """Refused, DNS and TLS failures do not pass by waiting: an LLMError at once. Others are retried."""
+    chain, seen = [], error
+    while seen is not None and len(chain) < 10:
+        chain.append(seen)
+        seen = seen.__cause__ or seen.__context__
+    text = " ".join(str(e) for e in chain).lower()
+    if any(isinstance(e, ConnectionRefusedError) for e in chain) or "connection refused" in text:
+        cause = "connection refused"
+    elif any(isinstance(e, socket.gaierror) for e in chain) or "name or service not known" in text or "name resolution" in text:
+        cause = "DNS failure"
+    elif any(isinstance(e, ssl.SSLError) for e in chain) or "certificate" in text or "ssl" in text:
+        cause = "TLS error"
+    else:
+        return RetryableError(f"connection failed: {error}", kind="connection")
+    detail = next((str(e) for e in reversed(chain) if str(e)), str(error))
+    return LLMError(f"{describe}: {cause}: {detail}", kind="connection", cause=cause)
 
 
 def _status_error(error: openai.APIStatusError, describe: str) -> Exception:
@@ -102,7 +165,8 @@ def _parse_body(text: str, describe: str) -> dict[str, Any]:
     try:
         body = json.loads(text)
     except json.JSONDecodeError:
-        raise LLMError(f"{describe}: malformed payload, not JSON: {text[:200]!r}", kind="malformed") from None
+        hint = " (server-sent events: set stream = true in the model's parameters?)" if text.lstrip().startswith("data:") else ""
+        raise LLMError(f"{describe}: malformed payload, not JSON{hint}: {text[:200]!r}", kind="malformed") from None
     if not isinstance(body, dict):
         raise LLMError(f"{describe}: malformed payload, expected a JSON object: {text[:200]!r}", kind="malformed")
     return body

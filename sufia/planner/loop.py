@@ -2,13 +2,16 @@
 
 A trial ends when the LLM calls task_completed(), when control goes back to the surgeon, when
 the error budget is spent (5 errors, the paper's limit), when the turn limit is reached, when
-the model backend cannot answer at all (rejected key, unknown model, exhausted recording), or
-when the surgeon interrupts (Ctrl-C).
+the model endpoint cannot be used (any LLMError: refused connection, DNS, TLS, 401/403/404, a
+protocol mismatch, a timeout after the retries, an exhausted recording; or the trial's LLM time
+budget is spent), or when the surgeon interrupts (Ctrl-C).
 
 Outcome and failure mode (applied automatically; reviewers may override by annotation):
 - success: the task's checker passes at the end and control was not handed back.
 - transferred: transfer_control() was called and the (scripted) surgeon took over.
 - interrupted: the surgeon pressed Ctrl-C.
+- error: infrastructure, not the model: the LLM endpoint could not be used. ``error_cause``
+  names why; such trials are left out of success rates and pairs.
 - failure, execution: the checker fails although the plan was carried out, and the record shows
   the physics failed it: the target was grasped and the grasp was then lost without an
   open_gripper command (slip or drop).
@@ -18,6 +21,7 @@ Outcome and failure mode (applied automatically; reviewers may override by annot
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -29,6 +33,9 @@ from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
 
 MAX_ERRORS = 5
 MAX_TURNS = 15
+# Wall time a trial may spend waiting for the LLM, all calls together; each call is bounded by
+# its RetryPolicy, so a hung endpoint ends a trial within this plus one call.
+LLM_BUDGET_S = 600.0
 
 
 @dataclass
@@ -74,10 +81,12 @@ class PlannerLoop:
     ask_surgeon: Callable[[str], str] | None = None
     max_errors: int = MAX_ERRORS
     max_turns: int = MAX_TURNS
+    llm_budget_s: float = LLM_BUDGET_S
     _errors: int = field(default=0, init=False)
     _llm_calls: int = field(default=0, init=False)
     _blocks: int = field(default=0, init=False)
-    _backend_unusable: str | None = field(default=None, init=False)  # asking again cannot help
+    _llm_seconds: float = field(default=0.0, init=False)
+    _infrastructure: tuple[str, str] | None = field(default=None, init=False)  # (cause, message): the endpoint failed
 
     def _event(self, event: str, message: str, **detail) -> None:
         self.watcher.emit(
@@ -98,15 +107,8 @@ class PlannerLoop:
                     self._event("error_limit", end_reason, limit="turns")
                     break
                 reply_text = self._ask(messages)
-                if reply_text is None:
-                    if self._backend_unusable is not None:
-                        end_reason = f"the model backend cannot answer: {self._backend_unusable}"
-                        break
-                    if self._errors >= self.max_errors:
-                        end_reason = f"error limit of {self.max_errors} reached (LLM failures)"
-                        self._event("error_limit", end_reason, errors=self._errors)
-                        break
-                    continue
+                if reply_text is None:  # the endpoint failed: nothing the model did
+                    break
                 messages.append(ChatMessage(role="assistant", content=reply_text))
                 feedback = self._execute(reply_text, namespace)
                 if self.api.state.transferred:
@@ -132,22 +134,27 @@ class PlannerLoop:
 
     # ---- one LLM turn --------------------------------------------------------------------
     def _ask(self, messages: list[ChatMessage]) -> str | None:
+        if self._llm_seconds > self.llm_budget_s:  # a slow endpoint, not a model mistake
+            message = f"the trial's LLM time budget of {self.llm_budget_s:g} s is spent ({self._llm_seconds:.0f} s)"
+            self._infrastructure = ("LLM time budget", message)
+            self._event("infrastructure_error", message, cause="LLM time budget", kind="timeout")
+            return None
         call_index = self._llm_calls
         self._llm_calls += 1
         model_id = self.backend.info.model_id
         self.watcher.emit(
             request_record(call_index, model_id, messages, self.parameters, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
         )
+        started = time.monotonic()
         try:
             reply = self.backend.complete(list(messages), dict(self.parameters))
         except LLMError as exc:
-            self._errors += 1
             self.watcher.emit(exc.to_record(call_index, model_id=model_id, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
-            self._event("error", f"LLM call failed: {exc}", errors=self._errors)
-            # Asking again cannot help: a recording with no more answers, a rejected key, an unknown model.
-            if exc.kind == "config" or (exc.kind == "http_status" and exc.status in (401, 403, 404)):
-                self._backend_unusable = str(exc)
+            self._infrastructure = (exc.cause, str(exc))
+            self._event("infrastructure_error", f"LLM call failed: {exc}", cause=exc.cause, kind=exc.kind)
             return None
+        finally:
+            self._llm_seconds += time.monotonic() - started
         if not reply.model_id:
             reply.model_id = model_id
         self.watcher.emit(reply.to_record(call_index, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
@@ -229,6 +236,10 @@ class PlannerLoop:
         )
         if forced == "interrupted":
             return TrialOutcome(success=False, outcome="interrupted", reason=reason, **common)
+        if self._infrastructure is not None:
+            cause, message = self._infrastructure
+            return TrialOutcome(success=False, outcome="error", error_cause=cause,
+                                reason=f"infrastructure error ({cause}): {message}", **common)
         if state.transferred:
             return TrialOutcome(success=False, outcome="transferred", reason=reason, **common)
         if check.success and state.completed:
