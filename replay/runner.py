@@ -28,6 +28,7 @@ class ReplayReport:
     compared_records: int = 0
     original_outcome: str | None = None
     replay_outcome: str | None = None
+    replay_reason: str | None = None
 
     @property
     def identical(self) -> bool:
@@ -50,6 +51,7 @@ class ReplayReport:
             "compared_records": self.compared_records,
             "original_outcome": self.original_outcome,
             "replay_outcome": self.replay_outcome,
+            "replay_reason": self.replay_reason,
             "warnings": self.warnings,
         }
 
@@ -171,6 +173,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace)
     report.replay_id = new_summary.id
     report.replay_outcome = new_summary.outcome
+    report.replay_reason = new_summary.reason
     report.original_outcome = summary.outcome
     if exact:
         report.divergence = comparator.finish()

@@ -42,6 +42,7 @@ class OutcomeFilter(str, Enum):
     transferred = "transferred"
     interrupted = "interrupted"
     incomplete = "incomplete"
+    error = "error"
 
 
 # Options shared by every command that reads a store or filters trials (one definition each).

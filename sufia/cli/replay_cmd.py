@@ -94,6 +94,9 @@ def replay(
                 reports.append(future.result())
         reports.sort(key=lambda r: r["original_id"])
     diverged = [r for r in reports if r["mode"] == "exact" and not r["identical"]]
+    # A replay the infrastructure ended measured nothing (an exact replay that reproduced a
+    # recorded endpoint failure is identical, and passes).
+    ended_by_infrastructure = [r for r in reports if r["replay_outcome"] == "error" and not r["identical"]]
     if format == OutputFormat.json:
         print_json({"replays": reports})
     else:
@@ -107,7 +110,10 @@ def replay(
                     f"{r['original_id']} -> {r['replay_id']}: {r['original_outcome']} -> {r['replay_outcome']} "
                     f"(changed {', '.join(r['changes'])}; initial state identical: {r['initial_state_identical']})"
                 )
-    if diverged:
+    for r in ended_by_infrastructure:
+        err_console.print(f"[bold red]error:[/] replay {r['replay_id']} of {r['original_id']} was ended by the "
+                          f"infrastructure: {r['replay_reason']}", highlight=False, soft_wrap=True)
+    if diverged or ended_by_infrastructure:
         raise typer.Exit(1)
 
 

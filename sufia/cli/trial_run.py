@@ -23,11 +23,26 @@ SUMMARY_FIELDS = (
 
 def trial_json(summary) -> dict:
     data = summary.model_dump()
-    return {key: data[key] for key in SUMMARY_FIELDS}
+    out = {key: data[key] for key in SUMMARY_FIELDS}
+    if data["outcome"] == "error":  # why the infrastructure ended it
+        out["reason"] = data["reason"]
+    return out
+
+
+def report_infrastructure_errors(trials: list[dict]) -> None:
+    """One line per trial the infrastructure ended, then exit 1: the batch did not measure the model."""
+    failed = [t for t in trials if t["outcome"] == "error"]
+    for t in failed:
+        err_console.print(f"[bold red]error:[/] trial {t['id']}: {t.get('reason', 'infrastructure error')}",
+                          highlight=False, soft_wrap=True)
+    if failed:
+        raise typer.Exit(1)
 
 
 def batch_summary(trials: list[dict]) -> dict:
-    n = len(trials)
+    """Counts of a batch; trials ended by the infrastructure (outcome error) are not in n."""
+    errors = [t for t in trials if t["outcome"] == "error"]
+    n = len(trials) - len(errors)
     successes = sum(1 for t in trials if t["success"])
     outcomes: dict[str, int] = {}
     for t in trials:
@@ -37,6 +52,7 @@ def batch_summary(trials: list[dict]) -> dict:
         "successes": successes,
         "success_rate": successes / n if n else None,
         "outcomes": outcomes,
+        "infrastructure_errors": len(errors),
         "planning_failures": sum(1 for t in trials if t["failure_mode"] == "planning"),
         "execution_failures": sum(1 for t in trials if t["failure_mode"] == "execution"),
     }
@@ -144,6 +160,7 @@ def run(
     document = {"trials": results, "summary": batch_summary(results)}
     if format == OutputFormat.json:
         print_json(document)
+        report_infrastructure_errors(results)
         return
     table = Table(title=f"{task} — model {model}" + (" (scripted baseline, not an LLM)" if model == "reference" else ""))
     table.add_column("id", no_wrap=True, min_width=32)  # the handle for show/replay/audit: never cut
@@ -158,6 +175,7 @@ def run(
     console.print(table)
     s = document["summary"]
     console.print(f"{s['successes']}/{s['n']} succeeded; outcomes {s['outcomes']}; store {store_path}")
+    report_infrastructure_errors(results)
 
 
 def register(app: typer.Typer) -> None:
