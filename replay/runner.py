@@ -150,7 +150,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
 
             backend = CachingBackend(make_backend(model or header.model.name), store_lookup(store))
         # A new --prompt may be a template or a plain instruction; resolve_prompt tells them apart.
-        template = None if prompt_path is not None else _recorded_template(trial, header)
+        template = _recorded_template(trial, header) if _keeps_recorded_template(prompt_path) else None
     spec = TrialSpec(
         task=header.task,
         seed=header.seed,
@@ -165,6 +165,10 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         scenario=header.scenario,
         template=template,
         prompt_path=prompt_path,
+        # The recorded template (a new instruction goes in the user message, not the system
+        # prompt): send the system prompt exactly as recorded, so that what a later release adds
+        # to the environment part (e.g. success criteria) never changes an old trial's conversation.
+        system_prompt=header.prompt.rendered_system if _keeps_recorded_template(prompt_path) else None,
     )
     if not exact:
         comparator = _InitialStateProbe(records)
@@ -182,6 +186,19 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     else:
         report.initial_state_identical = comparator.identical
     return report
+
+
+def _keeps_recorded_template(prompt_path) -> bool:
+    if prompt_path is None:
+        return True
+    from pathlib import Path
+
+    from sufia.llm.prompt import is_template_text
+
+    try:
+        return not is_template_text(Path(prompt_path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return False  # resolve_prompt reports the unreadable file
 
 
 def _recorded_template(trial, header):

@@ -68,6 +68,7 @@ class AuditDocument:
     integrity: dict[str, Any]
     record_counts: dict[str, int] = field(default_factory=dict)
     attachments: dict[str, int] = field(default_factory=dict)
+    criteria: list[dict[str, Any]] = field(default_factory=list)  # each test beside its measured value
 
 
 def _pretty(value: Any) -> str:
@@ -76,6 +77,16 @@ def _pretty(value: Any) -> str:
     if len(compact) <= 100:
         return compact
     return json.dumps(value, indent=2, sort_keys=True, default=str, ensure_ascii=False)
+
+
+def criteria_measured(task: str, metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """The task's criteria, each next to what the checker measured at the end ('–': not measured)."""
+    from sufia.tasks.base import criteria_table, get_task
+
+    try:
+        return criteria_table(get_task(task), metrics)
+    except SufiaError:
+        return []
 
 
 def success_criteria_for(task: str) -> str:
@@ -278,6 +289,7 @@ def build_audit(store, trial_id: str) -> AuditDocument:
         header=header,
         identity=_identity(header, summary, [r for r in records if isinstance(r, LLMResponse)]),
         success_criteria=success_criteria_for(header.task),
+        criteria=criteria_measured(header.task, outcomes[-1].checker.get("metrics", {}) if outcomes else {}),
         timeline=build_timeline(records),
         key_frames=key_frames(records),
         outcome=outcomes[-1] if outcomes else None,

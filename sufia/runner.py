@@ -38,6 +38,9 @@ class TrialSpec:
     # Replay rebuilds from the recording itself: its scenario (with perturbations) and template.
     scenario: dict[str, Any] | None = None
     template: Any = None
+    # Replay with the recorded template sends the recorded system prompt as it was rendered, so a
+    # later change to what the environment part says never alters a recorded conversation.
+    system_prompt: str | None = None
 
 
 def software_versions() -> dict[str, str]:
@@ -78,12 +81,16 @@ def build_trial(spec: TrialSpec, backend=None, workspace=None):
     else:
         scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
     workspace = workspace or task.build(scenario)
-    system_prompt = render_system_prompt(resolved.template, environment_info(workspace))
+    if spec.system_prompt is not None:
+        system_prompt = spec.system_prompt
+    else:
+        system_prompt = render_system_prompt(resolved.template, environment_info(workspace, task))
     return task, scenario, workspace, backend, perception, resolved, system_prompt, parameters
 
 
-def environment_info(workspace) -> dict[str, Any]:
-    """The limited environment information the prompt gives: robots and their gripper poses."""
+def environment_info(workspace, task=None) -> dict[str, Any]:
+    """The limited environment information the prompt gives: robots and their gripper poses, and
+    the success criteria the checker applies that the instruction does not say (``notes``)."""
     robots = []
     for index, arm in enumerate(workspace.arms):
         position, yaw = workspace.controller.commanded_tip(arm)
@@ -96,7 +103,11 @@ def environment_info(workspace) -> dict[str, Any]:
                 "jaw": "open" if workspace.jaw_angle(arm) > 0.2 else "closed",
             }
         )
-    return {"robots": robots, "objects": sorted(workspace.object_names())}
+    info: dict[str, Any] = {"robots": robots, "objects": sorted(workspace.object_names())}
+    criteria = task.prompt_criteria() if task is not None else ""
+    if criteria:
+        info["notes"] = criteria
+    return info
 
 
 def run_trial(

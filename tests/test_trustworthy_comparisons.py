@@ -211,3 +211,44 @@ def test_replans_and_verify_mismatches_are_counted(tmp_path):
     assert run.returncode == 0, run.stderr
     [row] = json.loads(sufia("report", "--by", "model", "--format", "json", store=store).stdout)["tables"][0]["rows"]
     assert row["verify_mismatches"] >= 1 and row["replans"] >= 1 and row["errors"] == 0
+
+
+# ---- success criteria the model can know --------------------------------------------------------
+
+LEGACY = Path(__file__).resolve().parent.parent / "fixtures" / "trials" / "v0.1.0"
+
+
+def test_the_prompt_states_what_the_checker_needs_and_the_audit_shows_it_measured(tmp_path):
+    store = tmp_path / "store"
+    [trial] = json.loads(sufia("trial", "run", "--seed", "2", "--format", "json", store=store).stdout)["trials"]
+    with Store.open(store) as opened:
+        system = opened.read_trial(trial["id"], sensors=False).header.prompt.rendered_system
+    environment = system[system.index("## 2. Environment"):system.index("## 3.")]
+    assert "at least 0.020 m (20 mm) above the table surface" in environment  # the instruction says only "lift it"
+    audit = sufia("audit", trial["id"], "--out", str(tmp_path / "audit.md"), store=store)
+    assert audit.returncode == 0, audit.stderr
+    text = (tmp_path / "audit.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| needle's lowest point above the table"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "≥ 20 mm" and cells[2].endswith(" mm") and float(cells[2].split()[0]) >= 20 and cells[3] == "yes"
+
+
+def test_a_legacy_trial_replays_with_its_recorded_prompt(tmp_path):
+    """Files recorded before the criteria were stated replay with the system prompt they recorded."""
+    import shutil
+
+    store = tmp_path / "store"
+    shutil.copytree(LEGACY, store)
+    assert sufia("store", "reindex", store=store).returncode == 0
+    listed = json.loads(sufia("trial", "ls", "--task", "needle_lift", "--format", "json", store=store).stdout)["trials"]
+    original = listed[0]["id"]
+    replay = sufia("replay", original, "--perception", "color", "--format", "json", store=store)
+    assert replay.returncode == 0, replay.stderr
+    replay_id = json.loads(replay.stdout)["replays"][0]["replay_id"]
+    with Store.open(store) as opened:
+        recorded = opened.read_trial(original, sensors=False).header.prompt.rendered_system
+        replayed = opened.read_trial(replay_id, sensors=False)
+    assert "Success criteria" not in recorded
+    assert replayed.header.prompt.rendered_system == recorded
+    first_request = next(r for r in replayed.records if getattr(r, "kind", "") == "llm_request")
+    assert first_request.messages[0].content == recorded

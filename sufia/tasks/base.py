@@ -48,12 +48,60 @@ class Scenario:
         )
 
 
+@dataclass(frozen=True)
+class Criterion:
+    """One test of a task's checker, stated for the model (prompt) and for the reviewer (audit).
+
+    ``metric`` is a key of the checker's metrics; the test passes when the value is at least
+    ``at_least`` (a flag metric such as ``held`` is 1.0 or 0.0). ``for_prompt`` is the sentence the
+    environment part of the prompt states, in metres, when the instruction does not say it
+    (None: the instruction says it already)."""
+
+    metric: str
+    label: str
+    at_least: float
+    unit: str = ""
+    scale: float = 1.0  # shown value = metric value * scale (e.g. 1000 for metres -> mm)
+    for_prompt: str | None = None
+    at_most: bool = False  # the test is value <= threshold (e.g. "no longer held": held <= 0)
+
+    def passed(self, value: float) -> bool:
+        return value <= self.at_least if self.at_most else value >= self.at_least
+
+    def required(self) -> str:
+        sign = "≤" if self.at_most else "≥"
+        return f"{sign} {self.at_least * self.scale:g}{(' ' + self.unit) if self.unit else ''}"
+
+    def measured(self, value: float) -> str:
+        return f"{value * self.scale:.4g}{(' ' + self.unit) if self.unit else ''}"
+
+
+def criteria_table(task: "Task", metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each criterion next to the value the checker measured (the audit's criteria section)."""
+    rows = []
+    for criterion in task.criteria:
+        value = metrics.get(criterion.metric)
+        measured = None if value is None else float(value)
+        rows.append({"criterion": criterion.label, "metric": criterion.metric, "required": criterion.required(),
+                     "measured": "–" if measured is None else criterion.measured(measured),
+                     "met": None if measured is None else criterion.passed(measured)})
+    return rows
+
+
 class Task(ABC):
     name: ClassVar[str]
     arms: ClassVar[tuple[str, ...]]
     variants: ClassVar[tuple[str, ...]] = ()
     default_variant: ClassVar[str | None] = None
     success_criteria: ClassVar[str]  # the documented thresholds, in words, for reports and audits
+    criteria: ClassVar[tuple[Criterion, ...]] = ()  # the same thresholds, one test each
+
+    def prompt_criteria(self) -> str:
+        """What the checker needs that the instruction does not say, for the prompt's environment part."""
+        stated = [c.for_prompt for c in self.criteria if c.for_prompt]
+        if not stated:
+            return ""
+        return "Success criteria (checked at the end of the trial): " + " ".join(stated)
     tags: ClassVar[frozenset[str]] = frozenset()
 
     @property

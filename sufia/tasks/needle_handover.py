@@ -14,7 +14,7 @@ import numpy as np
 
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
-from sufia.tasks.base import Scenario, Task, register_task
+from sufia.tasks.base import Criterion, Scenario, Task, register_task
 from sufia.tasks.needle_scene import NEEDLE, build_needle_workspace, grasp_target, needle_lowest_point, pick, sample_needle_params
 from sufia.tasks.needles import VARIANTS, needle_spec
 
@@ -35,6 +35,12 @@ class NeedleHandover(Task):
     success_criteria = (
         "At the end of the trial the needle is held by exactly one arm, which is not the arm closest to the needle at "
         f"the start, and its lowest point is at least {OFF_TABLE_THRESHOLD * 1000:.0f} mm above the table surface."
+    )
+    criteria = (
+        Criterion("holders", "arms holding the needle (exactly one)", 1.0, at_most=True),
+        Criterion("needle_lowest_point_m", "needle's lowest point above the table", OFF_TABLE_THRESHOLD, "mm", 1000.0,
+                  for_prompt=f"at the end the needle is held by the second arm only, with its lowest point at least "
+                             f"{OFF_TABLE_THRESHOLD:.3f} m ({OFF_TABLE_THRESHOLD * 1000:.0f} mm) above the table surface."),
     )
     tags = frozenset({"needle", "two-arm"})
 

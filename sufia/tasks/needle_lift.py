@@ -10,7 +10,7 @@ from typing import ClassVar
 
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
-from sufia.tasks.base import Scenario, Task, register_task
+from sufia.tasks.base import Criterion, Scenario, Task, register_task
 from sufia.tasks.needle_scene import NEEDLE, build_needle_workspace, grasp_target, needle_lowest_point, pick, sample_needle_params
 from sufia.tasks.needles import VARIANTS, needle_spec
 
@@ -29,6 +29,12 @@ class NeedleLift(Task):
     success_criteria = (
         f"At the end of the trial the needle's lowest point is at least {LIFT_THRESHOLD * 1000:.0f} mm above the "
         "table surface and the needle is held by a gripper (grasp engaged)."
+    )
+    criteria = (
+        Criterion("held", "needle held by a gripper", 1.0),
+        Criterion("needle_lowest_point_m", "needle's lowest point above the table", LIFT_THRESHOLD, "mm", 1000.0,
+                  for_prompt=f"the needle must end held in the gripper with its lowest point at least "
+                             f"{LIFT_THRESHOLD:.3f} m ({LIFT_THRESHOLD * 1000:.0f} mm) above the table surface."),
     )
     tags = frozenset({"needle", "one-arm"})
 

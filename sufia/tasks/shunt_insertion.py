@@ -14,7 +14,7 @@ import numpy as np
 
 from sufia.sim.tubes import LIFT_HEIGHT, SHUNT_BODY, LargeTubeGeometry, ShuntGeometry, ShuntState, tube_for_shunt
 from sufia.sim.types import CheckResult
-from sufia.tasks.base import Scenario, Task, register_task
+from sufia.tasks.base import Criterion, Scenario, Task, register_task
 
 ARM = "PSM1"
 MIN_LENGTH_INSIDE = 0.008  # success: at least this much of the shunt's length lies inside the bore
@@ -84,6 +84,13 @@ class ShuntInsertion(Task):
         f"After the gripper has released the shunt and the scene has settled for {SETTLE_S:g} s, at least "
         f"{MIN_LENGTH_INSIDE * 1e3:.0f} mm of the shunt's axis lies inside the large tube's bore (past the left "
         f"opening's plane and within the bore radius), and {ARM} no longer holds it."
+    )
+    criteria = (
+        Criterion("length_inside_mm", "shunt length inside the bore", MIN_LENGTH_INSIDE * 1e3, "mm",
+                  for_prompt=f"at least {MIN_LENGTH_INSIDE:.3f} m ({MIN_LENGTH_INSIDE * 1e3:.0f} mm) of the shunt must "
+                             "lie inside the large tube,"),
+        Criterion("held", f"{ARM} no longer holds the shunt", 0.0, at_most=True,
+                  for_prompt="and the gripper must have released the shunt (open_gripper) before task_completed()."),
     )
     tags = frozenset({"one-arm", "insertion"})
 

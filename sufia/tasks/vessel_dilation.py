@@ -18,7 +18,7 @@ import numpy as np
 
 from sufia.sim.types import CheckResult
 from sufia.sim.vessel import VESSEL_BODY, VesselGeometry, VesselState, segment_body
-from sufia.tasks.base import Scenario, Task, register_task
+from sufia.tasks.base import Criterion, Scenario, Task, register_task
 
 ARM = "PSM1"
 RIM_OBJECT = "vessel_rim"  # the scene object a grasp of the vessel's leftmost wall holds
@@ -72,6 +72,11 @@ class VesselDilation(Task):
         f"{MIN_RIM_DISPLACEMENT * 1e3:.0f} mm outward from its rest radius, the opening's width along the pull axis "
         f"(world x) has grown by at least {MIN_WIDTH_INCREASE * 1e3:.0f} mm, and {ARM} still holds the vessel."
     )
+    criteria = (
+        Criterion("rim_displacement_mm", "grasped rim point moved outward", MIN_RIM_DISPLACEMENT * 1e3, "mm"),
+        Criterion("width_increase_mm", "opening wider along the pull axis", MIN_WIDTH_INCREASE * 1e3, "mm"),
+        Criterion("held", f"{ARM} still holds the vessel", 1.0),
+    )  # the instruction states all three (pull by 5 mm while holding on)
     tags = frozenset({"deformable", "one-arm"})
 
     def sample_scenario(self, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> Scenario:
