@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sufia.errors import CheckFailed, UsageError
+from sufia.planner.api import LEGACY_VERIFY_METHOD
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
 from sufia.store.records import LLMRequest, LLMResponse, SimCheckpoint
@@ -169,6 +170,8 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         # prompt): send the system prompt exactly as recorded, so that what a later release adds
         # to the environment part (e.g. success criteria) never changes an old trial's conversation.
         system_prompt=header.prompt.rendered_system if _keeps_recorded_template(prompt_path) else None,
+        # How verify_object located objects is part of the recorded environment (0.1.0: visible box).
+        verify_method=header.config.get("verify_method", LEGACY_VERIFY_METHOD),
     )
     if not exact:
         comparator = _InitialStateProbe(records)

@@ -41,6 +41,7 @@ class TrialSpec:
     # Replay with the recorded template sends the recorded system prompt as it was rendered, so a
     # later change to what the environment part says never alters a recorded conversation.
     system_prompt: str | None = None
+    verify_method: str | None = None  # None: the current default (replay passes the recorded one)
 
 
 def software_versions() -> dict[str, str]:
@@ -124,8 +125,11 @@ def run_trial(
     from sufia.planner.loop import PlannerLoop
     from sufia.store.records import ModelInfo, TrialHeader
 
+    from sufia.planner.api import DEFAULT_VERIFY_METHOD
+
     task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend, workspace)
     template, instruction = resolved.template, resolved.instruction
+    verify_method = spec.verify_method or DEFAULT_VERIFY_METHOD
     trial_id = store.new_trial_id()
     info: ModelInfo = backend.info
     header = TrialHeader(
@@ -146,7 +150,8 @@ def run_trial(
         started_at=datetime.now(timezone.utc).isoformat(),
         parent_trial_id=spec.parent_trial_id,
         changes=dict(spec.changes),
-        config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
+        config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz,
+                "verify_method": verify_method},
     )
     attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode()}
     started = time.perf_counter()
@@ -165,6 +170,7 @@ def run_trial(
                 clock=lambda: time.perf_counter() - started,
                 surgeon=spec.surgeon,
                 ask_surgeon=ask_surgeon,
+                verify_method=verify_method,
             )
             sink.emit(workspace.checkpoint())
             result = loop.run()

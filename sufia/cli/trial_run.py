@@ -30,11 +30,14 @@ def trial_json(summary) -> dict:
 
 
 def report_infrastructure_errors(trials: list[dict]) -> None:
-    """One line per trial the infrastructure ended, then exit 1: the batch did not measure the model."""
+    """One line per trial the infrastructure ended, then exit 1: the batch did not measure the model.
+    A batch the surgeon interrupted (Ctrl-C) exits 130, as any interrupted command does."""
     failed = [t for t in trials if t["outcome"] == "error"]
     for t in failed:
         err_console.print(f"[bold red]error:[/] trial {t['id']}: {t.get('reason', 'infrastructure error')}",
                           highlight=False, soft_wrap=True)
+    if any(t["outcome"] == "interrupted" for t in trials):
+        raise typer.Exit(130)
     if failed:
         raise typer.Exit(1)
 

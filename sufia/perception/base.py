@@ -41,6 +41,9 @@ class Detection:
     # hidden, so the box (of the visible part) can be off by up to the hidden length; the
     # circle of a needle is the steadier estimate then.
     partly_occluded: bool = False
+    # The measured surface points (N, 3), world frame: not printed; verify_object registers a
+    # partly hidden object's visible points against an earlier full view (perception/tracking.py).
+    points: np.ndarray | None = field(default=None, repr=False, compare=False)
 
 
 class PerceptionModule(ABC):

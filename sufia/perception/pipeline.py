@@ -73,6 +73,7 @@ def detect_from_mask(frame: CameraFrame, mask: np.ndarray, object_class: str) ->
         circle=circle,
         grasp_candidates=grasps,
         partly_occluded=occluding_pixels(frame.depth, mask) >= MIN_OCCLUDING_PIXELS,
+        points=points,
     )
 
 

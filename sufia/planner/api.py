@@ -17,6 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from sufia.errors import ReachError, SufiaError
+from sufia.perception.tracking import register
 from sufia.perception.base import Detection, PerceptionModule
 from sufia.planner.detections_text import format_detections
 from sufia.store.records import ApiCall, ApiResult, CameraMeta, Event, FrameRecord, RecordSink
@@ -25,6 +26,13 @@ from sufia.store.records import ApiCall, ApiResult, CameraMeta, Event, FrameReco
 # target far outside the surgical workspace.
 WORKSPACE_LIMIT_M = 0.25
 DEFAULT_VERIFY_TOLERANCE_M = 0.005
+# How verify_object locates an object (recorded in the trial header's config, so a replay uses the
+# method its trial was recorded with): "visible-box", the box of the visible part (sufia 0.1.0);
+# "registered", for a partly hidden object, its visible points registered onto the last full view
+# of it (sufia.perception.tracking), the visible box otherwise.
+VERIFY_METHODS = ("registered", "visible-box")
+DEFAULT_VERIFY_METHOD = "registered"
+LEGACY_VERIFY_METHOD = "visible-box"  # trials whose header records no method
 # API calls that command the robot or query perception: the paper's "planning steps".
 PLANNING_STEP_FUNCTIONS = frozenset(
     {"detect_object", "verify_object", "move_gripper", "rotate_gripper", "open_gripper", "close_gripper"}
@@ -47,6 +55,7 @@ class ApiState:
     calls: int = 0
     frames: int = 0
     last_detections: dict[str, list[Detection]] = field(default_factory=dict)
+    full_views: dict[str, list[Detection]] = field(default_factory=dict)  # last unoccluded detections per name
 
 
 class RobotAPI:
@@ -56,7 +65,11 @@ class RobotAPI:
         perception: PerceptionModule,
         sink: RecordSink,
         clock: Callable[[], float],
+        verify_method: str = "registered",
     ):
+        if verify_method not in VERIFY_METHODS:
+            raise ValueError(f"unknown verify method {verify_method!r}; valid: {', '.join(VERIFY_METHODS)}")
+        self.verify_method = verify_method
         self.workspace = workspace
         self.perception = perception
         self.sink = sink
@@ -183,7 +196,21 @@ class RobotAPI:
         self.sink.emit(FrameRecord(frame=frame, meta=meta))
         detections = self.perception.detect(frame, name.strip())
         self.state.last_detections[name] = detections
+        full = [d for d in detections if not d.partly_occluded]
+        if full:
+            self.state.full_views[name] = full
         return detections
+
+    def _where(self, name: str, detection: Detection) -> tuple[np.ndarray, str]:
+        """Where verify_object takes the object to be, and how (see VERIFY_METHODS)."""
+        if self.verify_method == "visible-box" or not detection.partly_occluded:
+            return detection.position, ""
+        references = self.state.full_views.get(name, [])
+        fits = [fit for fit in (register(detection, ref) for ref in references) if fit is not None]
+        if not fits:
+            return detection.position, ""
+        best = min(fits, key=lambda fit: fit.residual_m)
+        return best.position, " (partly hidden: whole-object position from its visible part and an earlier full view)"
 
     def detect_object(self, name: str) -> None:
         """Print every instance of the named object; returns None."""
@@ -204,9 +231,10 @@ class RobotAPI:
                 f"{_fmt(expected)} m. Re-plan from new observations or transfer control."
             )
             return False
-        distances = [float(np.linalg.norm(d.position - expected)) for d in detections]
+        located = [self._where(name, d) for d in detections]
+        distances = [float(np.linalg.norm(position - expected)) for position, _ in located]
         nearest = int(np.argmin(distances))
-        observed, distance = detections[nearest].position, distances[nearest]
+        (observed, how), distance = located[nearest], distances[nearest]
         if distance <= tolerance:
             self.sink.emit(
                 Event(
@@ -217,11 +245,11 @@ class RobotAPI:
                     wall_time_s=self.clock(),
                 )
             )
-            self.printer(f"verify_object('{name}'): OK: observed at {_fmt(observed)} m, {distance * 1000:.1f} mm from expected.")
+            self.printer(f"verify_object('{name}'): OK: observed at {_fmt(observed)} m{how}, {distance * 1000:.1f} mm from expected.")
             return True
         self._mismatch(name, expected, observed, distance, tolerance)
         self.printer(
-            f"verify_object('{name}'): MISMATCH: observed at {_fmt(observed)} m, {distance * 1000:.1f} mm from "
+            f"verify_object('{name}'): MISMATCH: observed at {_fmt(observed)} m{how}, {distance * 1000:.1f} mm from "
             f"expected {_fmt(expected)} m (tolerance {tolerance * 1000:.1f} mm). The plan must be revised."
         )
         return False

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from sufia.llm.base import LLMError, request_record
-from sufia.planner.api import RobotAPI
+from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
 from sufia.planner.sandbox import run_code
 from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
@@ -82,6 +82,7 @@ class PlannerLoop:
     max_errors: int = MAX_ERRORS
     max_turns: int = MAX_TURNS
     llm_budget_s: float = LLM_BUDGET_S
+    verify_method: str = DEFAULT_VERIFY_METHOD
     _errors: int = field(default=0, init=False)
     _llm_calls: int = field(default=0, init=False)
     _blocks: int = field(default=0, init=False)
@@ -96,7 +97,7 @@ class PlannerLoop:
     def run(self) -> LoopResult:
         self.watcher = _GraspWatcher(self.sink)
         self.workspace.sink = self.watcher
-        self.api = RobotAPI(self.workspace, self.perception, self.watcher, self.clock)
+        self.api = RobotAPI(self.workspace, self.perception, self.watcher, self.clock, verify_method=self.verify_method)
         namespace: dict = {}
         messages = [ChatMessage(role="system", content=self.system_prompt), ChatMessage(role="user", content=self.instruction)]
         end_reason = ""
