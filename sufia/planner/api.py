@@ -202,7 +202,7 @@ class RobotAPI:
         return detections
 
     def _where(self, name: str, detection: Detection) -> tuple[np.ndarray, str]:
-        """Where verify_object takes the object to be, and how (see VERIFY_METHODS)."""
+        """Where verify_object takes the object to be, and what to add to "observed at <box>"."""
         if self.verify_method == "visible-box" or not detection.partly_occluded:
             return detection.position, ""
         references = self.state.full_views.get(name, [])
@@ -210,7 +210,8 @@ class RobotAPI:
         if not fits:
             return detection.position, ""
         best = min(fits, key=lambda fit: fit.residual_m)
-        return best.position, " (partly hidden: whole-object position from its visible part and an earlier full view)"
+        return best.position, (f"; partly hidden: the whole {name} is at {_fmt(best.position)} m "
+                               "(its visible part registered onto an earlier full view)")
 
     def detect_object(self, name: str) -> None:
         """Print every instance of the named object; returns None."""
@@ -235,6 +236,7 @@ class RobotAPI:
         distances = [float(np.linalg.norm(position - expected)) for position, _ in located]
         nearest = int(np.argmin(distances))
         (observed, how), distance = located[nearest], distances[nearest]
+        seen = detections[nearest].position  # the visible box, printed first (offline replay reads it)
         if distance <= tolerance:
             self.sink.emit(
                 Event(
@@ -245,11 +247,11 @@ class RobotAPI:
                     wall_time_s=self.clock(),
                 )
             )
-            self.printer(f"verify_object('{name}'): OK: observed at {_fmt(observed)} m{how}, {distance * 1000:.1f} mm from expected.")
+            self.printer(f"verify_object('{name}'): OK: observed at {_fmt(seen)} m{how}, {distance * 1000:.1f} mm from expected.")
             return True
         self._mismatch(name, expected, observed, distance, tolerance)
         self.printer(
-            f"verify_object('{name}'): MISMATCH: observed at {_fmt(observed)} m{how}, {distance * 1000:.1f} mm from "
+            f"verify_object('{name}'): MISMATCH: observed at {_fmt(seen)} m{how}, {distance * 1000:.1f} mm from "
             f"expected {_fmt(expected)} m (tolerance {tolerance * 1000:.1f} mm). The plan must be revised."
         )
         return False
