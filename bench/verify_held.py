@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -76,7 +77,11 @@ def main() -> None:
     args = parser.parse_args()
     task, perception = get_task("needle_lift"), get_perception(args.perception)
     variants = args.variants.split(",")
-    cases = [one_case(task, perception, seed, variant) for variant in variants for seed in range(args.seeds)]
+    cases = []
+    for variant in variants:
+        for seed in range(args.seeds):
+            cases.append(one_case(task, perception, seed, variant))
+            print(f"{variant} seed {seed}: {json.dumps(cases[-1])}", file=sys.stderr, flush=True)
     held = [c for c in cases if c["held"]]
     tolerance = DEFAULT_VERIFY_TOLERANCE_M
 

@@ -16,7 +16,6 @@ from sufia.reports.configuration import (SCRIPTED_LABEL, Configuration, model_la
 from sufia.reports.failure import ERROR_LIMIT, ClassifiedTrial
 from sufia.reports.stats import median_or_none, wilson_interval
 from sufia.reports.taxonomy import CATEGORY_LABELS
-from sufia.store.summary import TrialSummary
 
 __all__ = ["SCRIPTED_LABEL", "model_label", "Column", "Table", "TABLE_BUILDERS", "group_stats"]
 

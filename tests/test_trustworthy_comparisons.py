@@ -10,7 +10,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 from chat_server import ChatServer, Reply, Respond
 from sufia.store.records import LLMResponse

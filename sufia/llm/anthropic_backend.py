@@ -11,7 +11,7 @@ import time
 from typing import Any
 
 from sufia.errors import UsageError
-from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, with_retries
+from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, connection_failure, with_retries
 from sufia.store.records import ChatMessage, TokenUsage
 
 try:
@@ -60,7 +60,7 @@ class AnthropicBackend(LLMBackend):
             except anthropic.APITimeoutError:
                 raise RetryableError(f"timed out after {self.retry.timeout_s:g} s", kind="timeout") from None
             except anthropic.APIConnectionError as error:
-                raise RetryableError(f"connection failed: {error}", kind="connection") from None
+                raise connection_failure(error, describe) from None
             except anthropic.APIStatusError as error:
                 status = error.status_code
                 if status in (408, 409, 429) or status >= 500:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import socket
+import ssl
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -159,6 +161,25 @@ class RetryableError(Exception):
         self.kind, self.status, self.retry_after_s = kind, status, retry_after_s
         self.cause = cause or default_cause(kind, status)
         super().__init__(message)
+
+
+def connection_failure(error: Exception, describe: str) -> Exception:
+    """Refused, DNS and TLS failures do not pass by waiting: an LLMError at once. Others are retried."""
+    chain, seen = [], error
+    while seen is not None and len(chain) < 10:
+        chain.append(seen)
+        seen = seen.__cause__ or seen.__context__
+    text = " ".join(str(e) for e in chain).lower()
+    if any(isinstance(e, ConnectionRefusedError) for e in chain) or "connection refused" in text:
+        cause = "connection refused"
+    elif any(isinstance(e, socket.gaierror) for e in chain) or "name or service not known" in text or "name resolution" in text:
+        cause = "DNS failure"
+    elif any(isinstance(e, ssl.SSLError) for e in chain) or "certificate" in text or "ssl" in text:
+        cause = "TLS error"
+    else:
+        return RetryableError(f"connection failed: {error}", kind="connection")
+    detail = next((str(e) for e in reversed(chain) if str(e)), str(error))
+    return LLMError(f"{describe}: {cause}: {detail}", kind="connection", cause=cause)
 
 
 T = TypeVar("T")

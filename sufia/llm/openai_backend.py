@@ -13,14 +13,12 @@ With ``stream = true`` in the parameters the answer is read as server-sent event
 from __future__ import annotations
 
 import json
-import socket
-import ssl
 import time
 from typing import Any
 
 import openai
 
-from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, with_retries
+from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, connection_failure, with_retries
 from sufia.llm.deadline import AttemptDeadline
 from sufia.llm.sse import read_stream
 from sufia.store.records import ChatMessage, TokenUsage
@@ -82,7 +80,7 @@ class OpenAIBackend(LLMBackend):
             except openai.APITimeoutError:
                 raise _deadline_error(timeout) from None
             except openai.APIConnectionError as error:
-                raise _connection_error(error, describe) from None
+                raise connection_failure(error, describe) from None
             except openai.APIStatusError as error:
                 raise _status_error(error, describe) from None
             except (OSError, ValueError) as error:  # the body broke off (httpx's stream errors)
@@ -114,25 +112,6 @@ class OpenAIBackend(LLMBackend):
 
 def _deadline_error(timeout: float) -> RetryableError:
     return RetryableError(f"timed out after {timeout:g} s (total deadline of an attempt, body included)", kind="timeout")
-
-
-def _connection_error(error: openai.APIConnectionError, describe: str) -> Exception:
-    """Refused, DNS and TLS failures do not pass by waiting: an LLMError at once. Others are retried."""
-    chain, seen = [], error
-    while seen is not None and len(chain) < 10:
-        chain.append(seen)
-        seen = seen.__cause__ or seen.__context__
-    text = " ".join(str(e) for e in chain).lower()
-    if any(isinstance(e, ConnectionRefusedError) for e in chain) or "connection refused" in text:
-        cause = "connection refused"
-    elif any(isinstance(e, socket.gaierror) for e in chain) or "name or service not known" in text or "name resolution" in text:
-        cause = "DNS failure"
-    elif any(isinstance(e, ssl.SSLError) for e in chain) or "certificate" in text or "ssl" in text:
-        cause = "TLS error"
-    else:
-        return RetryableError(f"connection failed: {error}", kind="connection")
-    detail = next((str(e) for e in reversed(chain) if str(e)), str(error))
-    return LLMError(f"{describe}: {cause}: {detail}", kind="connection", cause=cause)
 
 
 def _status_error(error: openai.APIStatusError, describe: str) -> Exception:
