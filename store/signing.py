@@ -28,7 +28,9 @@ if TYPE_CHECKING:
 
 SIGNING_KEY_ENV = "SUFIA_SIGNING_KEY"
 MANIFEST_VERSION = 1
-ROW_HASH_EXCLUDE = {"status"}  # status is derived at read time (missing file), not recorded
+# status is derived at read time (missing file), not recorded; instruction joined the summary
+# later (it is in the hash-chained header) and stays out so that manifests signed before still verify.
+ROW_HASH_EXCLUDE = {"status", "instruction"}
 
 
 def row_hash(summary: TrialSummary) -> str:

@@ -30,6 +30,7 @@ class SummaryBuilder:
         self.api_rows: dict[int, dict[str, Any]] = {}
         self.event_rows: list[dict[str, Any]] = []
         self._usage = [0, 0, 0.0]  # prompt tokens, completion tokens, latency
+        self.fingerprint: str | None = None  # the server's system_fingerprint, from its first answer
 
     def add(self, record: Any, log_time_ns: int) -> None:
         self.last_log_time_ns = max(self.last_log_time_ns, log_time_ns)
@@ -49,6 +50,7 @@ class SummaryBuilder:
                        response_chars=len(record.text), answered=True)
             if not row.get("model_id"):
                 row["model_id"] = record.model_id
+            self.fingerprint = self.fingerprint or record.fingerprint
             self._usage[0] += record.usage.prompt_tokens
             self._usage[1] += record.usage.completion_tokens
             self._usage[2] += record.latency_s
@@ -99,8 +101,12 @@ class SummaryBuilder:
 
     def extra_columns(self) -> dict[str, Any]:
         """Index columns beyond TrialSummary: the whole header and the checker's result."""
+        header = self.header.model_dump(mode="json")
+        # The header is written before the first call; the server's fingerprint arrives with its answers.
+        if header["model"].get("fingerprint") is None and self.fingerprint is not None:
+            header["model"]["fingerprint"] = self.fingerprint
         return {"template_name": self.header.prompt.template_name, "instruction": self.header.prompt.instruction,
-                "header": self.header.model_dump(mode="json"), "checker": self.outcome.checker if self.outcome else {}}
+                "header": header, "checker": self.outcome.checker if self.outcome else {}}
 
     def index_kwargs(self, chain_head: str | None, message_count: int, with_children: bool = True) -> dict[str, Any]:
         """Keyword arguments of Index.put_trial for what this builder has seen."""

@@ -123,6 +123,8 @@ def test_a_streaming_server_gives_a_trial_recorded_like_a_plain_one(tmp_path):
     assert all(r.stream_chunks and r.stream_chunks > 3 for r in streamed)
     assert all(r.time_to_first_token_s is not None and r.time_to_first_token_s <= r.latency_s for r in streamed)
     assert all(r.stream_chunks is None for r in plain)
+    with Store.open(store) as opened:  # the trial's model fingerprint is the server's system_fingerprint
+        assert {opened.index_row(i)["header"]["model"]["fingerprint"] for i in ids.values()} == {"fp_sufia_chat_server"}
     # The streamed trial replays exactly from its recording, like any other.
     replay = sufia("replay", ids[True], store=store)
     assert replay.returncode == 0 and "identical" in replay.stdout, replay.stdout + replay.stderr

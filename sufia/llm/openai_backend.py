@@ -83,8 +83,12 @@ class OpenAIBackend(LLMBackend):
                 raise connection_failure(error, describe) from None
             except openai.APIStatusError as error:
                 raise _status_error(error, describe) from None
-            except (OSError, ValueError) as error:  # the body broke off (httpx's stream errors)
-                raise RetryableError(f"connection broke while reading the answer: {error}", kind="connection") from None
+            except Exception as error:
+                # The body broke off while it was read (httpx's transport errors surface there
+                # outside the SDK's mapping): a connection failure, tried again.
+                if isinstance(error, OSError) or type(error).__module__.startswith(("httpx", "httpcore")):
+                    raise RetryableError(f"connection broke while reading the answer: {error}", kind="connection") from None
+                raise
             reply.latency_s = time.perf_counter() - started
             return reply
 
