@@ -9,7 +9,8 @@ matches its message and the exception or rejection text it carries:
 2. **millimetres for metres**: the API refused a point as outside the workspace with the hint
    that the numbers look like millimetres.
 3. **undefined name**: a ``NameError``.
-4. **syntax error**: the sandbox rejected the code because it does not parse.
+4. **syntax error**: the code does not parse (a ``SyntaxError``, whether the sandbox's check or
+   the compiler found it).
 5. **sandbox refusal**: any other rejection by the sandbox (a forbidden import, attribute or call).
 6. **reach error**: the arm cannot reach a target (workspace, joint limit, straight path, table).
 7. **no code**: the answer held no python code block (or was empty).
@@ -33,7 +34,7 @@ ERROR_CATEGORIES = (
     ("none_used", "None from detect_object used", re.compile(r"NoneType")),
     ("mm_for_m", "millimetres for metres", re.compile(r"look like millimetres")),
     ("undefined_name", "undefined name", re.compile(r"\bNameError\b")),
-    ("syntax_error", "syntax error", re.compile(r"code rejected: .*SyntaxError|IndentationError")),
+    ("syntax_error", "syntax error", re.compile(r"\b(SyntaxError|IndentationError|TabError)\b")),
     ("sandbox_refusal", "sandbox refusal", re.compile(r"^code rejected")),
     ("reach_error", "reach error", re.compile(r"cannot reach target|cannot move to target|outside the surgical workspace")),
     ("no_code", "no code", re.compile(r"no python code block|answer was empty")),
