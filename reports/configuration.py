@@ -39,11 +39,11 @@ def prompt_label(trial: TrialSummary) -> str:
 @lru_cache(maxsize=64)
 def _default_instruction(task: str) -> str | None:
     from sufia.errors import UnknownName
-    from sufia.llm.prompt import default_instruction
+    from sufia.tasks.base import get_task
 
     try:
-        return default_instruction(task)
-    except UnknownName:
+        return get_task(task).instruction
+    except UnknownName:  # a task not installed here: its trials show the instruction's hash
         return None
 
 
