@@ -111,10 +111,11 @@ def test_without_seccomp_untrusted_models_are_refused_unless_the_user_opts_out(t
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert "seccomp is not available" in refused.stderr and "SUFIA_ALLOW_UNCONFINED=1" in refused.stderr
     assert not (store / "trials").exists() or not any((store / "trials").iterdir())
-    # Opting out runs it (the endpoint is down, so the trial ends as an LLM failure, recorded).
+    # Opting out runs it (the endpoint is down, so the trial ends as an infrastructure error,
+    # recorded, and trial run exits 1 as it does for any trial the infrastructure ended).
     opted = trial_run("remote", SUFIA_ALLOW_UNCONFINED="1")
-    assert opted.returncode == 0 and "running untrusted code without it" in opted.stderr, opted.stderr
-    assert json.loads(opted.stdout)["trials"][0]["outcome"] != "success"
+    assert opted.returncode == 1 and "running untrusted code without it" in opted.stderr, opted.stderr
+    assert json.loads(opted.stdout)["trials"][0]["outcome"] == "error"
     # The scripted reference planner may run unconfined, with a warning.
     reference = trial_run("reference")
     assert reference.returncode == 0 and json.loads(reference.stdout)["trials"][0]["success"], reference.stderr
