@@ -42,6 +42,10 @@ class TrialSpec:
     # Replay rebuilds from the recording itself: its scenario (with perturbations) and template.
     scenario: dict[str, Any] | None = None
     template: Any = None
+    # Replay with the recorded template sends the recorded system prompt as it was rendered, so a
+    # later change to what the environment part says never alters a recorded conversation.
+    system_prompt: str | None = None
+    verify_method: str | None = None  # None: the current default (replay passes the recorded one)
     # Endoscope video stream (CompressedImage) frames per simulated second; 0 records none.
     video_rate_hz: float = DEFAULT_VIDEO_RATE_HZ
 
@@ -85,12 +89,16 @@ def build_trial(spec: TrialSpec, backend=None, workspace=None):
     else:
         scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
     workspace = workspace or task.build(scenario)
-    system_prompt = render_system_prompt(resolved.template, environment_info(workspace))
+    if spec.system_prompt is not None:
+        system_prompt = spec.system_prompt
+    else:
+        system_prompt = render_system_prompt(resolved.template, environment_info(workspace, task))
     return task, scenario, workspace, backend, perception, resolved, system_prompt, parameters
 
 
-def environment_info(workspace) -> dict[str, Any]:
-    """The limited environment information the prompt gives: robots and their gripper poses."""
+def environment_info(workspace, task=None) -> dict[str, Any]:
+    """The limited environment information the prompt gives: robots and their gripper poses, and
+    the success criteria the checker applies that the instruction does not say (``notes``)."""
     robots = []
     for index, arm in enumerate(workspace.arms):
         position, yaw = workspace.controller.commanded_tip(arm)
@@ -103,7 +111,11 @@ def environment_info(workspace) -> dict[str, Any]:
                 "jaw": "open" if workspace.jaw_angle(arm) > 0.2 else "closed",
             }
         )
-    return {"robots": robots, "objects": sorted(workspace.object_names())}
+    info: dict[str, Any] = {"robots": robots, "objects": sorted(workspace.object_names())}
+    criteria = task.prompt_criteria() if task is not None else ""
+    if criteria:
+        info["notes"] = criteria
+    return info
 
 
 def run_trial(
@@ -120,6 +132,7 @@ def run_trial(
     from sufia.planner.loop import PlannerLoop
     from sufia.store.records import ModelInfo, TrialHeader
 
+    from sufia.planner.api import DEFAULT_VERIFY_METHOD
     from sufia.planner.sandbox_process import SandboxLimits, check_confinement
     from sufia.planner.sandbox_server import fork_server
 
@@ -137,6 +150,7 @@ def run_trial(
 
         print(f"warning: {confinement_warning}", file=sys.stderr)
     template, instruction = resolved.template, resolved.instruction
+    verify_method = spec.verify_method or DEFAULT_VERIFY_METHOD
     trial_id = store.new_trial_id()
     info: ModelInfo = backend.info
     header = TrialHeader(
@@ -158,6 +172,7 @@ def run_trial(
         parent_trial_id=spec.parent_trial_id,
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz,
+                "verify_method": verify_method,
                 "video_rate_hz": spec.video_rate_hz},
     )
     # scene.xml is readable MJCF (MuJoCo writes 6 significant digits); scene.mjb is the exact model that ran;
@@ -184,6 +199,7 @@ def run_trial(
                 clock=lambda: time.perf_counter() - started,
                 surgeon=spec.surgeon,
                 ask_surgeon=ask_surgeon,
+                verify_method=verify_method,
                 sandbox_limits=limits,
                 require_seccomp=confinement_warning is None,
             )

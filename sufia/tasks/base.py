@@ -10,7 +10,8 @@ so a scenario is a pure function of (task, seed, variant).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, ClassVar
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from sufia.errors import UnknownName
 from sufia.plugins import PluginRegistry, subclass_check
@@ -21,7 +22,47 @@ if TYPE_CHECKING:
     from sufia.sim.workspace import Workspace
     from sufia.tasks.plan_text import Conversation
 
-__all__ = ["TASKS", "Scenario", "Task", "get_task", "task_names"]
+__all__ = ["TASKS", "Criterion", "Scenario", "Task", "criteria_table", "get_task", "task_names"]
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One test of a task's checker, stated for the model (prompt) and for the reviewer (audit).
+
+    ``metric`` is a key of the checker's metrics; the test passes when the value is at least
+    ``at_least`` (a flag metric such as ``held`` is 1.0 or 0.0). ``for_prompt`` is the sentence the
+    environment part of the prompt states, in metres, when the instruction does not say it
+    (None: the instruction says it already)."""
+
+    metric: str
+    label: str
+    at_least: float
+    unit: str = ""
+    scale: float = 1.0  # shown value = metric value * scale (e.g. 1000 for metres -> mm)
+    for_prompt: str | None = None
+    at_most: bool = False  # the test is value <= threshold (e.g. "no longer held": held <= 0)
+
+    def passed(self, value: float) -> bool:
+        return value <= self.at_least if self.at_most else value >= self.at_least
+
+    def required(self) -> str:
+        sign = "≤" if self.at_most else "≥"
+        return f"{sign} {self.at_least * self.scale:g}{(' ' + self.unit) if self.unit else ''}"
+
+    def measured(self, value: float) -> str:
+        return f"{value * self.scale:.4g}{(' ' + self.unit) if self.unit else ''}"
+
+
+def criteria_table(task: "Task", metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each criterion next to the value the checker measured (the audit's criteria section)."""
+    rows = []
+    for criterion in task.criteria:
+        value = metrics.get(criterion.metric)
+        measured = None if value is None else float(value)
+        rows.append({"criterion": criterion.label, "metric": criterion.metric, "required": criterion.required(),
+                     "measured": "–" if measured is None else criterion.measured(measured),
+                     "met": None if measured is None else criterion.passed(measured)})
+    return rows
 
 
 class Task(ABC):
@@ -31,7 +72,15 @@ class Task(ABC):
     default_variant: ClassVar[str | None] = None
     instruction: ClassVar[str]  # the surgeon's default instruction (for the paper's tasks, its prompt verbatim)
     success_criteria: ClassVar[str]  # the documented thresholds, in words, for reports and audits
+    criteria: ClassVar[tuple[Criterion, ...]] = ()  # the same thresholds, one test each
     tags: ClassVar[frozenset[str]] = frozenset()  # for listing and filtering: task_names(tag=...)
+
+    def prompt_criteria(self) -> str:
+        """What the checker needs that the instruction does not say, for the prompt's environment part."""
+        stated = [c.for_prompt for c in self.criteria if c.for_prompt]
+        if not stated:
+            return ""
+        return "Success criteria (checked at the end of the trial): " + " ".join(stated)
 
     def resolve_variant(self, variant: str | None) -> str | None:
         if variant is None:

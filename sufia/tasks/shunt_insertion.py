@@ -31,7 +31,7 @@ from sufia.sim.tubes import (
 )
 from sufia.sim.types import CheckResult
 from sufia.sim.workspace import Workspace
-from sufia.tasks.base import Task
+from sufia.tasks.base import Criterion, Task
 from sufia.tasks.plan_text import (
     GRASP_DEPTH_M,
     Conversation,
@@ -116,6 +116,13 @@ class ShuntInsertion(Task):
         f"After the gripper has released the shunt and the scene has settled for {SETTLE_S:g} s, at least "
         f"{MIN_LENGTH_INSIDE * 1e3:.0f} mm of the shunt's axis lies inside the large tube's bore (past the left "
         f"opening's plane and within the bore radius), and {ARM} no longer holds it."
+    )
+    criteria = (
+        Criterion("length_inside_mm", "shunt length inside the bore", MIN_LENGTH_INSIDE * 1e3, "mm",
+                  for_prompt=f"at least {MIN_LENGTH_INSIDE:.3f} m ({MIN_LENGTH_INSIDE * 1e3:.0f} mm) of the shunt must "
+                             "lie inside the large tube,"),
+        Criterion("held", f"{ARM} no longer holds the shunt", 0.0, at_most=True,
+                  for_prompt="and the gripper must have released the shunt (open_gripper) before task_completed()."),
     )
     tags = frozenset({"one-arm", "insertion"})
 

@@ -32,7 +32,7 @@ from sufia.sim.vessel import (
     add_vessel,
 )
 from sufia.sim.workspace import Workspace
-from sufia.tasks.base import Task
+from sufia.tasks.base import Criterion, Task
 from sufia.tasks.plan_text import (
     Conversation,
     code,
@@ -98,6 +98,11 @@ class VesselDilation(Task):
         f"{MIN_RIM_DISPLACEMENT * 1e3:.0f} mm outward from its rest radius, the opening's width along the pull axis "
         f"(world x) has grown by at least {MIN_WIDTH_INCREASE * 1e3:.0f} mm, and {ARM} still holds the vessel."
     )
+    criteria = (
+        Criterion("rim_displacement_mm", "grasped rim point moved outward", MIN_RIM_DISPLACEMENT * 1e3, "mm"),
+        Criterion("width_increase_mm", "opening wider along the pull axis", MIN_WIDTH_INCREASE * 1e3, "mm"),
+        Criterion("held", f"{ARM} still holds the vessel", 1.0),
+    )  # the instruction states all three (pull by 5 mm while holding on)
     tags = frozenset({"deformable", "one-arm"})
 
     def sample_scenario(self, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> Scenario:
