@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sufia.errors import UsageError
+from sufia.errors import SufiaError, UsageError
 
 
 class StoreError(UsageError):
@@ -31,3 +31,22 @@ class CorruptTrialFile(UsageError):
 
 class RecorderError(UsageError):
     """A recorder used out of its life cycle (emit after finish, unknown record type...)."""
+
+
+class StoreReadOnly(UsageError):
+    """A command that must write was given a store it cannot write (a read-only mount or copy)."""
+
+    def __init__(self, store_path: object, action: str):
+        self.store_path = store_path
+        super().__init__(f"store {store_path} is read-only: cannot {action} (read commands work on it as it is)")
+
+
+class StoreIOError(SufiaError):
+    """The disk failed under a write (full, I/O error): what was written before stays readable."""
+
+    exit_code = 1  # an infrastructure failure, not bad input
+
+    def __init__(self, path: object, error: BaseException, detail: str = ""):
+        self.path, self.error = path, error
+        reason = getattr(error, "strerror", None) or str(error)
+        super().__init__(f"cannot write {path}: {reason}" + (f" ({detail})" if detail else ""))

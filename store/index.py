@@ -17,7 +17,11 @@ from typing import Any, Iterable, Iterator
 
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Text, create_engine, delete, event, select
 from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.pool import StaticPool
+
+from sufia.store.errors import StoreIOError, StoreReadOnly
 
 from sufia.store.summary import TrialSummary
 
@@ -135,15 +139,30 @@ BOOL_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.
 FILTER_COLUMNS = {c.name for c in TrialRow.__table__.columns}
 
 
-def _make_engine(db_path: Path) -> Engine:
-    engine = create_engine(f"sqlite:///{db_path}", connect_args={"timeout": BUSY_TIMEOUT_S})
+def _read_only_url(db_path: Path) -> str:
+    """SQLite URI for an index we may not write. With its -wal beside it (a copy taken while a writer was
+    open), mode=ro reads the log too; without one, immutable=1, since a read-only WAL database cannot
+    create its -shm file and the copy cannot change under us."""
+    uri = db_path.resolve().as_uri()
+    wal = db_path.with_name(db_path.name + "-wal")
+    return f"sqlite:///{uri}?{'mode=ro' if wal.exists() else 'immutable=1'}&uri=true"
+
+
+def _make_engine(db_path: Path | None, read_only: bool = False) -> Engine:
+    if db_path is None:  # an in-memory index: one connection shared, or every connection is a new database
+        engine = create_engine("sqlite://", poolclass=StaticPool, connect_args={"check_same_thread": False})
+    elif read_only:
+        engine = create_engine(_read_only_url(db_path), connect_args={"timeout": BUSY_TIMEOUT_S})
+    else:
+        engine = create_engine(f"sqlite:///{db_path}", connect_args={"timeout": BUSY_TIMEOUT_S})
 
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         dbapi_connection.isolation_level = None  # SQLAlchemy's "begin" event issues BEGIN itself
         cursor = dbapi_connection.cursor()
         cursor.execute(f"PRAGMA busy_timeout={int(BUSY_TIMEOUT_S * 1000)}")
-        cursor.execute("PRAGMA journal_mode=WAL")
+        if db_path is not None and not read_only:
+            cursor.execute("PRAGMA journal_mode=WAL")  # a write: never on a read-only index
         cursor.execute("PRAGMA synchronous=NORMAL")
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.close()
@@ -165,14 +184,37 @@ def _tables_differ(conn: Connection) -> bool:
     return False
 
 
+def _usable_read_only(db_path: Path) -> bool:
+    """True when a read-only index file exists with this code's layout (else it is rebuilt in memory)."""
+    if not db_path.is_file():
+        return False
+    engine = _make_engine(db_path, read_only=True)
+    try:
+        with engine.connect() as conn:
+            return conn.exec_driver_sql("PRAGMA user_version").scalar() == INDEX_SCHEMA_VERSION and not _tables_differ(conn)
+    except OperationalError:
+        return False
+    finally:
+        engine.dispose()
+
+
 class Index:
-    def __init__(self, db_path: Path):
+    """``read_only``: the file is opened read-only (mode=ro / immutable) and never written; when it is
+    missing or of another layout, the store's index is built in memory from the files instead."""
+
+    def __init__(self, db_path: Path, read_only: bool = False):
         self.db_path = db_path
-        self.engine = _make_engine(db_path)
+        self.read_only = read_only
+        self.in_memory = read_only and not _usable_read_only(db_path)
+        if self.in_memory:
+            self.read_only = False
+        self.engine = _make_engine(None if self.in_memory else db_path, read_only=self.read_only)
         # A forked worker must not reuse the parent's SQLite connections (SQLAlchemy's documented recipe).
         engine_ref = weakref.ref(self.engine)
         os.register_at_fork(after_in_child=lambda: (e := engine_ref()) is not None and e.dispose(close=False))
-        self.rebuilt = False
+        self.rebuilt = self.in_memory
+        if self.read_only:
+            return
         with self._write() as conn:
             version = conn.exec_driver_sql("PRAGMA user_version").scalar()
             if version == 0 and _tables_differ(conn):
@@ -187,10 +229,20 @@ class Index:
 
     @contextmanager
     def _write(self) -> Iterator[Connection]:
-        with self.engine.connect() as conn:
-            conn.execution_options(sufia_write=True)
-            with conn.begin():
-                yield conn
+        if self.read_only:
+            raise StoreReadOnly(self.db_path.parent, f"write its index {self.db_path}")
+        try:
+            with self.engine.connect() as conn:
+                conn.execution_options(sufia_write=True)
+                with conn.begin():
+                    yield conn
+        except OperationalError as exc:
+            message = str(exc.orig)
+            if "readonly" in message:
+                raise StoreReadOnly(self.db_path.parent, f"write its index {self.db_path}") from exc
+            if "full" in message or "I/O error" in message:
+                raise StoreIOError(self.db_path, exc.orig) from exc
+            raise
 
     def close(self) -> None:
         self.engine.dispose()

@@ -45,9 +45,6 @@ from typing import TYPE_CHECKING, Any  # noqa: E402
 if TYPE_CHECKING:
     from sufia.store.store import Store
 
-SUMMARY_FIELDS_NOT_FROM_FILE = {"status", "file_sha256"}
-
-
 @dataclass(frozen=True)
 class IntegrityDifference:
     what: str
@@ -84,59 +81,7 @@ class IntegrityReport:
 
 
 def verify_trial(store: "Store", trial_id: str) -> IntegrityReport:
-    """Re-derive everything the index and the file's metadata claim about a trial, and say what differs."""
-    import json
-    import os
+    """Re-derive everything the ledger, the index and the file's metadata claim about a trial (verification.py)."""
+    from sufia.store.verification import verify_trial as verify_against_store
 
-    from sufia.store import signing
-    from sufia.store.errors import CorruptTrialFile
-    from sufia.store.reader import INTEGRITY_METADATA, read_trial_file
-    from sufia.store.recorder import file_sha256
-    from sufia.store.summarize import SummaryBuilder
-
-    row = store.index_row(trial_id)
-    path = store.path / row["file"]
-    report = IntegrityReport(trial_id, row["file"])
-    if not path.is_file():
-        report.differ("file", "present", "missing")
-        return report
-    report.check("file_sha256", row["file_sha256"], file_sha256(path))
-    try:
-        trial = read_trial_file(path)
-    except CorruptTrialFile as exc:
-        report.differ("file", "readable", exc.reason)
-        return report
-    if not trial.complete:
-        report.differ("file", "complete", trial.problem)
-    written = trial.metadata.get(INTEGRITY_METADATA, {})
-    report.check("chain_head", written.get("chain_head", row["chain_head"]), trial.chain_head)
-    report.check("message_count", int(written.get("message_count", row["message_count"])), trial.message_count)
-    report.check("index.chain_head", row["chain_head"], trial.chain_head)
-    report.check("index.message_count", row["message_count"], trial.message_count)
-    builder = SummaryBuilder(trial.header, row["file"])
-    for record, log_time in zip(trial.records, trial.log_times_ns):
-        builder.add(record, log_time)
-    from_file = builder.summary("complete" if trial.complete else "incomplete", row["file_sha256"]).model_dump()
-    for name, found in from_file.items():
-        if name not in SUMMARY_FIELDS_NOT_FROM_FILE:
-            report.check(f"index.{name}", row[name], found)
-    if row["status"] != "missing":
-        report.check("index.status", row["status"], from_file["status"])
-
-    manifest_file = signing.manifest_path(store, trial_id)
-    if manifest_file.is_file():
-        document = json.loads(manifest_file.read_text())
-        from sufia.store.index import summary_from_row
-
-        expected = signing.manifest_for(summary_from_row(row), trial.chain_head)
-        expected["file_sha256"] = file_sha256(path)
-        for name, found in expected.items():
-            report.check(f"manifest.{name}", document["manifest"].get(name), found)
-        valid, trusted, detail = signing.check_signature(document)
-        report.checked.append("signature")
-        report.signature = ("valid" if trusted else "valid (untrusted signer)") if valid else "invalid"
-        if not valid:
-            report.differ("signature", "valid", detail)
-    elif os.environ.get(signing.SIGNING_KEY_ENV):
-        report.differ("signature", "manifest signed with the configured key", "no manifest")
-    return report
+    return verify_against_store(store, trial_id)

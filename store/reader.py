@@ -17,6 +17,7 @@ from mcap.stream_reader import StreamReader
 
 from sufia.store.codecs import RECORD_KEY, RecordAssembler
 from sufia.store.errors import CorruptTrialFile
+from sufia.store.file_seal import CHAIN_V1, AttachmentDigest, attachment_digest, seal
 from sufia.store.integrity import HashChain
 from sufia.store.records import RECORD_SCHEMA_VERSION, Topic, TrialHeader, TrialOutcome
 
@@ -52,8 +53,18 @@ class TrialFile:
     """Why the file is incomplete, e.g. where reading stopped."""
     message_count: int
     chain_head: str
-    """Hash chain head recomputed from the messages read."""
+    """Recomputed from what was read: the seal (file_seal.py) of a v2 file, the message chain head of a v1 file."""
     topic_counts: dict[str, int] = field(default_factory=dict)
+    message_chain_head: str = ""
+    """Hash chain head over the messages alone."""
+    attachment_digests: list[AttachmentDigest] = field(default_factory=list)
+    """Every attachment in file order (name, media type, sha256)."""
+    trailing_bytes: int = 0
+    """Bytes after the MCAP footer's closing magic: never written by the recorder, an integrity error."""
+
+    @property
+    def chain_algorithm(self) -> str:
+        return self.metadata.get(INTEGRITY_METADATA, {}).get("algorithm", "")
 
     @property
     def trial_id(self) -> str:
@@ -98,6 +109,8 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
     log_times: list[int] = []
     topic_counts: dict[str, int] = {}
     footer = False
+    digests: list[AttachmentDigest] = []
+    trailing = 0
     problem: str | None = None
     count = 0
     size = path.stat().st_size
@@ -106,6 +119,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
         for item in iter_raw(stream):
             if isinstance(item, Attachment):
                 attachments[item.name] = bytes(item.data)
+                digests.append(attachment_digest(item.name, item.media_type, attachments[item.name]))
             elif isinstance(item, Metadata):
                 metadata[item.name] = dict(item.metadata)
             elif isinstance(item, Footer):
@@ -124,6 +138,8 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
                 if record is not None:
                     records.append(record)
                     log_times.append(item.log_time_ns)
+        if footer:
+            trailing = size - stream.tell()
     except CRCValidationError as exc:
         raise CorruptTrialFile(path, f"CRC mismatch after {count} messages ({exc})") from exc
     except CorruptTrialFile:
@@ -145,8 +161,11 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
         problem = "file has no footer: the recorder did not finish"
     if require_complete and not complete:
         raise CorruptTrialFile(path, problem)
+    algorithm = metadata.get(INTEGRITY_METADATA, {}).get("algorithm")
+    # A v1 file (sufia 0.1.0) is identified by its chain alone; anything newer, finished or not, is sealed.
+    head = chain.head if algorithm == CHAIN_V1 else seal(header.trial_id, chain.head, count, digests)
     return TrialFile(path, header, attachments, records, log_times, metadata, outcome, complete, problem,
-                     count, chain.head, topic_counts)
+                     count, head, topic_counts, chain.head, digests, trailing)
 
 
 def _read_header(path: Path, message: RawMessage) -> TrialHeader:

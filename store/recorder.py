@@ -15,6 +15,7 @@ the MCAP sequence field numbers messages in write order.
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import math
 import os
@@ -28,8 +29,10 @@ from mcap.writer import CompressionType, Writer
 
 from sufia.store import signing
 from sufia.store.codecs import ChannelSpec, encode, record_sim_time
-from sufia.store.errors import RecorderError, TrialExists
-from sufia.store.integrity import CHAIN_ALGORITHM, HashChain
+from sufia.store.errors import RecorderError, StoreIOError, TrialExists
+from sufia.store.file_seal import CHAIN_V2, AttachmentDigest, attachment_digest, seal
+from sufia.store.integrity import HashChain
+from sufia.store.ledger import trial_entry
 from sufia.store.reader import INTEGRITY_METADATA
 from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
 from sufia.store.summarize import SummaryBuilder
@@ -100,6 +103,8 @@ class TrialRecorder:
         self._channels: dict[ChannelSpec, int] = {}
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._chain = HashChain(header.trial_id)
+        self._attachment_digests: list[AttachmentDigest] = []
+        self._io_error: StoreIOError | None = None
         self._builder = SummaryBuilder(header, str(self.path.relative_to(store.path)))
         self._last_log_time = 0
         self._sequence = 0
@@ -112,10 +117,13 @@ class TrialRecorder:
     def __enter__(self) -> "TrialRecorder":
         if self._writer is not None or self._summary is not None:
             raise RecorderError(f"recorder of trial {self.trial_id!r} was already entered")
+        self.store.require_writable(f"record trial {self.trial_id}")
         try:
             self._file = open(self.path, "xb")
         except FileExistsError:
             raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
+        except OSError as exc:
+            raise StoreIOError(self.path, exc) from exc
         self._started = time.monotonic()
         try:
             self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
@@ -123,16 +131,25 @@ class TrialRecorder:
             for name, data in self.attachments.items():
                 media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
                 self._writer.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=bytes(data))
+                self._attachment_digests.append(attachment_digest(name, media_type, bytes(data)))
             self._write(self.header)
             self._flush()  # header and attachments reach the disk before anything else happens
             self.store.index.put_trial(self._builder.summary("incomplete", None),
                                        **self._builder.index_kwargs(None, 0, with_children=False))
+        except OSError as exc:
+            self._close_file()
+            raise StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete") from exc
         except BaseException:
             self._close_file()  # __exit__ will not run; the file stays as an incomplete trial for reindex
             raise
         return self
 
     def __exit__(self, exc_type: Any, exc: BaseException | None, _tb: Any) -> bool:
+        if self._io_error is not None:
+            # The disk failed under this trial: nothing more can be written to it. The index row written
+            # at the start says "incomplete", and reindex reads the file up to its last whole chunk.
+            self._close_file()
+            raise self._io_error from (exc if exc is not self._io_error else None)
         if self._summary is None and self._writer is not None:
             reason = f"{exc_type.__name__}: {exc}" if exc_type else "recorder closed without finish()"
             try:
@@ -167,9 +184,14 @@ class TrialRecorder:
         if isinstance(record, TrialOutcome):
             raise RecorderError("the TrialOutcome is given to finish(), not emitted")
         with self._lock:
-            self._write(record)
-            if isinstance(record, FLUSH_AFTER) or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
-                self._flush()
+            if self._io_error is not None:
+                raise self._io_error
+            try:
+                self._write(record)
+                if isinstance(record, FLUSH_AFTER) or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
+                    self._flush()
+            except OSError as exc:
+                raise self._disk_failed(exc) from exc
 
     def _write(self, record: Any) -> None:
         log_time = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
@@ -221,6 +243,12 @@ class TrialRecorder:
             self._channels[spec] = channel_id
         return channel_id
 
+    def _disk_failed(self, exc: OSError) -> StoreIOError:
+        """Remember the first I/O error: the trial stays 'incomplete' and every later write fails the same way."""
+        self._io_error = StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete")
+        self._writer = None
+        return self._io_error
+
     def _flush(self) -> None:
         self._writer.flush()
         self._last_flush_ns = self._last_log_time
@@ -229,11 +257,16 @@ class TrialRecorder:
         return time.monotonic() - self._started
 
     def finish(self, outcome: TrialOutcome | None) -> TrialSummary:
-        """Write the outcome, close the file, index the trial; returns its index row.
+        """Write the outcome, close the file, enter it in the ledger, index it; returns its index row.
 
         Only imported trials (header.imported) finish without an outcome."""
         with self._lock:
-            return self._finish(outcome)
+            if self._io_error is not None:
+                raise self._io_error
+            try:
+                return self._finish(outcome)
+            except OSError as exc:
+                raise self._disk_failed(exc) from exc
 
     def _finish(self, outcome: TrialOutcome | None) -> TrialSummary:
         if self._writer is None:
@@ -246,29 +279,46 @@ class TrialRecorder:
             if outcome.wall_time_s == 0.0:
                 outcome = outcome.model_copy(update={"wall_time_s": self._wall()})
             self._write(outcome)
+        sealed = self.chain_head
         self._writer.add_metadata(INTEGRITY_METADATA, {
-            "algorithm": CHAIN_ALGORITHM, "chain_head": self._chain.head, "message_count": str(self._chain.count),
-            "trial_id": self.trial_id,
+            "algorithm": CHAIN_V2, "chain_head": sealed, "message_chain_head": self._chain.head,
+            "message_count": str(self._chain.count), "trial_id": self.trial_id,
+            "attachments": json.dumps({a.name: a.sha256 for a in self._attachment_digests}, sort_keys=True),
         })
         self._writer.finish()
-        self._close_file()
+        self._close_file(raise_errors=True)
         sha = file_sha256(self.path)
         summary = self._builder.summary("complete", sha)
-        self.store.index.put_trial(summary, **self._builder.index_kwargs(self._chain.head, self._chain.count))
-        signing.sign_if_configured(self.store, summary, self._chain.head)
+        # The ledger first: it is the anchor, and the index can always be rebuilt from the file.
+        self.store.ledger_append(trial_entry(
+            self.trial_id, summary.file, sha, CHAIN_V2, sealed, self._chain.count,
+            {a.name: a.sha256 for a in self._attachment_digests}))
+        self.store.index.put_trial(summary, **self._builder.index_kwargs(sealed, self._chain.count))
+        signing.sign_if_configured(self.store, summary, sealed)
         self._summary = summary
         return summary
 
-    def _close_file(self) -> None:
+    def _close_file(self, raise_errors: bool = False) -> None:
         self._writer = None
-        if self._file is not None and not self._file.closed:
+        if self._file is None or self._file.closed:
+            return
+        try:
             self._file.flush()
             os.fsync(self._file.fileno())
-            self._file.close()
+        except OSError:
+            if raise_errors:
+                raise
+        finally:
+            try:
+                self._file.close()
+            except OSError:  # a full disk fails the close's flush too; the descriptor is released anyway
+                if raise_errors:
+                    raise
 
     @property
     def chain_head(self) -> str:
-        return self._chain.head
+        """The seal (file_seal.py) of what has been written so far: messages, count, attachments, trial id."""
+        return seal(self.trial_id, self._chain.head, self._chain.count, self._attachment_digests)
 
     @property
     def summary(self) -> TrialSummary | None:

@@ -12,8 +12,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sufia.errors import UnknownName, UsageError
-from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
+from sufia.store.errors import CorruptTrialFile, StoreError, StoreIOError, StoreReadOnly, TrialNotFound
 from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
+from sufia.store.ledger import Ledger
 from sufia.store.summary import TrialSummary
 
 if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
@@ -37,17 +38,32 @@ class ReindexReport:
     """Index rows whose file is gone: kept, marked status 'missing'."""
     corrupt: dict[str, str] = field(default_factory=dict)
     """File name -> why it could not be read."""
+    tampered: dict[str, str] = field(default_factory=dict)
+    """File name -> how it disagrees with the ledger or its own name (indexed only if its name is its id)."""
+    error: str | None = None
+    """Why reindexing stopped early (a full disk): what was indexed before stays."""
 
     def as_dict(self) -> dict[str, Any]:
-        return {"indexed": len(self.indexed), "incomplete": self.incomplete, "missing": self.missing,
-                "corrupt": self.corrupt}
+        out = {"indexed": len(self.indexed), "incomplete": self.incomplete, "missing": self.missing,
+               "corrupt": self.corrupt, "tampered": self.tampered}
+        if self.error:
+            out["error"] = self.error
+        return out
+
+
+def _is_read_only(path: Path) -> bool:
+    """A store we may not write: its directory or its index is not writable (a read-only mount, a copy)."""
+    index = path / INDEX_FILE
+    return not os.access(path, os.W_OK) or (index.exists() and not os.access(index, os.W_OK))
 
 
 class Store:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, read_only: bool = False):
         self.path = Path(path)
+        self.read_only = read_only
         self.trials_dir = self.path / TRIALS_DIR
-        self.index = Index(self.path / INDEX_FILE)
+        self.index = Index(self.path / INDEX_FILE, read_only=read_only)
+        self.ledger = Ledger(self.path)
 
     # ------------------------------------------------------------ opening
     @classmethod
@@ -75,11 +91,31 @@ class Store:
             raise StoreError(f"{marker} does not describe a sufia store (format {info.get('format')!r})")
         if int(info.get("version", 0)) > STORE_VERSION:
             raise StoreError(f"store {path} has format version {info['version']}, newer than this sufia ({STORE_VERSION})")
-        (path / TRIALS_DIR).mkdir(exist_ok=True)
-        store = cls(path)
+        read_only = _is_read_only(path)
+        if not read_only:
+            (path / TRIALS_DIR).mkdir(exist_ok=True)
+        store = cls(path, read_only=read_only)
         if store.index.rebuilt:
-            store.reindex()
+            store.reindex()  # on a read-only store, into an index held in memory
         return store
+
+    def require_writable(self, action: str) -> None:
+        if self.read_only:
+            raise StoreReadOnly(self.path, action)
+
+    def ledger_append(self, entry: dict[str, Any]) -> dict[str, Any]:
+        """Append to the store's ledger; with SUFIA_SIGNING_KEY the new head is signed, and the first
+        signed trial records the store's signing policy (signed, with that key) in the ledger."""
+        from sufia.store import signing, signing_policy
+
+        key = signing.configured_key()
+        if key is None:
+            return self.ledger.append(entry)
+        sign = signing_policy.head_signer(self.path, key)
+        if not self.ledger.read().policies():
+            self.ledger.append(signing_policy.policy_entry([signing.public_pem(key.public_key())],
+                                                           "the first trial signed with SUFIA_SIGNING_KEY"), sign)
+        return self.ledger.append(entry, sign)
 
     def close(self) -> None:
         self.index.close()
@@ -154,24 +190,45 @@ class Store:
 
     # ------------------------------------------------------------ rebuilding
     def reindex(self) -> ReindexReport:
-        """Rebuild every index row from the trial files alone; rows whose file vanished become 'missing'."""
-        from sufia.store.reader import read_trial_file
+        """Rebuild every index row from the trial files alone; rows whose file vanished become 'missing'.
 
+        The ledger is read, never written: a file that disagrees with its ledger entry is listed in
+        ``tampered`` (and verify fails on it); a file named after another trial id is not indexed at all.
+        A full disk stops the rebuild with StoreIOError, whose ``report`` says what was indexed."""
+        from sufia.store.reader import read_trial_file
+        from sufia.store.recorder import file_sha256
+
+        if not self.index.in_memory:
+            self.require_writable("rebuild its index")
+        ledger = self.ledger.read().trials()
         report = ReindexReport()
         on_disk = set()
-        for path in sorted(self.trials_dir.glob("*.mcap")):
-            try:
-                trial = read_trial_file(path)
-            except CorruptTrialFile as exc:
-                report.corrupt[path.name] = exc.reason
-                continue
-            on_disk.add(trial.trial_id)
-            self.index_file(trial)
-            (report.indexed if trial.complete else report.incomplete).append(trial.trial_id)
-        for row in self.index.trial_rows():
-            if row["id"] not in on_disk and not (self.path / row["file"]).exists():
-                self.index.set_status(row["id"], "missing")
-                report.missing.append(row["id"])
+        try:
+            for path in sorted(self.trials_dir.glob("*.mcap")):
+                try:
+                    trial = read_trial_file(path)
+                except CorruptTrialFile as exc:
+                    report.corrupt[path.name] = exc.reason
+                    continue
+                if trial.trial_id != path.stem:
+                    report.tampered[path.name] = f"holds trial {trial.trial_id!r}: a file is named after its trial id"
+                    continue
+                on_disk.add(trial.trial_id)
+                entry = ledger.get(trial.trial_id)
+                if entry is not None and entry.get("file_sha256") != file_sha256(path):
+                    report.tampered[path.name] = f"sha256 differs from ledger entry {entry.get('seq')}"
+                if trial.trailing_bytes:
+                    report.tampered[path.name] = f"{trial.trailing_bytes} bytes after the MCAP footer"
+                self.index_file(trial)
+                (report.indexed if trial.complete else report.incomplete).append(trial.trial_id)
+            for row in self.index.trial_rows():
+                if row["id"] not in on_disk and not (self.path / row["file"]).exists():
+                    self.index.set_status(row["id"], "missing")
+                    report.missing.append(row["id"])
+        except StoreIOError as exc:
+            report.error = str(exc)
+            exc.report = report
+            raise
         return report
 
     def index_file(self, trial: "TrialFile") -> TrialSummary:

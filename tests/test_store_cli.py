@@ -83,7 +83,7 @@ def test_errors_name_the_offending_value_and_exit_2(store_path, tmp_path):
 def test_reindex_export_and_import_commands(store_path, tmp_path):
     reindex = sufia("store", "reindex", "--store", store_path, "--format", "json")
     assert reindex.returncode == 0, reindex.stderr
-    assert json.loads(reindex.stdout) == {"indexed": 2, "incomplete": [], "missing": [], "corrupt": {}}
+    assert json.loads(reindex.stdout) == {"indexed": 2, "incomplete": [], "missing": [], "corrupt": {}, "tampered": {}}
     bag = tmp_path / "lift_bag"
     export = sufia("export", "t-lift", "--store", store_path, "--to", "rosbag2", "--out", bag, "--format", "json")
     assert export.returncode == 0, export.stderr

@@ -126,12 +126,13 @@ def test_signed_manifest_verifies_and_catches_tampering(store, tmp_path, monkeyp
     assert "signature" in whats(verify_trial(store, "unsigned"))  # a key is configured but the trial has no manifest
 
 
-def test_signature_without_configured_key_is_untrusted(store, tmp_path, monkeypatch):
+def test_signer_is_trusted_by_the_store_policy_not_the_environment(store, tmp_path, monkeypatch):
     key_file = tmp_path / "k.pem"
     key_file.write_bytes(Ed25519PrivateKey.generate().private_bytes(
         serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
     monkeypatch.setenv(SIGNING_KEY_ENV, str(key_file))
     record_trial(store, "s", SMALL)
     monkeypatch.delenv(SIGNING_KEY_ENV)
-    report = verify_trial(store, "s")
-    assert report.ok and report.signature == "valid (untrusted signer)"
+    report = verify_trial(store, "s")  # the first signed trial recorded the key in the ledger's signing policy
+    assert report.ok and report.signature == "valid", report.as_dict()
+    assert [e["kind"] for e in store.ledger.read().entries] == ["signing-policy", "trial"]
