@@ -37,8 +37,11 @@ class StoreReadOnly(UsageError):
     """A command that must write was given a store it cannot write (a read-only mount or copy)."""
 
     def __init__(self, store_path: object, action: str):
-        self.store_path = store_path
+        self.store_path, self.action = store_path, action
         super().__init__(f"store {store_path} is read-only: cannot {action} (read commands work on it as it is)")
+
+    def __reduce__(self):  # crosses from worker processes
+        return (type(self), (self.store_path, self.action))
 
 
 class StoreIOError(SufiaError):
@@ -47,6 +50,9 @@ class StoreIOError(SufiaError):
     exit_code = 1  # an infrastructure failure, not bad input
 
     def __init__(self, path: object, error: BaseException, detail: str = ""):
-        self.path, self.error = path, error
+        self.path, self.error, self.detail = path, error, detail
         reason = getattr(error, "strerror", None) or str(error)
         super().__init__(f"cannot write {path}: {reason}" + (f" ({detail})" if detail else ""))
+
+    def __reduce__(self):  # crosses from worker processes (the OSError goes as its text)
+        return (type(self), (self.path, OSError(getattr(self.error, "errno", None), str(getattr(self.error, "strerror", None) or self.error)), self.detail))

@@ -30,16 +30,87 @@ def key_fingerprint(public_pem: str) -> str:
 
 
 def policy_entry(public_keys: list[str], reason: str) -> dict[str, Any]:
-    return {"kind": "signing-policy", "signed": True, "public_keys": sorted(set(public_keys)), "reason": reason}
+    return {"kind": "signing-policy", "signed": True, "public_keys": sorted({k.strip() for k in public_keys}),
+            "reason": reason}
+
+
+def _authorization_valid(entry: dict[str, Any], keys: set[str]) -> bool:
+    """A policy entry after the first must be signed by a key already in force."""
+    auth = entry.get("authorization") or {}
+    signer = str(auth.get("public_key", "")).strip()
+    if signer not in keys:
+        return False
+    try:
+        public = serialization.load_pem_public_key(signer.encode())
+        assert isinstance(public, Ed25519PublicKey)
+        public.verify(base64.b64decode(auth["signature"]), canonical(_policy_content(entry)))
+    except (ValueError, KeyError, TypeError, AssertionError, InvalidSignature):
+        return False
+    return True
+
+
+def _policy_content(entry: dict[str, Any]) -> dict[str, Any]:
+    return {k: entry.get(k) for k in ("kind", "signed", "public_keys", "reason")}
+
+
+def _walk_policies(ledger: LedgerState, seq: int | None) -> tuple[set[str], list[str]]:
+    keys: set[str] = set()
+    problems = []
+    for entry in ledger.policies():
+        if seq is not None and entry.get("seq", 0) >= seq:
+            break
+        new = {str(k).strip() for k in entry.get("public_keys", [])}
+        if not keys or _authorization_valid(entry, keys):
+            keys |= new
+        else:
+            problems.append(f"ledger entry {entry.get('seq')}: signing-policy change not signed by a key already in force")
+    return keys, problems
 
 
 def keys_in_force(ledger: LedgerState, seq: int | None = None) -> list[str]:
     """The public keys of the policy in force before ledger entry ``seq`` (all policies when None)."""
-    keys: set[str] = set()
-    for entry in ledger.policies():
-        if seq is None or entry.get("seq", 0) < seq:
-            keys.update(entry.get("public_keys", []))
-    return sorted(keys)
+    return sorted(_walk_policies(ledger, seq)[0])
+
+
+def policy_problems(ledger: LedgerState) -> list[str]:
+    return _walk_policies(ledger, None)[1]
+
+
+def load_public_pem(path: Path) -> str:
+    """The PEM public key in a file holding a public or a private Ed25519 key."""
+    from sufia.store.errors import StoreError
+    from sufia.store.signing import public_pem
+
+    data = Path(path).read_bytes()
+    try:
+        key = serialization.load_pem_public_key(data)
+    except ValueError:
+        try:
+            key = serialization.load_pem_private_key(data, password=None).public_key()
+        except (ValueError, TypeError) as exc:
+            raise StoreError(f"{path} holds no PEM Ed25519 key: {exc}") from None
+    if not isinstance(key, Ed25519PublicKey):
+        raise StoreError(f"{path} is not an Ed25519 key")
+    return public_pem(key)
+
+
+def authorized_policy(ledger: LedgerState, new_key: str, signer: Ed25519PrivateKey | None) -> dict[str, Any]:
+    """A policy entry adding ``new_key``; after the first policy it must be signed by a key in force."""
+    from sufia.errors import UsageError
+    from sufia.store.signing import SIGNING_KEY_ENV, public_pem
+
+    keys = set(keys_in_force(ledger))
+    if signer is None:
+        raise UsageError(f"set {SIGNING_KEY_ENV} to a signing key: the ledger head is signed with it after the change")
+    if not keys:  # the store becomes signed: by the new key and the one signing the head
+        return policy_entry([new_key, public_pem(signer.public_key())], "sufia store ledger trust")
+    if public_pem(signer.public_key()).strip() not in keys:
+        raise UsageError(f"the store already has a signing policy: set {SIGNING_KEY_ENV} to one of its keys "
+                         f"({', '.join(map(key_fingerprint, sorted(keys)))}) to add another")
+    entry = policy_entry(sorted(keys | {new_key.strip()}), "sufia store ledger trust")
+    entry["authorization"] = {"public_key": public_pem(signer.public_key()),
+                              "signature": base64.b64encode(signer.sign(canonical(_policy_content(entry)))).decode()}
+    return entry
 
 
 def head_document(entry: dict[str, Any], key: Ed25519PrivateKey) -> dict[str, Any]:
@@ -67,8 +138,8 @@ def check_head(store_path: Path, ledger: LedgerState) -> tuple[str, list[str]]:
     keys = keys_in_force(ledger)
     path = Path(store_path) / HEAD_FILE
     if not path.is_file():
-        return "unsigned", ([f"ledger head is not signed ({HEAD_FILE} missing) though the store's signing policy requires it"]
-                            if keys else [])
+        return "unsigned", policy_problems(ledger) + (
+            [f"ledger head is not signed ({HEAD_FILE} missing) though the store's signing policy requires it"] if keys else [])
     try:
         document = json.loads(path.read_text())
         public = serialization.load_pem_public_key(document["public_key"].encode())
@@ -76,7 +147,7 @@ def check_head(store_path: Path, ledger: LedgerState) -> tuple[str, list[str]]:
         public.verify(base64.b64decode(document["signature"]), canonical({"seq": document["seq"], "head": document["head"]}))
     except (OSError, ValueError, KeyError, AssertionError, InvalidSignature) as exc:
         return "invalid", [f"ledger head signature in {path} does not verify ({type(exc).__name__})"]
-    problems = []
+    problems = policy_problems(ledger)
     signer = key_fingerprint(document["public_key"])
     if keys and document["public_key"].strip() not in {k.strip() for k in keys}:
         problems.append(f"ledger head signed by {signer}, which is not a key of the store's signing policy")

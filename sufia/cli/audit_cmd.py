@@ -72,6 +72,7 @@ def annotate(
 
     opened = open_store(store)
     opened.get(trial_id)  # unknown id -> clear error before anything is written
+    opened.require_writable(f"annotate trial {trial_id}")
     entry = AnnotationLog(opened.path).append(trial_id, reviewer, verdict, reason)
     if output_format is OutputFormat.json:
         print_json(entry.model_dump())
@@ -79,57 +80,45 @@ def annotate(
         console.print(f"annotation {entry.seq} on {trial_id}: {entry.verdict} by {entry.reviewer} ({entry.sha256[:16]})")
 
 
-def _problems(result: dict) -> list[str]:
-    """The mismatches an IntegrityReport lists, as lines of text."""
-    lines = []
-    for key in ("problems", "differences", "mismatches", "errors", "changes"):
-        value = result.get(key)
-        if isinstance(value, list):
-            for item in value:
-                if isinstance(item, dict) and {"what", "recorded", "found"} <= set(item):
-                    lines.append(f"{item['what']}: recorded {item['recorded']!r}, found {item['found']!r}")
-                elif isinstance(item, dict):
-                    lines.append(", ".join(f"{k}={v}" for k, v in item.items()))
-                else:
-                    lines.append(str(item))
-        elif isinstance(value, dict):
-            lines += [f"{k}: {v}" for k, v in value.items()]
-    if result.get("error"):
-        lines.append(str(result["error"]))
-    return lines
-
-
 @audit_app.command("verify")
 def verify(
     trial_id: Optional[str] = typer.Argument(None, help="Trial id (or --all)."),
-    all_trials: bool = typer.Option(False, "--all", help="Verify every trial of the store."),
+    all_trials: bool = typer.Option(False, "--all", help="Verify every trial: every file, index row and ledger entry."),
     store: Optional[Path] = STORE_OPTION,
     output_format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
-    """Recompute file hash, hash chain (and signature) of a trial and compare with its index row; exit 1 on mismatch."""
-    from sufia.reports.audit import run_verify
+    """Check trial files against the store ledger, their own seal and name, and the index rows re-derived
+    from them (and signatures under the store's signing policy); exit 1 on any difference."""
+    from sufia.store.verification import verify_store
 
     if (trial_id is None) == (not all_trials):
         raise UsageError("give a trial id or --all (not both)")
     opened = open_store(store)
-    ids = [s.id for s in opened.trials()] if all_trials else [trial_id]
     if not all_trials:
-        opened.get(trial_id)
-    results = {tid: run_verify(opened, tid) for tid in ids}
-    failed = [tid for tid, result in results.items() if result.get("ok") is not True]
+        opened.trial_file(trial_id)  # a malformed id is a usage error
+    result = verify_store(opened, None if all_trials else [trial_id])
+    ledger = result.ledger
+    failed = [tid for tid, report in result.trials.items() if not report.ok]
     if output_format is OutputFormat.json:
-        print_json({"ok": not failed, "trials": results})
+        print_json(result.as_dict())
     else:
-        for tid, result in results.items():
-            if result.get("ok") is True:
-                signature = result.get("signature")
-                console.print(f"{tid}: OK" + (f" (signature {signature})" if signature and signature != "absent" else ""))
-            else:
-                console.print(f"{tid}: MISMATCH", style="bold red")
-                for line in _problems(result) or ["(no detail given)"]:
-                    console.print(f"  {line}", highlight=False)
-    if failed:
-        raise CheckFailed(f"integrity check failed for {len(failed)} of {len(ids)} trial(s): {', '.join(failed)}")
+        state = "OK" if ledger["ok"] else "BROKEN"
+        console.print(f"ledger: {state} ({ledger['entries']} entries, head {ledger['head']}, {ledger['signature']})", soft_wrap=True,
+                      highlight=False, style=None if ledger["ok"] else "bold red")
+        for problem in ledger["problems"]:
+            console.print(f"ledger: {problem}", highlight=False, soft_wrap=True)
+        for tid, report in result.trials.items():
+            notes = [n for n in (report.ledger if report.ledger == "legacy: not in a ledger" else "",
+                                 f"signature {report.signature}" if report.signature != "absent" else "") if n]
+            if report.ok:
+                console.print(f"{tid}: OK" + (f" ({'; '.join(notes)})" if notes else ""), highlight=False)
+                continue
+            console.print(f"{tid}: MISMATCH", style="bold red")
+            for d in report.differences:  # one line per difference, naming the trial: greppable
+                console.print(f"{tid}: {d.what}: recorded {d.recorded!r}, found {d.found!r}", highlight=False, soft_wrap=True)
+    if failed or not ledger["ok"]:
+        what = [f"{len(failed)} of {len(result.trials)} trial(s): {', '.join(failed)}"] if failed else []
+        raise CheckFailed("integrity check failed for " + "; ".join(what + ([] if ledger["ok"] else ["the ledger"])))
 
 
 def register(app: typer.Typer) -> None:

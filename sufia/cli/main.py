@@ -40,6 +40,10 @@ def main() -> None:
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
+    except OSError as exc:  # the disk or the file system failed outside the store's own handling
+        where = f" {exc.filename}" if exc.filename else ""
+        err_console.print(f"[bold red]error:[/] I/O error{where}: {exc.strerror or exc}", highlight=False)
+        sys.exit(1)
     except (typer.Abort, KeyboardInterrupt):  # Ctrl-C outside a trial; a trial records it itself
         err_console.print("interrupted")
         sys.exit(130)

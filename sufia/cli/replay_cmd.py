@@ -65,6 +65,8 @@ def replay(
         ids = [t.id for t in opened.trials(where=parse_where(where)) if not t.imported and t.status == "complete" and t.parent_id is None]
         if not ids:
             raise UsageError(f"no recorded trials match --where {where!r}")
+    if not offline:  # exact and counterfactual replays are recorded as new trials; --offline only reads
+        opened.require_writable("record replays (use --offline --perception P to replay perception read-only)")
     if offline:
         if perception is None:
             raise UsageError("--offline replays perception only: give --perception MODULE")

@@ -14,6 +14,7 @@ from rich.table import Table
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
 from sufia.errors import UsageError
+from sufia.store.errors import StoreIOError
 
 SUMMARY_FIELDS = (
     "id", "task", "seed", "variant", "model", "success", "outcome", "failure_mode",
@@ -113,33 +114,24 @@ def run(
     get_perception(perception)
     store_path = resolve_store(store)
     opened = Store.open(store_path, create=True)
+    opened.require_writable("record trials")
     specs = [
         TrialSpec(task=task, seed=seed + i, variant=variant, model=model, perception=perception, prompt_path=prompt,
                   surgeon=surgeon, perturbations=parse_perturbations(perturb))
         for i in range(trials)
     ]
     results: list[dict] = []
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=err_console, transient=True,
-                  disable=surgeon == "interactive") as progress:  # a live bar would hide the surgeon's prompt
-        bar = progress.add_task(f"{task} x{trials} ({model})", total=trials)
-        if workers == 1:
-            from sufia.runner import run_trial
-
-            for spec in specs:
-                ask = _ask_surgeon if surgeon == "interactive" else None
-                backend = cached_backend(model, opened) if cache else None
-                results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask, backend=backend)))
-                progress.advance(bar)
-                if results[-1]["outcome"] == "interrupted":  # Ctrl-C: the surgeon took over; stop the batch
-                    err_console.print(f"interrupted: {len(specs) - len(results)} trial(s) not run")
-                    break
+    try:
+        _run_batch(specs, opened, store_path, results, surgeon, model, cache, workers, task, trials)
+    except StoreIOError:
+        # The disk failed: the trial in progress stays 'incomplete' in the store; report those that finished.
+        if format == OutputFormat.json:
+            results.sort(key=lambda t: t["seed"])
+            print_json({"trials": results, "summary": batch_summary(results)})
         else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_run_one, spec, str(store_path), cache) for spec in specs]
-                for future in as_completed(futures):
-                    results.append(future.result())
-                    progress.advance(bar)
+            for t in results:
+                console.print(f"finished: {t['id']} seed {t['seed']} {t['outcome']}", highlight=False)
+        raise
     results.sort(key=lambda t: t["seed"])
     document = {"trials": results, "summary": batch_summary(results)}
     if format == OutputFormat.json:
@@ -158,6 +150,38 @@ def run(
     console.print(table)
     s = document["summary"]
     console.print(f"{s['successes']}/{s['n']} succeeded; outcomes {s['outcomes']}; store {store_path}")
+
+
+def _run_batch(specs, opened, store_path, results: list[dict], surgeon: str, model: str, cache: bool, workers: int,
+               task: str, trials: int) -> None:
+    """Run the specs, appending each finished trial's JSON to ``results`` as it finishes."""
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console, transient=True,
+                  disable=surgeon == "interactive") as progress:  # a live bar would hide the surgeon's prompt
+        bar = progress.add_task(f"{task} x{trials} ({model})", total=trials)
+        if workers == 1:
+            from sufia.runner import run_trial
+
+            for spec in specs:
+                ask = _ask_surgeon if surgeon == "interactive" else None
+                backend = cached_backend(model, opened) if cache else None
+                results.append(trial_json(run_trial(spec, opened, ask_surgeon=ask, backend=backend)))
+                progress.advance(bar)
+                if results[-1]["outcome"] == "interrupted":  # Ctrl-C: the surgeon took over; stop the batch
+                    err_console.print(f"interrupted: {len(specs) - len(results)} trial(s) not run")
+                    break
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                futures = [pool.submit(_run_one, spec, str(store_path), cache) for spec in specs]
+                failure = None
+                for future in as_completed(futures):
+                    try:
+                        results.append(future.result())
+                    except StoreIOError as exc:  # the other workers' trials still finish and are reported
+                        failure = failure or exc
+                    progress.advance(bar)
+                if failure is not None:
+                    raise failure
 
 
 def register(app: typer.Typer) -> None:
