@@ -38,7 +38,7 @@ class StoreReadOnly(UsageError):
 
     def __init__(self, store_path: object, action: str):
         self.store_path, self.action = store_path, action
-        super().__init__(f"store {store_path} is read-only: cannot {action} (read commands work on it as it is)")
+        super().__init__(f"store {store_path} is read-only: cannot {action}")
 
     def __reduce__(self):  # crosses from worker processes
         return (type(self), (self.store_path, self.action))

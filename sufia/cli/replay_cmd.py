@@ -66,7 +66,7 @@ def replay(
         if not ids:
             raise UsageError(f"no recorded trials match --where {where!r}")
     if not offline:  # exact and counterfactual replays are recorded as new trials; --offline only reads
-        opened.require_writable("record replays (use --offline --perception P to replay perception read-only)")
+        opened.require_writable("record replays (--offline --perception P replays perception without writing)")
     if offline:
         if perception is None:
             raise UsageError("--offline replays perception only: give --perception MODULE")

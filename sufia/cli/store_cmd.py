@@ -23,6 +23,7 @@ def reindex(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_
     from sufia.store.errors import StoreIOError
 
     with open_store(store) as opened:
+        opened.require_writable("rebuild its index")  # even where a files-only copy is indexed in memory
         try:
             report = opened.reindex()
         except StoreIOError as exc:  # a full disk: say what was indexed, then the one-line error
