@@ -138,6 +138,7 @@ class TrialRecorder:
                                        **self._builder.index_kwargs(None, 0, with_children=False))
         except OSError as exc:
             self._close_file()
+            self._index_incomplete()
             raise StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete") from exc
         except BaseException:
             self._close_file()  # __exit__ will not run; the file stays as an incomplete trial for reindex
@@ -156,6 +157,10 @@ class TrialRecorder:
                 self.emit(Event(sim_time_s=self._last_log_time / 1e9, wall_time_s=self._wall(), event="interrupted",
                                 message=reason))
                 self.finish(self._interrupted_outcome(reason))
+            except StoreIOError as io_error:
+                if exc_type is None:
+                    raise
+                log.warning("%s", io_error)  # the caller's exception goes on; the file stays incomplete
             except Exception:
                 if exc_type is None:
                     raise
@@ -247,7 +252,17 @@ class TrialRecorder:
         """Remember the first I/O error: the trial stays 'incomplete' and every later write fails the same way."""
         self._io_error = StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete")
         self._writer = None
+        self._close_file()
+        self._index_incomplete()
         return self._io_error
+
+    def _index_incomplete(self) -> None:
+        """Best effort on a failing disk: the trial is listed as 'incomplete' (reindex refines it from the file)."""
+        start = SummaryBuilder(self.header, self._builder.file)
+        try:
+            self.store.index.put_trial(start.summary("incomplete", None), **start.index_kwargs(None, 0, with_children=False))
+        except Exception:  # noqa: BLE001 - the index may be on the same full disk; the file stays for reindex
+            log.debug("could not index incomplete trial %s", self.trial_id, exc_info=True)
 
     def _flush(self) -> None:
         self._writer.flush()

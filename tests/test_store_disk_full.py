@@ -1,0 +1,68 @@
+"""A disk that fills up under a batch: one line naming the path, the finished trials' JSON, the trial
+in progress kept as incomplete, and a store that still lists, verifies and reindexes.
+
+The store lives on a real 1 MiB tmpfs mounted in a private mount namespace (two reference trials
+are about 0.7 MB with the index); a 256 KiB filler file is removed afterwards to free space."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from mounts import command_lines, mount_namespace_reason, results, run_in_namespace
+
+REASON = mount_namespace_reason()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"needs a small tmpfs: {REASON}")
+
+
+def test_a_full_disk_keeps_what_was_recorded(tmp_path):
+    disk, out = tmp_path / "disk", tmp_path / "out"
+    disk.mkdir(), out.mkdir()
+    store = disk / "store"
+    full = {"run": ["trial", "run", "--trials", "4", "--format", "json"],
+            "ls_full": ["trial", "ls", "--format", "json"],
+            "reindex_full": ["store", "reindex", "--format", "json"]}
+    freed = {"reindex": ["store", "reindex", "--format", "json"],
+             "ls": ["trial", "ls", "--format", "json"],
+             "verify": ["audit", "verify", "--all"]}
+    script = "\n".join([
+        "set -e",
+        f"mount -t tmpfs -o size=1024k tmpfs {disk}",
+        f"head -c 262144 /dev/zero > {disk}/filler",
+        "set +e",
+        command_lines(full, str(out), sys.executable),
+        f"df -k {disk} > {out}/df.txt",
+        f"rm {disk}/filler",
+        command_lines(freed, str(out), sys.executable),
+    ])
+    done = run_in_namespace(script, env={"SUFIA_STORE": str(store), "MUJOCO_GL": "egl", "COLUMNS": "200"})
+    assert done.returncode == 0, done.stderr
+    ran = results(out, [*full, *freed])
+
+    code, stdout, stderr = ran["run"]
+    assert code == 1, (stdout, stderr)
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and str(disk) in lines[0] and ("No space left on device" in lines[0] or "disk is full" in lines[0]), stderr
+    finished = json.loads(stdout)["trials"]
+    assert 1 <= len(finished) < 4 and all(t["outcome"] == "success" for t in finished)
+    assert json.loads(ran["ls_full"][1])["trials"], ran["ls_full"]  # reading works on the full disk
+
+    code, stdout, stderr = ran["reindex_full"]  # the index cannot grow: one line, and what was indexed
+    assert "Traceback" not in stderr, stderr
+    if code != 0:
+        assert code == 1 and len(stderr.strip().splitlines()) == 1 and "index.sqlite" in stderr, stderr
+        assert "error" in json.loads(stdout)
+
+    code, stdout, stderr = ran["reindex"]  # space freed: the store is whole again
+    assert code == 0, (stdout, stderr)
+    rebuilt = json.loads(stdout)
+    in_progress = rebuilt["incomplete"] + list(rebuilt["corrupt"])
+    assert len(in_progress) == 1, rebuilt  # the trial the disk stopped
+    listed = {t["id"]: t for t in json.loads(ran["ls"][1])["trials"]}
+    assert {t["id"] for t in finished} <= set(listed)
+    verify_out = ran["verify"][1]
+    for trial in finished:
+        assert f"{trial['id']}: OK" in verify_out, verify_out
+    assert "ledger: OK" in verify_out
