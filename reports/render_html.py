@@ -73,5 +73,5 @@ def render_html(report: Report, store=None) -> str:
     return template.render(
         css=stylesheet(), filters=report.filters, n_trials=len(report.trials), compare=report.compare,
         tables=report.tables, plots=plots, thumbnails=thumbnails, thumbnail_notes=thumbnail_notes,
-        rule=report.rule.strip(), trials=trials_table(report.trials),
+        rule=report.rule.strip(), trials=trials_table(report.trials), ledger_line=report.ledger_line(),
     )

@@ -61,6 +61,8 @@ def to_markdown(report: Report) -> str:
     parts = ["# sufia report", ""]
     parts += [table_markdown(t) for t in report.tables]
     parts += ["## Failure classification rule", "", report.rule.strip(), ""]
+    if report.ledger_line():
+        parts += ["## Integrity", "", report.ledger_line(), ""]
     return "\n".join(parts)
 
 

@@ -25,6 +25,14 @@ class Report:
     tables: list[Table]
     rule: str = field(default_factory=rule_text)
     compare: tuple[str, str] | None = None
+    ledger: dict[str, Any] | None = None
+    """The store ledger's head when the report was made (head, entries, signature), to anchor the report."""
+
+    def ledger_line(self) -> str | None:
+        if not self.ledger:
+            return None
+        l = self.ledger
+        return f"Store ledger head {l['head']} ({l['entries']} entries, {l['signature']}{'' if l['ok'] else '; BROKEN'})"
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -45,6 +53,7 @@ class Report:
                 for t in self.trials
             ],
             "classification_rule": self.rule,
+            "ledger": self.ledger,
         }
 
 
@@ -76,6 +85,13 @@ def build_report(
     return Report(by, dict(filters or {}), trials, tables, compare=compare)
 
 
+def store_ledger_head(store) -> dict[str, Any]:
+    from sufia.store.verification import ledger_status
+
+    status = ledger_status(store, store.ledger.read())
+    return {k: status[k] for k in ("head", "entries", "signature", "ok")}
+
+
 def report_from_store(store, by: str = "task", compare: tuple[str, str] | None = None,
                       include_exact_replays: bool = False, **filters: Any) -> Report:
     """Report over ``store.trials(**filters)`` with the store's annotations applied.
@@ -92,6 +108,7 @@ def report_from_store(store, by: str = "task", compare: tuple[str, str] | None =
         summaries = [s for s in summaries if s.provider != "recorded"]
     annotations = AnnotationLog(store.path).latest_by_trial()
     report = build_report(summaries, annotations, by=by, compare=compare, filters=used)
+    report.ledger = store_ledger_head(store)
     if ignored is not None:
         report.tables[0].notes.append(f"--model {ignored} was ignored: the sides of --compare choose the models.")
     return report

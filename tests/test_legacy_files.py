@@ -49,6 +49,23 @@ def test_legacy_files_are_listed_and_verified(legacy_store):
     for trial_id in LEGACY_IDS:
         verified = sufia("audit", "verify", trial_id, store=legacy_store)
         assert verified.returncode == 0, verified.stdout + verified.stderr
+        # Recorded before stores had ledgers: verified by their own v1 hash chain, never adopted into one.
+        assert f"{trial_id}: OK (legacy: not in a ledger)" in verified.stdout, verified.stdout
+    assert not (legacy_store / "ledger.jsonl").exists()  # reindex does not write the ledger
+    everything = sufia("audit", "verify", "--all", store=legacy_store)
+    assert everything.returncode == 0, everything.stdout + everything.stderr
+
+
+def test_a_legacy_file_edited_after_the_fact_still_fails_its_own_chain(legacy_store, tmp_path):
+    store = tmp_path / "store"
+    shutil.copytree(legacy_store, store)
+    trial_id = LEGACY_IDS[0]
+    path = store / "trials" / f"{trial_id}.mcap"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    verified = sufia("audit", "verify", trial_id, store=store)
+    assert verified.returncode == 1 and f"{trial_id}: file_sha256" in verified.stdout, verified.stdout
 
 
 @pytest.mark.parametrize("trial_id", LEGACY_IDS)

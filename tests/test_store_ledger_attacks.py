@@ -223,3 +223,9 @@ def test_ledger_head_is_exported(signed, tmp_path):
     assert document["signed_head"]["head"] == document["ledger"]["head"] == document["entries"][-1]["entry_sha256"]
     head = sufia("store", "ledger", "head", store=source)
     assert head.returncode == 0 and document["ledger"]["head"] in head.stdout
+    report = sufia("report", "--format", "json", store=source)
+    assert report.returncode == 0, report.stderr
+    assert json.loads(report.stdout)["ledger"] == {"head": document["ledger"]["head"], "entries": 2, "ok": True,
+                                                   "signature": document["ledger"]["signature"]}
+    markdown = sufia("report", "--format", "md", store=source)
+    assert f"Store ledger head {document['ledger']['head']} (2 entries, signed by" in markdown.stdout

@@ -59,6 +59,8 @@ def report(
     if output_format is ReportFormat.table and out is None:
         for table in render_text.rich_tables(result):
             console.print(table)
+        if result.ledger_line():
+            console.print(result.ledger_line(), highlight=False, soft_wrap=True)
         return
     if output_format is ReportFormat.json and out is None:
         print_json(result.as_json())
