@@ -58,17 +58,19 @@ def main() -> None:
         result["read_and_check_n_ms"] = statistics.median(timed(large.read, 5)) * 1e3
 
         with Store.open(Path(tmp) / "store", create=True) as store:
-            with_ledger = timed(lambda: record_trial(store, None, config), n_trials)
             original = store.ledger_append
-            store.ledger_append = lambda e: e  # the same trial without the ledger append
-            without = timed(lambda: record_trial(store, None, config), n_trials)
-            store.ledger_append = original
+            with_ledger, without = [], []
+            for _ in range(n_trials):  # interleaved, so load on the machine hits both alike
+                with_ledger += timed(lambda: record_trial(store, None, config), 1)
+                store.ledger_append = lambda e: e  # the same trial without the ledger append
+                without += timed(lambda: record_trial(store, None, config), 1)
+                store.ledger_append = original
             result["record_trial_ms"] = statistics.median(with_ledger) * 1e3
             result["record_with_ledger_ratio"] = statistics.median(with_ledger) / statistics.median(without)
             start = time.perf_counter()
             verified = verify_store(store)
             elapsed = time.perf_counter() - start
-            result["verify_store_trials"] = len(verified.trials)
+            result["verify_store_trials"] = len(verified.trials)  # half of them not in the ledger: reported
             result["verify_store_per_trial_ms"] = elapsed / len(verified.trials) * 1e3
     print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()}))
 

@@ -127,6 +127,13 @@ class Ledger:
             lines.pop()
         return check_lines(lines)
 
+    def has_signing_policy(self) -> bool:
+        """Whether any line is a signing-policy entry (a byte search: canonical lines have no spaces)."""
+        try:
+            return b'"kind":"signing-policy"' in self.path.read_bytes()
+        except FileNotFoundError:
+            return False
+
     def append(self, entry: dict[str, Any], after_append=None) -> dict[str, Any]:
         """Append one entry (seq, prev, time and entry_sha256 are filled in); returns it as written.
 

@@ -112,7 +112,7 @@ class Store:
         if key is None:
             return self.ledger.append(entry)
         sign = signing_policy.head_signer(self.path, key)
-        if not self.ledger.read().policies():
+        if not self.ledger.has_signing_policy():
             self.ledger.append(signing_policy.policy_entry([signing.public_pem(key.public_key())],
                                                            "the first trial signed with SUFIA_SIGNING_KEY"), sign)
         return self.ledger.append(entry, sign)

@@ -149,7 +149,7 @@ def _check_ledger(report: TrialVerification, trial: "TrialFile", entry: dict[str
         if trial.chain_algorithm == CHAIN_V1:
             report.ledger = LEGACY  # recorded before stores had ledgers: only its own chain vouches for it
         elif trial.complete:
-            report.differ("ledger", "an entry for the trial", "none: this file was not finished into this store's ledger")
+            report.differ("ledger", "an entry for the trial", "none: no recorder of this store entered this file")
         return
     report.check("ledger.chain_head", entry.get("chain_head"), trial.chain_head)
     report.check("ledger.message_count", entry.get("message_count"), trial.message_count)

@@ -62,8 +62,7 @@ def test_a_torn_last_line_is_reported_and_the_next_append_starts_a_fresh_line(tm
     assert written["seq"] == 1
     state = ledger.read()
     assert [e.get("trial_id") for e in state.entries] == ["a", "b"]
-    assert state.problems == ["line 2: not JSON (Unterminated string starting at: line 1 column 12 (char 11))"] or \
-        (len(state.problems) == 1 and state.problems[0].startswith("line 2: not JSON"))
+    assert len(state.problems) == 1 and state.problems[0].startswith("line 2: not JSON"), state.problems
 
 
 def test_ledger_entry_names_what_the_recorder_wrote(tmp_path):
@@ -82,3 +81,31 @@ def test_ledger_entry_names_what_the_recorder_wrote(tmp_path):
 
     assert entry["attachments"]["scene.xml"] == hashlib.sha256(SCENE_XML).hexdigest()
     assert json.loads(trial.metadata["sufia.integrity"]["attachments"]) == entry["attachments"]
+
+
+def test_a_hundred_byte_flips_are_all_caught_after_a_reindex(tmp_path):
+    """Flips anywhere (chunks, message index, summary, schemas, attachments, footer) survive no reindex."""
+    import random
+    import shutil
+
+    from sufia.store.synthetic import StreamConfig, record_trial
+
+    pristine = tmp_path / "pristine"
+    with Store.open(pristine, create=True) as store:
+        record_trial(store, "t", StreamConfig(duration_s=0.3, frame_rate_hz=4.0, resolution=32))
+    size = (pristine / "trials" / "t.mcap").stat().st_size
+    rng = random.Random(7)
+    caught = []
+    for n, offset in enumerate(sorted(rng.sample(range(size), 100))):
+        copy = tmp_path / f"flip{n}"
+        shutil.copytree(pristine, copy)
+        path = copy / "trials" / "t.mcap"
+        data = bytearray(path.read_bytes())
+        data[offset] ^= 1 << rng.randrange(8)
+        path.write_bytes(bytes(data))
+        with Store.open(copy) as store:
+            store.reindex()
+            report = verify_store(store).trials["t"]
+        caught.append(not report.ok and any(d.what in ("ledger.file_sha256", "file") for d in report.differences))
+        shutil.rmtree(copy)
+    assert sum(caught) == 100, [i for i, c in enumerate(caught) if not c]

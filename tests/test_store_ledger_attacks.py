@@ -229,3 +229,42 @@ def test_ledger_head_is_exported(signed, tmp_path):
                                                    "signature": document["ledger"]["signature"]}
     markdown = sufia("report", "--format", "md", store=source)
     assert f"Store ledger head {document['ledger']['head']} (2 entries, signed by" in markdown.stdout
+
+
+def test_a_foreign_trial_file_dropped_into_the_store_is_not_in_its_ledger(store, signed):
+    path, a, _ = store
+    other_store, other_id, _ = signed
+    shutil.copy(other_store / "trials" / f"{other_id}.mcap", path / "trials")
+    reindexed, verified = reindex_then_verify(path)
+    assert verified.returncode == 1
+    assert any(line.startswith(f"{other_id}: ledger: recorded 'an entry for the trial', found 'none")
+               for line in lines_naming(verified.stdout, other_id)), verified.stdout
+    assert f"{a}: OK" in verified.stdout
+
+
+def test_trusting_a_second_key_needs_a_key_in_force(signed, tmp_path):
+    source, trial_id, key_file = signed
+    path = tmp_path / "store"
+    shutil.copytree(source, path)
+    second = tmp_path / "second.pem"
+    write_key(second)
+    refused = sufia("store", "ledger", "trust", second, store=path, env={"SUFIA_SIGNING_KEY": str(second)})
+    assert refused.returncode == 2 and "already has a signing policy" in refused.stderr
+    trusted = sufia("store", "ledger", "trust", second, store=path, env={"SUFIA_SIGNING_KEY": str(key_file)})
+    assert trusted.returncode == 0, trusted.stderr
+    done = sufia("trial", "run", "--seed", "1", "--format", "json", store=path, env={"SUFIA_SIGNING_KEY": str(second)})
+    assert done.returncode == 0, done.stderr
+    verified = sufia("audit", "verify", "--all", store=path)
+    assert verified.returncode == 0, verified.stdout
+
+    # The same change appended by hand, without an authorization by a key in force, counts for nothing.
+    forged_path = tmp_path / "forged"
+    shutil.copytree(source, forged_path)
+    from sufia.store.ledger import Ledger
+    from sufia.store.signing_policy import head_signer, policy_entry
+
+    foreign = write_key(tmp_path / "foreign.pem")
+    Ledger(forged_path).append(policy_entry([public_pem(foreign.public_key())], "attacker"), head_signer(forged_path, foreign))
+    verified = sufia("audit", "verify", "--all", store=forged_path)
+    assert verified.returncode == 1
+    assert "signing-policy change not signed by a key already in force" in verified.stdout
