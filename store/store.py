@@ -120,8 +120,8 @@ class Store:
     def close(self) -> None:
         self.index.close()
 
-    def __reduce__(self):  # a Store sent to a worker process reopens there
-        return (Store, (self.path,))
+    def __reduce__(self):  # a Store sent to a worker process reopens there (read-only stays read-only)
+        return (Store, (self.path, self.read_only))
 
     def __enter__(self) -> "Store":
         return self

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sufia.errors import UsageError
 from sufia.store.errors import CorruptTrialFile, TrialNotFound
 from sufia.store.file_seal import CHAIN_V1, INTEGRITY_KEYS
 from sufia.store.integrity import IntegrityReport
@@ -71,7 +72,12 @@ def verify_store(store: "Store", trial_ids: list[str] | None = None) -> StoreVer
         rows = {row["id"] for row in store.index.trial_rows()}
         trial_ids = sorted(on_disk | rows | set(ledger.trials()))
     for trial_id in trial_ids:
-        result.trials[trial_id] = verify_trial(store, trial_id, ledger)
+        try:
+            result.trials[trial_id] = verify_trial(store, trial_id, ledger)
+        except UsageError as exc:  # a file named so that it cannot be a trial id
+            report = TrialVerification(trial_id, f"trials/{trial_id}.mcap")
+            report.differ("file_name", "a valid trial id", str(exc))
+            result.trials[trial_id] = report
     return result
 
 

@@ -109,3 +109,17 @@ def test_a_hundred_byte_flips_are_all_caught_after_a_reindex(tmp_path):
         caught.append(not report.ok and any(d.what in ("ledger.file_sha256", "file") for d in report.differences))
         shutil.rmtree(copy)
     assert sum(caught) == 100, [i for i, c in enumerate(caught) if not c]
+
+
+def test_a_file_whose_name_cannot_be_a_trial_id_is_reported(tmp_path):
+    import shutil
+
+    from sufia.store.synthetic import StreamConfig, record_trial
+
+    with Store.open(tmp_path / "store", create=True) as store:
+        record_trial(store, "t", StreamConfig(duration_s=0.2, frame_rate_hz=5.0, resolution=32))
+        shutil.copy(store.trials_dir / "t.mcap", store.trials_dir / "no good.mcap")
+        result = verify_store(store)
+    assert result.trials["t"].ok
+    bad = result.trials["no good"]
+    assert not bad.ok and bad.differences[0].what == "file_name"
