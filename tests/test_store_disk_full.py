@@ -1,8 +1,9 @@
 """A disk that fills up under a batch: one line naming the path, the finished trials' JSON, the trial
 in progress kept as incomplete, and a store that still lists, verifies and reindexes.
 
-The store lives on a real 1 MiB tmpfs mounted in a private mount namespace (two reference trials
-are about 0.7 MB with the index); a 256 KiB filler file is removed afterwards to free space."""
+The store lives on a real 1 MiB (2 MiB for two workers) tmpfs mounted in a private mount namespace (two reference trials
+are about 0.7 MB with the index); a filler file (256 or 768 KiB) is removed afterwards to
+free space."""
 
 from __future__ import annotations
 
@@ -17,11 +18,12 @@ REASON = mount_namespace_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"needs a small tmpfs: {REASON}")
 
 
-def test_a_full_disk_keeps_what_was_recorded(tmp_path):
+@pytest.mark.parametrize("workers, disk_kib, filler_kib, trials", [("1", 1024, 256, "4"), ("2", 2048, 768, "8")])
+def test_a_full_disk_keeps_what_was_recorded(tmp_path, workers, disk_kib, filler_kib, trials):
     disk, out = tmp_path / "disk", tmp_path / "out"
     disk.mkdir(), out.mkdir()
     store = disk / "store"
-    full = {"run": ["trial", "run", "--trials", "4", "--format", "json"],
+    full = {"run": ["trial", "run", "--trials", trials, "--workers", workers, "--format", "json"],
             "ls_full": ["trial", "ls", "--format", "json"],
             "reindex_full": ["store", "reindex", "--format", "json"]}
     freed = {"reindex": ["store", "reindex", "--format", "json"],
@@ -29,8 +31,8 @@ def test_a_full_disk_keeps_what_was_recorded(tmp_path):
              "verify": ["audit", "verify", "--all"]}
     script = "\n".join([
         "set -e",
-        f"mount -t tmpfs -o size=1024k tmpfs {disk}",
-        f"head -c 262144 /dev/zero > {disk}/filler",
+        f"mount -t tmpfs -o size={disk_kib}k tmpfs {disk}",
+        f"head -c {filler_kib * 1024} /dev/zero > {disk}/filler",
         "set +e",
         command_lines(full, str(out), sys.executable),
         f"df -k {disk} > {out}/df.txt",
@@ -46,7 +48,7 @@ def test_a_full_disk_keeps_what_was_recorded(tmp_path):
     lines = [line for line in stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and str(disk) in lines[0] and ("No space left on device" in lines[0] or "disk is full" in lines[0]), stderr
     finished = json.loads(stdout)["trials"]
-    assert 1 <= len(finished) < 4 and all(t["outcome"] == "success" for t in finished)
+    assert 1 <= len(finished) < int(trials) and all(t["outcome"] == "success" for t in finished)
     assert json.loads(ran["ls_full"][1])["trials"], ran["ls_full"]  # reading works on the full disk
 
     code, stdout, stderr = ran["reindex_full"]  # the index cannot grow: one line, and what was indexed
@@ -59,7 +61,7 @@ def test_a_full_disk_keeps_what_was_recorded(tmp_path):
     assert code == 0, (stdout, stderr)
     rebuilt = json.loads(stdout)
     in_progress = rebuilt["incomplete"] + list(rebuilt["corrupt"])
-    assert len(in_progress) == 1, rebuilt  # the trial the disk stopped
+    assert 1 <= len(in_progress) <= int(workers), rebuilt  # the trial(s) the disk stopped
     listed = {t["id"]: t for t in json.loads(ran["ls"][1])["trials"]}
     assert {t["id"] for t in finished} <= set(listed)
     verify_out = ran["verify"][1]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Optional
@@ -172,14 +172,20 @@ def _run_batch(specs, opened, store_path, results: list[dict], surgeon: str, mod
                     break
         else:
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_run_one, spec, str(store_path), cache) for spec in specs]
-                failure = None
-                for future in as_completed(futures):
-                    try:
-                        results.append(future.result())
-                    except StoreIOError as exc:  # the other workers' trials still finish and are reported
-                        failure = failure or exc
-                    progress.advance(bar)
+                # At most `workers` trials in flight, so that after a disk failure no new trial starts.
+                queue, running, failure = list(specs), set(), None
+                while queue or running:
+                    while queue and failure is None and len(running) < workers:
+                        running.add(pool.submit(_run_one, queue.pop(0), str(store_path), cache))
+                    if not running:
+                        break
+                    done, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        try:
+                            results.append(future.result())
+                        except StoreIOError as exc:  # trials already running still finish and are reported
+                            failure = failure or exc
+                        progress.advance(bar)
                 if failure is not None:
                     raise failure
 
