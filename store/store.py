@@ -186,7 +186,11 @@ class Store:
             if self.index.trial_row(trial_id) is None:
                 raise TrialNotFound(trial_id, self.path)
             raise CorruptTrialFile(path, f"trial {trial_id!r} is indexed but its file is missing")
-        return read_trial_file(path, require_complete=require_complete, sensors=sensors)
+        trial = read_trial_file(path, require_complete=require_complete, sensors=sensors)
+        if trial.trial_id != trial_id:  # renamed or swapped: never replay or audit one trial as another
+            raise CorruptTrialFile(path, f"holds trial {trial.trial_id!r}, not {trial_id!r} (renamed or swapped; "
+                                         "run `sufia audit verify --all`)")
+        return trial
 
     # ------------------------------------------------------------ rebuilding
     def reindex(self) -> ReindexReport:

@@ -85,7 +85,11 @@ def test_swapped_files_are_detected(store):
     assert any(line.startswith(f"{a}: file_name: recorded '{b}'") for line in lines), verified.stdout
     assert any(f"{a}: ledger.file_sha256" in line for line in lines)
     shown = sufia("trial", "show", a, "--format", "json", store=path)
-    assert b not in shown.stdout  # the index was not rebuilt from the misnamed file
+    timeline = json.loads(shown.stdout)["timeline"]  # the index was not rebuilt from the misnamed file
+    assert timeline and {row["trial_id"] for row in timeline} == {a}
+    assert f"holds trial '{b}', not '{a}'" in shown.stdout  # and show says what the file holds
+    replayed = sufia("replay", a, store=path)  # nor is B replayed as A
+    assert replayed.returncode == 2 and f"holds trial '{b}', not '{a}'" in replayed.stderr, replayed.stderr
 
 
 def test_edited_attachment_with_recomputed_seal_is_detected(store):
