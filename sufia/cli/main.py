@@ -38,10 +38,14 @@ def main() -> None:
         # Without standalone mode click *returns* the code of a typer.Exit instead of raising it.
         returned = app(standalone_mode=False)
     except SufiaError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
+        err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)  # one line, never wrapped
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
+    except OSError as exc:  # the disk or the file system failed outside the store's own handling
+        where = f" {exc.filename}" if exc.filename else ""
+        err_console.print(f"[bold red]error:[/] I/O error{where}: {exc.strerror or exc}", highlight=False)
+        sys.exit(1)
     except (typer.Abort, KeyboardInterrupt):  # Ctrl-C outside a trial; a trial records it itself
         err_console.print("interrupted")
         sys.exit(130)
