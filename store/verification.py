@@ -19,6 +19,8 @@ from sufia.store.errors import CorruptTrialFile, TrialNotFound
 from sufia.store.file_seal import CHAIN_V1, INTEGRITY_KEYS
 from sufia.store.integrity import IntegrityReport
 from sufia.store.ledger import LedgerState
+from sufia.store.repair import REPAIR_METADATA
+from sufia.store.ros_channels import CLOCK_METADATA, clock_metadata, epoch_ns
 from sufia.store.signing_policy import check_head, key_fingerprint, keys_in_force
 
 if TYPE_CHECKING:
@@ -133,9 +135,12 @@ def _check_file(report: TrialVerification, trial: "TrialFile", trial_id: str) ->
     written = trial.metadata.get(INTEGRITY_METADATA, {})
     report.check("chain_head", written.get("chain_head"), trial.chain_head)
     report.check("message_count", int(written.get("message_count", -1)), trial.message_count)
-    extra_metadata = sorted(set(trial.metadata) - {INTEGRITY_METADATA})
+    # The clock record is derived from the chained header, so it is checked by re-deriving it.
+    extra_metadata = sorted(set(trial.metadata) - {INTEGRITY_METADATA, CLOCK_METADATA, REPAIR_METADATA})
     if extra_metadata:
-        report.differ("metadata", "only sufia.integrity", extra_metadata)
+        report.differ("metadata", "only sufia.integrity and sufia.clock", extra_metadata)
+    if CLOCK_METADATA in trial.metadata:
+        report.check("metadata.sufia.clock", trial.metadata[CLOCK_METADATA], clock_metadata(epoch_ns(trial.header)))
     if trial.chain_algorithm == CHAIN_V1:
         return
     report.check("metadata.trial_id", written.get("trial_id"), trial.header.trial_id)
@@ -168,7 +173,7 @@ def _check_row(store: "Store", report: TrialVerification, trial: "TrialFile", ro
     builder = SummaryBuilder(trial.header, row["file"])
     for record, log_time in zip(trial.records, trial.log_times_ns):
         builder.add(record, log_time)
-    status = "complete" if trial.complete else ("repaired" if "sufia.repair" in trial.metadata else "incomplete")
+    status = "complete" if trial.complete else ("repaired" if REPAIR_METADATA in trial.metadata else "incomplete")
     from_file = builder.summary(status, row["file_sha256"]).model_dump()
     for name, found in from_file.items():
         if name not in SUMMARY_FIELDS_NOT_FROM_FILE:
