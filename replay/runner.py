@@ -69,10 +69,16 @@ def _plain(value: Any) -> Any:
 
 
 def provenance_warnings(header, task_scene_sha256: str) -> list[str]:
+    """What differs between the software that recorded the trial and this one, the grasp rule first
+    (it decides what the arms hold, so a replay that diverges at a grasp is explained by it)."""
     from sufia.runner import software_versions
+    from sufia.sim.grasp import LEGACY_GRASP_RULE
 
     warnings = []
-    now = software_versions()
+    now = software_versions(header.scenario.get("grasp", "weld"))
+    recorded_rule = header.versions.get("grasp_rule", LEGACY_GRASP_RULE)
+    if recorded_rule != now["grasp_rule"]:
+        warnings.append(f"software change: recorded with grasp rule {recorded_rule}, replaying with grasp rule {now['grasp_rule']}")
     for key in ("sufia", "mujoco"):
         if header.versions.get(key) != now.get(key):
             warnings.append(f"recorded with {key} {header.versions.get(key)}, replaying with {key} {now.get(key)}")

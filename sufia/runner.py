@@ -9,7 +9,7 @@ import getpass
 import platform
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
@@ -31,6 +31,7 @@ class TrialSpec:
     instruction: str | None = None
     surgeon: str = "scripted"
     perturbations: tuple[dict, ...] = ()
+    grasp: str = "weld"  # grasp mode, sufia.sim.grasp.GRASP_MODES
     parameters: dict[str, Any] | None = None  # None: the model registry entry's parameters
     operator: str | None = None
     parent_trial_id: str | None = None
@@ -40,10 +41,14 @@ class TrialSpec:
     template: Any = None
 
 
-def software_versions() -> dict[str, str]:
+def software_versions(grasp: str = "weld") -> dict[str, str]:
+    """Versions recorded in a trial header; ``grasp_rule`` names the grasp rule of the trial's mode."""
     import mujoco
 
-    return {"sufia": __version__, "mujoco": mujoco.__version__, "python": platform.python_version()}
+    from sufia.sim.grasp import grasp_rule_name
+
+    return {"sufia": __version__, "mujoco": mujoco.__version__, "python": platform.python_version(),
+            "grasp_rule": grasp_rule_name(grasp)}
 
 
 def _operator(given: str | None) -> str:
@@ -76,7 +81,7 @@ def build_trial(spec: TrialSpec, backend=None, workspace=None):
     if spec.scenario is not None:
         scenario = Scenario.from_dict(spec.scenario)
     else:
-        scenario = task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations))
+        scenario = replace(task.sample_scenario(spec.seed, variant, perturbations=tuple(spec.perturbations)), grasp=spec.grasp)
     workspace = workspace or task.build(scenario)
     system_prompt = render_system_prompt(resolved.template, environment_info(workspace))
     return task, scenario, workspace, backend, perception, resolved, system_prompt, parameters
@@ -129,7 +134,7 @@ def run_trial(
         surgeon=spec.surgeon,
         llm_parameters=parameters,
         scene_sha256=workspace.scene_sha256,
-        versions=software_versions(),
+        versions=software_versions(scenario.grasp),
         host=socket.gethostname(),
         operator=_operator(spec.operator),
         started_at=datetime.now(timezone.utc).isoformat(),

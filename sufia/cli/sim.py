@@ -17,13 +17,14 @@ def register(app: typer.Typer) -> None:
         task: str = typer.Option(..., help="Task name, e.g. needle_lift."),
         seed: int = typer.Option(0, help="Scenario seed."),
         variant: str = typer.Option(None, help="Needle variant N1-N5 (task default when omitted)."),
+        grasp: str = typer.Option("weld", help="Grasp mode: weld (the antipodal rule, default) or friction (stiff contacts, slower)."),
         format: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
     ) -> None:
         """Run the task's state-based expert and its success checker."""
         from sufia.sim.run import solve
 
-        err_console.print(f"solving {task} seed {seed} with the expert...")
-        result = solve(task, seed, variant)
+        err_console.print(f"solving {task} seed {seed} with the expert ({grasp} grasp)...")
+        result = solve(task, seed, variant, grasp=grasp)
         if format is OutputFormat.json:
             print_json(result)
         else:

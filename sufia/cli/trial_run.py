@@ -93,6 +93,7 @@ def run(
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
+    grasp: str = typer.Option("weld", help="Grasp mode: weld (the antipodal rule, default) or friction (stiff contacts, slower)."),
     store: Optional[Path] = STORE_OPTION,
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
@@ -111,11 +112,14 @@ def run(
     if get_model_spec(model).provider == "recorded":
         raise UsageError("model 'recorded' serves a recorded trial's answers: use `sufia replay ID`")
     get_perception(perception)
+    from sufia.sim.grasp import grasp_rule_name
+
+    grasp_rule_name(grasp)  # an unknown mode is a usage error before anything runs
     store_path = resolve_store(store)
     opened = Store.open(store_path, create=True)
     specs = [
         TrialSpec(task=task, seed=seed + i, variant=variant, model=model, perception=perception, prompt_path=prompt,
-                  surgeon=surgeon, perturbations=parse_perturbations(perturb))
+                  surgeon=surgeon, perturbations=parse_perturbations(perturb), grasp=grasp)
         for i in range(trials)
     ]
     results: list[dict] = []

@@ -1,38 +1,71 @@
-"""Grasping by an activated weld constraint, in the style of SurRoL.
+"""Grasping, in one of two modes (``GRASP_MODES``), chosen per trial by ``Scenario.grasp``.
 
-Why a weld rather than friction: a friction grasp of a sub-millimetre needle wire only holds with
-very stiff contacts (solimp 0.999, solref 0.002, elliptic cones, impratio >= 10, see DESIGN.md),
-which cost several times the simulation speed and are sensitive to the exact jaw angle; the
-paper's simulator (ORBIT-Surgical) and SurRoL both attach the object once it is properly
-grasped. The weld keeps the physics honest where it matters for the tasks: it engages only when
+``weld`` (the default): an activated weld constraint, in the style of SurRoL, that engages only
+when the grasp is earned. While a close command is pending, every step the antipodal rule
+(:mod:`sufia.sim.grasp_rule`) is applied to each graspable object both jaws touch: inner faces on
+the object, contact normals inside the friction cone of the closing axis, a cross-section that
+fits the jaws. A needle pinched along its wire, a shunt pressed end to end or a rim touched by
+the jaw tips is not grasped; the jaws keep colliding with it and push it. Once engaged, the weld
+holds the object at the relative pose it had at that moment, until the jaw is commanded open, a
+``grasp_slip`` perturbation fires, or the grasp slips under its load by the deterministic rule of
+:mod:`sufia.sim.grasp_slip` (a marginal grasp: near the cone's edge, or far from the centre of
+mass).
 
-  1. the jaw of that arm is closing (a close command was given and not yet satisfied), and
-  2. both jaws are in contact with the same graspable object,
+``friction``: no weld; the jaws hold by friction with stiff contacts
+(:mod:`sufia.sim.grasp_friction`). Slower; the physics the weld rule is calibrated against.
 
-so a gripper that closes beside the needle, above it, or with only one jaw on it grasps nothing.
-The weld holds the object at the relative pose it had at the moment of engagement; it is
-released as soon as the jaw is commanded open (or by a ``grasp_slip`` perturbation). The jaws
-keep colliding with the object throughout, so the object still pushes and is pushed by them.
+Why a weld by default: a friction grasp of a sub-millimetre wire needs contacts so stiff that
+the simulation runs several times slower; the paper's simulator and SurRoL both attach the
+object once it is properly grasped. ``GRASP_RULE`` names the rule and its version; trial headers
+record it (``versions["grasp_rule"]``), so a replay under another rule says so.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from sufia.sim.psm import jaw_bodies, tool_body
+from sufia.errors import UsageError
+from sufia.sim import grasp_friction, grasp_rule, grasp_slip
+from sufia.sim.psm import jaw_bodies, jaw_joint_names, tool_body
 from sufia.sim.scene import Scene, weld_name
+
+GRASP_MODES = ("weld", "friction")
+GRASP_RULE = {"weld": f"{grasp_rule.RULE_NAME}-weld/{grasp_rule.RULE_VERSION}", "friction": "stiff-friction/1"}
+# A grasp whose contact normals are this close to the closing axis engages at once. A worse one
+# (still inside the cone) engages once the squeeze stops turning the object towards the closing
+# axis (the angle improves by less than ANGLE_PROGRESS in a step) or the jaws stop closing: until
+# then the jaws keep aligning the object, as they do with friction alone.
+ALIGNED_ANGLE = grasp_rule.CONE_HALF_ANGLE / 2
+ANGLE_PROGRESS = 1e-3  # rad per step
+JAW_SETTLED_SPEED = 0.05  # rad/s: the jaws have stopped closing
+# What trial files recorded before the rule was versioned used: a weld on any two-jaw contact.
+LEGACY_GRASP_RULE = "two-jaw-contact-weld/0"
+_ENGAGE_REASON = "both jaws closed on the object"  # the grasp event's reason, unchanged since 0.1.0
+
+
+def grasp_rule_name(mode: str) -> str:
+    """The versioned name of the grasp rule of ``mode`` (recorded in trial headers)."""
+    if mode not in GRASP_RULE:
+        raise UsageError(f"unknown grasp mode {mode!r}; valid: {', '.join(GRASP_MODES)}")
+    return GRASP_RULE[mode]
 
 
 @dataclass
 class ArmGrip:
     """Grasp state of one arm."""
 
-    armed: bool = False  # a close command is pending: the next two-jaw contact engages the weld
+    armed: bool = False  # a close command is pending (weld: the next antipodal contact engages)
     held: str | None = None
     engaged_at: float = 0.0
+    frame: grasp_slip.GraspFrame | None = None
+    last_assessment: grasp_rule.GraspAssessment | None = None  # the rule's latest verdict while armed
+    aligning_angle: float | None = None  # weld: the last step's contact angle while the squeeze aligns the object
+    touch_steps: int = 0  # friction mode: consecutive steps with both jaws on the candidate object
+    gone_steps: int = 0  # friction mode: consecutive steps without
+    candidate: str | None = None
 
 
 @dataclass(frozen=True)
@@ -41,40 +74,49 @@ class GraspChange:
     obj: str
     engaged: bool  # True: grasp; False: release
     reason: str
+    detail: dict = field(default_factory=dict)
 
 
 class GraspManager:
-    def __init__(self, model: mujoco.MjModel, scene: Scene):
+    def __init__(self, model: mujoco.MjModel, scene: Scene, mode: str = "weld"):
+        grasp_rule_name(mode)
+        self.mode = mode
         self.model = model
         self.arms = scene.arms
         graspable = [o for o in scene.objects if o.graspable]
         self.grips = {arm: ArmGrip() for arm in self.arms}
-        # geom id -> object index (or -1) for graspable objects; geom id -> (arm, jaw) for jaws.
-        self._geom_object = np.full(max(model.ngeom, 1), -1, dtype=np.int64)
         self._objects = [o.name for o in graspable]
         self._object_body = {o.name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, o.body) for o in graspable}
-        # Flex (deformable) parts of a graspable object count as the object too.
-        self._flex_object = np.full(max(model.nflex, 1), -1, dtype=np.int64)
+        # geom id -> graspable object index (or -1); geom id -> 2 * arm index + jaw (or -1).
+        self._geom_object = np.full(max(model.ngeom, 1), -1, dtype=np.int64)
         for index, obj in enumerate(graspable):
             root = self._object_body[obj.name]
             for gid in range(model.ngeom):
                 if _in_subtree(model, int(model.geom_bodyid[gid]), root):
                     self._geom_object[gid] = index
-            for flex in obj.flexes:
-                self._flex_object[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, flex)] = index
+        self._geom_jaw = np.full(max(model.ngeom, 1), -1, dtype=np.int64)
         self._jaw_geoms: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        for arm in self.arms:
+        for a, arm in enumerate(self.arms):
             ids = []
-            for body in jaw_bodies(arm):
+            for k, body in enumerate(jaw_bodies(arm)):
                 bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
                 ids.append(np.flatnonzero(model.geom_bodyid == bid))
+                self._geom_jaw[ids[-1]] = 2 * a + k
             self._jaw_geoms[arm] = (ids[0], ids[1])
+        self._jaw_dofs = {
+            arm: [int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in jaw_joint_names(arm)]
+            for arm in self.arms
+        }
         self._tool_body = {arm: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, tool_body(arm)) for arm in self.arms}
         self._weld = {
             (arm, obj): mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, weld_name(arm, obj))
             for arm in self.arms
             for obj in self._objects
         }
+        if mode == "friction":
+            geoms = np.flatnonzero((self._geom_object >= 0) | (self._geom_jaw >= 0))
+            grasp_friction.stiffen_contacts(model, geoms)
+            self._debounce = max(1, round(grasp_friction.HOLD_DEBOUNCE_S / model.opt.timestep))
 
     @property
     def object_names(self) -> list[str]:
@@ -86,48 +128,67 @@ class GraspManager:
     def holders(self, obj: str) -> list[str]:
         return [arm for arm, grip in self.grips.items() if grip.held == obj]
 
-    def engage_ready(self, data: mujoco.MjData, sim_time: float) -> list[GraspChange]:
-        """Engage the weld for every armed arm whose two jaws touch the same object."""
-        changes = []
+    def update(self, data: mujoco.MjData, sim_time: float) -> list[GraspChange]:
+        """Engage, slip or (friction mode) track holding, from the current contacts."""
+        if not self._objects:
+            return []
+        if self.mode == "friction":
+            return self._track_friction(data, sim_time)
+        changes = self._slips(data, sim_time)
         pending = [arm for arm, grip in self.grips.items() if grip.armed and grip.held is None]
-        if not pending or data.ncon == 0 or not self._objects:
+        if not pending or data.ncon == 0:
             return changes
-        contacts = data.contact
-        geoms, flexes = contacts.geom[: data.ncon], contacts.flex[: data.ncon]
+        touching = self._jaw_contacts(data)
         for arm in pending:
-            obj = self._two_jaw_object(arm, geoms, flexes)
-            if obj is None:
-                continue
-            self._engage(data, arm, obj, sim_time)
-            changes.append(GraspChange(arm, obj, True, "both jaws closed on the object"))
+            a = self.arms.index(arm)
+            for index, obj in enumerate(self._objects):
+                by_jaw = [touching.get((2 * a + k, index), []) for k in (0, 1)]
+                if not by_jaw[0] or not by_jaw[1]:
+                    continue
+                verdict = grasp_rule.assess(self.model, data, self._jaw_geoms[arm], by_jaw)
+                self.grips[arm].last_assessment = verdict
+                if verdict.engages and self._done_aligning(data, arm, verdict.worst_angle):
+                    self._engage(data, arm, obj, sim_time, verdict)
+                    changes.append(GraspChange(arm, obj, True, _ENGAGE_REASON))
+                    break
         return changes
 
-    def release(self, data: mujoco.MjData, arm: str, reason: str) -> GraspChange | None:
+    def release(self, data: mujoco.MjData, arm: str, reason: str, detail: dict | None = None) -> GraspChange | None:
         grip = self.grips[arm]
         grip.armed = False
+        grip.aligning_angle = None
+        grip.touch_steps = grip.gone_steps = 0
+        grip.candidate = None
         if grip.held is None:
             return None
         obj = grip.held
-        data.eq_active[self._weld[(arm, obj)]] = 0
-        grip.held = None
-        return GraspChange(arm, obj, False, reason)
+        if self.mode == "weld":
+            data.eq_active[self._weld[(arm, obj)]] = 0
+        grip.held, grip.frame = None, None
+        return GraspChange(arm, obj, False, reason, dict(detail or {}))
 
-    def _two_jaw_object(self, arm: str, geoms: np.ndarray, flexes: np.ndarray) -> str | None:
-        """The graspable object both jaws of ``arm`` touch, if any."""
-        touched = []
-        for jaw in self._jaw_geoms[arm]:
-            objects = []
-            for side, other in ((0, 1), (1, 0)):
-                rows = np.isin(geoms[:, side], jaw)
-                other_geoms, other_flexes = geoms[rows, other], flexes[rows, other]
-                objects.append(self._geom_object[other_geoms[other_geoms >= 0]])
-                objects.append(self._flex_object[other_flexes[other_flexes >= 0]])
-            found = np.concatenate(objects)
-            touched.append(set(int(i) for i in found[found >= 0]))
-        common = sorted(touched[0] & touched[1])
-        return self._objects[common[0]] if common else None
+    # --- internals ----------------------------------------------------------------------------
+    def _jaw_contacts(self, data: mujoco.MjData) -> dict[tuple[int, int], list[tuple[int, int]]]:
+        """(jaw slot, object index) -> [(contact index, jaw geom id)] for jaw-object contacts."""
+        geoms = data.contact.geom[: data.ncon]
+        found: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        for side, other in ((0, 1), (1, 0)):
+            jaw_geom, obj_geom = geoms[:, side], geoms[:, other]
+            valid = (jaw_geom >= 0) & (obj_geom >= 0)
+            slots = np.where(valid, self._geom_jaw[np.maximum(jaw_geom, 0)], -1)
+            objects = np.where(valid, self._geom_object[np.maximum(obj_geom, 0)], -1)
+            for i in np.flatnonzero((slots >= 0) & (objects >= 0)):
+                found.setdefault((int(slots[i]), int(objects[i])), []).append((int(i), int(jaw_geom[i])))
+        return found
 
-    def _engage(self, data: mujoco.MjData, arm: str, obj: str, sim_time: float) -> None:
+    def _done_aligning(self, data: mujoco.MjData, arm: str, angle: float) -> bool:
+        grip = self.grips[arm]
+        previous, grip.aligning_angle = grip.aligning_angle, angle
+        if angle <= ALIGNED_ANGLE or abs(float(data.qvel[self._jaw_dofs[arm]].sum())) < JAW_SETTLED_SPEED:
+            return True
+        return previous is not None and angle > previous - ANGLE_PROGRESS
+
+    def _engage(self, data: mujoco.MjData, arm: str, obj: str, sim_time: float, verdict: grasp_rule.GraspAssessment) -> None:
         # xpos/xquat lag qpos by one step after mj_step; refresh them so the weld locks the
         # object exactly where it is now.
         mujoco.mj_kinematics(self.model, data)
@@ -147,6 +208,54 @@ class GraspManager:
         data.eq_active[eq] = 1
         grip = self.grips[arm]
         grip.held, grip.armed, grip.engaged_at = obj, False, sim_time
+        grip.frame = grasp_slip.grasp_frame(verdict, r1.copy(), p1.copy(), data.xmat[body2].reshape(3, 3).copy())
+
+    def _slips(self, data: mujoco.MjData, sim_time: float) -> list[GraspChange]:
+        changes = []
+        held = [(arm, grip) for arm, grip in self.grips.items() if grip.held is not None and grip.frame is not None]
+        if not held:
+            return changes
+        touching = self._jaw_contacts(data) if data.ncon else {}
+        for arm, grip in held:
+            obj, a = grip.held, self.arms.index(arm)
+            index = self._objects.index(obj)
+            contacts = [i for k in (0, 1) for i, _ in touching.get((2 * a + k, index), [])]
+            if self._supported(data, index, set(contacts)):
+                continue  # resting on something else: the grasp carries no load
+            load = grasp_slip.load(self.model, data, self._weld[(arm, obj)], grip.frame, self._object_body[obj],
+                                   self._tool_body[arm], contacts)
+            why = load.slip_reason()
+            if why is not None:
+                changes.append(self.release(data, arm, f"grasp slipped: {why}", {"kind": "slip", **load.as_detail()}))
+        return changes
+
+    def _supported(self, data: mujoco.MjData, index: int, jaw_contacts: set[int]) -> bool:
+        """Whether object ``index`` touches anything but the given jaw contacts."""
+        geoms = data.contact.geom[: data.ncon]
+        mine = (self._geom_object[np.maximum(geoms[:, 0], 0)] == index) | (self._geom_object[np.maximum(geoms[:, 1], 0)] == index)
+        return any(int(i) not in jaw_contacts for i in np.flatnonzero(mine))
+
+    def _track_friction(self, data: mujoco.MjData, sim_time: float) -> list[GraspChange]:
+        changes = []
+        touching = self._jaw_contacts(data) if data.ncon else {}
+        for a, (arm, grip) in enumerate(self.grips.items()):
+            if not grip.armed and grip.held is None:
+                continue
+            both = [obj for index, obj in enumerate(self._objects) if (2 * a, index) in touching and (2 * a + 1, index) in touching]
+            if grip.held is None:
+                obj = both[0] if both else None
+                grip.touch_steps = grip.touch_steps + 1 if obj is not None and obj == grip.candidate else int(obj is not None)
+                grip.candidate = obj
+                if obj is not None and grip.touch_steps >= self._debounce:
+                    grip.held, grip.engaged_at, grip.gone_steps = obj, sim_time, 0
+                    changes.append(GraspChange(arm, obj, True, "both jaws hold the object by friction"))
+            else:
+                grip.gone_steps = 0 if grip.held in both else grip.gone_steps + 1
+                if grip.gone_steps >= self._debounce:
+                    obj = grip.held
+                    grip.held, grip.touch_steps, grip.candidate = None, 0, None
+                    changes.append(GraspChange(arm, obj, False, "grasp slipped: the jaws lost contact with the object", {"kind": "slip"}))
+        return changes
 
 
 def _in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:

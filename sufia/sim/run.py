@@ -9,10 +9,15 @@ from sufia.sim.images import instance_colours, write_frame_images
 from sufia.tasks.base import get_task
 
 
-def solve(task_name: str, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = ()) -> dict:
-    """Build the scenario, run the task's expert, apply its checker."""
+def solve(task_name: str, seed: int, variant: str | None = None, perturbations: tuple[dict, ...] = (), grasp: str = "weld") -> dict:
+    """Build the scenario, run the task's expert, apply its checker (``grasp``: sufia.sim.grasp.GRASP_MODES)."""
+    from dataclasses import replace
+
+    from sufia.sim.grasp import grasp_rule_name
+
+    grasp_rule_name(grasp)
     task = get_task(task_name)
-    scenario = task.sample_scenario(seed, variant, perturbations)
+    scenario = replace(task.sample_scenario(seed, variant, perturbations), grasp=grasp)
     started = time.perf_counter()
     with task.build(scenario) as workspace:
         task.expert(workspace)
@@ -22,6 +27,7 @@ def solve(task_name: str, seed: int, variant: str | None = None, perturbations: 
         "task": task.name,
         "seed": scenario.seed,
         "variant": scenario.variant,
+        "grasp": grasp,
         "success": result.success,
         "reason": result.reason,
         "metrics": result.metrics,

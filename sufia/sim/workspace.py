@@ -62,7 +62,8 @@ class Workspace:
             if o.body is not None
         }
         self.perturbations = Perturbations.parse(scenario.perturbations, list(self._objects))
-        self.grasp = GraspManager(self.model, scene)
+        self.grasp_mode = getattr(scenario, "grasp", "weld")
+        self.grasp = GraspManager(self.model, scene, self.grasp_mode)
         self.camera = Endoscope(self.model, scene, hidden=set(self.perturbations.hidden))
         self.ik = {arm: ArmIK(self.model, arm) for arm in self.arms}
         self._index_arms()
@@ -121,7 +122,7 @@ class Workspace:
         for _ in range(int(n)):
             if self.perturbations.pending:
                 self._apply_perturbations()
-            for change in self.grasp.engage_ready(d, self.sim_time):
+            for change in self.grasp.update(d, self.sim_time):
                 self._emit_grasp_change(change)
             mujoco.mj_step(m, d)
             self._step_count += 1
@@ -264,7 +265,9 @@ class Workspace:
         if change.engaged:
             self._event("grasp", f"{change.arm} grasped {change.obj}", arm=change.arm, object=change.obj, reason=change.reason)
         else:
-            self._event("release", f"{change.arm} released {change.obj}", arm=change.arm, object=change.obj, reason=change.reason)
+            self._event(
+                "release", f"{change.arm} released {change.obj}", arm=change.arm, object=change.obj, reason=change.reason, **change.detail
+            )
 
     # --- perturbations --------------------------------------------------------------------------
     def _apply_perturbations(self) -> None:

@@ -27,6 +27,7 @@ class Scenario:
     variant: str | None
     params: dict[str, Any]
     perturbations: tuple[dict[str, Any], ...] = ()
+    grasp: str = "weld"  # grasp mode (sufia.sim.grasp.GRASP_MODES); files recorded before 0.2 lack it: weld
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -35,6 +36,7 @@ class Scenario:
             "variant": self.variant,
             "params": self.params,
             "perturbations": list(self.perturbations),
+            "grasp": self.grasp,
         }
 
     @classmethod
@@ -45,6 +47,7 @@ class Scenario:
             variant=data.get("variant"),
             params=dict(data["params"]),
             perturbations=tuple(data.get("perturbations", ())),
+            grasp=data.get("grasp", "weld"),
         )
 
 

@@ -1,0 +1,119 @@
+"""When a weld grasp slips: Coulomb's law applied to the grasp's load, every step, deterministically.
+
+A weld holds whatever it is asked to; a pair of jaws holds only what friction at their contacts
+can carry. Every step while an arm holds an object that touches nothing but that arm's jaws
+(lifted, or pulled clear: an object still resting on the pad is carried by the pad), the rule
+reads from the simulator:
+
+- the grip ``N``: the normal forces of the jaw contacts with the object (``mj_contactForce``),
+  summed;
+- the load: the force the grasp (weld and jaw contacts together) exerts on the object, less its
+  component along the closing axis, which the jaw faces take directly. It is the object's weight,
+  the lift's acceleration and anything pulling on it (the vessel's springs);
+- the moment: the object's weight about the closing axis through the grasp point (a grasp far
+  from the centre of mass turns the object between the jaws).
+
+The friction available is ``N * (mu - tan(theta))``: ``mu`` the documented friction coefficient,
+``theta`` the worse contact normal's angle from the closing axis when the grasp engaged (a tilted
+normal spends ``tan(theta)`` of every newton of squeeze pushing the object sideways, so a grasp
+near the edge of the cone has little left). The grasp slips when the load exceeds it, when the
+moment exceeds it times ``PATCH_RADIUS`` (torsional friction over a contact patch), or when no
+jaw touches the object any more. The weld then releases and the object falls or springs back,
+recorded as a ``release`` event with the reason "grasp slipped" and the figures. Nothing random is
+involved: the same seed and commands give the same slip at the same step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import math
+
+import mujoco
+import numpy as np
+
+from sufia.sim.grasp_rule import FRICTION_COEFFICIENT, GraspAssessment
+
+PATCH_RADIUS = 0.0005  # m: radius of the jaw-object contact patch that resists turning about the closing axis
+
+
+@dataclass(frozen=True)
+class GraspFrame:
+    """Where the grasp is, fixed at engagement: the grasp point on the object, the closing axis on the tool."""
+
+    grasp_point_local: np.ndarray  # object body frame
+    closing_axis_local: np.ndarray  # tool body frame
+    friction: float  # mu - tan(theta) at engagement: friction left per newton of grip
+
+
+def grasp_frame(assessment: GraspAssessment, object_rotation, object_position, tool_rotation) -> GraspFrame:
+    return GraspFrame(
+        grasp_point_local=object_rotation.T @ (assessment.grasp_point - object_position),
+        closing_axis_local=tool_rotation.T @ assessment.closing_axis,
+        friction=max(0.0, FRICTION_COEFFICIENT - math.tan(assessment.worst_angle)),
+    )
+
+
+@dataclass(frozen=True)
+class GraspLoad:
+    grip: float  # N, summed jaw contact normal forces
+    force: float  # N, the grasp's force on the object off the closing axis
+    moment: float  # N m, weight about the closing axis
+    friction: float  # friction left per newton of grip
+
+    def slip_reason(self) -> str | None:
+        if self.grip <= 0.0:
+            return "the jaws no longer touch the object"
+        capacity = self.friction * self.grip
+        if self.force > capacity:
+            return f"load {self.force:.3f} N exceeds the grip's friction {capacity:.3f} N"
+        if self.moment > capacity * PATCH_RADIUS:
+            return f"moment {self.moment * 1e3:.3f} N mm about the jaws exceeds the grip's {capacity * PATCH_RADIUS * 1e3:.3f} N mm"
+        return None
+
+    def as_detail(self) -> dict:
+        return {"grip_n": round(self.grip, 5), "load_n": round(self.force, 5), "moment_nm": round(self.moment, 8),
+                "friction_per_newton": round(self.friction, 4), "friction_coefficient": FRICTION_COEFFICIENT}
+
+
+def weld_force(data, eq_id: int) -> np.ndarray:
+    """The weld's translational constraint force (world frame) from the last constraint solve."""
+    rows = np.flatnonzero((data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (data.efc_id == eq_id))
+    if rows.size < 3:
+        return np.zeros(3)
+    return np.array(data.efc_force[rows[:3]])
+
+
+def jaw_forces(model, data, contact_indices, object_body: int) -> tuple[float, np.ndarray]:
+    """Summed normal force of the jaw contacts, and their summed force on the object (world)."""
+    wrench = np.zeros(6)
+    grip, on_object = 0.0, np.zeros(3)
+    for i in contact_indices:
+        mujoco.mj_contactForce(model, data, i, wrench)
+        grip += max(0.0, float(wrench[0]))
+        world = data.contact[i].frame.reshape(3, 3).T @ wrench[:3]  # the force geom1 exerts on geom2
+        geom1_is_object = _in_subtree(model, int(model.geom_bodyid[data.contact[i].geom[0]]), object_body)
+        on_object += -world if geom1_is_object else world
+    return grip, on_object
+
+
+def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices) -> GraspLoad:
+    axis = data.xmat[tool_body].reshape(3, 3) @ frame.closing_axis_local
+    grip, from_jaws = jaw_forces(model, data, contact_indices, object_body)
+    force = weld_force(data, eq_id) + from_jaws
+    tangential = force - (force @ axis) * axis
+    point = data.xpos[object_body] + data.xmat[object_body].reshape(3, 3) @ frame.grasp_point_local
+    # Weight of the whole subtree at its centre of mass, about the closing axis (a gravity-
+    # compensated body, like the vessel's staves, carries none).
+    mass = float(model.body_subtreemass[object_body]) * (1.0 - float(model.body_gravcomp[object_body]))
+    weight = mass * np.asarray(model.opt.gravity)
+    moment = np.cross(data.subtree_com[object_body] - point, weight)
+    return GraspLoad(grip, float(np.linalg.norm(tangential)), abs(float(moment @ axis)), frame.friction)
+
+
+def _in_subtree(model, body: int, root: int) -> bool:
+    while body > 0:
+        if body == root:
+            return True
+        body = int(model.body_parentid[body])
+    return False
