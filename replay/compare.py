@@ -137,6 +137,8 @@ class ReplayComparator:
             return
         self.compared += 1
         sim_time = getattr(record, "sim_time_s", None)
+        if sim_time is not None and self._missed_event(sim_time):
+            return
         recorded_stream = self._recorded.get(stream, [])
         if index >= len(recorded_stream):
             self.divergence = Divergence(stream, index, "<record>", "<absent>", "present", sim_time)
@@ -144,6 +146,17 @@ class ReplayComparator:
         found = first_field_difference(comparable(recorded_stream[index]), comparable(record))
         if found:
             self.divergence = Divergence(stream, index, found[0], found[1], found[2], sim_time)
+
+    def _missed_event(self, sim_time: float) -> bool:
+        """A recorded event (a grasp, a release...) earlier than ``sim_time`` that the replay never
+        emitted: the replay has passed the moment it happened, so that is where it diverged."""
+        events = self._recorded.get("event", [])
+        seen = self._seen.get("event", 0)
+        if seen >= len(events) or events[seen].sim_time_s is None or not events[seen].sim_time_s < sim_time:
+            return False
+        missed = events[seen]
+        self.divergence = Divergence("event", seen, "<record>", f"{missed.event}: {missed.message}", "<absent>", missed.sim_time_s)
+        return True
 
     def note_llm_divergence(self, divergence) -> None:
         """The recorded model found the conversation disagreeing with the recording (a changed

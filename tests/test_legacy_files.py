@@ -52,7 +52,40 @@ def test_legacy_files_are_listed_and_verified(legacy_store):
 
 
 @pytest.mark.parametrize("trial_id", LEGACY_IDS)
-def test_legacy_files_replay_exactly(legacy_store, trial_id):
+def test_legacy_files_replay_exactly_and_name_the_grasp_rule_change_first(legacy_store, trial_id):
+    """0.1.0 welded on any two-jaw contact; the antipodal rule engages its correct grasps at the same
+    step, so every legacy reference trial replays identically. The replay still names the software
+    change first: the recorded grasp rule (none recorded: the 0.1.0 rule) against the current one."""
     replayed = sufia("replay", trial_id, "--format", "json", store=legacy_store)
     assert replayed.returncode == 0, replayed.stdout + replayed.stderr
-    assert "identical" in replayed.stdout
+    (report,) = json.loads(replayed.stdout)["replays"]
+    assert report["identical"] is True and report["divergence"] is None
+    assert report["warnings"][0] == (
+        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
+    )
+    text = sufia("replay", trial_id, store=legacy_store)
+    assert text.returncode == 0, text.stdout + text.stderr
+    assert "grasp rule two-jaw-contact-weld/0" in text.stderr and text.stdout.rstrip().endswith("identical")
+
+
+TURNED = LEGACY.parent / "v0.1.0-turned-grasp"
+TURNED_ID = "20261215T213345146864Z-5bea2545"
+
+
+def test_a_legacy_grasp_the_new_rule_refuses_diverges_at_that_grasp_after_naming_the_rule_change(tmp_path):
+    """Recorded by 0.1.0's code: a plan that turned the jaws 90 degrees (closing along the wire) and
+    lifted the needle, which the two-jaw-contact weld held. The antipodal rule refuses that grasp,
+    so the exact replay names the grasp-rule change first, then diverges at the recorded grasp."""
+    store = tmp_path / "store"
+    shutil.copytree(TURNED, store)
+    assert sufia("store", "reindex", store=store).returncode == 0
+    replayed = sufia("replay", TURNED_ID, "--format", "json", store=store)
+    assert replayed.returncode == 1, replayed.stdout + replayed.stderr
+    (report,) = json.loads(replayed.stdout)["replays"]
+    assert report["warnings"][0] == (
+        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
+    )
+    divergence = report["divergence"]
+    assert (divergence["stream"], divergence["index"], divergence["field"]) == ("event", 0, "<record>")
+    assert (divergence["recorded"], divergence["replayed"]) == ("grasp: PSM1 grasped needle", "<absent>")
+    assert (report["original_outcome"], report["replay_outcome"]) == ("success", "failure")

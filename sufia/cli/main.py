@@ -34,7 +34,9 @@ for _name in COMMAND_MODULES:
 def main() -> None:
     """Run the CLI; SufiaError becomes a one-line message on stderr and its exit code."""
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)
+        if isinstance(code, int) and code:  # click returns a typer.Exit's code instead of raising it
+            sys.exit(code)
     except SufiaError as exc:
         err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
         sys.exit(exc.exit_code)

@@ -5,7 +5,9 @@ when the grasp is earned. While a close command is pending, every step the antip
 (:mod:`sufia.sim.grasp_rule`) is applied to each graspable object both jaws touch: inner faces on
 the object, contact normals inside the friction cone of the closing axis, a cross-section that
 fits the jaws. A needle pinched along its wire, a shunt pressed end to end or a rim touched by
-the jaw tips is not grasped; the jaws keep colliding with it and push it. Once engaged, the weld
+the jaw tips is not grasped; the jaws keep colliding with it and push it; once a jaw's tip has pressed on the object during a
+close, that close grasps nothing (the object is pushed about under the tips, as closed jaws push
+it), even if it ends up between the jaws. Once engaged, the weld
 holds the object at the relative pose it had at that moment, until the jaw is commanded open, a
 ``grasp_slip`` perturbation fires, or the grasp slips under its load by the deterministic rule of
 :mod:`sufia.sim.grasp_slip` (a marginal grasp: near the cone's edge, or far from the centre of
@@ -22,6 +24,7 @@ record it (``versions["grasp_rule"]``), so a replay under another rule says so.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -40,7 +43,11 @@ GRASP_RULE = {"weld": f"{grasp_rule.RULE_NAME}-weld/{grasp_rule.RULE_VERSION}", 
 # then the jaws keep aligning the object, as they do with friction alone.
 ALIGNED_ANGLE = grasp_rule.CONE_HALF_ANGLE / 2
 ANGLE_PROGRESS = 1e-3  # rad per step
+# The squeeze turns an object only so far: if the jaws' faces first meet it further than this
+# from the closing axis, they push it along instead, and that close grasps nothing.
+ALIGN_LIMIT = 2 * grasp_rule.CONE_HALF_ANGLE
 JAW_SETTLED_SPEED = 0.05  # rad/s: the jaws have stopped closing
+SLIP_CHECK_STEPS = 5  # the slip rule reads the load every 5 steps (5 ms): deterministic, and cheap
 # What trial files recorded before the rule was versioned used: a weld on any two-jaw contact.
 LEGACY_GRASP_RULE = "two-jaw-contact-weld/0"
 _ENGAGE_REASON = "both jaws closed on the object"  # the grasp event's reason, unchanged since 0.1.0
@@ -63,6 +70,7 @@ class ArmGrip:
     frame: grasp_slip.GraspFrame | None = None
     last_assessment: grasp_rule.GraspAssessment | None = None  # the rule's latest verdict while armed
     aligning_angle: float | None = None  # weld: the last step's contact angle while the squeeze aligns the object
+    pushed: str | None = None  # weld: why this close pushes the object instead of grasping it (a jaw tip on it, or met too far off the closing axis)
     touch_steps: int = 0  # friction mode: consecutive steps with both jaws on the candidate object
     gone_steps: int = 0  # friction mode: consecutive steps without
     candidate: str | None = None
@@ -85,6 +93,7 @@ class GraspManager:
         self.arms = scene.arms
         graspable = [o for o in scene.objects if o.graspable]
         self.grips = {arm: ArmGrip() for arm in self.arms}
+        self._steps = 0
         self._objects = [o.name for o in graspable]
         self._object_body = {o.name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, o.body) for o in graspable}
         # geom id -> graspable object index (or -1); geom id -> 2 * arm index + jaw (or -1).
@@ -122,6 +131,11 @@ class GraspManager:
     def object_names(self) -> list[str]:
         return list(self._objects)
 
+    def reset(self) -> None:
+        """Forget every grip (for a workspace whose state is restored to one without a grasp)."""
+        self.grips = {arm: ArmGrip() for arm in self.arms}
+        self._steps = 0
+
     def arm_close(self, arm: str) -> None:
         self.grips[arm].armed = True
 
@@ -134,7 +148,8 @@ class GraspManager:
             return []
         if self.mode == "friction":
             return self._track_friction(data, sim_time)
-        changes = self._slips(data, sim_time)
+        self._steps += 1
+        changes = self._slips(data, sim_time) if self._steps % SLIP_CHECK_STEPS == 0 else []
         pending = [arm for arm, grip in self.grips.items() if grip.armed and grip.held is None]
         if not pending or data.ncon == 0:
             return changes
@@ -145,9 +160,18 @@ class GraspManager:
                 by_jaw = [touching.get((2 * a + k, index), []) for k in (0, 1)]
                 if not by_jaw[0] or not by_jaw[1]:
                     continue
+                grip = self.grips[arm]
                 verdict = grasp_rule.assess(self.model, data, self._jaw_geoms[arm], by_jaw)
-                self.grips[arm].last_assessment = verdict
-                if verdict.engages and self._done_aligning(data, arm, verdict.worst_angle):
+                if grip.pushed is None and any(c.where == "tip" for c in verdict.contacts):
+                    grip.pushed = verdict.reason
+                elif grip.pushed is None and grip.aligning_angle is None and verdict.worst_angle is not None \
+                        and verdict.worst_angle > ALIGN_LIMIT:
+                    grip.pushed = (f"the jaws met the object {math.degrees(verdict.worst_angle):.0f} deg from their closing axis, too far "
+                                   f"for the squeeze to turn it (limit {math.degrees(ALIGN_LIMIT):.0f} deg): it is pushed")
+                if grip.aligning_angle is None and verdict.worst_angle is not None:
+                    grip.aligning_angle = verdict.worst_angle
+                grip.last_assessment = verdict
+                if grip.pushed is None and verdict.engages and self._done_aligning(data, arm, verdict.worst_angle):
                     self._engage(data, arm, obj, sim_time, verdict)
                     changes.append(GraspChange(arm, obj, True, _ENGAGE_REASON))
                     break
@@ -156,7 +180,7 @@ class GraspManager:
     def release(self, data: mujoco.MjData, arm: str, reason: str, detail: dict | None = None) -> GraspChange | None:
         grip = self.grips[arm]
         grip.armed = False
-        grip.aligning_angle = None
+        grip.aligning_angle = grip.pushed = None
         grip.touch_steps = grip.gone_steps = 0
         grip.candidate = None
         if grip.held is None:
@@ -183,7 +207,7 @@ class GraspManager:
 
     def _done_aligning(self, data: mujoco.MjData, arm: str, angle: float) -> bool:
         grip = self.grips[arm]
-        previous, grip.aligning_angle = grip.aligning_angle, angle
+        previous, grip.aligning_angle = grip.aligning_angle, angle  # the first touch set it
         if angle <= ALIGNED_ANGLE or abs(float(data.qvel[self._jaw_dofs[arm]].sum())) < JAW_SETTLED_SPEED:
             return True
         return previous is not None and angle > previous - ANGLE_PROGRESS

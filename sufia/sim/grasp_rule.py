@@ -158,10 +158,11 @@ def assess(model, data, jaw_geoms: tuple[np.ndarray, np.ndarray], contacts_by_ja
     detail = {
         f"jaw{c.jaw + 1}": {"where": c.where, "normal_angle_deg": round(math.degrees(c.angle), 2)} for c in best
     }
+    worst = max(c.angle for c in best)
     for c in best:
         if c.where != "inner face":
-            return GraspAssessment(False, f"jaw{c.jaw + 1} touches the object with its {c.where}", tuple(best), detail=detail)
-    worst = max(c.angle for c in best)
+            return GraspAssessment(False, f"jaw{c.jaw + 1} touches the object with its {c.where}", tuple(best), worst_angle=worst,
+                                   detail=detail)
     for c in best:
         if c.angle > CONE_HALF_ANGLE:
             return GraspAssessment(

@@ -1,7 +1,7 @@
 """When a weld grasp slips: Coulomb's law applied to the grasp's load, every step, deterministically.
 
 A weld holds whatever it is asked to; a pair of jaws holds only what friction at their contacts
-can carry. Every step while an arm holds an object that touches nothing but that arm's jaws
+can carry. Every 5 ms (``sufia.sim.grasp.SLIP_CHECK_STEPS``) while an arm holds an object that touches nothing but that arm's jaws
 (lifted, or pulled clear: an object still resting on the pad is carried by the pad), the rule
 reads from the simulator:
 
@@ -107,8 +107,9 @@ def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body
     # compensated body, like the vessel's staves, carries none).
     mass = float(model.body_subtreemass[object_body]) * (1.0 - float(model.body_gravcomp[object_body]))
     weight = mass * np.asarray(model.opt.gravity)
-    moment = np.cross(data.subtree_com[object_body] - point, weight)
-    return GraspLoad(grip, float(np.linalg.norm(tangential)), abs(float(moment @ axis)), frame.friction)
+    # Weight's moment about the closing axis: axis . (r x w).
+    moment = float(np.linalg.det(np.array([axis, data.subtree_com[object_body] - point, weight])))
+    return GraspLoad(grip, float(np.linalg.norm(tangential)), abs(moment), frame.friction)
 
 
 def _in_subtree(model, body: int, root: int) -> bool:

@@ -27,7 +27,7 @@ class Scenario:
     variant: str | None
     params: dict[str, Any]
     perturbations: tuple[dict[str, Any], ...] = ()
-    grasp: str = "weld"  # grasp mode (sufia.sim.grasp.GRASP_MODES); files recorded before 0.2 lack it: weld
+    grasp: str = "weld"  # grasp mode (sufia.sim.grasp.GRASP_MODES); scenarios recorded without it are weld
 
     def as_dict(self) -> dict[str, Any]:
         return {

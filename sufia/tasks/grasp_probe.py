@@ -39,6 +39,7 @@ class ProbeResult:
     engaged: bool  # a grasp engaged at some point
     slipped: bool  # an engaged grasp was lost without the jaw opening
     reason: str
+    slip: dict | None = None  # the slip's release event: sim time and detail
 
 
 def task_for(probe: str) -> str:
@@ -92,8 +93,7 @@ class GraspProbe:
     def _reset(self) -> None:
         ws = self.ws
         mujoco.mj_copyData(ws.data, ws.model, self._initial)
-        for grip in ws.grasp.grips.values():
-            grip.__init__()
+        ws.grasp.reset()
         ws.data.eq_active[:] = 0
 
     def run(self, yaw_error: float = 0.0, offset: float = 0.0) -> ProbeResult:
@@ -138,11 +138,14 @@ class GraspProbe:
         elif slipped:
             reason = "slipped"
         elif not engaged:
-            verdict = ws.grasp.grips[arm].last_assessment
-            reason = "not grasped" + (f": {verdict.reason}" if verdict is not None else ": the jaws never touched it on both sides")
+            grip = ws.grasp.grips[arm]
+            why = grip.pushed or (grip.last_assessment.reason if grip.last_assessment is not None else None)
+            reason = "not grasped: " + (why or "the jaws never touched it on both sides")
         else:
             reason = "held but the object did not follow the jaws"
-        return ProbeResult(held and followed, engaged, slipped, reason)
+        slip = events.first("release")
+        return ProbeResult(held and followed, engaged, slipped, reason,
+                           None if slip is None else {"sim_time_s": slip.sim_time_s, **slip.detail})
 
     def _body(self) -> int:
         return self.ws._body_ids[self.probe]
@@ -150,11 +153,14 @@ class GraspProbe:
 
 class _EventLog:
     def __init__(self):
-        self.events: list[str] = []
+        self.events: list = []
 
     def emit(self, record) -> None:
         if getattr(record, "kind", None) == "event":
-            self.events.append(record.event)
+            self.events.append(record)
 
     def count(self, name: str) -> int:
-        return self.events.count(name)
+        return sum(e.event == name for e in self.events)
+
+    def first(self, name: str):
+        return next((e for e in self.events if e.event == name), None)
