@@ -28,7 +28,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 YAW_ERRORS_DEG = (0, 15, 30, 45, 60, 75, 90)
 OFFSETS_MM = (0, 1, 2, 3, 4)
-OBJECTS = tuple((("needle", v) for v in ("N1", "N2", "N3", "N4", "N5"))) + (("vessel_rim", None), ("shunt", None))
+OBJECTS = tuple(("needle", v) for v in ("N1", "N2", "N3", "N4", "N5")) + (("vessel_rim", None), ("shunt", None))
 MODES = ("weld", "friction")
 
 
@@ -67,7 +67,7 @@ def summarise(rows: list[dict], seeds: int) -> dict:
                 "yaw_error_deg": {str(e): rate([r for r in mine if r["yaw_error_deg"] == e and r["offset_mm"] == 0]) for e in YAW_ERRORS_DEG},
                 "offset_mm": {str(o): rate([r for r in mine if r["offset_mm"] == o and r["yaw_error_deg"] == 0]) for o in OFFSETS_MM},
             }
-    key = lambda r: (r["object"], r["seed"], r["yaw_error_deg"], r["offset_mm"])  # noqa: E731
+    key = lambda r: (r["object"], r["seed"], r["yaw_error_deg"], r["offset_mm"])
     by_mode = {mode: {key(r): r for r in rows if r["mode"] == mode} for mode in MODES}
     common = sorted(set(by_mode["weld"]) & set(by_mode["friction"]))
     agree = [k for k in common if by_mode["weld"][k]["success"] == by_mode["friction"][k]["success"]]

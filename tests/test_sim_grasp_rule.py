@@ -9,13 +9,13 @@ import math
 import os
 
 import pytest
-
 from chat_server import ChatServer, Reply
+from sufia.store.records import Event
+from trial_helpers import FAST_RETRY, open_store
+
 from sufia.llm.registry import make_backend
 from sufia.runner import TrialSpec, run_trial
-from sufia.store.records import Event
 from sufia.tasks.grasp_probe import GraspProbe
-from trial_helpers import FAST_RETRY, open_store
 
 OBJECTS = [("needle", v) for v in ("N1", "N2", "N3", "N4", "N5")] + [("vessel_rim", None), ("shunt", None)]
 MARGINAL_RIM_YAW = math.radians(25)  # inside the 26.6 degree cone, but with little friction left
@@ -120,10 +120,10 @@ def test_friction_mode_runs_the_expert_from_the_cli():
 
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     done = subprocess.run([sys.executable, "-m", "sufia.cli", "sim", "solve", "--task", "needle_lift", "--seed", "1",
-                           "--grasp", "friction", "--format", "json"], capture_output=True, text=True, env=env, timeout=300)
+                           "--grasp", "friction", "--format", "json"], check=False, capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     assert result["grasp"] == "friction" and result["success"], result["reason"]
     bad = subprocess.run([sys.executable, "-m", "sufia.cli", "sim", "solve", "--task", "needle_lift", "--grasp", "glue"],
-                         capture_output=True, text=True, env=env, timeout=300)
+                         check=False, capture_output=True, text=True, env=env, timeout=300)
     assert bad.returncode == 2 and "unknown grasp mode 'glue'" in bad.stderr

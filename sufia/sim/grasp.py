@@ -5,13 +5,13 @@ when the grasp is earned. While a close command is pending, every step the antip
 (:mod:`sufia.sim.grasp_rule`) is applied to each graspable object both jaws touch: inner faces on
 the object, contact normals inside the friction cone of the closing axis, a cross-section that
 fits the jaws. A needle pinched along its wire, a shunt pressed end to end or a rim touched by
-the jaw tips is not grasped; the jaws keep colliding with it and push it; once a jaw's tip has pressed on the object during a
-close, that close grasps nothing (the object is pushed about under the tips, as closed jaws push
-it), even if it ends up between the jaws. Once engaged, the weld
-holds the object at the relative pose it had at that moment, until the jaw is commanded open, a
-``grasp_slip`` perturbation fires, or the grasp slips under its load by the deterministic rule of
-:mod:`sufia.sim.grasp_slip` (a marginal grasp: near the cone's edge, or far from the centre of
-mass).
+the jaw tips is not grasped: the jaws keep colliding with it and push it. The squeeze may turn an
+object into the jaws, as friction does (see ALIGNED_ANGLE and ALIGN_LIMIT), but once a jaw tip
+has pressed on the object, or the faces first met it too far off the closing axis, that close
+grasps nothing. Once engaged, the weld holds the object at the relative pose it had at that
+moment, until the jaw is commanded open, a ``grasp_slip`` perturbation fires, or the grasp slips
+under its load by the deterministic rule of :mod:`sufia.sim.grasp_slip` (a marginal grasp: near
+the cone's edge, or far from the centre of mass).
 
 ``friction``: no weld; the jaws hold by friction with stiff contacts
 (:mod:`sufia.sim.grasp_friction`). Slower; the physics the weld rule is calibrated against.
@@ -162,15 +162,7 @@ class GraspManager:
                     continue
                 grip = self.grips[arm]
                 verdict = grasp_rule.assess(self.model, data, self._jaw_geoms[arm], by_jaw)
-                if grip.pushed is None and any(c.where == "tip" for c in verdict.contacts):
-                    grip.pushed = verdict.reason
-                elif grip.pushed is None and grip.aligning_angle is None and verdict.worst_angle is not None \
-                        and verdict.worst_angle > ALIGN_LIMIT:
-                    grip.pushed = (f"the jaws met the object {math.degrees(verdict.worst_angle):.0f} deg from their closing axis, too far "
-                                   f"for the squeeze to turn it (limit {math.degrees(ALIGN_LIMIT):.0f} deg): it is pushed")
-                if grip.aligning_angle is None and verdict.worst_angle is not None:
-                    grip.aligning_angle = verdict.worst_angle
-                grip.last_assessment = verdict
+                self._note_push(grip, verdict)
                 if grip.pushed is None and verdict.engages and self._done_aligning(data, arm, verdict.worst_angle):
                     self._engage(data, arm, obj, sim_time, verdict)
                     changes.append(GraspChange(arm, obj, True, _ENGAGE_REASON))
@@ -204,6 +196,21 @@ class GraspManager:
             for i in np.flatnonzero((slots >= 0) & (objects >= 0)):
                 found.setdefault((int(slots[i]), int(objects[i])), []).append((int(i), int(jaw_geom[i])))
         return found
+
+    @staticmethod
+    def _note_push(grip: ArmGrip, verdict: grasp_rule.GraspAssessment) -> None:
+        """Whether this close only pushes the object: a jaw tip on it, or faces first meeting it too far off the axis."""
+        grip.last_assessment = verdict
+        first_touch = grip.aligning_angle is None
+        if verdict.worst_angle is not None and first_touch:
+            grip.aligning_angle = verdict.worst_angle
+        if grip.pushed is not None:
+            return
+        if any(c.where == "tip" for c in verdict.contacts):
+            grip.pushed = verdict.reason
+        elif first_touch and verdict.worst_angle is not None and verdict.worst_angle > ALIGN_LIMIT:
+            grip.pushed = (f"the jaws met the object {math.degrees(verdict.worst_angle):.0f} deg from their closing axis, too far "
+                           f"for the squeeze to turn it (limit {math.degrees(ALIGN_LIMIT):.0f} deg): it is pushed")
 
     def _done_aligning(self, data: mujoco.MjData, arm: str, angle: float) -> bool:
         grip = self.grips[arm]

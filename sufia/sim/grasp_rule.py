@@ -34,7 +34,12 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from sufia.sim.psm import JAW_HALF_LENGTH, JAW_HALF_THICKNESS, JAW_HALF_WIDTH, JAW_LIMITS
+from sufia.sim.psm import (
+    JAW_HALF_LENGTH,
+    JAW_HALF_THICKNESS,
+    JAW_HALF_WIDTH,
+    JAW_LIMITS,
+)
 
 RULE_NAME = "antipodal"
 RULE_VERSION = 1

@@ -25,9 +25,8 @@ involved: the same seed and commands give the same slip at the same step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np

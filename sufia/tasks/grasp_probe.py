@@ -62,7 +62,7 @@ class GraspProbe:
     def close(self) -> None:
         self.ws.close()
 
-    def __enter__(self) -> "GraspProbe":
+    def __enter__(self) -> GraspProbe:
         return self
 
     def __exit__(self, *exc) -> None:
