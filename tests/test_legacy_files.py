@@ -51,22 +51,33 @@ def test_legacy_files_are_listed_and_verified(legacy_store):
         assert verified.returncode == 0, verified.stdout + verified.stderr
 
 
+# The vessel reference trial's grasp (jaws across the wall) first touches the wall with a contact
+# normal off the closing axis; the antipodal rule waits for the squeeze to settle it, so the grasp
+# engages a few milliseconds after 0.1.0's did. The other files' grasps engage at the same step.
+LATER_GRASP = {"20261215T210840218567Z-6b0d1700": "grasp: PSM1 grasped vessel_rim"}
+RULE_CHANGE = "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
+
+
 @pytest.mark.parametrize("trial_id", LEGACY_IDS)
-def test_legacy_files_replay_exactly_and_name_the_grasp_rule_change_first(legacy_store, trial_id):
-    """0.1.0 welded on any two-jaw contact; the antipodal rule engages its correct grasps at the same
-    step, so every legacy reference trial replays identically. The replay still names the software
-    change first: the recorded grasp rule (none recorded: the 0.1.0 rule) against the current one."""
+def test_legacy_files_replay_exactly_or_diverge_at_the_grasp_after_naming_the_rule_change(legacy_store, trial_id):
+    """0.1.0 welded on any two-jaw contact. Replay names that software change first; then each file
+    is identical, or (the vessel trial) diverges exactly at its recorded grasp and still succeeds."""
     replayed = sufia("replay", trial_id, "--format", "json", store=legacy_store)
-    assert replayed.returncode == 0, replayed.stdout + replayed.stderr
     (report,) = json.loads(replayed.stdout)["replays"]
+    assert report["warnings"][0] == RULE_CHANGE
+    if trial_id in LATER_GRASP:
+        assert replayed.returncode == 1, replayed.stdout + replayed.stderr
+        divergence = report["divergence"]
+        assert (divergence["stream"], divergence["index"], divergence["field"]) == ("event", 0, "<record>")
+        assert (divergence["recorded"], divergence["replayed"]) == (LATER_GRASP[trial_id], "<absent>")
+        assert report["replay_outcome"] == report["original_outcome"] == "success"
+        return
+    assert replayed.returncode == 0, replayed.stdout + replayed.stderr
     assert report["identical"] is True and report["divergence"] is None
-    assert report["warnings"][0] == (
-        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
-    )
     text = sufia("replay", trial_id, store=legacy_store)
     assert text.returncode == 0, text.stdout + text.stderr
-    assert "grasp rule two-jaw-contact-weld/0" in text.stderr and text.stdout.rstrip().endswith("identical")
-
+    said = " ".join(text.stderr.split())  # the console wraps long lines
+    assert RULE_CHANGE in said and text.stdout.rstrip().endswith("identical")
 
 TURNED = LEGACY.parent / "v0.1.0-turned-grasp"
 TURNED_ID = "20261215T213345146864Z-5bea2545"
@@ -82,9 +93,7 @@ def test_a_legacy_grasp_the_new_rule_refuses_diverges_at_that_grasp_after_naming
     replayed = sufia("replay", TURNED_ID, "--format", "json", store=store)
     assert replayed.returncode == 1, replayed.stdout + replayed.stderr
     (report,) = json.loads(replayed.stdout)["replays"]
-    assert report["warnings"][0] == (
-        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
-    )
+    assert report["warnings"][0] == RULE_CHANGE
     divergence = report["divergence"]
     assert (divergence["stream"], divergence["index"], divergence["field"]) == ("event", 0, "<record>")
     assert (divergence["recorded"], divergence["replayed"]) == ("grasp: PSM1 grasped needle", "<absent>")

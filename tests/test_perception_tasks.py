@@ -7,6 +7,7 @@ import pytest
 
 from sufia.perception.base import get_perception
 from sufia.perception.geometry import oriented_box
+from sufia.planner.reference import GRASP_DEPTH_M
 from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.sim.types import CameraFrame
 from sufia.sim.workspace import Workspace
@@ -106,7 +107,9 @@ def test_the_first_grasp_candidate_lifts_the_needle(module_name, variant):
         (hovered,) = get_perception(module_name).detect(workspace.render(), "needle")
         if hovered.pixel_count < 0.9 * detection.pixel_count:
             assert hovered.partly_occluded
-        controller.move_to("PSM1", (x, y, z), speed=0.015)
+        # Close below the detected top surface, as the reference planner does: jaw tips on the
+        # wire's crown only push it (the antipodal grasp rule).
+        controller.move_to("PSM1", (x, y, z - GRASP_DEPTH_M), speed=0.015)
         controller.close_jaw("PSM1")
         controller.move_to("PSM1", (x, y, 0.045))
         controller.hold(0.3)

@@ -18,7 +18,8 @@ def test_solve_prints_only_json_on_stdout():
     out = _sufia("sim", "solve", "--task", "needle_lift", "--seed", "3", "--format", "json")
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
-    assert set(result) == {"task", "seed", "variant", "success", "reason", "metrics", "sim_time_s", "wall_time_s"}
+    assert set(result) == {"task", "seed", "variant", "grasp", "success", "reason", "metrics", "sim_time_s", "wall_time_s"}
+    assert result["grasp"] == "weld"
     assert result["task"] == "needle_lift" and result["seed"] == 3 and result["variant"] == "N1"
     assert result["success"] is True and result["sim_time_s"] > 1.0
 

@@ -116,6 +116,9 @@ class GraspManager:
             arm: [int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in jaw_joint_names(arm)]
             for arm in self.arms
         }
+        self._jaw_actuators = {
+            arm: [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_act") for j in jaw_joint_names(arm)] for arm in self.arms
+        }
         self._tool_body = {arm: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, tool_body(arm)) for arm in self.arms}
         self._weld = {
             (arm, obj): mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, weld_name(arm, obj))
@@ -254,7 +257,7 @@ class GraspManager:
             if self._supported(data, index, set(contacts)):
                 continue  # resting on something else: the grasp carries no load
             load = grasp_slip.load(self.model, data, self._weld[(arm, obj)], grip.frame, self._object_body[obj],
-                                   self._tool_body[arm], contacts)
+                                   self._tool_body[arm], contacts, self._jaw_actuators[arm])
             why = load.slip_reason()
             if why is not None:
                 changes.append(self.release(data, arm, f"grasp slipped: {why}", {"kind": "slip", **load.as_detail()}))

@@ -5,8 +5,8 @@ can carry. Every 5 ms (``sufia.sim.grasp.SLIP_CHECK_STEPS``) while an arm holds 
 (lifted, or pulled clear: an object still resting on the pad is carried by the pad), the rule
 reads from the simulator:
 
-- the grip ``N``: the normal forces of the jaw contacts with the object (``mj_contactForce``),
-  summed;
+- the grip ``N``: the squeeze of the two jaw actuators (their torques over the distance from the
+  jaws' hinge to the grasp), which contact forces at the jaw rims measure only intermittently;
 - the load: the force the grasp (weld and jaw contacts together) exerts on the object, less its
   component along the closing axis, which the jaw faces take directly. It is the object's weight,
   the lift's acceleration and anything pulling on it (the vessel's springs);
@@ -42,6 +42,7 @@ class GraspFrame:
 
     grasp_point_local: np.ndarray  # object body frame
     closing_axis_local: np.ndarray  # tool body frame
+    lever: float  # m, from the jaws' hinge to the grasp along the jaws
     friction: float  # mu - tan(theta) at engagement: friction left per newton of grip
 
 
@@ -49,6 +50,7 @@ def grasp_frame(assessment: GraspAssessment, object_rotation, object_position, t
     return GraspFrame(
         grasp_point_local=object_rotation.T @ (assessment.grasp_point - object_position),
         closing_axis_local=tool_rotation.T @ assessment.closing_axis,
+        lever=max(1e-3, float(np.mean([c.depth for c in assessment.contacts]))),
         friction=max(0.0, FRICTION_COEFFICIENT - math.tan(assessment.worst_angle)),
     )
 
@@ -66,8 +68,9 @@ class GraspLoad:
         capacity = self.friction * self.grip
         if self.force > capacity:
             return f"load {self.force:.3f} N exceeds the grip's friction {capacity:.3f} N"
-        if self.moment > capacity * PATCH_RADIUS:
-            return f"moment {self.moment * 1e3:.3f} N mm about the jaws exceeds the grip's {capacity * PATCH_RADIUS * 1e3:.3f} N mm"
+        torsion = capacity * PATCH_RADIUS
+        if self.moment > torsion:
+            return f"moment {self.moment * 1e3:.3f} N mm about the jaws exceeds the grip's {torsion * 1e3:.3f} N mm"
         return None
 
     def as_detail(self) -> dict:
@@ -83,22 +86,23 @@ def weld_force(data, eq_id: int) -> np.ndarray:
     return np.array(data.efc_force[rows[:3]])
 
 
-def jaw_forces(model, data, contact_indices, object_body: int) -> tuple[float, np.ndarray]:
-    """Summed normal force of the jaw contacts, and their summed force on the object (world)."""
+def jaw_forces(model, data, contact_indices, object_body: int) -> np.ndarray:
+    """The jaw contacts' summed force on the object (world)."""
     wrench = np.zeros(6)
-    grip, on_object = 0.0, np.zeros(3)
+    on_object = np.zeros(3)
     for i in contact_indices:
         mujoco.mj_contactForce(model, data, i, wrench)
-        grip += max(0.0, float(wrench[0]))
         world = data.contact[i].frame.reshape(3, 3).T @ wrench[:3]  # the force geom1 exerts on geom2
         geom1_is_object = _in_subtree(model, int(model.geom_bodyid[data.contact[i].geom[0]]), object_body)
         on_object += -world if geom1_is_object else world
-    return grip, on_object
+    return on_object
 
 
-def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices) -> GraspLoad:
+def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices, jaw_actuators) -> GraspLoad:
     axis = data.xmat[tool_body].reshape(3, 3) @ frame.closing_axis_local
-    grip, from_jaws = jaw_forces(model, data, contact_indices, object_body)
+    from_jaws = jaw_forces(model, data, contact_indices, object_body)
+    squeeze = sum(abs(float(data.actuator_force[a])) for a in jaw_actuators) / frame.lever
+    grip = squeeze if contact_indices else 0.0
     force = weld_force(data, eq_id) + from_jaws
     tangential = force - (force @ axis) * axis
     point = data.xpos[object_body] + data.xmat[object_body].reshape(3, 3) @ frame.grasp_point_local
