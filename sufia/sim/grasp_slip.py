@@ -33,7 +33,7 @@ import numpy as np
 
 from sufia.sim.grasp_rule import FRICTION_COEFFICIENT, GraspAssessment
 
-PATCH_RADIUS = 0.0005  # m: radius of the jaw-object contact patch that resists turning about the closing axis
+PATCH_RADIUS = 0.001  # m: radius of the jaw-object contact patch that resists turning about the closing axis (jaws 3.2 mm wide)
 
 
 @dataclass(frozen=True)
