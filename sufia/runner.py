@@ -66,14 +66,15 @@ def build_trial(spec: TrialSpec, backend=None, workspace=None):
     from sufia.llm.prompt import ResolvedPrompt, render_system_prompt, resolve_prompt
     from sufia.llm.registry import get_model_spec, make_backend
     from sufia.perception.base import get_perception
-    from sufia.tasks.base import Scenario, get_task
+    from sufia.sim.scenario import Scenario
+    from sufia.tasks.base import get_task
 
     task = get_task(spec.task)
     variant = task.resolve_variant(spec.variant)
     perception = get_perception(spec.perception)
-    backend = backend or make_backend(spec.model)
+    backend = backend or make_backend(spec.model, task=spec.task)
     parameters = get_model_spec(spec.model).request_parameters() if spec.parameters is None else dict(spec.parameters)
-    resolved = resolve_prompt(spec.prompt_path, spec.task)
+    resolved = resolve_prompt(spec.prompt_path, task.instruction, f"task {task.name}")
     if spec.template is not None:
         resolved = ResolvedPrompt(spec.template, resolved.instruction, resolved.instruction_source)
     if spec.instruction is not None:
@@ -118,7 +119,22 @@ def run_trial(
     from sufia.planner.loop import PlannerLoop
     from sufia.store.records import ModelInfo, TrialHeader
 
+    from sufia.planner.sandbox_process import SandboxLimits, check_confinement
+    from sufia.planner.sandbox_server import fork_server
+
+    fork_server()  # starts importing now, while the scene is built
+    limits = SandboxLimits.from_env()
     task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend, workspace)
+    try:
+        # The scripted planner is ours and may run unconfined; an LLM's code may not, unless the user says so.
+        confinement_warning = check_confinement(trusted=bool(backend.info.scripted))
+    except Exception:
+        workspace.close()
+        raise
+    if confinement_warning:
+        import sys
+
+        print(f"warning: {confinement_warning}", file=sys.stderr)
     template, instruction = resolved.template, resolved.instruction
     trial_id = store.new_trial_id()
     info: ModelInfo = backend.info
@@ -142,7 +158,9 @@ def run_trial(
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
     )
-    attachments = {"scene.xml": workspace.mjcf.encode(), "prompt_template": template.text.encode()}
+    # scene.xml is readable MJCF (MuJoCo writes 6 significant digits); scene.mjb is the exact model that ran.
+    attachments = {"scene.xml": workspace.mjcf.encode(), "scene.mjb": workspace.model_bytes,
+                   "prompt_template": template.text.encode()}
     started = time.perf_counter()
     try:
         with store.recorder(header, attachments) as recorder:
@@ -159,6 +177,8 @@ def run_trial(
                 clock=lambda: time.perf_counter() - started,
                 surgeon=spec.surgeon,
                 ask_surgeon=ask_surgeon,
+                sandbox_limits=limits,
+                require_seccomp=confinement_warning is None,
             )
             sink.emit(workspace.checkpoint())
             result = loop.run()
