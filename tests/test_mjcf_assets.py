@@ -61,7 +61,8 @@ def test_a_trial_file_carries_the_exact_model_and_a_scene_text_that_compiles(tmp
 
 
 def test_a_legacy_file_replays_strictly_with_no_scene_warning(tmp_path):
-    """--strict refuses any provenance warning: a 0.1.0 two-arm trial passes it and replays identically."""
+    """--strict refuses any provenance warning: a 0.1.0 two-arm trial has none about its scene, only the
+    grasp rule's change; forced, it replays identically."""
     import json
     import shutil
 
@@ -73,7 +74,14 @@ def test_a_legacy_file_replays_strictly_with_no_scene_warning(tmp_path):
     handover = next(i for i in LEGACY_IDS if read_trial_file(LEGACY / "trials" / f"{i}.mcap").header.task == "needle_handover")
     shutil.copy(LEGACY / "trials" / f"{handover}.mcap", store / "trials")
     assert sufia("store", "reindex", store=store).returncode == 0
-    replayed = sufia("replay", handover, "--strict", "--format", "json", store=store)
+    # The grasp rule changed since 0.1.0 (antipodal-weld/1), and strict says so; the scene did not.
+    refused = sufia("replay", handover, "--strict", "--format", "json", store=store)
+    assert refused.returncode == 1 and "grasp rule two-jaw-contact-weld/0" in " ".join(refused.stderr.split())
+    assert "scene differs" not in refused.stderr
+    replayed = sufia("replay", handover, "--strict", "--force", "--format", "json", store=store)
     assert replayed.returncode == 0, replayed.stdout + replayed.stderr
     (report,) = json.loads(replayed.stdout)["replays"]
-    assert report["identical"] is True and report["warnings"] == []
+    assert report["identical"] is True
+    assert report["warnings"] == [
+        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
+    ]
