@@ -116,6 +116,7 @@ def run(
                                           "e.g. 2; 0 (default) records none."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
+    grasp: str = typer.Option("weld", help="Grasp mode: weld (the antipodal rule, default) or friction (stiff contacts, slower)."),
     store: Optional[Path] = STORE_OPTION,
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
@@ -134,12 +135,16 @@ def run(
     if get_model_spec(model).provider == "recorded":
         raise UsageError("model 'recorded' serves a recorded trial's answers: use `sufia replay ID`")
     get_perception(perception)
+    from sufia.sim.grasp import grasp_rule_name
+
+    grasp_rule_name(grasp)  # an unknown mode is a usage error before anything runs
     store_path = resolve_store(store)
     opened = Store.open(store_path, create=True)
     opened.require_writable("record trials")
     specs = [
         TrialSpec(task=task, seed=seed + i, variant=variant, model=model, perception=perception, prompt_path=prompt,
-                  surgeon=surgeon, perturbations=parse_perturbations(perturb), video_rate_hz=video_rate)
+                  surgeon=surgeon, perturbations=parse_perturbations(perturb), video_rate_hz=video_rate,
+                  grasp=grasp)
         for i in range(trials)
     ]
     results: list[dict] = []

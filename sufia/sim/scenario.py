@@ -18,6 +18,7 @@ class Scenario:
     variant: str | None
     params: dict[str, Any]
     perturbations: tuple[dict[str, Any], ...] = ()
+    grasp: str = "weld"  # grasp mode (sufia.sim.grasp.GRASP_MODES); scenarios recorded without it are weld
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -26,6 +27,7 @@ class Scenario:
             "variant": self.variant,
             "params": self.params,
             "perturbations": list(self.perturbations),
+            "grasp": self.grasp,
         }
 
     @classmethod
@@ -36,4 +38,5 @@ class Scenario:
             variant=data.get("variant"),
             params=dict(data["params"]),
             perturbations=tuple(data.get("perturbations", ())),
+            grasp=data.get("grasp", "weld"),
         )
