@@ -76,6 +76,8 @@ def verify_store(store: "Store", trial_ids: list[str] | None = None) -> StoreVer
     for trial_id in trial_ids:
         try:
             result.trials[trial_id] = verify_trial(store, trial_id, ledger)
+        except TrialNotFound:
+            raise  # an id nothing knows is bad input (exit 2), not a failed check
         except UsageError as exc:  # a file named so that it cannot be a trial id
             report = TrialVerification(trial_id, f"trials/{trial_id}.mcap")
             report.differ("file_name", "a valid trial id", str(exc))
