@@ -19,7 +19,7 @@ from chat_server import FIXTURES, ChatServer, Reply  # noqa: E402
 
 from sufia.llm.base import RetryPolicy  # noqa: E402
 from sufia.llm.registry import make_backend  # noqa: E402
-from sufia.store.records import ChatMessage  # noqa: E402
+from sufia.records import ChatMessage  # noqa: E402
 
 
 def main() -> None:

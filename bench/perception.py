@@ -17,7 +17,7 @@ import time
 
 from sufia.perception.base import get_perception, perception_names
 from sufia.perception.synthetic import ArcNeedle, Cylinder, SyntheticScene, render_scene
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 
 def synthetic_frame() -> CameraFrame:

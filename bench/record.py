@@ -26,7 +26,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Callable
 
-from sufia.store.records import NullSink
+from sufia.records import NullSink
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_outcome, record_stream

@@ -20,7 +20,7 @@ import time
 import sufia  # noqa: F401  (selects the EGL renderer)
 import mujoco
 
-from sufia.store.records import ListSink
+from sufia.records import ListSink
 from sufia.tasks.base import get_task, task_names
 
 STEPS = 2000

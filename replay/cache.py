@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Callable
 
 from sufia.llm.base import LLMBackend, LLMReply, request_sha256
-from sufia.store.records import ChatMessage, LLMResponse
+from sufia.records import ChatMessage, LLMResponse
 
 
 class CachingBackend(LLMBackend):

@@ -13,23 +13,17 @@ from typing import Any
 
 import numpy as np
 
-from sufia.store.recorder import sim_time_ns
-from sufia.store.records import ArmState, FrameRecord, ObjectPoses, SimCheckpoint
+from sufia.records import ArmState, FrameRecord, ObjectPoses, sim_time_ns
 
 # Host-dependent fields: never part of the trial's behaviour.
 IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint"})
 
 
 def stream_of(record: Any) -> str:
+    """The stream a record is compared in: its kind (per arm for arm states)."""
     if isinstance(record, ArmState):
-        return f"arm_state/{record.arm}"
-    if isinstance(record, ObjectPoses):
-        return "object_poses"
-    if isinstance(record, SimCheckpoint):
-        return "sim_checkpoint"
-    if isinstance(record, FrameRecord):
-        return "camera_frame"
-    return str(getattr(record, "kind", type(record).__name__))
+        return f"{record.kind}/{record.arm}"
+    return str(record.kind)
 
 
 def comparable(record: Any) -> dict[str, Any]:

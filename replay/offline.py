@@ -15,7 +15,7 @@ import numpy as np
 
 from sufia.errors import UsageError
 from sufia.planner.detections_text import parse_observed_positions
-from sufia.store.records import ApiResult, FrameRecord, ObjectPoses
+from sufia.records import ApiResult, FrameRecord, ObjectPoses
 
 
 @dataclass

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sufia.llm.base import LLMBackend, LLMError, LLMReply, request_sha256
-from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo
+from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from typing import Any
 from sufia.errors import CheckFailed, UsageError
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
-from sufia.store.records import LLMRequest, LLMResponse, SimCheckpoint
+from sufia.records import LLMRequest, LLMResponse, SimCheckpoint
 
 
 class ReplayRefused(CheckFailed):

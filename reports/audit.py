@@ -20,7 +20,7 @@ from sufia.errors import SufiaError
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
 from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
-from sufia.store.records import (
+from sufia.records import (
     ApiCall, ApiResult, ArmState, CameraMeta, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
     ObjectPoses, SimCheckpoint, TrialHeader, TrialOutcome,
 )

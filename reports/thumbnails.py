@@ -8,7 +8,7 @@ import io
 import numpy as np
 from PIL import Image
 
-from sufia.store.records import FrameRecord
+from sufia.records import FrameRecord
 
 THUMBNAIL_SIZE = (192, 192)
 

@@ -21,7 +21,7 @@ from sufia.store.codecs import TYPESTORE
 from sufia.store.provenance import current_host, current_operator, software_versions
 from sufia.store.errors import CorruptTrialFile
 from sufia.store.reader import RawMessage, iter_raw
-from sufia.store.records import ModelInfo, PromptInfo, TrialHeader
+from sufia.records import ModelInfo, PromptInfo, TrialHeader
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 

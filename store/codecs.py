@@ -1,18 +1,17 @@
 """How each record becomes MCAP messages, and back.
 
-JSON records: one message on their Topic, message encoding ``json``, the pydantic model's JSON
-Schema as channel schema. Sensor records: ROS 2 messages serialized as CDR with rosbags' Humble
-type store, schema encoding ``ros2msg`` (Foxglove and ROS tools read them as they are).
-SimCheckpoint: JSON whose ``state_f64le_b64`` holds the float64 state as raw little-endian bytes in
-base64, so it round-trips bit for bit.
+JSON records (SimCheckpoint among them): one message on their Topic, message encoding ``json``,
+the pydantic model's JSON Schema as channel schema, named ``sufia.<kind>``. Sensor records: ROS 2
+messages serialized as CDR with rosbags' Humble type store, schema encoding ``ros2msg`` (Foxglove
+and ROS tools read them as they are).
 
 Every channel carries the metadata key ``sufia.record`` naming the record kind and the part it
-holds, so the reader can reassemble multi-message records (ArmState, FrameRecord) without guessing.
+holds (:mod:`sufia.records.names`), so the reader can reassemble multi-message records (ArmState,
+FrameRecord) without guessing. Files of format 1 named them by class; the reader maps those names.
 """
 
 from __future__ import annotations
 
-import base64
 import json
 from dataclasses import dataclass
 from functools import lru_cache
@@ -21,28 +20,18 @@ from typing import Any, Iterator
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from sufia.sim.types import CameraFrame, CameraIntrinsics
-from sufia.store import cdr_pack
-from sufia.store.records import (
-    JSON_TOPICS,
-    ArmState,
-    CameraMeta,
-    FrameRecord,
-    JsonRecord,
-    ObjectPoses,
-    SimCheckpoint,
-    Topic,
+from sufia.records import (
+    JSON_KINDS, JSON_TOPICS, RECORD_TYPES, ArmState, CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord,
+    JsonRecord, Kind, ObjectPoses, Record, Topic, kind_of,
 )
+from sufia.records.names import (
+    CAMERA_INFO, CDR, IMAGE, JOINT_STATE, JSON, JSONSCHEMA, POSE_STAMPED, RECORD_KEY, ROS2MSG, SCHEMA_PREFIX, TF_MESSAGE,
+    WORLD_FRAME, canonical_record_key, record_key_kind,
+)
+from sufia.store import cdr_pack
+from sufia.store.errors import RecorderError
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
-RECORD_KEY = "sufia.record"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-TF_MESSAGE = "tf2_msgs/msg/TFMessage"
-IMAGE = "sensor_msgs/msg/Image"
-CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
-WORLD_FRAME = "world"
-JSON_CLASSES: dict[str, type[JsonRecord]] = {cls.__name__: cls for cls in JSON_TOPICS}
 
 
 @dataclass(frozen=True)
@@ -61,43 +50,24 @@ class ChannelSpec:
 
 @lru_cache(maxsize=None)
 def json_channel(cls: type[JsonRecord]) -> ChannelSpec:
+    kind = kind_of(cls)
     schema = json.dumps(cls.model_json_schema(), sort_keys=True).encode()
-    return ChannelSpec(JSON_TOPICS[cls], f"sufia.{cls.__name__}", "jsonschema", schema, "json", f"json:{cls.__name__}")
+    return ChannelSpec(JSON_TOPICS[cls], SCHEMA_PREFIX + kind, JSONSCHEMA, schema, JSON, kind)
 
 
 @lru_cache(maxsize=None)
 def ros_channel(topic: str, msgtype: str, record: str) -> ChannelSpec:
     msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
-    return ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", record)
+    return ChannelSpec(topic, msgtype, ROS2MSG, msgdef.encode(), CDR, record)
 
 
-SIM_STATE_SCHEMA = {
-    "title": "SimCheckpoint",
-    "type": "object",
-    "description": "MuJoCo integration state; state_f64le_b64 is the float64 array as little-endian bytes, base64 (bit-exact).",
-    "properties": {
-        "sim_time_s": {"type": "number"},
-        "step": {"type": "integer"},
-        "sha256": {"type": "string"},
-        "shape": {"type": "array", "items": {"type": "integer"}},
-        "state_f64le_b64": {"type": "string", "contentEncoding": "base64"},
-    },
-    "required": ["sim_time_s", "step", "sha256", "shape", "state_f64le_b64"],
-}
-SIM_STATE_CHANNEL = ChannelSpec(
-    Topic.SIM_STATE, "sufia.SimCheckpoint", "jsonschema",
-    json.dumps(SIM_STATE_SCHEMA, sort_keys=True).encode(), "json", "SimCheckpoint",
-)
+def _not_a_record(record: Any) -> RecorderError:
+    return RecorderError(f"cannot record {type(record).__name__!r}: not a record type of sufia.records")
 
 
-RECORD_TYPES = (JsonRecord, ArmState, ObjectPoses, FrameRecord, SimCheckpoint)
-
-
-def record_sim_time(record: Any) -> float:
+def record_sim_time(record: Record) -> float:
     if not isinstance(record, RECORD_TYPES):
-        from sufia.store.errors import RecorderError
-
-        raise RecorderError(f"cannot record {type(record).__name__!r}: not a record type of sufia.store.records")
+        raise _not_a_record(record)
     if isinstance(record, FrameRecord):
         return record.frame.sim_time_s
     return float(record.sim_time_s)
@@ -144,7 +114,7 @@ def _camera_info(log_time_ns: int, frame_id: str, k: CameraIntrinsics) -> bytes:
     return _cdr(message, CAMERA_INFO)
 
 
-def encode(record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+def encode(record: Record, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     """The messages a record becomes, in the order they are written."""
     if isinstance(record, JsonRecord):
         yield json_channel(type(record)), record.model_dump_json(fallback=json_fallback).encode()
@@ -152,20 +122,12 @@ def encode(record: Any, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]
         yield from _encode_arm(record, log_time_ns)
     elif isinstance(record, ObjectPoses):
         transforms = [(name, pos, _xyzw(quat)) for name, (pos, quat) in record.poses.items()]
-        yield ros_channel(Topic.TF, TF_MESSAGE, "ObjectPoses"), cdr_pack.tf_message(log_time_ns, WORLD_FRAME, transforms)
+        yield (ros_channel(Topic.TF, TF_MESSAGE, Kind.OBJECT_POSES),
+               cdr_pack.tf_message(log_time_ns, WORLD_FRAME, transforms))
     elif isinstance(record, FrameRecord):
         yield from _encode_frame(record, log_time_ns)
-    elif isinstance(record, SimCheckpoint):
-        state = np.ascontiguousarray(record.state, dtype="<f8")
-        document = {
-            "sim_time_s": float(record.sim_time_s), "step": int(record.step), "sha256": record.sha256,
-            "shape": list(state.shape), "state_f64le_b64": base64.b64encode(state.tobytes()).decode(),
-        }
-        yield SIM_STATE_CHANNEL, json.dumps(document).encode()
     else:
-        from sufia.store.errors import RecorderError
-
-        raise RecorderError(f"cannot record {type(record).__name__!r}: not a record type of sufia.store.records")
+        raise _not_a_record(record)
 
 
 def _xyzw(wxyz: np.ndarray) -> tuple[float, float, float, float]:
@@ -179,22 +141,25 @@ _NO_EFFORT = np.zeros(0)
 def _encode_arm(state: ArmState, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     arm = state.arm
     js = cdr_pack.joint_state(log_time_ns, arm, state.joint_names, state.positions, state.velocities, _NO_EFFORT)
-    yield ros_channel(Topic.measured_js(arm), JOINT_STATE, f"ArmState:js:{arm}"), js
+    yield ros_channel(Topic.measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:js:{arm}"), js
     cp = cdr_pack.pose_stamped(log_time_ns, WORLD_FRAME, state.tip_position, _xyzw(state.tip_quaternion))
-    yield ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"ArmState:cp:{arm}"), cp
+    yield ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"{Kind.ARM_STATE}:cp:{arm}"), cp
     jaw = cdr_pack.joint_state(log_time_ns, arm, ("jaw",), np.array([state.jaw_angle]), np.array([state.jaw_velocity]),
                                _NO_EFFORT)
-    yield ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"ArmState:jaw:{arm}"), jaw
+    yield ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:jaw:{arm}"), jaw
+
+
+_FRAME_PART = {part: f"{Kind.CAMERA_FRAME}:{part}" for part in ("color", "depth", "segmentation", "camera_info")}
 
 
 def _encode_frame(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     frame = record.frame
     name = frame.camera_name
-    yield ros_channel(Topic.COLOR, IMAGE, "FrameRecord:color"), _image(log_time_ns, name, np.asarray(frame.rgb, np.uint8), "rgb8")
-    yield ros_channel(Topic.DEPTH, IMAGE, "FrameRecord:depth"), _image(log_time_ns, name, np.asarray(frame.depth, "<f4"), "32FC1")
-    yield (ros_channel(Topic.SEGMENTATION, IMAGE, "FrameRecord:segmentation"),
+    yield ros_channel(Topic.COLOR, IMAGE, _FRAME_PART["color"]), _image(log_time_ns, name, np.asarray(frame.rgb, np.uint8), "rgb8")
+    yield ros_channel(Topic.DEPTH, IMAGE, _FRAME_PART["depth"]), _image(log_time_ns, name, np.asarray(frame.depth, "<f4"), "32FC1")
+    yield (ros_channel(Topic.SEGMENTATION, IMAGE, _FRAME_PART["segmentation"]),
            _image(log_time_ns, name, np.asarray(frame.segmentation, "<i4"), "32SC1"))
-    yield ros_channel(Topic.CAMERA_INFO, CAMERA_INFO, "FrameRecord:camera_info"), _camera_info(log_time_ns, name, frame.intrinsics)
+    yield ros_channel(Topic.CAMERA_INFO, CAMERA_INFO, _FRAME_PART["camera_info"]), _camera_info(log_time_ns, name, frame.intrinsics)
     yield json_channel(CameraMeta), record.meta.model_dump_json().encode()
 
 
@@ -236,34 +201,34 @@ class RecordAssembler:
         self._arm_parts: dict[str, dict[str, Any]] = {}
         self._frame_parts: dict[str, Any] = {}
 
-    def feed(self, record_kind: str | None, topic: str, msgtype: str, message_encoding: str, log_time_ns: int,
-             data: bytes) -> Any | None:
-        """The completed record this message finishes, or None while a record is still partial."""
-        if record_kind is None or record_kind == "":
-            message = TYPESTORE.deserialize_cdr(data, msgtype) if message_encoding == "cdr" and msgtype in TYPESTORE.types else data
+    def feed(self, record_key: str | None, topic: str, msgtype: str, message_encoding: str, log_time_ns: int,
+             data: bytes) -> Record | RosMessage | None:
+        """The completed record this message finishes, or None while a record is still partial.
+
+        ``record_key`` is the channel's ``sufia.record`` metadata, canonical (format 2) or not."""
+        if not record_key:
+            message = TYPESTORE.deserialize_cdr(data, msgtype) if message_encoding == CDR and msgtype in TYPESTORE.types else data
             return RosMessage(topic, msgtype, log_time_ns, message)
-        if record_kind.startswith("json:"):
-            cls = JSON_CLASSES[record_kind[5:]]
+        record_key = canonical_record_key(record_key)
+        kind = record_key_kind(record_key)
+        cls = JSON_KINDS.get(kind)
+        if cls is not None:
             record = cls.model_validate_json(data)
             if cls is CameraMeta and self._frame_parts:
                 return self._finish_frame(record)
             return record
-        if record_kind == "SimCheckpoint":
-            document = json.loads(data)
-            state = np.frombuffer(base64.b64decode(document["state_f64le_b64"]), dtype="<f8").reshape(document["shape"])
-            return SimCheckpoint(document["sim_time_s"], document["step"], state.astype(np.float64), document["sha256"])
-        message = TYPESTORE.deserialize_cdr(data, msgtype)
-        if record_kind == "ObjectPoses":
+        if kind == Kind.OBJECT_POSES:
+            message = TYPESTORE.deserialize_cdr(data, msgtype)
             poses = {
                 t.child_frame_id: (np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z]),
                                    _quat_wxyz(t.transform.rotation))
                 for t in message.transforms
             }
             return ObjectPoses(log_time_ns / 1e9, poses)
-        if record_kind.startswith("ArmState:"):
-            _, part, arm = record_kind.split(":", 2)
+        if kind == Kind.ARM_STATE:
+            _, part, arm = record_key.split(":", 2)
             parts = self._arm_parts.setdefault(arm, {})
-            parts[part] = message
+            parts[part] = TYPESTORE.deserialize_cdr(data, msgtype)
             if part != "jaw" or not {"js", "cp"} <= parts.keys():
                 return None
             self._arm_parts.pop(arm)
@@ -276,9 +241,10 @@ class RecordAssembler:
                 tip_quaternion=_quat_wxyz(cp.pose.orientation),
                 jaw_angle=float(jaw.position[0]), jaw_velocity=float(jaw.velocity[0]) if len(jaw.velocity) else 0.0,
             )
-        if record_kind.startswith("FrameRecord:"):
-            self._frame_parts[record_kind.split(":", 1)[1]] = message
+        if kind == Kind.CAMERA_FRAME:
+            self._frame_parts[record_key.split(":", 1)[1]] = TYPESTORE.deserialize_cdr(data, msgtype)
             return None
+        message = TYPESTORE.deserialize_cdr(data, msgtype) if message_encoding == CDR and msgtype in TYPESTORE.types else data
         return RosMessage(topic, msgtype, log_time_ns, message)
 
     def _finish_frame(self, meta: CameraMeta) -> FrameRecord | CameraMeta:

@@ -9,18 +9,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator
+from typing import BinaryIO, Iterator, TypeVar
 
 from mcap.stream_reader import CRCValidationError
 from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from sufia.store.codecs import RECORD_KEY, RecordAssembler
-from sufia.store.errors import CorruptTrialFile
+from sufia.records import FORMAT_VERSION, Record, Topic, TrialHeader, TrialOutcome
+from sufia.records.names import RECORD_KEY, SENSOR_KINDS, canonical_record_key, record_key_kind
 from sufia.store.integrity import HashChain
-from sufia.store.records import RECORD_SCHEMA_VERSION, Topic, TrialHeader, TrialOutcome
+from sufia.store.codecs import RecordAssembler, RosMessage
+from sufia.store.errors import CorruptTrialFile
 
 INTEGRITY_METADATA = "sufia.integrity"
+R = TypeVar("R")
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,8 @@ class RawMessage:
     msgtype: str
     message_encoding: str
     record_kind: str | None
+    """The channel's record key in format 2 (``arm_state:js:PSM1``), whatever format wrote it; None for
+    messages that are not sufia records."""
     log_time_ns: int
     data: bytes
 
@@ -40,8 +44,9 @@ class TrialFile:
     path: Path
     header: TrialHeader
     attachments: dict[str, bytes]
-    records: list[Any]
-    """Every record, deserialized to the types of sufia.store.records, in file (= emission) order."""
+    records: list[Record | RosMessage]
+    """Every record, deserialized to the types of sufia.records, in file (= emission) order (and, for
+    imported bags, their other topics as RosMessage)."""
     log_times_ns: list[int]
     """log_time of the last message of each record (same length as records)."""
     metadata: dict[str, dict[str, str]]
@@ -59,7 +64,8 @@ class TrialFile:
     def trial_id(self) -> str:
         return self.header.trial_id
 
-    def of_type(self, cls: type) -> list[Any]:
+    def records_of(self, cls: type[R]) -> list[R]:
+        """The records of one type, in emission order: ``trial.records_of(ApiCall)`` is a list[ApiCall]."""
         return [r for r in self.records if isinstance(r, cls)]
 
 
@@ -67,16 +73,19 @@ def iter_raw(stream: BinaryIO) -> Iterator[RawMessage | Attachment | Metadata | 
     """Messages, attachments and metadata in file order; raises where the file stops making sense."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
+    keys: dict[int, str | None] = {}  # channel id -> canonical record key
     for record in StreamReader(stream, validate_crcs=True).records:
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
             channels[record.id] = record
+            key = record.metadata.get(RECORD_KEY)
+            keys[record.id] = canonical_record_key(key) if key else None
         elif isinstance(record, Message):
             channel = channels[record.channel_id]
             schema = schemas.get(channel.schema_id)
             yield RawMessage(channel.topic, schema.name if schema else "", channel.message_encoding,
-                             channel.metadata.get(RECORD_KEY), record.log_time, bytes(record.data))
+                             keys[record.channel_id], record.log_time, bytes(record.data))
         elif isinstance(record, (Attachment, Metadata, Footer)):
             yield record
         elif isinstance(record, DataEnd):
@@ -94,7 +103,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
     chain: HashChain | None = None
     attachments: dict[str, bytes] = {}
     metadata: dict[str, dict[str, str]] = {}
-    records: list[Any] = []
+    records: list[Record | RosMessage] = []
     log_times: list[int] = []
     topic_counts: dict[str, int] = {}
     footer = False
@@ -117,7 +126,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
                 chain.update(item.topic, item.log_time_ns, item.data)
                 count += 1
                 topic_counts[item.topic] = topic_counts.get(item.topic, 0) + 1
-                if not sensors and not (item.record_kind or "").startswith("json:"):
+                if not sensors and (item.record_kind is None or record_key_kind(item.record_kind) in SENSOR_KINDS):
                     continue
                 record = assembler.feed(item.record_kind, item.topic, item.msgtype, item.message_encoding,
                                         item.log_time_ns, item.data)
@@ -153,6 +162,6 @@ def _read_header(path: Path, message: RawMessage) -> TrialHeader:
     if message.topic != Topic.TRIAL:
         raise CorruptTrialFile(path, f"first message is on {message.topic!r}, not {Topic.TRIAL!r}: not a sufia trial file")
     header = TrialHeader.model_validate_json(message.data)
-    if header.version > RECORD_SCHEMA_VERSION:
-        raise CorruptTrialFile(path, f"record schema version {header.version} is newer than this sufia reads ({RECORD_SCHEMA_VERSION})")
+    if header.version > FORMAT_VERSION:
+        raise CorruptTrialFile(path, f"file format version {header.version} is newer than this sufia reads ({FORMAT_VERSION})")
     return header

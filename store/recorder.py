@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -31,7 +30,8 @@ from sufia.store.codecs import ChannelSpec, encode, record_sim_time
 from sufia.store.errors import RecorderError, TrialExists
 from sufia.store.integrity import CHAIN_ALGORITHM, HashChain
 from sufia.store.reader import INTEGRITY_METADATA
-from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
+from sufia.records import sim_time_ns as records_sim_time_ns
 from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
 
@@ -63,9 +63,10 @@ MCAP_LIBRARY = "sufia-store/1"  # fixed, so identical inputs give identical file
 
 
 def sim_time_ns(sim_time_s: float) -> int:
-    if not math.isfinite(sim_time_s) or sim_time_s < 0:
-        raise RecorderError(f"record sim_time_s must be finite and >= 0, got {sim_time_s!r}")
-    return int(round(sim_time_s * 1e9))
+    try:
+        return records_sim_time_ns(sim_time_s)
+    except RecordError as exc:
+        raise RecorderError(str(exc)) from None
 
 
 def file_sha256(path: Path) -> str:
@@ -158,7 +159,7 @@ class TrialRecorder:
 
     # ------------------------------------------------------------ writing
     def emit(self, record: Any) -> None:
-        """Write one record (any type of sufia.store.records except TrialHeader and TrialOutcome)."""
+        """Write one record (any type of sufia.records except TrialHeader and TrialOutcome)."""
         if self._writer is None:
             state = "finished" if self._summary is not None else "not entered (use `with store.recorder(...) as rec`)"
             raise RecorderError(f"recorder of trial {self.trial_id!r} is {state}; cannot emit {type(record).__name__}")

@@ -19,7 +19,7 @@ from sufia.store.summary import TrialSummary
 if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
     from sufia.store.reader import TrialFile
     from sufia.store.recorder import TrialRecorder
-    from sufia.store.records import TrialHeader
+    from sufia.records import TrialHeader
 
 MARKER = "sufia-store.json"
 STORE_FORMAT = "sufia-store"

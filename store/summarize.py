@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from sufia.store.records import ApiCall, ApiResult, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records import ApiCall, ApiResult, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
 from sufia.store.summary import TrialSummary
 
 INCOMPLETE_REASON = "no outcome recorded: the trial was interrupted or is still running"

@@ -13,9 +13,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from sufia.sim.types import CameraFrame, CameraIntrinsics
-from sufia.store.records import (
-    ApiCall, ApiResult, ArmState, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
+from sufia.records import (
+    CameraFrame, CameraIntrinsics, ApiCall, ApiResult, ArmState, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
     ModelInfo, ObjectPoses, PromptInfo, SimCheckpoint, TokenUsage, TrialHeader, TrialOutcome,
 )
 

@@ -111,7 +111,7 @@ def run_trial(
     """Run one trial and record it; returns the index summary."""
     from sufia.llm.prompt import prompt_info
     from sufia.planner.loop import PlannerLoop
-    from sufia.store.records import ModelInfo, TrialHeader
+    from sufia.records import ModelInfo, TrialHeader
 
     task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend, workspace)
     template, instruction = resolved.template, resolved.instruction

@@ -9,9 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sufia.sim.types import CameraFrame, CameraIntrinsics
-from sufia.store.records import (
-    ApiCall, ApiResult, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse, ModelInfo,
+from sufia.records import (
+    CameraFrame, CameraIntrinsics, ApiCall, ApiResult, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse, ModelInfo,
     PromptInfo, TokenUsage, TrialHeader, TrialOutcome,
 )
 from sufia.store.summary import TrialSummary

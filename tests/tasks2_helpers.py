@@ -7,7 +7,7 @@ import sys
 
 TRAJECTORY_DIGEST = """
 import hashlib, sys
-from sufia.store.records import ListSink, SimCheckpoint
+from sufia.records import ListSink, SimCheckpoint
 from sufia.tasks.base import get_task
 task = get_task(sys.argv[1])
 ws = task.build(task.sample_scenario(int(sys.argv[2])))

@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 from sufia.errors import UsageError
 from sufia.store.bags import export_trial, import_bag
 from sufia.store.codecs import RosMessage
-from sufia.store.records import ArmState, FrameRecord
+from sufia.records import ArmState, FrameRecord
 from sufia.store.store import Store
 from sufia.store.synthetic import StreamConfig, record_trial
 

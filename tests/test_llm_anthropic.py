@@ -5,7 +5,7 @@ from chat_server import ChatServer, Reply, Status
 
 from sufia.llm.base import LLMError, RetryPolicy
 from sufia.llm.registry import make_backend
-from sufia.store.records import ChatMessage
+from sufia.records import ChatMessage
 
 pytest.importorskip("anthropic", reason="optional extra sufia[anthropic] not installed")
 

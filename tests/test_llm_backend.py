@@ -9,7 +9,7 @@ from sufia.llm.base import LLMError, RetryPolicy, request_record, request_sha256
 from sufia.llm.registry import make_backend
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox import new_namespace, run_code
-from sufia.store.records import ChatMessage
+from sufia.records import ChatMessage
 
 # Short backoff, generous timeout: a loaded CI machine must not turn a normal answer into a retry.
 FAST = RetryPolicy(max_attempts=3, initial_backoff_s=0.01, multiplier=2.0, max_backoff_s=0.05, timeout_s=10.0)

@@ -9,7 +9,7 @@ from chat_server import ChatServer, Reply
 from sufia.errors import UnknownName, UsageError
 from sufia.llm.base import RetryPolicy
 from sufia.llm.registry import MissingAPIKey, get_model_spec, load_registry, make_backend, model_names
-from sufia.store.records import ChatMessage
+from sufia.records import ChatMessage
 
 
 @pytest.fixture(autouse=True)

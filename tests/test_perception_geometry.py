@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from sufia.perception.geometry import back_project, drop_isolated_points, drop_silhouette_pixels, occluding_pixels, oriented_box
 from sufia.perception.needle import fit_needle_circle, grasp_candidates, wrap_yaw
-from sufia.sim.types import CameraFrame, CameraIntrinsics
+from sufia.records import CameraFrame, CameraIntrinsics
 
 
 def _frame_from_depth(depth: np.ndarray, world_from_camera: np.ndarray, focal: float = 600.0) -> CameraFrame:

@@ -10,7 +10,7 @@ from sufia.perception.base import get_perception, perception_names
 from sufia.perception.geometry import oriented_box
 from sufia.perception.needle import wrap_yaw
 from sufia.perception.synthetic import PAD_TOP_Z, ArcNeedle, Cover, Cylinder, SyntheticScene, render_scene
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 MODULES = ("sim-segmentation", "color")
 # Needle position tolerance per module (the project's accuracy requirement).
@@ -236,7 +236,7 @@ _DIGEST_SCRIPT = """
 import hashlib, sys
 import numpy as np
 from sufia.perception.base import get_perception
-from sufia.sim.types import CameraFrame, CameraIntrinsics
+from sufia.records import CameraFrame, CameraIntrinsics
 saved = np.load(sys.argv[1])
 frame = CameraFrame(rgb=saved["rgb"], depth=saved["depth"], segmentation=saved["segmentation"],
     labels={int(k): str(v) for k, v in zip(saved["label_ids"], saved["label_names"])},

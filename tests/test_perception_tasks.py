@@ -8,7 +8,7 @@ import pytest
 from sufia.perception.base import get_perception
 from sufia.perception.geometry import oriented_box
 from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import get_task
 from sufia.tasks.needle_lift import HOME

@@ -15,8 +15,7 @@ from sufia.llm.registry import make_backend
 from sufia.replay.offline import offline_perception_replay
 from sufia.replay.runner import ReplayRefused, replay_trial
 from sufia.runner import TrialSpec, run_trial
-from sufia.sim.types import CameraFrame
-from sufia.store.records import FrameRecord
+from sufia.records import CameraFrame, FrameRecord
 from trial_helpers import FAST_RETRY, edit_response, open_store, reference_answer, rewrite_trial
 
 

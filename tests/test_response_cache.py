@@ -4,7 +4,7 @@ from chat_server import ChatServer, Respond
 from sufia.llm.registry import make_backend
 from sufia.replay.cache import CachingBackend, store_lookup
 from sufia.runner import TrialSpec, run_trial
-from sufia.store.records import LLMResponse
+from sufia.records import LLMResponse
 from trial_helpers import FAST_RETRY, open_store, reference_answer
 
 

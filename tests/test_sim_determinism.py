@@ -6,14 +6,14 @@ import json
 import subprocess
 import sys
 
-from sufia.store.records import ArmState, ListSink, SimCheckpoint
+from sufia.records import ArmState, ListSink, SimCheckpoint
 from sufia.tasks.base import get_task
 
 # Runs the same command sequence in any process and prints digests of everything recorded.
 SCRIPT = r"""
 import hashlib, json, sys
 import sufia
-from sufia.store.records import ArmState, ListSink, ObjectPoses, SimCheckpoint
+from sufia.records import ArmState, ListSink, ObjectPoses, SimCheckpoint
 from sufia.tasks.base import get_task
 
 task = get_task(sys.argv[1])

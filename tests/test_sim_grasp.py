@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sufia.store.records import Event, ListSink
+from sufia.records import Event, ListSink
 from sufia.tasks.base import get_task
 from sufia.tasks.needle_scene import GRASP_DEPTH, NEEDLE, grasp_target, needle_lowest_point
 from sufia.tasks.needles import needle_spec

@@ -49,13 +49,13 @@ def test_move_follows_a_straight_line(workspace):
     start, end = np.array([0.03, -0.02, 0.04]), np.array([-0.01, 0.03, 0.02])
     c.move_to("PSM1", start, 0.0, speed=0.08)
     # Sample the tip during the move through the recorded arm states.
-    from sufia.store.records import ArmState, ListSink
+    from sufia.records import ArmState, ListSink
 
     workspace.sink = sink = ListSink()
     try:
         c.move_to("PSM1", end, speed=0.02)
     finally:
-        from sufia.store.records import NullSink
+        from sufia.records import NullSink
 
         workspace.sink = NullSink()
     tips = np.array([r.tip_position for r in sink.records if isinstance(r, ArmState) and r.arm == "PSM1"])

@@ -7,7 +7,7 @@ import pytest
 
 from sufia.errors import UnknownName, UsageError
 from sufia.sim.psm import joint_names
-from sufia.store.records import ArmState, Event, ListSink, ObjectPoses, SimCheckpoint
+from sufia.records import ArmState, Event, ListSink, ObjectPoses, SimCheckpoint
 from sufia.tasks.base import get_task
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from sufia.errors import UnknownName
 from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
-from sufia.store.records import ArmState, Event
+from sufia.records import ArmState, Event
 from sufia.store.store import INDEX_FILE, Store
 from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, record_stream, record_trial
 
@@ -96,7 +96,7 @@ def test_four_processes_writing_one_store_lose_no_trial(tmp_path):
 
 KILLED = textwrap.dedent("""
     import sys, time
-    from sufia.store.records import Event
+    from sufia.records import Event
     from sufia.store.store import Store
     from sufia.store.synthetic import StreamConfig, make_header, record_stream, SCENE_XML
     store = Store.open(sys.argv[1], create=True)
@@ -126,9 +126,9 @@ def test_sigkilled_trial_is_recovered_as_incomplete(tmp_path):
         assert report.incomplete == ["killed"] and report.corrupt == {}
         trial = store.read_trial("killed")
         assert not trial.complete and trial.outcome is None
-        arm_states = trial.of_type(ArmState)
+        arm_states = trial.records_of(ArmState)
         assert len(arm_states) >= 600  # everything emitted before the flushed "checkpoint" event
-        assert any(e.message == "checkpoint" for e in trial.of_type(Event))
+        assert any(e.message == "checkpoint" for e in trial.records_of(Event))
         row = store.get("killed")
         assert row.status == "incomplete" and row.outcome == "incomplete" and row.success is None
         assert row.sim_time_s > 5.0 and row.planning_steps == 0
@@ -190,7 +190,7 @@ def test_a_file_cut_short_reads_back_up_to_the_cut(tmp_path):
         trial = store.read_trial("cut")
         assert not trial.complete and "partial record" in trial.problem
         n_arm = sum(isinstance(r, ArmState) for r in emitted)
-        assert 0 < len(trial.of_type(ArmState)) < n_arm
+        assert 0 < len(trial.records_of(ArmState)) < n_arm
         assert store.reindex().incomplete == ["cut"]
 
 
@@ -211,7 +211,7 @@ def test_index_of_another_schema_version_is_rebuilt_on_open(tmp_path):
 
 def test_llm_request_without_response_and_api_call_without_result_index_and_reindex(tmp_path):
     """An interrupted LLM call or API call leaves rows with missing fields; live and rebuilt agree."""
-    from sufia.store.records import ApiCall, ChatMessage, LLMRequest
+    from sufia.records import ApiCall, ChatMessage, LLMRequest
 
     path = tmp_path / "store"
     with Store.open(path, create=True) as store:

@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 
 from sufia.store.errors import RecorderError, TrialExists
-from sufia.store.records import (
+from sufia.records import (
     ApiResult, ArmState, Event, FrameRecord, LLMResponse, ObjectPoses, SimCheckpoint,
     Topic, TrialHeader, TrialOutcome,
 )
@@ -47,7 +47,7 @@ def expected_topic_counts(emitted):
         elif isinstance(r, SimCheckpoint):
             counts[Topic.SIM_STATE] += 1
         else:
-            from sufia.store.records import JSON_TOPICS
+            from sufia.records import JSON_TOPICS
 
             counts[JSON_TOPICS[type(r)]] += 1
     return counts
@@ -159,7 +159,7 @@ def test_records_at_one_sim_time_keep_emission_order_and_time_never_goes_back(st
             rec.emit(record)
         rec.finish(make_outcome([], 1.0))
     trial = store.read_trial("order")
-    events = trial.of_type(Event)
+    events = trial.records_of(Event)
     assert [e.message for e in events] == ["0", "1", "2", "late", "3", "4"]
     assert trial.log_times_ns == sorted(trial.log_times_ns)
     assert events[3].sim_time_s == 0.5  # the record itself is kept as emitted
@@ -174,10 +174,10 @@ def test_exception_inside_the_recorder_finishes_the_trial_as_interrupted(store):
             1 / 0
     trial = store.read_trial("crashy", require_complete=True)
     assert trial.outcome.outcome == "interrupted" and "ZeroDivisionError" in trial.outcome.reason
-    assert trial.of_type(Event)[-1].event == "interrupted"
+    assert trial.records_of(Event)[-1].event == "interrupted"
     row = store.get("crashy")
     assert row.outcome == "interrupted" and row.success is False and row.status == "complete"
-    assert len(trial.of_type(ArmState)) == 2 * 20  # 0.4 s at 50 Hz, two arms
+    assert len(trial.records_of(ArmState)) == 2 * 20  # 0.4 s at 50 Hz, two arms
 
 
 def test_recorder_refuses_wrong_use(store):
@@ -241,7 +241,7 @@ def test_numpy_values_in_free_form_fields_are_written_as_json(store):
         with pytest.raises(RecorderError, match="ApiResult of trial 'numpy'.*object"):
             rec.emit(ApiResult(sim_time_s=0.2, call_id=1, function="f", result=object()))
         rec.finish(make_outcome([], 0.2))
-    results = store.read_trial("numpy").of_type(ApiResult)
+    results = store.read_trial("numpy").records_of(ApiResult)
     assert len(results) == 1 and results[0].result == {"position": [0.01, -0.02, 0.0], "count": 2}
 
 
@@ -253,7 +253,7 @@ def test_invalid_trial_id_is_refused(store):
 
 
 def test_reading_without_sensors_gives_the_json_records_and_the_same_chain(recorded):
-    from sufia.store.records import CameraMeta, JsonRecord
+    from sufia.records import CameraMeta, JsonRecord, SimCheckpoint
 
     store, summary, emitted = recorded
     full = store.read_trial(summary.id)
@@ -261,8 +261,8 @@ def test_reading_without_sensors_gives_the_json_records_and_the_same_chain(recor
     assert light.chain_head == full.chain_head and light.message_count == full.message_count
     assert all(isinstance(r, JsonRecord) for r in light.records)
     expected = [r.meta if isinstance(r, FrameRecord) else r for r in full.records
-                if isinstance(r, (JsonRecord, FrameRecord))]
-    assert light.records == expected and len(light.of_type(CameraMeta)) == 4
+                if isinstance(r, (JsonRecord, FrameRecord)) and not isinstance(r, SimCheckpoint)]
+    assert light.records == expected and len(light.records_of(CameraMeta)) == 4
 
 
 def test_provenance_names_the_software():
@@ -288,4 +288,4 @@ def test_emit_from_two_threads_keeps_every_record_whole(store):
         rec.finish(make_outcome(records, 0.4))
     trial = store.read_trial("threads", require_complete=True)
     assert len(trial.records) == len(records) + 2
-    assert len(trial.of_type(FrameRecord)) == sum(isinstance(r, FrameRecord) for r in records)
+    assert len(trial.records_of(FrameRecord)) == sum(isinstance(r, FrameRecord) for r in records)

@@ -13,7 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from sufia.runner import TrialSpec, run_trial
 from sufia.store.bags import export_trial
-from sufia.store.records import ApiCall, ArmState
+from sufia.records import ApiCall, ArmState
 from trial_helpers import open_store
 
 

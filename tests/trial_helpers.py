@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 from sufia.llm.base import RetryPolicy
 from sufia.planner.reference import ReferencePlanner
-from sufia.store.records import ChatMessage, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records import ChatMessage, LLMResponse, TrialHeader, TrialOutcome
 from sufia.store.store import Store
 
 FAST_RETRY = RetryPolicy(max_attempts=2, initial_backoff_s=0.01, max_backoff_s=0.05, timeout_s=5.0)

@@ -47,7 +47,7 @@ def ls(
 
 def timeline_entries(records: list[Any]) -> list[dict[str, Any]]:
     """The JSON records of a trial (LLM turns, code, API calls, events, outcome) as plain dicts, in order."""
-    from sufia.store.records import JsonRecord, TrialHeader
+    from sufia.records import JsonRecord, TrialHeader
 
     return [r.model_dump(mode="json") for r in records if isinstance(r, JsonRecord) and not isinstance(r, TrialHeader)
             and r.kind != "camera_meta"]

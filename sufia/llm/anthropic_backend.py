@@ -12,7 +12,7 @@ from typing import Any
 
 from sufia.errors import UsageError
 from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, with_retries
-from sufia.store.records import ChatMessage, TokenUsage
+from sufia.records import ChatMessage, TokenUsage
 
 try:
     import anthropic

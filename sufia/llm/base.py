@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, TypeVar
 
 from sufia.errors import SufiaError
-from sufia.store.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
+from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
 
 # Set explicitly on every request (and therefore recorded) unless the registry or caller says otherwise.
 DEFAULT_PARAMETERS: dict[str, Any] = {"temperature": 0.0, "seed": 0, "max_tokens": 2048}

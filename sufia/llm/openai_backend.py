@@ -15,7 +15,7 @@ from typing import Any
 import openai
 
 from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, with_retries
-from sufia.store.records import ChatMessage, TokenUsage
+from sufia.records import ChatMessage, TokenUsage
 
 # Sent as named SDK arguments; anything else in the parameters goes into the JSON body as is
 # (e.g. Ollama's "num_ctx", vLLM's "top_k").

@@ -31,7 +31,7 @@ import jinja2
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from sufia.errors import UnknownName, UsageError
-from sufia.store.records import PromptInfo
+from sufia.records import PromptInfo
 
 BUILTIN_TEMPLATE = "system.md"
 TASKS_FILE = "tasks.toml"

@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from sufia.errors import UnknownName, UsageError
 from sufia.llm.base import DEFAULT_PARAMETERS, LLMBackend, RetryPolicy
 from sufia.llm.providers import PROVIDERS, load_provider
-from sufia.store.records import ModelInfo
+from sufia.records import ModelInfo
 
 MODELS_ENV = "SUFIA_MODELS"
 USER_MODELS_FILE = Path("~/.config/sufia/models.toml")

@@ -9,7 +9,7 @@ from typing import ClassVar
 import numpy as np
 
 from sufia.errors import UnknownName
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 
 @dataclass(frozen=True)

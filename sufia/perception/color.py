@@ -19,7 +19,7 @@ from sufia.errors import UnknownName
 from sufia.perception.base import Detection, PerceptionModule, register_perception
 from sufia.perception.occlusion import merge_occluded_pieces
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 
 @dataclass(frozen=True)

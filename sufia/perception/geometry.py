@@ -1,6 +1,6 @@
 """From a pixel mask and a depth image to world points, and from world points to an oriented box.
 
-Camera convention (see :class:`sufia.sim.types.CameraFrame`): OpenCV pinhole, x right, y down,
+Camera convention (see :class:`sufia.records.CameraFrame`): OpenCV pinhole, x right, y down,
 z forward; ``depth`` is metric z-depth, so a pixel (u, v) with depth d is the camera point
 ``d * K^-1 [u, v, 1]``.
 """
@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 # A pixel whose depth lies this much behind the nearest depth of the same mask in its 3x3
 # neighbourhood straddles the silhouette (foreground mixed with what lies behind); it is dropped.

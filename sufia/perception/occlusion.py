@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sufia.perception.geometry import back_project_pixels
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 MAX_OCCLUDED_GAP_M = 0.02  # the 8 mm shaft and the jaws, seen obliquely, hide up to about this much
 MAX_GAP_PX = 120  # pieces further apart in the image are never joined (no depth lookups)

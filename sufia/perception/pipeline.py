@@ -20,7 +20,7 @@ from sufia.perception.geometry import (
     oriented_box,
 )
 from sufia.perception.needle import fit_needle_circle, grasp_candidates
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 # Object classes with a circular body: they get a circle fit and grasp candidates.
 CIRCULAR_CLASSES = frozenset({"needle"})

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from sufia.perception.base import Detection, PerceptionModule, register_perception
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 
 @register_perception

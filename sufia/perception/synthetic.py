@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from sufia.sim.camera import pinhole_intrinsics, world_from_camera
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 IMAGE_SIZE = 512
 # Camera and lights as in the task workspace (sufia/sim/scene.py): an endoscope-like oblique view

@@ -19,7 +19,7 @@ import numpy as np
 from sufia.errors import ReachError, SufiaError
 from sufia.perception.base import Detection, PerceptionModule
 from sufia.planner.detections_text import format_detections
-from sufia.store.records import ApiCall, ApiResult, CameraMeta, Event, FrameRecord, RecordSink
+from sufia.records import ApiCall, ApiResult, CameraMeta, Event, FrameRecord, RecordSink
 
 # Coordinates are metres; anything beyond this from the table origin is a unit mistake or a
 # target far outside the surgical workspace.

@@ -25,7 +25,7 @@ from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
 from sufia.planner.sandbox import run_code
-from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
+from sufia.records import ChatMessage, Event, RecordSink, TrialOutcome
 
 MAX_ERRORS = 5
 MAX_TURNS = 15

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from sufia.llm.base import LLMBackend, LLMReply
 from sufia.planner.detections_text import ParsedDetection, parse_detections
-from sufia.store.records import ChatMessage, ModelInfo, TokenUsage
+from sufia.records import ChatMessage, ModelInfo, TokenUsage
 
 APPROACH_HEIGHT_M = 0.02  # hover above a grasp point before descending
 GRASP_DEPTH_M = 0.001  # close the jaws this far below the detected top surface of a thin object

@@ -53,7 +53,7 @@ from sufia.planner.sandbox_modules import (
     restricted_builtins,
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code
-from sufia.store.records import CodeBlock
+from sufia.records import CodeBlock
 
 __all__ = [
     "DEFAULT_MAX_STEPS",

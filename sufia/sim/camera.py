@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
-from sufia.sim.types import CameraFrame, CameraIntrinsics
+from sufia.records import CameraFrame, CameraIntrinsics
 
 # Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
 HIDDEN_GROUP = 5

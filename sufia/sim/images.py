@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 # Distinct colours for instance ids 0, 1, 2, ... (tab10-like); background is black.
 _INSTANCE_COLOURS = np.array(

@@ -31,8 +31,8 @@ from sufia.sim.ik import ArmIK
 from sufia.sim.perturbations import Perturbations
 from sufia.sim.psm import JAW_OPEN, jaw_joint_names, joint_names, tip_site
 from sufia.sim.scene import Scene
-from sufia.sim.types import CameraFrame, Pose
-from sufia.store.records import ArmState, Event, NullSink, ObjectPoses, RecordSink, SimCheckpoint
+from sufia.sim.types import Pose
+from sufia.records import ArmState, CameraFrame, Event, NullSink, ObjectPoses, RecordSink, SimCheckpoint
 
 _STATIC_OBJECTS = ("table", "tissue_pad")
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
