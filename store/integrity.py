@@ -1,49 +1,20 @@
-"""Tamper evidence: a hash chain over every message of a trial file, in the order written.
-
-h_0 = sha256(b"sufia-chain-v1\\0" + trial_id)
-h_i = sha256(h_{i-1} || topic || b"\\0" || log_time_ns as 8 bytes big-endian || sha256(data))
-
-The recorder feeds each message it writes; verification re-reads the file in file order and
-recomputes the head. Any changed, dropped, added or reordered message changes the head.
-"""
+"""Verification of a stored trial: re-derive what the index, the file's integrity metadata and
+the signed manifest claim (the hash chain of :mod:`sufia.store.chain` among it) and say what differs."""
 
 from __future__ import annotations
 
-import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any
 
-CHAIN_ALGORITHM = "sha256-chain-v1"
-
-
-class HashChain:
-    def __init__(self, trial_id: str):
-        self._head = hashlib.sha256(b"sufia-chain-v1\0" + trial_id.encode()).digest()
-        self.count = 0
-
-    def update(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        self.update_digest(topic, log_time_ns, hashlib.sha256(data).digest())
-
-    def update_digest(self, topic: str, log_time_ns: int, data_sha256: bytes) -> None:
-        """The same step as update(), given sha256(data) computed elsewhere (e.g. beside compression)."""
-        digest = hashlib.sha256()
-        digest.update(self._head)
-        digest.update(topic.encode())
-        digest.update(b"\0")
-        digest.update(int(log_time_ns).to_bytes(8, "big"))
-        digest.update(data_sha256)
-        self._head = digest.digest()
-        self.count += 1
-
-    @property
-    def head(self) -> str:
-        return self._head.hex()
-
-
-# ---------------------------------------------------------------- verification of a stored trial
-from dataclasses import dataclass, field  # noqa: E402
-from typing import TYPE_CHECKING, Any  # noqa: E402
-
-if TYPE_CHECKING:
-    from sufia.store.store import Store
+from sufia.store import signing
+from sufia.store.errors import CorruptTrialFile
+from sufia.store.index import summary_from_row
+from sufia.store.reader import INTEGRITY_METADATA, read_trial_file
+from sufia.store.store import Store
+from sufia.store.recorder import file_sha256
+from sufia.store.summarize import SummaryBuilder
 
 SUMMARY_FIELDS_NOT_FROM_FILE = {"status", "file_sha256"}
 
@@ -83,17 +54,8 @@ class IntegrityReport:
                 "differences": [{"what": d.what, "recorded": d.recorded, "found": d.found} for d in self.differences]}
 
 
-def verify_trial(store: "Store", trial_id: str) -> IntegrityReport:
+def verify_trial(store: Store, trial_id: str) -> IntegrityReport:
     """Re-derive everything the index and the file's metadata claim about a trial, and say what differs."""
-    import json
-    import os
-
-    from sufia.store import signing
-    from sufia.store.errors import CorruptTrialFile
-    from sufia.store.reader import INTEGRITY_METADATA, read_trial_file
-    from sufia.store.recorder import file_sha256
-    from sufia.store.summarize import SummaryBuilder
-
     row = store.index_row(trial_id)
     path = store.path / row["file"]
     report = IntegrityReport(trial_id, row["file"])
@@ -126,8 +88,6 @@ def verify_trial(store: "Store", trial_id: str) -> IntegrityReport:
     manifest_file = signing.manifest_path(store, trial_id)
     if manifest_file.is_file():
         document = json.loads(manifest_file.read_text())
-        from sufia.store.index import summary_from_row
-
         expected = signing.manifest_for(summary_from_row(row), trial.chain_head)
         expected["file_sha256"] = file_sha256(path)
         for name, found in expected.items():

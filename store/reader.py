@@ -17,7 +17,7 @@ from mcap.stream_reader import StreamReader
 
 from sufia.records import FORMAT_VERSION, Record, Topic, TrialHeader, TrialOutcome
 from sufia.records.names import RECORD_KEY, SENSOR_KINDS, canonical_record_key, record_key_kind
-from sufia.store.integrity import HashChain
+from sufia.store.chain import HashChain
 from sufia.store.codecs import RecordAssembler, RosMessage
 from sufia.store.errors import CorruptTrialFile
 

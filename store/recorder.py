@@ -28,7 +28,7 @@ from mcap.writer import CompressionType, Writer
 from sufia.store import signing
 from sufia.store.codecs import ChannelSpec, encode, record_sim_time
 from sufia.store.errors import RecorderError, TrialExists
-from sufia.store.integrity import CHAIN_ALGORITHM, HashChain
+from sufia.store.chain import CHAIN_ALGORITHM, HashChain
 from sufia.store.reader import INTEGRITY_METADATA
 from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
 from sufia.records import sim_time_ns as records_sim_time_ns
