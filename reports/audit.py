@@ -25,12 +25,14 @@ from sufia.records import (
     ObjectPoses, SimCheckpoint, TrialHeader, TrialOutcome,
 )
 from sufia.store.summary import TrialSummary
+from sufia.store.timeline import TimelineEntry, timeline
 
-SAFETY_EVENTS = {"verify_mismatch", "transfer_control", "error_limit", "perturbation", "interrupted", "surgeon", "replan"}
 
 
 @dataclass
-class TimelineEntry:
+class ReviewEntry:
+    """One row of the review's timeline: a shared timeline entry (sufia.store.timeline) as a reviewer reads it."""
+
     index: int
     sim_time_s: float
     wall_time_s: float
@@ -59,7 +61,7 @@ class AuditDocument:
     header: TrialHeader
     identity: list[tuple[str, str]]
     success_criteria: str
-    timeline: list[TimelineEntry]
+    timeline: list[ReviewEntry]
     key_frames: list[KeyFrame]
     outcome: TrialOutcome | None
     classification: ClassifiedTrial
@@ -151,50 +153,55 @@ def _prompt_body(request: LLMRequest, previous: list) -> str:
     return "\n".join(parts)
 
 
-def build_timeline(records: list[Any]) -> list[TimelineEntry]:
-    entries: list[TimelineEntry] = []
-    previous_messages: list = []
-    framed = {r.meta.frame_index for r in records if isinstance(r, FrameRecord)}
+def review_entry(entry: TimelineEntry, previous_messages: list) -> ReviewEntry:
+    """Title and body of one timeline entry; ``previous_messages`` is the conversation shown so far."""
+    record = entry.record
+    frame_index = None
+    if isinstance(record, LLMRequest):
+        kind, title, body = "prompt", f"LLM request #{record.call_index} to {record.model_id}", _prompt_body(record, previous_messages)
+    elif isinstance(record, LLMResponse):
+        details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
+                   f"latency {record.latency_s:.3f} s · finish {record.finish_reason} · attempts {record.attempts}"
+                   + (" · cache hit" if record.cache_hit else ""))
+        body = record.text + f"\n\n[{details}]" + (f"\nerror: {record.error}" if record.error else "")
+        kind, title = "response", f"LLM response #{record.call_index}"
+    elif isinstance(record, CodeBlock):
+        status = "ran" if record.accepted else f"refused: {record.rejection}"
+        body = record.code + (f"\n--- stdout ---\n{record.stdout}" if record.stdout else "")
+        body += f"\n--- exception ---\n{record.exception}" if record.exception else ""
+        kind, title = "code", (f"Code block {record.block_index} (from LLM call {record.call_index}), {status}, "
+                               f"{record.duration_s:.3f} s")
+    elif isinstance(record, ApiCall):
+        kind, title, body = "api_call", f"API call {record.call_id}: {record.function}", _pretty(record.arguments)
+    elif isinstance(record, ApiResult):
+        body = f"result: {_pretty(record.result)}" + (f"\nprinted:\n{record.printed}" if record.printed else "")
+        body += f"\nerror: {record.error}" if record.error else ""
+        kind, title = "api_result", f"API result {record.call_id}: {record.function}"
+    elif isinstance(record, Event):
+        kind, title, body = "event", f"Event {record.event}: {record.message}", _pretty(record.detail) if record.detail else ""
+    elif isinstance(record, CameraMeta):
+        kind, body = "frame", ""
+        if entry.frame_recorded:
+            title, frame_index = (f"Camera frame {record.frame_index} ({record.reason}"
+                                  f"{': ' + record.query if record.query else ''})"), record.frame_index
+        else:
+            title = f"Camera frame {record.frame_index} ({record.reason}) — image not recorded"
+    elif isinstance(record, TrialOutcome):
+        kind, title = "outcome", f"Outcome: {record.outcome} — {record.reason}"
+        body = _pretty(record.checker) if record.checker else ""
+    else:
+        raise TypeError(f"timeline entry of kind {entry.kind!r} has no review form")
+    return ReviewEntry(entry.index, entry.sim_time_s, entry.wall_time_s, kind, title, body, entry.safety, frame_index)
 
-    def add(record: Any, kind: str, title: str, body: str = "", safety: bool = False, frame_index: int | None = None):
-        entries.append(TimelineEntry(len(entries), record.sim_time_s, getattr(record, "wall_time_s", 0.0), kind, title,
-                                     body, safety, frame_index))
 
-    for record in records:
-        if isinstance(record, LLMRequest):
-            body = _prompt_body(record, previous_messages)
-            previous_messages = list(record.messages)
-            add(record, "prompt", f"LLM request #{record.call_index} to {record.model_id}", body)
-        elif isinstance(record, LLMResponse):
-            details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
-                       f"latency {record.latency_s:.3f} s · finish {record.finish_reason} · attempts {record.attempts}"
-                       + (" · cache hit" if record.cache_hit else ""))
-            body = record.text + f"\n\n[{details}]" + (f"\nerror: {record.error}" if record.error else "")
-            add(record, "response", f"LLM response #{record.call_index}", body, safety=record.error is not None)
-        elif isinstance(record, CodeBlock):
-            status = "ran" if record.accepted else f"refused: {record.rejection}"
-            body = record.code + (f"\n--- stdout ---\n{record.stdout}" if record.stdout else "")
-            body += f"\n--- exception ---\n{record.exception}" if record.exception else ""
-            add(record, "code", f"Code block {record.block_index} (from LLM call {record.call_index}), {status}, "
-                                f"{record.duration_s:.3f} s", body, safety=not record.accepted or record.exception is not None)
-        elif isinstance(record, ApiCall):
-            add(record, "api_call", f"API call {record.call_id}: {record.function}", _pretty(record.arguments))
-        elif isinstance(record, ApiResult):
-            body = f"result: {_pretty(record.result)}" + (f"\nprinted:\n{record.printed}" if record.printed else "")
-            body += f"\nerror: {record.error}" if record.error else ""
-            add(record, "api_result", f"API result {record.call_id}: {record.function}", body, safety=record.error is not None)
-        elif isinstance(record, Event):
-            add(record, "event", f"Event {record.event}: {record.message}", _pretty(record.detail) if record.detail else "",
-                safety=record.event in SAFETY_EVENTS)
-        elif isinstance(record, FrameRecord):
-            meta = record.meta
-            add(meta, "frame", f"Camera frame {meta.frame_index} ({meta.reason}{': ' + meta.query if meta.query else ''})",
-                frame_index=meta.frame_index)
-        elif isinstance(record, CameraMeta) and record.frame_index not in framed:
-            add(record, "frame", f"Camera frame {record.frame_index} ({record.reason}) — image not recorded")
-        elif isinstance(record, TrialOutcome):
-            add(record, "outcome", f"Outcome: {record.outcome} — {record.reason}", _pretty(record.checker) if record.checker else "")
-    return entries
+def build_timeline(records: list[Any]) -> list[ReviewEntry]:
+    """The review's rows over the trial's shared timeline."""
+    rows, previous_messages = [], []
+    for entry in timeline(records):
+        rows.append(review_entry(entry, previous_messages))
+        if isinstance(entry.record, LLMRequest):
+            previous_messages = list(entry.record.messages)
+    return rows
 
 
 def segmentation_colours(segmentation: np.ndarray) -> np.ndarray:

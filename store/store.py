@@ -18,8 +18,9 @@ from sufia.store.summary import TrialSummary
 
 if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
     from sufia.store.reader import TrialFile
-    from sufia.store.recorder import TrialRecorder
     from sufia.records import TrialHeader
+    from sufia.store.recorder import TrialRecorder
+    from sufia.store.timeline import TimelineEntry
 
 MARKER = "sufia-store.json"
 STORE_FORMAT = "sufia-store"
@@ -137,9 +138,22 @@ class Store:
             raise TrialNotFound(trial_id, self.path)
         return row
 
-    def timeline(self, trial_id: str) -> dict[str, list[dict[str, Any]]]:
+    def index_children(self, trial_id: str) -> dict[str, list[dict[str, Any]]]:
+        """The index's rows of a trial's LLM calls, API calls and events (tables llm_calls, api_calls, events)."""
         self.get(trial_id)
         return self.index.child_rows(trial_id)
+
+    def timeline(self, trial_id: str) -> tuple[list["TimelineEntry"], str | None]:
+        """The trial's story and what is wrong with its file, if anything: built from the file's JSON
+        records, or from the index's rows when the file cannot be read (the problem says why)."""
+        from sufia.store.timeline import timeline, timeline_from_index
+
+        self.get(trial_id)
+        try:
+            trial = self.read_trial(trial_id, sensors=False)
+        except CorruptTrialFile as exc:
+            return timeline_from_index(self.index.child_rows(trial_id)), str(exc)
+        return timeline(trial.records, sensors_read=False), trial.problem
 
     def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> "TrialFile":
         """The trial's file read back (see read_trial_file; ``sensors=False`` decodes only the JSON records)."""

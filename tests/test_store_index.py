@@ -225,7 +225,7 @@ def test_llm_request_without_response_and_api_call_without_result_index_and_rein
                                     messages=[ChatMessage(role="user", content="again")]))
                 rec.emit(ApiCall(sim_time_s=0.6, call_id=99, block_index=0, function="close_gripper", arguments={}))
                 raise KeyboardInterrupt
-        timeline = store.timeline("half")
+        timeline = store.index_children("half")
         assert timeline["llm_calls"][-1]["call_index"] == 9 and timeline["llm_calls"][-1]["finish_reason"] is None
         assert timeline["api_calls"][-1]["call_id"] == 99 and timeline["api_calls"][-1]["result"] is None
         live = store.index.dump()

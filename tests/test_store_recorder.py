@@ -126,7 +126,7 @@ def test_index_row_summarises_the_trial(recorded):
     full = store.index_row(summary.id)
     assert full["header"]["scenario"] == {"needle_xy": [0.01, -0.02], "perturbations": []}
     assert full["checker"]["metrics"] == {"lift_mm": 25.0} and full["instruction"] == "Lift the needle."
-    timeline = store.timeline(summary.id)
+    timeline = store.index_children(summary.id)
     assert [r["function"] for r in timeline["api_calls"]][:2] == ["detect_object", "move_gripper_to"]
     assert timeline["api_calls"][0]["printed"].startswith("needle 0")
     assert [r["event"] for r in timeline["events"]] == ["verify_ok", "grasp"]

@@ -1,4 +1,4 @@
-"""`sufia trial ls` and `sufia trial show` (the lead adds `trial run` to ``trial_app``)."""
+"""`sufia trial ls` and `sufia trial show` (`trial run`, in trial_run.py, joins ``trial_app`` when registered)."""
 
 from __future__ import annotations
 
@@ -43,14 +43,6 @@ def ls(
         table.add_row(t.id, t.task, t.model, t.variant or "", str(t.seed), outcome_text, str(t.planning_steps),
                       str(t.llm_calls), f"{t.sim_time_s:.2f}", t.status + (" (imported)" if t.imported else ""))
     console.print(table)
-
-
-def timeline_entries(records: list[Any]) -> list[dict[str, Any]]:
-    """The JSON records of a trial (LLM turns, code, API calls, events, outcome) as plain dicts, in order."""
-    from sufia.records import JsonRecord, TrialHeader
-
-    return [r.model_dump(mode="json") for r in records if isinstance(r, JsonRecord) and not isinstance(r, TrialHeader)
-            and r.kind != "camera_meta"]
 
 
 def _clip(text: str, limit: int) -> str:
@@ -98,20 +90,10 @@ def show(
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """The trial's summary, then the timeline of LLM turns, code, API calls and events."""
-    from sufia.store.errors import CorruptTrialFile
-
     with open_store(store) as opened:
         summary = opened.get(trial_id)
-        problem = None
-        try:
-            trial = opened.read_trial(trial_id, sensors=False)
-            entries = timeline_entries(trial.records)
-            problem = trial.problem
-        except CorruptTrialFile as exc:  # fall back to what the index holds
-            problem = str(exc)
-            rows = opened.timeline(trial_id)
-            entries = [dict(r, kind=kind) for kind, key in (("llm_call", "llm_calls"), ("api", "api_calls"), ("event", "events"))
-                       for r in rows[key]]
+        timeline, problem = opened.timeline(trial_id)
+    entries = [entry.as_dict() for entry in timeline if entry.kind != "camera_meta"]
     if format == OutputFormat.json:
         print_json({"trial": summary.model_dump(mode="json"), "problem": problem, "timeline": entries})
         return
