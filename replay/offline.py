@@ -3,6 +3,11 @@
 For every perception query recorded in the trial (the frame detect_object or verify_object
 took), the new module's detections are compared with what was recorded (the text the LLM saw)
 and with the recorded ground truth (/tf poses at that sim time).
+
+A frame is paired with the printed text of the API call that took it, by call id: the frame's
+CameraMeta.call_id, or in files of format 1 (which did not record it) the ApiCall the frame
+follows in the file, since a frame is taken inside its call. A call refused before it rendered
+therefore takes no other call's frame.
 """
 
 from __future__ import annotations
@@ -15,12 +20,13 @@ import numpy as np
 
 from sufia.errors import UsageError
 from sufia.planner.detections_text import parse_observed_positions
-from sufia.records import ApiResult, FrameRecord, ObjectPoses
+from sufia.records import ApiCall, ApiResult, FrameRecord, ObjectPoses, Record
 
 
 @dataclass
 class QueryComparison:
     frame_index: int
+    call_id: int | None  # the API call that took the frame, whose printed text is "recorded"
     sim_time_s: float
     query: str
     recorded: list[list[float]]
@@ -67,18 +73,18 @@ def offline_perception_replay(store, trial_id: str, perception: str) -> OfflineR
 
     module = get_perception(perception)
     trial = store.read_trial(trial_id)
-    frames = [r for r in trial.records if isinstance(r, FrameRecord) and r.meta.reason == "perception"]
+    frames = perception_frames(trial.records)
     if not frames:
         raise UsageError(f"trial {trial_id} has no recorded perception frames to replay")
-    poses = [r for r in trial.records if isinstance(r, ObjectPoses)]
-    printed = [r for r in trial.records if isinstance(r, ApiResult) and r.function in ("detect_object", "verify_object")]
+    poses = trial.records_of(ObjectPoses)
+    printed = {r.call_id: r.printed for r in trial.records_of(ApiResult)}
     report = OfflineReport(trial_id=trial_id, perception=perception, recorded_perception=trial.header.perception)
     started = time.perf_counter()
-    for index, record in enumerate(frames):
+    for call_id, record in frames:
         query = record.meta.query or ""
         detections = module.detect(record.frame, query)
         replayed = [d.position for d in detections]
-        recorded_text = printed[index].printed if index < len(printed) else ""
+        recorded_text = printed.get(call_id, "") if call_id is not None else ""
         recorded = parse_observed_positions(recorded_text, query)
         truth = _ground_truth(poses, query, record.frame.sim_time_s)
         shift = None
@@ -87,6 +93,7 @@ def offline_perception_replay(store, trial_id: str, perception: str) -> OfflineR
         report.queries.append(
             QueryComparison(
                 frame_index=record.meta.frame_index,
+                call_id=call_id,
                 sim_time_s=record.frame.sim_time_s,
                 query=query,
                 recorded=[p.tolist() for p in recorded],
@@ -100,6 +107,20 @@ def offline_perception_replay(store, trial_id: str, perception: str) -> OfflineR
     elapsed = time.perf_counter() - started
     report.frames_per_second = len(frames) / elapsed if elapsed > 0 else float("inf")
     return report
+
+
+def perception_frames(records: list[Record]) -> list[tuple[int | None, FrameRecord]]:
+    """Each perception frame with the call_id of the API call that took it (see the module's docstring)."""
+    frames: list[tuple[int | None, FrameRecord]] = []
+    last_call: int | None = None
+    for record in records:
+        if isinstance(record, ApiCall):
+            last_call = record.call_id
+        elif isinstance(record, ApiResult):
+            last_call = None  # a frame after its call's result belongs to no call
+        elif isinstance(record, FrameRecord) and record.meta.reason == "perception":
+            frames.append((record.meta.call_id if record.meta.call_id is not None else last_call, record))
+    return frames
 
 
 def _ground_truth(poses: list[ObjectPoses], name: str, sim_time: float) -> np.ndarray | None:

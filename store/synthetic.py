@@ -55,7 +55,8 @@ def make_header(trial_id: str, task: str = "needle_lift", seed: int = 0, model: 
     return TrialHeader(**fields)
 
 
-def frame_record(rng: np.random.Generator, t: float, index: int, size: int, reason: str) -> FrameRecord:
+def frame_record(rng: np.random.Generator, t: float, index: int, size: int, reason: str,
+                 call_id: int | None = None) -> FrameRecord:
     rgb = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
     # Depth and segmentation are smooth with few distinct values, as rendered ones are.
     yy, xx = np.mgrid[0:size, 0:size]
@@ -69,7 +70,7 @@ def frame_record(rng: np.random.Generator, t: float, index: int, size: int, reas
     frame = CameraFrame(rgb=rgb, depth=depth, segmentation=seg, labels={3: "needle", 5: "PSM1"}, intrinsics=intrinsics,
                         world_from_camera=pose, sim_time_s=t)
     meta = CameraMeta(sim_time_s=t, frame_index=index, reason=reason, query="needle" if reason == "perception" else None,
-                      labels={3: "needle", 5: "PSM1"}, world_from_camera=pose.tolist())
+                      call_id=call_id, labels={3: "needle", 5: "PSM1"}, world_from_camera=pose.tolist())
     return FrameRecord(frame=frame, meta=meta)
 
 
@@ -96,11 +97,12 @@ def record_stream(config: StreamConfig = StreamConfig(), seed: int = 0) -> Itera
             yield LLMResponse(sim_time_s=t, call_index=k, text=f"```python\n{code}```", finish_reason="stop",
                               usage=TokenUsage(prompt_tokens=800 + k, completion_tokens=60), latency_s=0.5 + k / 10,
                               model_id="reference")
-            yield frame_record(rng, t, frame_index, config.resolution, "perception")
-            frame_index += 1
             for j in range(config.api_calls_per_turn):
                 yield ApiCall(sim_time_s=t, call_id=call_id, block_index=k, function="detect_object" if j == 0 else "move_gripper_to",
                               arguments={"name": "needle"} if j == 0 else {"target": [0.0, 0.0, 0.03 + j / 100]})
+                if j == 0:  # detect_object takes its frame inside the call
+                    yield frame_record(rng, t, frame_index, config.resolution, "perception", call_id)
+                    frame_index += 1
                 yield ApiResult(sim_time_s=t, call_id=call_id, function="detect_object" if j == 0 else "move_gripper_to",
                                 result=None, printed="needle 0: position [0.01, -0.02, 0.0]" if j == 0 else "")
                 call_id += 1

@@ -45,6 +45,8 @@ class ApiState:
     verify_mismatches: int = 0
     planning_steps: int = 0
     calls: int = 0
+    current_call: int | None = None
+    """The call_id of the API call running now (the frames it takes carry it)."""
     frames: int = 0
     last_detections: dict[str, list[Detection]] = field(default_factory=dict)
 
@@ -85,6 +87,7 @@ class RobotAPI:
         def call(*args, **kwargs):
             call_id = self.state.calls
             self.state.calls += 1
+            self.state.current_call = call_id
             arguments = _describe_arguments(fn, args, kwargs)
             self.sink.emit(
                 ApiCall(
@@ -115,6 +118,7 @@ class RobotAPI:
                 raise
             finally:
                 self.printer = outer_printer
+                self.state.current_call = None
             self._emit_result(call_id, name, result, buffer.getvalue(), None)
             return result
 
@@ -174,6 +178,7 @@ class RobotAPI:
             frame_index=self.state.frames,
             reason="perception",
             query=name,
+            call_id=self.state.current_call,
             labels={int(k): v for k, v in frame.labels.items()},
             world_from_camera=np.asarray(frame.world_from_camera).tolist(),
             sim_time_s=frame.sim_time_s,
