@@ -15,17 +15,17 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
-import re
 from datetime import datetime, timezone
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from sufia.errors import CheckFailed, UsageError
+from sufia.records.canonical import canonical_bytes
 from sufia.reports.failure import VERDICTS
+from sufia.store.store import check_trial_id
 
 ANNOTATION_DIR = "annotations"
-_SAFE_ID = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
 class Annotation(BaseModel):
@@ -45,12 +45,8 @@ class AnnotationTampered(CheckFailed):
     """An annotation log whose hash chain does not hold."""
 
 
-def _canonical(entry: dict) -> bytes:
-    return json.dumps(entry, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()
-
-
 def _entry_hash(entry: Annotation) -> str:
-    return hashlib.sha256(_canonical(entry.model_dump(exclude={"sha256"}))).hexdigest()
+    return hashlib.sha256(canonical_bytes(entry.model_dump(exclude={"sha256"}))).hexdigest()
 
 
 def genesis_hash(trial_id: str) -> str:
@@ -64,9 +60,7 @@ class AnnotationLog:
         self.directory = Path(store_path) / ANNOTATION_DIR
 
     def path(self, trial_id: str) -> Path:
-        if not _SAFE_ID.match(trial_id):
-            raise UsageError(f"trial id {trial_id!r} cannot name an annotation file")
-        return self.directory / f"{trial_id}.jsonl"
+        return self.directory / f"{check_trial_id(trial_id)}.jsonl"
 
     def append(self, trial_id: str, reviewer: str, verdict: str, reason: str, now: datetime | None = None) -> Annotation:
         if verdict not in VERDICTS:

@@ -24,6 +24,7 @@ from sufia.records import (
     JSON_KINDS, JSON_TOPICS, RECORD_TYPES, ArmState, CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord,
     JsonRecord, Kind, ObjectPoses, Record, Topic, kind_of,
 )
+from sufia.records.canonical import json_fallback
 from sufia.records.names import (
     CAMERA_INFO, CDR, IMAGE, JOINT_STATE, JSON, JSONSCHEMA, POSE_STAMPED, RECORD_KEY, ROS2MSG, SCHEMA_PREFIX, TF_MESSAGE,
     WORLD_FRAME, canonical_record_key, record_key_kind,
@@ -71,17 +72,6 @@ def record_sim_time(record: Record) -> float:
     if isinstance(record, FrameRecord):
         return record.frame.sim_time_s
     return float(record.sim_time_s)
-
-
-def json_fallback(value: Any) -> Any:
-    """numpy values in free-form fields (API arguments and results) are written as plain JSON numbers and lists."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, (set, frozenset, tuple)):
-        return list(value)
-    raise TypeError(f"value of type {type(value).__name__} is not JSON serializable")
 
 
 def _msg(typename: str, **fields: Any) -> Any:

@@ -20,7 +20,7 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from sufia.store.errors import StoreError
-from sufia.store.summarize import canonical_json
+from sufia.records.canonical import canonical_json
 from sufia.store.summary import TrialSummary
 
 if TYPE_CHECKING:

@@ -30,6 +30,13 @@ TRIALS_DIR = "trials"
 TRIAL_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 
+def check_trial_id(trial_id: object) -> str:
+    """The trial id, if it can name a file in the store (trial file, manifest, annotation log)."""
+    if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
+        raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
+    return trial_id
+
+
 @dataclass
 class ReindexReport:
     indexed: list[str] = field(default_factory=list)
@@ -102,9 +109,7 @@ class Store:
         return f"{now:%Y%m%dT%H%M%S%f}Z-{secrets.token_hex(4)}"
 
     def trial_file(self, trial_id: str) -> Path:
-        if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
-            raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
-        return self.trials_dir / f"{trial_id}.mcap"
+        return self.trials_dir / f"{check_trial_id(trial_id)}.mcap"
 
     def recorder(self, header: "TrialHeader", attachments: dict[str, bytes] | None = None, **options: Any) -> "TrialRecorder":
         """A context manager writing one trial: ``with store.recorder(header, {"scene.xml": xml}) as rec``."""

@@ -6,17 +6,13 @@ what it reads back), so the live index and the rebuilt one agree by construction
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from sufia.records import ApiCall, ApiResult, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records.canonical import canonical_json
 from sufia.store.summary import TrialSummary
 
 INCOMPLETE_REASON = "no outcome recorded: the trial was interrupted or is still running"
-
-
-def canonical_json(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
 
 
 class SummaryBuilder:

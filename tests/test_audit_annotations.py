@@ -75,3 +75,16 @@ def test_concurrent_reviewers_keep_one_chain(tmp_path):
         pool.map(_append_many, [(tmp_path, f"dr-{i}") for i in range(3)])
     entries = AnnotationLog(tmp_path).entries("shared")  # verifies the chain
     assert len(entries) == 45 and [e.seq for e in entries] == list(range(45))
+
+
+@pytest.mark.parametrize("trial_id", ["..", ".hidden", "-rf", "a/b", "x" * 129, ""])
+def test_annotations_accept_exactly_the_trial_ids_a_store_accepts(tmp_path, trial_id):
+    from sufia.store.store import Store
+
+    with Store.open(tmp_path / "store", create=True) as store:
+        with pytest.raises(UsageError, match="invalid trial id"):
+            store.trial_file(trial_id)
+    log = AnnotationLog(tmp_path)
+    with pytest.raises(UsageError, match="invalid trial id"):
+        log.append(trial_id, "dr-a", "execution", "needle slipped")
+    assert not (tmp_path / "annotations").exists() or not any((tmp_path / "annotations").iterdir())

@@ -118,3 +118,23 @@ def test_a_file_of_a_newer_format_is_refused_by_name(tmp_path):
                                   version=FORMAT_VERSION + 1)
         with pytest.raises(CorruptTrialFile, match=f"format version {FORMAT_VERSION + 1} is newer"):
             read_trial_file(store.path / summary.file)
+
+
+def test_canonical_json_is_sorted_compact_utf8_and_takes_numpy():
+    from sufia.records.canonical import canonical_bytes, canonical_json
+
+    assert canonical_json({"b": [1, 2], "a": "Nadel – 20 µm"}) == '{"a":"Nadel – 20 µm","b":[1,2]}'
+    assert canonical_json({"p": np.array([0.5, 1.0]), "n": np.int64(3), "t": (1, 2)}) == '{"n":3,"p":[0.5,1.0],"t":[1,2]}'
+    assert canonical_bytes({"a": "µ"}) == '{"a":"µ"}'.encode("utf-8")
+    with pytest.raises(TypeError, match="object"):
+        canonical_json({"x": object()})
+
+
+def test_request_hashes_of_format_1_files_are_unchanged():
+    """The request hash is recomputed the same way: exact replay looks recorded answers up by it."""
+    from sufia.llm.base import request_sha256
+    from sufia.records import LLMRequest
+
+    for path in LEGACY_FILES:
+        for request in read_trial_file(path, sensors=False).records_of(LLMRequest):
+            assert request_sha256(request.model_id, request.messages, request.parameters) == request.request_sha256

@@ -16,7 +16,6 @@ Failure semantics (the planner loop relies on them):
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -25,6 +24,7 @@ from typing import Any, Literal, TypeVar
 
 from sufia.errors import SufiaError
 from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
+from sufia.records.canonical import canonical_bytes
 
 # Set explicitly on every request (and therefore recorded) unless the registry or caller says otherwise.
 DEFAULT_PARAMETERS: dict[str, Any] = {"temperature": 0.0, "seed": 0, "max_tokens": 2048}
@@ -189,8 +189,7 @@ def request_sha256(model_id: str, messages: list[ChatMessage], parameters: dict[
         "messages": [message.model_dump() for message in messages],
         "parameters": parameters,
     }
-    canonical = json.dumps(document, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+    return hashlib.sha256(canonical_bytes(document)).hexdigest()
 
 
 def request_record(call_index: int, model_id: str, messages: list[ChatMessage], parameters: dict[str, Any], *,
