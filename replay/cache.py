@@ -48,6 +48,6 @@ def store_lookup(store) -> Callable[[str], LLMResponse | None]:
         if found is None:
             return None
         trial = read_trial_file(store.trial_file(found.trial_id), sensors=False)
-        return next((r for r in trial.records if isinstance(r, LLMResponse) and r.call_index == found.call_index), None)
+        return next((r for r in trial.records_of(LLMResponse) if r.call_index == found.call_index), None)
 
     return lookup

@@ -136,8 +136,8 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         comparator = ReplayComparator(records)
         backend = RecordedModel(
             header.model,
-            [r for r in records if isinstance(r, LLMRequest)],
-            [r for r in records if isinstance(r, LLMResponse)],
+            trial.records_of(LLMRequest),
+            trial.records_of(LLMResponse),
             on_divergence=comparator.note_llm_divergence,
         )
         changes = {"mode": "exact"}

@@ -8,13 +8,10 @@ into html or markdown.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any
-
-import numpy as np
 
 from sufia.errors import SufiaError
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
@@ -22,8 +19,11 @@ from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
 from sufia.records import (
     ApiCall, ApiResult, ArmState, CameraMeta, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
-    ObjectPoses, SimCheckpoint, TrialHeader, TrialOutcome,
+    TrialHeader, TrialOutcome,
 )
+from sufia.sim.images import segmentation_image
+from sufia.store.integrity import verify_trial
+from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.timeline import TimelineEntry, timeline
 
@@ -82,14 +82,12 @@ def _pretty(value: Any) -> str:
 
 def success_criteria_for(task: str) -> str:
     """The task's documented success criteria; a task module that is not installed is said so."""
-    try:
-        from sufia.tasks.base import get_task
+    from sufia.tasks.base import get_task
 
+    try:
         return get_task(task).success_criteria
-    except SufiaError as exc:
+    except SufiaError as exc:  # e.g. an imported bag's task name, or a task since removed
         return f"(task {task!r} is not registered: {exc})"
-    except (ImportError, AttributeError) as exc:  # a task module not present in this build yet
-        return f"(success criteria of task {task!r} are unavailable in this installation: {exc})"
 
 
 def _ended_at(started_at: str, wall_time_s: float) -> str:
@@ -133,8 +131,8 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
     ]
     if header.changes:
         rows.append(("Changes from parent", _pretty(header.changes)))
-    if getattr(header, "imported", False):
-        rows.append(("Imported from", f"{getattr(header, 'source', None) or 'a bag'} (recorded outside sufia; not replayable)"))
+    if header.imported:
+        rows.append(("Imported from", f"{header.source or 'a bag'} (recorded outside sufia; not replayable)"))
     return rows
 
 
@@ -204,16 +202,6 @@ def build_timeline(records: list[Any]) -> list[ReviewEntry]:
     return rows
 
 
-def segmentation_colours(segmentation: np.ndarray) -> np.ndarray:
-    """Instance ids as fixed colours (background black), so the frame shows what segmentation saw."""
-    ids = np.asarray(segmentation, dtype=np.int64)
-    # Knuth's multiplicative hash (of id + 1, so that id 0 is not black): neighbouring ids differ visibly
-    hashed = ((ids + 1) * 2654435761) % (1 << 24)
-    rgb = np.stack([(hashed >> 16) & 255, (hashed >> 8) & 255, hashed & 255], axis=-1).astype(np.uint8)
-    rgb[ids < 0] = 0
-    return rgb
-
-
 def key_frames(records: list[Any], size: int = 320) -> list[KeyFrame]:
     from sufia.reports.thumbnails import png_data_uri
 
@@ -225,49 +213,32 @@ def key_frames(records: list[Any], size: int = 320) -> list[KeyFrame]:
             scale = min(size / width, size / height, 1.0)
             frames.append(KeyFrame(record.meta.frame_index, record.meta.sim_time_s, record.meta.query,
                                    png_data_uri(rgb, (size, size)), max(1, round(width * scale)), max(1, round(height * scale)),
-                                   png_data_uri(segmentation_colours(record.frame.segmentation), (size, size)),
+                                   png_data_uri(segmentation_image(record.frame.segmentation), (size, size)),
                                    dict(sorted(record.meta.labels.items()))))
     return frames
 
 
 def _count_records(records: list[Any]) -> dict[str, int]:
+    """How many records of each stream the file holds (kinds; arm states per arm; other topics of an imported bag)."""
     counts: dict[str, int] = {}
     for record in records:
         if isinstance(record, ArmState):
-            name = f"arm state {record.arm}"
-        elif isinstance(record, (ObjectPoses, SimCheckpoint, FrameRecord)):
-            name = type(record).__name__
+            name = f"{record.kind}/{record.arm}"
         else:
-            name = getattr(record, "kind", type(record).__name__)
+            name = getattr(record, "kind", None) or getattr(record, "topic", "?")
         counts[name] = counts.get(name, 0) + 1
     return dict(sorted(counts.items()))
 
 
-def integrity_as_dict(report: Any) -> dict[str, Any]:
-    """The store's IntegrityReport as plain data, whatever container it is."""
-    if hasattr(report, "as_dict"):
-        return report.as_dict()
-    if hasattr(report, "model_dump"):
-        return report.model_dump()
-    if dataclasses.is_dataclass(report):
-        return dataclasses.asdict(report)
-    if isinstance(report, dict):
-        return dict(report)
-    return {k: v for k, v in vars(report).items() if not k.startswith("_")}
-
-
-def run_verify(store, trial_id: str) -> dict[str, Any]:
+def run_verify(store: Store, trial_id: str) -> dict[str, Any]:
+    """The integrity check of one trial as plain data (an unreadable trial is a failed check)."""
     try:
-        from sufia.store.integrity import verify_trial
-    except ImportError:
-        return {"ok": None, "error": "verify_trial is not available in this installation of sufia.store"}
-    try:
-        return integrity_as_dict(verify_trial(store, trial_id))
+        return verify_trial(store, trial_id).as_dict()
     except SufiaError as exc:
         return {"ok": False, "error": str(exc)}
 
 
-def build_audit(store, trial_id: str) -> AuditDocument:
+def build_audit(store: Store, trial_id: str) -> AuditDocument:
     summary = store.get(trial_id)
     trial_file = store.read_trial(trial_id)
     records = list(trial_file.records)
@@ -278,16 +249,15 @@ def build_audit(store, trial_id: str) -> AuditDocument:
     except AnnotationTampered as exc:
         annotations, problem = [], str(exc)
     latest = annotations[-1].model_dump() if annotations else None
-    outcomes = [r for r in records if isinstance(r, TrialOutcome)]
-    attachments = getattr(trial_file, "attachments", {}) or {}
+    attachments = trial_file.attachments
     return AuditDocument(
         summary=summary,
         header=header,
-        identity=_identity(header, summary, [r for r in records if isinstance(r, LLMResponse)]),
+        identity=_identity(header, summary, trial_file.records_of(LLMResponse)),
         success_criteria=success_criteria_for(header.task),
         timeline=build_timeline(records),
         key_frames=key_frames(records),
-        outcome=outcomes[-1] if outcomes else None,
+        outcome=trial_file.outcome,
         classification=classify(summary, latest),
         annotations=annotations,
         annotation_problem=problem,

@@ -39,7 +39,7 @@ def failed_thumbnails(report: Report, store, limit: int = MAX_THUMBNAILS) -> tup
             notes.append(f"Only the first {limit} of {len(failed)} failed trials are shown.")
             break
         try:
-            frame = last_frame(store.read_trial(trial.summary.id).records) if store is not None else None
+            frame = last_frame(store.read_trial(trial.summary.id)) if store is not None else None
         except SufiaError:
             unreadable += 1
             continue

@@ -9,6 +9,7 @@ import numpy as np
 from PIL import Image
 
 from sufia.records import FrameRecord
+from sufia.store.reader import TrialFile
 
 THUMBNAIL_SIZE = (192, 192)
 
@@ -22,11 +23,7 @@ def png_data_uri(rgb: np.ndarray, size: tuple[int, int] | None = THUMBNAIL_SIZE)
     return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode()
 
 
-def frame_records(records) -> list[FrameRecord]:
-    return [r for r in records if isinstance(r, FrameRecord)]
-
-
-def last_frame(records) -> FrameRecord | None:
+def last_frame(trial: TrialFile) -> FrameRecord | None:
     """The last frame of a trial: what the camera saw when it ended (None when none was recorded)."""
-    frames = frame_records(records)
+    frames = trial.records_of(FrameRecord)
     return frames[-1] if frames else None

@@ -83,3 +83,14 @@ def test_hidden_needle_is_absent_from_every_image_but_still_physical():
         assert np.abs(unseen.rgb[mask].astype(int) - seen.rgb[mask].astype(int)).mean() > 40
         hidden.step(200)
         assert hidden.object_pose(NEEDLE).position[2] == pytest.approx(shown.object_pose(NEEDLE).position[2], abs=1e-4)
+
+
+def test_one_segmentation_colouring_tells_every_instance_apart():
+    from sufia.sim.images import instance_colours, segmentation_image
+
+    ids = np.arange(-1, 200).reshape(1, -1)
+    rgb = segmentation_image(ids)[0]
+    assert rgb[0].tolist() == [0, 0, 0]  # background
+    assert len({tuple(c) for c in rgb[1:]}) == 200 and all(c.any() for c in rgb[1:])
+    legend = instance_colours({12: "needle", 3: "PSM1"})
+    assert legend == {"3:PSM1": rgb[4].tolist(), "12:needle": rgb[13].tolist()}

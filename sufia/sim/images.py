@@ -9,16 +9,6 @@ from PIL import Image
 
 from sufia.records import CameraFrame
 
-# Distinct colours for instance ids 0, 1, 2, ... (tab10-like); background is black.
-_INSTANCE_COLOURS = np.array(
-    [
-        [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-        [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207],
-    ],
-    dtype=np.uint8,
-)
-
-
 def depth_image(depth: np.ndarray) -> np.ndarray:
     """8-bit grey image, near = bright, over the range of valid (> 0) depths."""
     valid = depth > 0
@@ -31,14 +21,21 @@ def depth_image(depth: np.ndarray) -> np.ndarray:
 
 
 def segmentation_image(segmentation: np.ndarray) -> np.ndarray:
-    out = np.zeros(segmentation.shape + (3,), dtype=np.uint8)
-    mask = segmentation >= 0
-    out[mask] = _INSTANCE_COLOURS[segmentation[mask] % len(_INSTANCE_COLOURS)]
-    return out
+    """Instance ids as fixed colours, background black: the one colouring of segmentation for people
+    (``sufia sim render``, the audit's key frames). Knuth's multiplicative hash of id + 1, so that
+    id 0 is not black and neighbouring ids differ visibly, for any number of instances."""
+    ids = np.asarray(segmentation, dtype=np.int64)
+    hashed = ((ids + 1) * 2654435761) % (1 << 24)
+    rgb = np.stack([(hashed >> 16) & 255, (hashed >> 8) & 255, hashed & 255], axis=-1).astype(np.uint8)
+    rgb[ids < 0] = 0
+    return rgb
 
 
 def instance_colours(labels: dict[int, str]) -> dict[str, list[int]]:
-    return {f"{i}:{name}": _INSTANCE_COLOURS[i % len(_INSTANCE_COLOURS)].tolist() for i, name in sorted(labels.items())}
+    """The legend of segmentation_image: "id:label" -> [r, g, b]."""
+    ids = sorted(labels)
+    colours = segmentation_image(np.array(ids, dtype=np.int64)).tolist()
+    return {f"{i}:{labels[i]}": colour for i, colour in zip(ids, colours)}
 
 
 def write_frame_images(frame: CameraFrame, out_dir: Path) -> dict[str, str]:
