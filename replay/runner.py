@@ -69,7 +69,7 @@ def _plain(value: Any) -> Any:
 
 
 def provenance_warnings(header, task_scene_sha256: str) -> list[str]:
-    from sufia.runner import software_versions
+    from sufia.store.provenance import software_versions
 
     warnings = []
     now = software_versions()

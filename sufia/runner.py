@@ -5,17 +5,12 @@ This is the one place where the pieces are wired together; `sufia trial run` and
 
 from __future__ import annotations
 
-import getpass
-import platform
-import socket
 import time
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from sufia import __version__
-
+from sufia.store.provenance import current_host, current_operator, software_versions, utc_now_iso
 
 
 @dataclass(frozen=True)
@@ -38,21 +33,6 @@ class TrialSpec:
     # Replay rebuilds from the recording itself: its scenario (with perturbations) and template.
     scenario: dict[str, Any] | None = None
     template: Any = None
-
-
-def software_versions() -> dict[str, str]:
-    import mujoco
-
-    return {"sufia": __version__, "mujoco": mujoco.__version__, "python": platform.python_version()}
-
-
-def _operator(given: str | None) -> str:
-    if given:
-        return given
-    try:
-        return getpass.getuser()
-    except Exception:  # no passwd entry in some containers
-        return "unknown"
 
 
 def build_trial(spec: TrialSpec, backend=None, workspace=None):
@@ -130,9 +110,9 @@ def run_trial(
         llm_parameters=parameters,
         scene_sha256=workspace.scene_sha256,
         versions=software_versions(),
-        host=socket.gethostname(),
-        operator=_operator(spec.operator),
-        started_at=datetime.now(timezone.utc).isoformat(),
+        host=current_host(),
+        operator=current_operator(spec.operator),
+        started_at=utc_now_iso(),
         parent_trial_id=spec.parent_trial_id,
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz},
