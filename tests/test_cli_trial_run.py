@@ -23,6 +23,12 @@ def test_trial_run_json_as_documented(tmp_path):
     # Recorded into the default store in the working directory, and listed there.
     listed = json.loads(_sufia("trial", "ls", "--format", "json", cwd=tmp_path).stdout)["trials"]
     assert sorted(t["id"] for t in listed) == sorted(t["id"] for t in trials)
+    # The same worker pool replays a batch: every trial identical, each report once.
+    replayed = _sufia("replay", "--where", "task=needle_lift", "--workers", "2", "--format", "json", cwd=tmp_path)
+    assert replayed.returncode == 0, replayed.stderr
+    reports = json.loads(replayed.stdout)["replays"]
+    assert sorted(r["original_id"] for r in reports) == sorted(t["id"] for t in trials)
+    assert all(r["identical"] for r in reports) and replayed.stderr.count("replayed ") == 3
 
 
 def test_trial_run_rejects_bad_input_with_a_clear_message(tmp_path):

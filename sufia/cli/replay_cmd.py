@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
+from sufia.cli.workers import run_in_processes
 from sufia.errors import UsageError
 
 FILTER_KEYS = ("task", "model", "outcome", "variant", "perception")
@@ -87,11 +86,9 @@ def replay(
             err_console.print(f"replaying {i} ({index + 1}/{len(ids)})")
             reports.append(replay_trial(opened, i, **options).as_dict())
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_replay_one, str(store_path), i, options): i for i in ids}
-            for done, future in enumerate(as_completed(futures), start=1):
-                err_console.print(f"replayed {futures[future]} ({done}/{len(ids)})")
-                reports.append(future.result())
+        reports = run_in_processes(
+            _replay_one, [(str(store_path), i, options) for i in ids], workers,
+            lambda job, _report, done: err_console.print(f"replayed {job[1]} ({done}/{len(ids)})"))
         reports.sort(key=lambda r: r["original_id"])
     diverged = [r for r in reports if r["mode"] == "exact" and not r["identical"]]
     if format == OutputFormat.json:

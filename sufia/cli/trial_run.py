@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Optional
 
@@ -13,6 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
+from sufia.cli.workers import run_in_processes
 from sufia.errors import UsageError
 
 SUMMARY_FIELDS = (
@@ -135,11 +134,8 @@ def run(
                     err_console.print(f"interrupted: {len(specs) - len(results)} trial(s) not run")
                     break
         else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_run_one, spec, str(store_path), cache) for spec in specs]
-                for future in as_completed(futures):
-                    results.append(future.result())
-                    progress.advance(bar)
+            results = run_in_processes(_run_one, [(spec, str(store_path), cache) for spec in specs], workers,
+                                       lambda *_: progress.advance(bar))
     results.sort(key=lambda t: t["seed"])
     document = {"trials": results, "summary": batch_summary(results)}
     if format == OutputFormat.json:
