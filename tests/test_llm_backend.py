@@ -7,6 +7,7 @@ from chat_server import FIXTURES, ChatServer, Delay, Reply, Status, load_script
 
 from sufia.llm.base import LLMError, RetryPolicy, request_record, request_sha256
 from sufia.llm.registry import make_backend
+from sufia.planner import feedback
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox import new_namespace, run_code
 from sufia.records import ChatMessage
@@ -150,7 +151,7 @@ def test_needle_lift_conversation_served_extracted_and_run():
     """The GPT-4-style fixture, served over HTTP, gives code the sandbox runs against the API
     functions the prompt documents (recording stand-ins here; the lead's test runs the real API)."""
     conversation = json.loads((FIXTURES / "needle_lift_gpt4.json").read_text())
-    feedback = [m["content"] for m in conversation["messages"] if m["role"] == "user"][1:]
+    recorded_feedback = [m["content"] for m in conversation["messages"] if m["role"] == "user"][1:]
     calls = []
 
     def recorder(name, printed=None):
@@ -167,7 +168,7 @@ def test_needle_lift_conversation_served_extracted_and_run():
         for name in ("verify_object", "move_gripper", "rotate_gripper", "open_gripper", "close_gripper",
                      "transfer_control", "task_completed")
     }
-    api["detect_object"] = recorder("detect_object", feedback[0])
+    api["detect_object"] = recorder("detect_object", recorded_feedback[0])
     namespace = new_namespace()
     messages = [MESSAGES[0], ChatMessage(role="user", content=conversation["messages"][0]["content"])]
     with ChatServer(load_script(FIXTURES / "needle_lift_gpt4.json")) as server, backend_for(server) as backend:
@@ -175,10 +176,11 @@ def test_needle_lift_conversation_served_extracted_and_run():
             reply = backend.complete(messages, {})
             [code] = extract_code_blocks(reply.text)
             result = run_code(code, api, namespace=namespace)
-            assert result.ok, result.feedback()
-            messages += [ChatMessage(role="assistant", content=reply.text), ChatMessage(role="user", content=result.feedback())]
+            assert result.ok, result.exception or result.rejection
+            messages += [ChatMessage(role="assistant", content=reply.text),
+                         ChatMessage(role="user", content=feedback.executed([result.stdout.rstrip("\n")]))]
         assert len(server.chat_requests) == 2
-        assert server.chat_requests[1].body["messages"][-1]["content"].startswith("needle: 1 instance found")
+        assert server.chat_requests[1].body["messages"][-1]["content"].startswith("Execution output:\nneedle: 1 instance found")
     names = [name for name, _ in calls]
     assert names == ["detect_object", "open_gripper", "move_gripper", "close_gripper", "move_gripper",
                      "verify_object", "task_completed"]

@@ -5,6 +5,7 @@ import time
 import pytest
 
 from sufia.errors import SufiaError
+from sufia.planner import feedback
 from sufia.planner.sandbox import ExecResult, SandboxRejected, check_code, new_namespace, run_code
 
 
@@ -51,7 +52,7 @@ def test_rejects_escapes_before_running(code, expected):
     result = run_code(code, {})
     assert result.accepted is False and result.exception is None
     assert expected in result.rejection
-    assert "rejected and did not run" in result.feedback()
+    assert feedback.code_rejected(result.rejection, [], 1, 5).startswith(f"Your code was rejected before it ran:\n{result.rejection}")
 
 
 def test_rejection_names_the_line():
@@ -147,7 +148,9 @@ def test_exception_traceback_is_trimmed_to_the_llm_code():
         "ValueError: robot must be 0 or 1, got 3\n"
     )
     assert "sandbox" not in result.exception and "test_sandbox" not in result.exception
-    assert result.feedback() == "start\n" + result.exception.rstrip("\n")
+    assert feedback.code_raised(result.exception, [result.stdout.rstrip("\n")], 2, 5) == (
+        f"Your code raised an error:\n{result.exception}\nOutput before the error:\nstart\n\n"
+        "Fix the problem and answer with the complete corrected code. (error 2 of 5; at 5 the trial ends)")
     record = result.to_record(code, call_index=1, block_index=0)
     assert record.accepted and record.stdout == "start\n" and record.exception == result.exception
 
@@ -159,7 +162,7 @@ def test_variables_persist_across_blocks_and_api_is_rebound():
     second = run_code("print(height * 2)\ntask_completed()", api, namespace=namespace)
     assert first.ok and second.ok, second.exception
     assert second.stdout == "0.06\ndone\n"
-    assert first.feedback() == "The code ran without errors and printed nothing."
+    assert feedback.executed([]).startswith("Execution output:\n(no output)\n")
 
 
 def test_traceback_points_into_the_block_that_defined_the_function():

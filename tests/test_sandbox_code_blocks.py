@@ -1,9 +1,9 @@
 """Code is taken from the answer's ```python fences, in order."""
 
+from sufia.planner.feedback import missing_code_message
 from sufia.planner.code_blocks import (
     extract_code_blocks,
     find_fences,
-    missing_code_message,
     unterminated_code_block,
 )
 

@@ -81,19 +81,3 @@ def _parses(code: str) -> bool:
     except (SyntaxError, ValueError):
         return False
     return bool(code.strip())
-
-
-def missing_code_message(text: str) -> str:
-    """What to tell the model when its answer gave no code to run (the loop counts it as an error)."""
-    if not text.strip():
-        return "Your answer was empty. Write a short plan and then one ```python code block."
-    if unterminated_code_block(text):
-        return (
-            "Your answer was cut off inside a code block, so none of it was run. "
-            "Answer again with a shorter plan and one complete ```python code block."
-        )
-    return (
-        "Your answer contained no ```python code block, so nothing was run. "
-        "Write the code for the next steps in one ```python block, or call transfer_control(reason) "
-        "if you cannot proceed."
-    )

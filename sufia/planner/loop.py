@@ -23,7 +23,8 @@ from typing import Callable
 
 from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import RobotAPI
-from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
+from sufia.planner import feedback
+from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox import run_code
 from sufia.records import ChatMessage, Event, RecordSink, TrialOutcome
 
@@ -159,7 +160,7 @@ class PlannerLoop:
         if not blocks:
             self._errors += 1
             self._event("error", "answer contained no python code block", errors=self._errors)
-            return f"{missing_code_message(text)} (error {self._errors} of {self.max_errors})"
+            return feedback.missing_code(text, self._errors, self.max_errors)
         outputs: list[str] = []
         mismatches_before = self.api.state.verify_mismatches
         for code in blocks:
@@ -180,28 +181,17 @@ class PlannerLoop:
             if not result.accepted:
                 self._errors += 1
                 self._event("error", f"code rejected: {result.rejection}", errors=self._errors)
-                return self._error_feedback("Your code was rejected before it ran", result.rejection, outputs)
+                return feedback.code_rejected(result.rejection, outputs, self._errors, self.max_errors)
             if result.exception:
                 self._errors += 1
                 self._event("error", "code raised an exception", errors=self._errors, exception=result.exception)
-                return self._error_feedback("Your code raised an error", result.exception, outputs)
+                return feedback.code_raised(result.exception, outputs, self._errors, self.max_errors)
             if self.api.state.completed:
                 break
-        output_text = "\n".join(outputs) if outputs else "(no output)"
         if self.api.state.verify_mismatches > mismatches_before and not self.api.state.completed:
             self._event("replan", "verify_object found an object away from where the plan expected; asking for a new plan")
-            return (
-                f"Execution output:\n{output_text}\n\nverify_object reported a MISMATCH: the object is not where your plan "
-                "expected it. Make a new plan from new observations (call detect_object again) and write the complete code."
-            )
-        return f"Execution output:\n{output_text}\n\nContinue with the next step, or call task_completed() if the task is done."
-
-    def _error_feedback(self, headline: str, detail: str | None, outputs: list[str]) -> str:
-        before = ("\nOutput before the error:\n" + "\n".join(outputs)) if outputs else ""
-        return (
-            f"{headline}:\n{detail}{before}\n\nFix the problem and answer with the complete corrected code. "
-            f"(error {self._errors} of {self.max_errors}; at {self.max_errors} the trial ends)"
-        )
+            return feedback.replan(outputs)
+        return feedback.executed(outputs)
 
     def _surgeon_follow_up(self) -> str | None:
         if self.surgeon != "interactive" or self.ask_surgeon is None:

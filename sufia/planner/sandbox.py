@@ -71,7 +71,6 @@ DEFAULT_TIME_LIMIT_S = 10.0
 DEFAULT_MEMORY_LIMIT_MB = 2048.0
 MAX_STDOUT_CHARS = 20_000
 MAX_TRACEBACK_FRAMES = 20
-NO_OUTPUT_FEEDBACK = "The code ran without errors and printed nothing."
 
 
 class BudgetExceeded(BaseException):
@@ -85,7 +84,7 @@ class BudgetExceeded(BaseException):
 
 @dataclass
 class ExecResult:
-    """What happened when one code block ran; ``feedback()`` is the text the LLM gets back."""
+    """What happened when one code block ran (sufia.planner.feedback words what the LLM gets back)."""
 
     accepted: bool
     rejection: str | None = None
@@ -121,20 +120,6 @@ class ExecResult:
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
         )
-
-    def feedback(self) -> str:
-        """Printed output followed by the rejection or the trimmed traceback; never empty (some
-        chat APIs refuse an empty user message)."""
-        parts = []
-        if self.stdout:
-            parts.append(self.stdout.rstrip("\n"))
-        if self.rejection:
-            parts.append(f"The code was rejected and did not run: {self.rejection}")
-        if self.exception:
-            parts.append(self.exception.rstrip("\n"))
-        if self.signal is not None:
-            parts.append(f"The code was interrupted ({type(self.signal).__name__}).")
-        return "\n".join(parts) or NO_OUTPUT_FEEDBACK
 
 
 SOURCES_KEY = "__sufia_sources__"  # block name -> code, for tracebacks (unreachable: a dunder)
