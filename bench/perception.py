@@ -38,17 +38,14 @@ TASK_OBJECTS = {"needle_lift": ("needle",), "vessel_dilation": ("vessel",), "shu
 
 
 def task_frames() -> dict[str, CameraFrame]:
-    """Seed-0 frames of the task scenes (empty where the tasks are not installed)."""
-    frames = {}
-    try:
-        from sufia.tasks.base import get_task
+    """Seed-0 frames of the task scenes."""
+    from sufia.tasks.base import get_task
 
-        for name in TASK_OBJECTS:
-            task = get_task(name)
-            with task.build(task.sample_scenario(0)) as workspace:
-                frames[name] = workspace.render()
-    except (ImportError, AttributeError) as missing:
-        print(f"task scenes not available ({missing}); synthetic frames only", file=sys.stderr)
+    frames = {}
+    for name in TASK_OBJECTS:
+        task = get_task(name)
+        with task.build(task.sample_scenario(0)) as workspace:
+            frames[name] = workspace.render()
     return frames
 
 

@@ -9,7 +9,7 @@ CLI end to end). All medians are measured in this one run.
 
 ``measure_recording_overhead(run_one, store)`` gives the trial-level overhead figure (the same
 trial with recording on and off, as a ratio); main() applies it to a reference needle-lift trial
-through sufia.runner.run_trial when that exists, and otherwise reports the per-record costs only.
+through sufia.runner.run_trial.
 """
 
 from __future__ import annotations
@@ -174,12 +174,10 @@ def measure_recording_overhead(run_one: Callable[[object], object], store: Store
             "target_ratio": 1.10, "repeats": repeats}
 
 
-def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0) -> dict | None:
-    """Recording overhead of a real reference trial (needs sufia.runner: the simulator and planner)."""
-    try:
-        from sufia.runner import TrialSpec, run_trial
-    except ImportError:
-        return None
+def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0) -> dict:
+    """Recording overhead of a real reference trial."""
+    from sufia.runner import TrialSpec, run_trial
+
     store = Store.open(root / "overhead", create=True)
     spec = TrialSpec(task=task, seed=seed)
     result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats)
@@ -203,9 +201,6 @@ def main() -> None:
             "trial_ls": bench_ls(root, 1_000 if args.quick else 10_000, repeats),
             "recording_overhead": bench_trial_overhead(root, 2 if args.quick else 5),
         }
-        if result["recording_overhead"] is None:
-            result["recording_overhead_note"] = ("needs sufia.runner (simulator + planner); until then see "
-                                                 "write.recording_cost_ms_per_sim_second")
     result["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=2))
 

@@ -212,10 +212,6 @@ class Index:
         with self._write() as conn:
             conn.execute(TrialRow.__table__.update().where(TrialRow.id == trial_id).values(status=status))
 
-    def delete_trial(self, trial_id: str) -> None:
-        with self._write() as conn:
-            self._delete(conn, trial_id)
-
     @staticmethod
     def _delete(conn: Connection, trial_id: str) -> None:
         for table in CHILD_TABLES:

@@ -149,7 +149,7 @@ def test_models_endpoint_lists_the_models():
 
 def test_needle_lift_conversation_served_extracted_and_run():
     """The GPT-4-style fixture, served over HTTP, gives code the sandbox runs against the API
-    functions the prompt documents (recording stand-ins here; the lead's test runs the real API)."""
+    functions the prompt documents (recording stand-ins here; tests/test_trial_loop.py runs the real API)."""
     conversation = json.loads((FIXTURES / "needle_lift_gpt4.json").read_text())
     recorded_feedback = [m["content"] for m in conversation["messages"] if m["role"] == "user"][1:]
     calls = []

@@ -22,13 +22,7 @@ app = typer.Typer(
 COMMAND_MODULES = ("sim", "trial", "trial_run", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags", "models_cmd")
 
 for _name in COMMAND_MODULES:
-    try:
-        _module = importlib.import_module(f"sufia.cli.{_name}")
-    except ModuleNotFoundError as exc:  # a noun not built yet must not break the others
-        if exc.name != f"sufia.cli.{_name}":
-            raise
-        continue
-    _module.register(app)
+    importlib.import_module(f"sufia.cli.{_name}").register(app)
 
 
 def main() -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from sufia.sim.camera import pinhole_intrinsics, world_from_camera
 from sufia.records import CameraFrame
+from sufia.sim import palette
 
 IMAGE_SIZE = 512
 # Camera and lights as in the task workspace (sufia/sim/scene.py): an endoscope-like oblique view
@@ -26,17 +27,11 @@ CAMERA_POS = (0.0, -0.12, 0.27)
 CAMERA_FOVY_DEG = 45.0
 PAD_TOP_Z = 0.004
 
-# The project palette's values (sufia/sim/palette.py on branch sim), so colour thresholds tuned
-# here carry over to the task scenes.
-RGBA = {
-    "table": "0.22 0.30 0.25 1",
-    "tissue_pad": "0.86 0.42 0.48 1",
-    "needle": "0.92 0.92 0.94 1",
-    "vessel": "0.95 0.85 0.20 1",
-    "shunt": "0.15 0.30 0.90 1",
-    "tube": "0.60 0.92 0.60 1",
-    "cover": "0.10 0.10 0.11 1",  # instrument dark grey-black
-}
+# The task scenes' colours, so colour thresholds tuned on these frames carry over to them.
+RGBA = {name: " ".join(f"{v:g}" for v in rgba) for name, rgba in {
+    "table": palette.TABLE, "tissue_pad": palette.TISSUE_PAD, "needle": palette.NEEDLE, "vessel": palette.VESSEL,
+    "shunt": palette.SHUNT, "tube": palette.LARGE_TUBE, "cover": palette.INSTRUMENT,
+}.items()}
 
 
 @dataclass(frozen=True)
