@@ -44,7 +44,7 @@ def test_every_field_of_every_record_is_documented():
     undocumented = []
     for cls in JSON_TOPICS:
         undocumented += [f"{cls.__qualname__}.{n}" for n, f in cls.model_fields.items() if not f.description]
-        for name, field in cls.model_fields.items():  # nested models (ModelInfo, ChatMessage, ...) too
+        for field in cls.model_fields.values():  # nested models (ModelInfo, ChatMessage, ...) too
             nested = field.annotation
             for inner in getattr(nested, "__args__", (nested,)):
                 if isinstance(inner, type) and issubclass(inner, BaseModel) and inner is not cls:
@@ -125,7 +125,7 @@ def test_canonical_json_is_sorted_compact_utf8_and_takes_numpy():
 
     assert canonical_json({"b": [1, 2], "a": "Nadel – 20 µm"}) == '{"a":"Nadel – 20 µm","b":[1,2]}'
     assert canonical_json({"p": np.array([0.5, 1.0]), "n": np.int64(3), "t": (1, 2)}) == '{"n":3,"p":[0.5,1.0],"t":[1,2]}'
-    assert canonical_bytes({"a": "µ"}) == '{"a":"µ"}'.encode("utf-8")
+    assert canonical_bytes({"a": "µ"}) == '{"a":"µ"}'.encode()
     with pytest.raises(TypeError, match="object"):
         canonical_json({"x": object()})
 

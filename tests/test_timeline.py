@@ -22,7 +22,7 @@ def recorded(tmp_path):
 
 
 def test_the_timeline_is_the_story_records_in_file_order(recorded):
-    store, summary, emitted = recorded
+    store, summary, _ = recorded
     trial = store.read_trial(summary.id)
     entries = timeline(trial.records)
     story = [r.meta if isinstance(r, FrameRecord) else r for r in trial.records

@@ -25,4 +25,4 @@ def sim_time_ns(sim_time_s: float) -> int:
     """A record's sim time as the integer nanoseconds a file stamps it with (log time, ROS header)."""
     if not math.isfinite(sim_time_s) or sim_time_s < 0:
         raise RecordError(f"record sim_time_s must be finite and >= 0, got {sim_time_s!r}")
-    return int(round(sim_time_s * 1e9))
+    return round(sim_time_s * 1e9)

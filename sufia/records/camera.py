@@ -18,20 +18,21 @@ from .base import JsonRecord
 from .names import Kind
 
 
-def _doc(description: str, **kwargs) -> dict:
-    return field(metadata={"description": description}, **kwargs)
+def _doc(description: str) -> dict[str, str]:
+    """A dataclass field's description, as the metadata ``dataclasses.fields`` shows."""
+    return {"description": description}
 
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
     """Pinhole intrinsics of a frame (pixels)."""
 
-    width: int = _doc("Image width, pixels.")
-    height: int = _doc("Image height, pixels.")
-    fx: float = _doc("Focal length along x, pixels.")
-    fy: float = _doc("Focal length along y, pixels.")
-    cx: float = _doc("Principal point x, pixels.")
-    cy: float = _doc("Principal point y, pixels.")
+    width: int = field(metadata=_doc("Image width, pixels."))
+    height: int = field(metadata=_doc("Image height, pixels."))
+    fx: float = field(metadata=_doc("Focal length along x, pixels."))
+    fy: float = field(metadata=_doc("Focal length along y, pixels."))
+    cx: float = field(metadata=_doc("Principal point x, pixels."))
+    cy: float = field(metadata=_doc("Principal point y, pixels."))
 
     @property
     def matrix(self) -> np.ndarray:
@@ -49,14 +50,14 @@ class CameraFrame:
     (x right, y down, z forward), so back-projection is the textbook pinhole model.
     """
 
-    rgb: np.ndarray = _doc("(H, W, 3) uint8 colour image.")
-    depth: np.ndarray = _doc("(H, W) float32 metric z-depth, metres.")
-    segmentation: np.ndarray = _doc("(H, W) int32 instance ids, -1 background.")
-    labels: dict[int, str] = _doc("Instance id -> semantic class.")
-    intrinsics: CameraIntrinsics = _doc("Pinhole intrinsics.")
-    world_from_camera: np.ndarray = _doc("(4, 4) camera pose in the world, OpenCV optical convention.")
-    sim_time_s: float = _doc("Simulated time of the render, seconds.")
-    camera_name: str = _doc("Camera name (the optical frame id of the images).", default="endoscope")
+    rgb: np.ndarray = field(metadata=_doc("(H, W, 3) uint8 colour image."))
+    depth: np.ndarray = field(metadata=_doc("(H, W) float32 metric z-depth, metres."))
+    segmentation: np.ndarray = field(metadata=_doc("(H, W) int32 instance ids, -1 background."))
+    labels: dict[int, str] = field(metadata=_doc("Instance id -> semantic class."))
+    intrinsics: CameraIntrinsics = field(metadata=_doc("Pinhole intrinsics."))
+    world_from_camera: np.ndarray = field(metadata=_doc("(4, 4) camera pose in the world, OpenCV optical convention."))
+    sim_time_s: float = field(metadata=_doc("Simulated time of the render, seconds."))
+    camera_name: str = field(default="endoscope", metadata=_doc("Camera name (the optical frame id of the images)."))
 
 
 class CameraMeta(JsonRecord):
@@ -77,5 +78,5 @@ class FrameRecord:
     """A camera frame and why it was taken (written as four ROS messages and a CameraMeta)."""
 
     kind: ClassVar[str] = Kind.CAMERA_FRAME
-    frame: CameraFrame = _doc("The images, intrinsics and pose.")
-    meta: CameraMeta = _doc("Why it was taken, the call that took it, and the labels.")
+    frame: CameraFrame = field(metadata=_doc("The images, intrinsics and pose."))
+    meta: CameraMeta = field(metadata=_doc("Why it was taken, the call that took it, and the labels."))

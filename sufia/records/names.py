@@ -102,8 +102,7 @@ def canonical_record_key(key: str) -> str:
 
     ``json:TrialHeader`` -> ``trial``; ``ArmState:js:PSM1`` -> ``arm_state:js:PSM1``;
     ``SimCheckpoint`` -> ``sim_checkpoint``; a format-2 key comes back as it is."""
-    if key.startswith("json:"):
-        key = key[5:]
+    key = key.removeprefix("json:")
     head, sep, rest = key.partition(":")
     legacy = _LEGACY_CLASS_KINDS.get(head)
     return f"{legacy}{sep}{rest}" if legacy else key

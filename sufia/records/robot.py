@@ -19,8 +19,9 @@ from .base import JsonRecord
 from .names import Kind
 
 
-def _doc(description: str, **kwargs) -> Any:
-    return field(metadata={"description": description}, **kwargs)
+def _doc(description: str) -> dict[str, str]:
+    """A dataclass field's description, as the metadata ``dataclasses.fields`` shows."""
+    return {"description": description}
 
 
 @dataclass(frozen=True)
@@ -28,15 +29,15 @@ class ArmState:
     """One arm's measured state: CRTK measured_js, measured_cp and jaw/measured_js."""
 
     kind: ClassVar[str] = Kind.ARM_STATE
-    arm: str = _doc("Arm name, e.g. 'PSM1' (the topic prefix).")
-    sim_time_s: float = _doc("Simulated time, seconds (files hold it to the nanosecond).")
-    joint_names: tuple[str, ...] = _doc("Names of the arm's joints, in the order of positions and velocities.")
-    positions: np.ndarray = _doc("Joint positions: radians, metres for the insertion joint.")
-    velocities: np.ndarray = _doc("Joint velocities: rad/s, m/s for the insertion joint.")
-    tip_position: np.ndarray = _doc("(3,) tool tip position in the world, metres.")
-    tip_quaternion: np.ndarray = _doc("(4,) tool tip orientation, w x y z.")
-    jaw_angle: float = _doc("Jaw opening angle, radians.")
-    jaw_velocity: float = _doc("Jaw opening rate, rad/s.", default=0.0)
+    arm: str = field(metadata=_doc("Arm name, e.g. 'PSM1' (the topic prefix)."))
+    sim_time_s: float = field(metadata=_doc("Simulated time, seconds (files hold it to the nanosecond)."))
+    joint_names: tuple[str, ...] = field(metadata=_doc("Names of the arm's joints, in the order of positions and velocities."))
+    positions: np.ndarray = field(metadata=_doc("Joint positions: radians, metres for the insertion joint."))
+    velocities: np.ndarray = field(metadata=_doc("Joint velocities: rad/s, m/s for the insertion joint."))
+    tip_position: np.ndarray = field(metadata=_doc("(3,) tool tip position in the world, metres."))
+    tip_quaternion: np.ndarray = field(metadata=_doc("(4,) tool tip orientation, w x y z."))
+    jaw_angle: float = field(metadata=_doc("Jaw opening angle, radians."))
+    jaw_velocity: float = field(default=0.0, metadata=_doc("Jaw opening rate, rad/s."))
 
 
 @dataclass(frozen=True)
@@ -44,9 +45,9 @@ class ObjectPoses:
     """Ground-truth poses of the scene objects and tool tips (published on /tf)."""
 
     kind: ClassVar[str] = Kind.OBJECT_POSES
-    sim_time_s: float = _doc("Simulated time, seconds (files hold it to the nanosecond).")
-    poses: dict[str, tuple[np.ndarray, np.ndarray]] = _doc(
-        "Frame name -> (position (3,) metres, quaternion (4,) w x y z) in the world.")
+    sim_time_s: float = field(metadata=_doc("Simulated time, seconds (files hold it to the nanosecond)."))
+    poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(metadata=_doc(
+        "Frame name -> (position (3,) metres, quaternion (4,) w x y z) in the world."))
 
 
 class SimCheckpoint(JsonRecord):

@@ -7,7 +7,7 @@ FrameRecord) carry ``kind`` as a class constant. :data:`Record` is any of them.
 
 from __future__ import annotations
 
-from typing import Annotated, Union
+from typing import Annotated
 
 from pydantic import Field, TypeAdapter
 
@@ -15,19 +15,19 @@ from .base import JsonRecord, RecordError
 from .camera import CameraMeta, FrameRecord
 from .execution import ApiCall, ApiResult, CodeBlock, Event
 from .llm import LLMRequest, LLMResponse
-from .names import Kind, Topic
+from .names import Topic
 from .robot import ArmState, ObjectPoses, SimCheckpoint
 from .trial import TrialHeader, TrialOutcome
 
 JsonRecordUnion = Annotated[
-    Union[TrialHeader, LLMRequest, LLMResponse, CodeBlock, ApiCall, ApiResult, Event, TrialOutcome, CameraMeta,
-          SimCheckpoint],
+    TrialHeader | LLMRequest | LLMResponse | CodeBlock | ApiCall | ApiResult | Event | TrialOutcome | CameraMeta
+    | SimCheckpoint,
     Field(discriminator="kind"),
 ]
 JSON_RECORD_ADAPTER: TypeAdapter[JsonRecord] = TypeAdapter(JsonRecordUnion)
 
-Record = Union[TrialHeader, LLMRequest, LLMResponse, CodeBlock, ApiCall, ApiResult, Event, TrialOutcome, CameraMeta,
-               SimCheckpoint, ArmState, ObjectPoses, FrameRecord]
+Record = (TrialHeader | LLMRequest | LLMResponse | CodeBlock | ApiCall | ApiResult | Event | TrialOutcome | CameraMeta
+          | SimCheckpoint | ArmState | ObjectPoses | FrameRecord)
 SENSOR_TYPES = (ArmState, ObjectPoses, FrameRecord)
 RECORD_TYPES = (JsonRecord, *SENSOR_TYPES)
 
@@ -57,6 +57,3 @@ def kind_of(record_type: type) -> str:
         return kind
     raise RecordError(f"{getattr(record_type, '__name__', record_type)!r} is not a record type of sufia.records")
 
-
-assert set(JSON_KINDS) | {kind_of(t) for t in SENSOR_TYPES} == {
-    v for k, v in vars(Kind).items() if not k.startswith("_")}, "every Kind names exactly one record type"
