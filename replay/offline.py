@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from sufia.errors import UsageError
-from sufia.planner.detections_text import parse_observed_positions
+from sufia.perception.detections_text import parse_observed_positions
 from sufia.records import ApiCall, ApiResult, FrameRecord, ObjectPoses, Record
 
 

@@ -98,11 +98,6 @@ def describe(graph, component: list[str]) -> str:
                      for a in component for b in component if b in graph.get(a, {}))
 
 
-# The simulator's phantom glue and `sufia sim` entry points import tasks; the task-registry change
-# of issue 9 moves them. Until then this one cycle is expected, and strict xfail says when it goes.
-SIM_TASKS = ["sim", "tasks"]
-
-
 def test_the_graph_is_read_from_every_package():
     graph = package_graph()
     assert {"sim", "tasks", "planner", "store", "replay", "reports", "records"} <= set(graph) | {"records"}
@@ -111,14 +106,15 @@ def test_the_graph_is_read_from_every_package():
 
 def test_the_package_import_graph_has_no_cycle():
     graph = package_graph()
-    found = [c for c in cycles(graph) if c != SIM_TASKS]
+    found = cycles(graph)
     assert not found, "import cycles: " + " | ".join(describe(graph, c) for c in found)
 
 
-@pytest.mark.xfail(strict=True, reason="sim/phantoms.py and sim/run.py import tasks until the task registry change")
-def test_sim_and_tasks_do_not_import_each_other():
-    graph = package_graph()
-    assert SIM_TASKS not in cycles(graph), describe(graph, SIM_TASKS)
+def test_the_cycle_finder_finds_a_cycle():
+    graph = {"sim": {"tasks": {("sufia.sim.a", "sufia.tasks.b")}}, "tasks": {"sim": {("sufia.tasks.b", "sufia.sim.c")}},
+             "store": {"records": set()}}
+    assert cycles(graph) == [["sim", "tasks"]]
+    assert "sim -> tasks (sufia.sim.a imports sufia.tasks.b)" in describe(graph, ["sim", "tasks"])
 
 
 @pytest.mark.parametrize("low", ["records", "store"])
