@@ -16,7 +16,8 @@ import numpy as np
 from sufia.records import ArmState, FrameRecord, ObjectPoses, sim_time_ns
 
 # Host-dependent fields: never part of the trial's behaviour.
-IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint"})
+IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint",
+                            "stream_chunks", "time_to_first_token_s"})
 
 
 def stream_of(record: Any) -> str:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sufia.errors import CheckFailed, UsageError
+from sufia.planner.api import LEGACY_VERIFY_METHOD
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
 from sufia.records import LLMRequest, LLMResponse, SimCheckpoint
@@ -28,6 +29,7 @@ class ReplayReport:
     compared_records: int = 0
     original_outcome: str | None = None
     replay_outcome: str | None = None
+    replay_reason: str | None = None
 
     @property
     def identical(self) -> bool:
@@ -50,6 +52,7 @@ class ReplayReport:
             "compared_records": self.compared_records,
             "original_outcome": self.original_outcome,
             "replay_outcome": self.replay_outcome,
+            "replay_reason": self.replay_reason,
             "warnings": self.warnings,
         }
 
@@ -164,7 +167,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
 
             backend = CachingBackend(make_backend(model or header.model.name, task=header.task), store_lookup(store))
         # A new --prompt may be a template or a plain instruction; resolve_prompt tells them apart.
-        template = None if prompt_path is not None else _recorded_template(trial, header)
+        template = _recorded_template(trial, header) if _keeps_recorded_template(prompt_path) else None
     spec = TrialSpec(
         task=header.task,
         seed=header.seed,
@@ -179,6 +182,12 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         scenario=header.scenario,
         template=template,
         prompt_path=prompt_path,
+        # The recorded template (a new instruction goes in the user message, not the system
+        # prompt): send the system prompt exactly as recorded, so that what a later release adds
+        # to the environment part (e.g. success criteria) never changes an old trial's conversation.
+        system_prompt=header.prompt.rendered_system if _keeps_recorded_template(prompt_path) else None,
+        # How verify_object located objects is part of the recorded environment (0.1.0: visible box).
+        verify_method=header.config.get("verify_method", LEGACY_VERIFY_METHOD),
     )
     if not exact:
         comparator = _InitialStateProbe(records)
@@ -187,6 +196,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace)
     report.replay_id = new_summary.id
     report.replay_outcome = new_summary.outcome
+    report.replay_reason = new_summary.reason
     report.original_outcome = summary.outcome
     if exact:
         report.divergence = comparator.finish()
@@ -195,6 +205,19 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     else:
         report.initial_state_identical = comparator.identical
     return report
+
+
+def _keeps_recorded_template(prompt_path) -> bool:
+    if prompt_path is None:
+        return True
+    from pathlib import Path
+
+    from sufia.llm.prompt import is_template_text
+
+    try:
+        return not is_template_text(Path(prompt_path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return False  # resolve_prompt reports the unreadable file
 
 
 def _recorded_template(trial, header):

@@ -57,6 +57,7 @@ EventType = Literal[
     "release",
     "surgeon",
     "interrupted",
+    "infrastructure_error",
     "note",
 ]
 

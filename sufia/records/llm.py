@@ -53,3 +53,5 @@ class LLMResponse(JsonRecord):
     cache_hit: bool = Field(False, description="True when the answer came from the response cache.")
     error: str | None = Field(None, description="Set when no usable answer came back (timeout, HTTP error).")
     raw: dict[str, Any] | None = Field(None, description="Provider payload as received.")
+    stream_chunks: int | None = Field(None, description="Streamed answers: SSE chunks received.")
+    time_to_first_token_s: float | None = Field(None, description="Streamed answers: seconds to the first text.")

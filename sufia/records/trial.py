@@ -67,10 +67,13 @@ class TrialOutcome(JsonRecord):
 
     kind: Literal["outcome"] = Field("outcome", description="Record kind tag.")
     success: bool = Field(description="True when the task's success checker passed.")
-    outcome: Literal["success", "failure", "transferred", "interrupted"] = Field(description="How the trial ended.")
+    outcome: Literal["success", "failure", "transferred", "interrupted", "error"] = Field(
+        description="How the trial ended; 'error': infrastructure (the LLM endpoint failed), never model behaviour.")
     failure_mode: Literal["planning", "execution"] | None = Field(
         None, description="For failures: planning or execution, by the documented rule (docs/reports.md).")
     reason: str = Field(description="One line saying why the trial ended so.")
+    error_cause: str | None = Field(
+        None, description="Outcome 'error' (infrastructure: the LLM endpoint failed): the short cause, e.g. 'connection refused'.")
     planning_steps: int = Field(description="Number of API calls that command the robot or perception.")
     llm_calls: int = Field(description="LLM calls that were answered.")
     errors: int = Field(description="Errors sent back to the LLM (the loop stops at its limit).")
