@@ -9,7 +9,7 @@ CLI end to end). All medians are measured in this one run.
 
 ``measure_recording_overhead(run_one, store)`` gives the trial-level overhead figure (the same
 trial with recording on and off, as a ratio); main() applies it to a reference needle-lift trial
-through sufia.runner.run_trial when that exists, and otherwise reports the per-record costs only.
+through sufia.runner.run_trial.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Callable
 
-from sufia.store.records import NullSink
+from sufia.records import NullSink
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_outcome, record_stream
@@ -207,9 +207,6 @@ def main() -> None:
             "recording_overhead": bench_trial_overhead(root, 2 if args.quick else 5),
             "recording_overhead_without_video": bench_trial_overhead(root, 2 if args.quick else 5, video_rate_hz=0.0),
         }
-        if result["recording_overhead"] is None:
-            result["recording_overhead_note"] = ("needs sufia.runner (simulator + planner); until then see "
-                                                 "write.recording_cost_ms_per_sim_second")
     result["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=2))
 

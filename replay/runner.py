@@ -10,7 +10,7 @@ from sufia.errors import CheckFailed, UsageError
 from sufia.planner.api import LEGACY_VERIFY_METHOD
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
-from sufia.store.records import LLMRequest, LLMResponse, SimCheckpoint
+from sufia.records import LLMRequest, LLMResponse, SimCheckpoint
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 
@@ -75,11 +75,11 @@ def _plain(value: Any) -> Any:
 def provenance_warnings(header, attachments: dict[str, bytes], workspace) -> list[str]:
     """What differs between the recording's software and scene and this software's, the grasp rule
     first (it decides what the arms hold, so a replay that diverges at a grasp is explained by it)."""
-    from sufia.runner import software_versions
+    from sufia.runner import trial_versions
     from sufia.sim.grasp import LEGACY_GRASP_RULE
 
     warnings = []
-    now = software_versions(header.scenario.get("grasp", "weld"))
+    now = trial_versions(header.scenario.get("grasp", "weld"))
     recorded_rule = header.versions.get("grasp_rule", LEGACY_GRASP_RULE)
     if recorded_rule != now["grasp_rule"]:
         warnings.append(f"software change: recorded with grasp rule {recorded_rule}, replaying with grasp rule {now['grasp_rule']}")
@@ -161,8 +161,8 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         comparator = ReplayComparator(records)
         backend = RecordedModel(
             header.model,
-            [r for r in records if isinstance(r, LLMRequest)],
-            [r for r in records if isinstance(r, LLMResponse)],
+            trial.records_of(LLMRequest),
+            trial.records_of(LLMResponse),
             on_divergence=comparator.note_llm_divergence,
         )
         changes = {"mode": "exact"}

@@ -9,13 +9,10 @@ render_audit.py turns it into html or markdown.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any
-
-import numpy as np
 
 from sufia.errors import SufiaError
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
@@ -23,17 +20,22 @@ from sufia.reports.audit_plots import trial_plots
 from sufia.reports.audit_summary import audit_summary
 from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
-from sufia.store.records import (
+from sufia.records import (
     ApiCall, ApiResult, ArmState, CameraMeta, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
-    ObjectPoses, SimCheckpoint, TrialHeader, TrialOutcome,
+    TrialHeader, TrialOutcome,
 )
+from sufia.sim.images import segmentation_image
+from sufia.store.integrity import verify_trial
+from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
+from sufia.store.timeline import TimelineEntry, timeline
 
-SAFETY_EVENTS = {"verify_mismatch", "transfer_control", "error_limit", "perturbation", "interrupted", "surgeon", "replan"}
 
 
 @dataclass
-class TimelineEntry:
+class ReviewEntry:
+    """One row of the review's timeline: a shared timeline entry (sufia.store.timeline) as a reviewer reads it."""
+
     index: int
     sim_time_s: float
     wall_time_s: float
@@ -63,7 +65,7 @@ class AuditDocument:
     header: TrialHeader
     identity: list[tuple[str, str]]
     success_criteria: str
-    timeline: list[TimelineEntry]
+    timeline: list[ReviewEntry]
     key_frames: list[KeyFrame]
     outcome: TrialOutcome | None
     classification: ClassifiedTrial
@@ -98,14 +100,12 @@ def criteria_measured(task: str, metrics: dict[str, Any]) -> list[dict[str, Any]
 
 def success_criteria_for(task: str) -> str:
     """The task's documented success criteria; a task module that is not installed is said so."""
-    try:
-        from sufia.tasks.base import get_task
+    from sufia.tasks.base import get_task
 
+    try:
         return get_task(task).success_criteria
-    except SufiaError as exc:
+    except SufiaError as exc:  # e.g. an imported bag's task name, or a task since removed
         return f"(task {task!r} is not registered: {exc})"
-    except (ImportError, AttributeError) as exc:  # a task module not present in this build yet
-        return f"(success criteria of task {task!r} are unavailable in this installation: {exc})"
 
 
 def _ended_at(started_at: str, wall_time_s: float) -> str:
@@ -151,8 +151,8 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
     ]
     if header.changes:
         rows.append(("Changes from parent", _pretty(header.changes)))
-    if getattr(header, "imported", False):
-        rows.append(("Imported from", f"{getattr(header, 'source', None) or 'a bag'} (recorded outside sufia; not replayable)"))
+    if header.imported:
+        rows.append(("Imported from", f"{header.source or 'a bag'} (recorded outside sufia; not replayable)"))
     return rows
 
 
@@ -171,60 +171,55 @@ def _prompt_body(request: LLMRequest, previous: list) -> str:
     return "\n".join(parts)
 
 
-def build_timeline(records: list[Any]) -> list[TimelineEntry]:
-    entries: list[TimelineEntry] = []
-    previous_messages: list = []
-    framed = {r.meta.frame_index for r in records if isinstance(r, FrameRecord)}
-
-    def add(record: Any, kind: str, title: str, body: str = "", safety: bool = False, frame_index: int | None = None):
-        entries.append(TimelineEntry(len(entries), record.sim_time_s, getattr(record, "wall_time_s", 0.0), kind, title,
-                                     body, safety, frame_index))
-
-    for record in records:
-        if isinstance(record, LLMRequest):
-            body = _prompt_body(record, previous_messages)
-            previous_messages = list(record.messages)
-            add(record, "prompt", f"LLM request #{record.call_index} to {record.model_id}", body)
-        elif isinstance(record, LLMResponse):
-            details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
-                       f"latency {record.latency_s:.3f} s · finish {record.finish_reason} · attempts {record.attempts}"
-                       + (" · cache hit" if record.cache_hit else ""))
-            body = record.text + f"\n\n[{details}]" + (f"\nerror: {record.error}" if record.error else "")
-            add(record, "response", f"LLM response #{record.call_index}", body, safety=record.error is not None)
-        elif isinstance(record, CodeBlock):
-            status = "ran" if record.accepted else f"refused: {record.rejection}"
-            body = record.code + (f"\n--- stdout ---\n{record.stdout}" if record.stdout else "")
-            body += f"\n--- exception ---\n{record.exception}" if record.exception else ""
-            add(record, "code", f"Code block {record.block_index} (from LLM call {record.call_index}), {status}, "
-                                f"{record.duration_s:.3f} s", body, safety=not record.accepted or record.exception is not None)
-        elif isinstance(record, ApiCall):
-            add(record, "api_call", f"API call {record.call_id}: {record.function}", _pretty(record.arguments))
-        elif isinstance(record, ApiResult):
-            body = f"result: {_pretty(record.result)}" + (f"\nprinted:\n{record.printed}" if record.printed else "")
-            body += f"\nerror: {record.error}" if record.error else ""
-            add(record, "api_result", f"API result {record.call_id}: {record.function}", body, safety=record.error is not None)
-        elif isinstance(record, Event):
-            add(record, "event", f"Event {record.event}: {record.message}", _pretty(record.detail) if record.detail else "",
-                safety=record.event in SAFETY_EVENTS)
-        elif isinstance(record, FrameRecord):
-            meta = record.meta
-            add(meta, "frame", f"Camera frame {meta.frame_index} ({meta.reason}{': ' + meta.query if meta.query else ''})",
-                frame_index=meta.frame_index)
-        elif isinstance(record, CameraMeta) and record.frame_index not in framed:
-            add(record, "frame", f"Camera frame {record.frame_index} ({record.reason}) — image not recorded")
-        elif isinstance(record, TrialOutcome):
-            add(record, "outcome", f"Outcome: {record.outcome} — {record.reason}", _pretty(record.checker) if record.checker else "")
-    return entries
+def review_entry(entry: TimelineEntry, previous_messages: list) -> ReviewEntry:
+    """Title and body of one timeline entry; ``previous_messages`` is the conversation shown so far."""
+    record = entry.record
+    frame_index = None
+    if isinstance(record, LLMRequest):
+        kind, title, body = "prompt", f"LLM request #{record.call_index} to {record.model_id}", _prompt_body(record, previous_messages)
+    elif isinstance(record, LLMResponse):
+        details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
+                   f"latency {record.latency_s:.3f} s · finish {record.finish_reason} · attempts {record.attempts}"
+                   + (" · cache hit" if record.cache_hit else ""))
+        body = record.text + f"\n\n[{details}]" + (f"\nerror: {record.error}" if record.error else "")
+        kind, title = "response", f"LLM response #{record.call_index}"
+    elif isinstance(record, CodeBlock):
+        status = "ran" if record.accepted else f"refused: {record.rejection}"
+        body = record.code + (f"\n--- stdout ---\n{record.stdout}" if record.stdout else "")
+        body += f"\n--- exception ---\n{record.exception}" if record.exception else ""
+        kind, title = "code", (f"Code block {record.block_index} (from LLM call {record.call_index}), {status}, "
+                               f"{record.duration_s:.3f} s")
+    elif isinstance(record, ApiCall):
+        kind, title, body = "api_call", f"API call {record.call_id}: {record.function}", _pretty(record.arguments)
+    elif isinstance(record, ApiResult):
+        body = f"result: {_pretty(record.result)}" + (f"\nprinted:\n{record.printed}" if record.printed else "")
+        body += f"\nerror: {record.error}" if record.error else ""
+        kind, title = "api_result", f"API result {record.call_id}: {record.function}"
+    elif isinstance(record, Event):
+        kind, title, body = "event", f"Event {record.event}: {record.message}", _pretty(record.detail) if record.detail else ""
+    elif isinstance(record, CameraMeta):
+        kind, body = "frame", ""
+        if entry.frame_recorded:
+            title, frame_index = (f"Camera frame {record.frame_index} ({record.reason}"
+                                  f"{': ' + record.query if record.query else ''})"), record.frame_index
+        else:
+            title = f"Camera frame {record.frame_index} ({record.reason}) — image not recorded"
+    elif isinstance(record, TrialOutcome):
+        kind, title = "outcome", f"Outcome: {record.outcome} — {record.reason}"
+        body = _pretty(record.checker) if record.checker else ""
+    else:
+        raise TypeError(f"timeline entry of kind {entry.kind!r} has no review form")
+    return ReviewEntry(entry.index, entry.sim_time_s, entry.wall_time_s, kind, title, body, entry.safety, frame_index)
 
 
-def segmentation_colours(segmentation: np.ndarray) -> np.ndarray:
-    """Instance ids as fixed colours (background black), so the frame shows what segmentation saw."""
-    ids = np.asarray(segmentation, dtype=np.int64)
-    # Knuth's multiplicative hash (of id + 1, so that id 0 is not black): neighbouring ids differ visibly
-    hashed = ((ids + 1) * 2654435761) % (1 << 24)
-    rgb = np.stack([(hashed >> 16) & 255, (hashed >> 8) & 255, hashed & 255], axis=-1).astype(np.uint8)
-    rgb[ids < 0] = 0
-    return rgb
+def build_timeline(records: list[Any]) -> list[ReviewEntry]:
+    """The review's rows over the trial's shared timeline."""
+    rows, previous_messages = [], []
+    for entry in timeline(records):
+        rows.append(review_entry(entry, previous_messages))
+        if isinstance(entry.record, LLMRequest):
+            previous_messages = list(entry.record.messages)
+    return rows
 
 
 def key_frames(records: list[Any], size: int = 384, perception: str | None = None) -> list[KeyFrame]:
@@ -241,49 +236,32 @@ def key_frames(records: list[Any], size: int = 384, perception: str | None = Non
             scale = min(size / width, size / height, 1.0)
             frames.append(KeyFrame(record.meta.frame_index, record.meta.sim_time_s, record.meta.query,
                                    png_data_uri(rgb, (size, size)), max(1, round(width * scale)), max(1, round(height * scale)),
-                                   png_data_uri(segmentation_colours(record.frame.segmentation), (size, size)),
+                                   png_data_uri(segmentation_image(record.frame.segmentation), (size, size)),
                                    dict(sorted(record.meta.labels.items())), overlay))
     return frames
 
 
 def _count_records(records: list[Any]) -> dict[str, int]:
+    """How many records of each stream the file holds (kinds; arm states per arm; other topics of an imported bag)."""
     counts: dict[str, int] = {}
     for record in records:
         if isinstance(record, ArmState):
-            name = f"arm state {record.arm}"
-        elif isinstance(record, (ObjectPoses, SimCheckpoint, FrameRecord)):
-            name = type(record).__name__
+            name = f"{record.kind}/{record.arm}"
         else:
-            name = getattr(record, "kind", type(record).__name__)
+            name = getattr(record, "kind", None) or getattr(record, "topic", "?")
         counts[name] = counts.get(name, 0) + 1
     return dict(sorted(counts.items()))
 
 
-def integrity_as_dict(report: Any) -> dict[str, Any]:
-    """The store's IntegrityReport as plain data, whatever container it is."""
-    if hasattr(report, "as_dict"):
-        return report.as_dict()
-    if hasattr(report, "model_dump"):
-        return report.model_dump()
-    if dataclasses.is_dataclass(report):
-        return dataclasses.asdict(report)
-    if isinstance(report, dict):
-        return dict(report)
-    return {k: v for k, v in vars(report).items() if not k.startswith("_")}
-
-
-def run_verify(store, trial_id: str) -> dict[str, Any]:
+def run_verify(store: Store, trial_id: str) -> dict[str, Any]:
+    """The integrity check of one trial as plain data (an unreadable trial is a failed check)."""
     try:
-        from sufia.store.integrity import verify_trial
-    except ImportError:
-        return {"ok": None, "error": "verify_trial is not available in this installation of sufia.store"}
-    try:
-        return integrity_as_dict(verify_trial(store, trial_id))
+        return verify_trial(store, trial_id).as_dict()
     except SufiaError as exc:
         return {"ok": False, "error": str(exc)}
 
 
-def build_audit(store, trial_id: str) -> AuditDocument:
+def build_audit(store: Store, trial_id: str) -> AuditDocument:
     summary = store.get(trial_id)
     trial_file = store.read_trial(trial_id)
     records = list(trial_file.records)
@@ -302,9 +280,9 @@ def build_audit(store, trial_id: str) -> AuditDocument:
     return AuditDocument(
         summary=summary,
         header=header,
-        identity=_identity(header, summary, [r for r in records if isinstance(r, LLMResponse)]),
+        identity=_identity(header, summary, trial_file.records_of(LLMResponse)),
         success_criteria=success_criteria_for(header.task),
-        criteria=criteria_measured(header.task, outcomes[-1].checker.get("metrics", {}) if outcomes else {}),
+        criteria=criteria_measured(header.task, trial_file.outcome.checker.get("metrics", {}) if trial_file.outcome else {}),
         timeline=build_timeline(records),
         key_frames=key_frames(records, perception=None if header.imported else header.perception),
         outcome=outcome,

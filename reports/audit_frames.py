@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw
 
-from sufia.store.records import ApiCall, ArmState, Event, FrameRecord
+from sufia.records import ApiCall, ArmState, Event, FrameRecord
 
 BOX, CIRCLE, CANDIDATE, CHOSEN, TOLERANCE = (255, 214, 0), (0, 220, 255), (255, 255, 255), (0, 230, 60), (255, 0, 200)
 

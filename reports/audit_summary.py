@@ -11,7 +11,7 @@ import re
 from typing import Any
 
 from sufia.reports.failure import ClassifiedTrial, rule_text
-from sufia.store.records import CodeBlock, Event, LLMResponse, TrialOutcome
+from sufia.records import CodeBlock, Event, LLMResponse, TrialOutcome
 from sufia.store.summary import TrialSummary
 
 

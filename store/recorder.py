@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -31,13 +30,14 @@ from typing import TYPE_CHECKING, Any
 from mcap.writer import CompressionType, Writer
 
 from sufia.store import signing
+from sufia.store.chain import HashChain
 from sufia.store.codecs import ChannelSpec, encode, record_sim_time, ros_channel
 from sufia.store.errors import RecorderError, StoreIOError, TrialExists
 from sufia.store.file_seal import CHAIN_V2, AttachmentDigest, attachment_digest, seal
-from sufia.store.integrity import HashChain
 from sufia.store.ledger import trial_entry
 from sufia.store.reader import INTEGRITY_METADATA
-from sufia.store.records import CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
+from sufia.records import sim_time_ns as records_sim_time_ns
 from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
 from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, clock_metadata, epoch_ns, optical_frame
@@ -72,9 +72,10 @@ MCAP_LIBRARY = "sufia-store/1"  # fixed, so identical inputs give identical file
 
 
 def sim_time_ns(sim_time_s: float) -> int:
-    if not math.isfinite(sim_time_s) or sim_time_s < 0:
-        raise RecorderError(f"record sim_time_s must be finite and >= 0, got {sim_time_s!r}")
-    return int(round(sim_time_s * 1e9))
+    try:
+        return records_sim_time_ns(sim_time_s)
+    except RecordError as exc:
+        raise RecorderError(str(exc)) from None
 
 
 def file_sha256(path: Path) -> str:
@@ -191,7 +192,7 @@ class TrialRecorder:
 
     # ------------------------------------------------------------ writing
     def emit(self, record: Any) -> None:
-        """Write one record (any type of sufia.store.records except TrialHeader and TrialOutcome)."""
+        """Write one record (any type of sufia.records except TrialHeader and TrialOutcome)."""
         if self._writer is None:
             state = "finished" if self._summary is not None else "not entered (use `with store.recorder(...) as rec`)"
             raise RecorderError(f"recorder of trial {self.trial_id!r} is {state}; cannot emit {type(record).__name__}")

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from sufia.store.records import ApiCall, ApiResult, CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records import ApiCall, ApiResult, CodeBlock, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
 
 CLOCK_METADATA = "sufia.clock"
 VIEWER_PREFIX = "viewer:"

@@ -19,8 +19,9 @@ from sufia.store.summary import TrialSummary
 
 if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
     from sufia.store.reader import TrialFile
+    from sufia.records import TrialHeader
     from sufia.store.recorder import TrialRecorder
-    from sufia.store.records import TrialHeader
+    from sufia.store.timeline import TimelineEntry
 
 MARKER = "sufia-store.json"
 STORE_FORMAT = "sufia-store"
@@ -28,6 +29,13 @@ STORE_VERSION = 1
 INDEX_FILE = "index.sqlite"
 TRIALS_DIR = "trials"
 TRIAL_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+
+
+def check_trial_id(trial_id: object) -> str:
+    """The trial id, if it can name a file in the store (trial file, manifest, annotation log)."""
+    if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
+        raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
+    return trial_id
 
 
 @dataclass
@@ -137,9 +145,7 @@ class Store:
         return f"{now:%Y%m%dT%H%M%S%f}Z-{secrets.token_hex(4)}"
 
     def trial_file(self, trial_id: str) -> Path:
-        if not isinstance(trial_id, str) or not TRIAL_ID_PATTERN.match(trial_id):
-            raise UsageError(f"invalid trial id {trial_id!r}: letters, digits, '.', '_' and '-' only (at most 128)")
-        return self.trials_dir / f"{trial_id}.mcap"
+        return self.trials_dir / f"{check_trial_id(trial_id)}.mcap"
 
     def recorder(self, header: "TrialHeader", attachments: dict[str, bytes] | None = None, **options: Any) -> "TrialRecorder":
         """A context manager writing one trial: ``with store.recorder(header, {"scene.xml": xml}) as rec``."""
@@ -173,9 +179,22 @@ class Store:
             raise TrialNotFound(trial_id, self.path)
         return row
 
-    def timeline(self, trial_id: str) -> dict[str, list[dict[str, Any]]]:
+    def index_children(self, trial_id: str) -> dict[str, list[dict[str, Any]]]:
+        """The index's rows of a trial's LLM calls, API calls and events (tables llm_calls, api_calls, events)."""
         self.get(trial_id)
         return self.index.child_rows(trial_id)
+
+    def timeline(self, trial_id: str) -> tuple[list["TimelineEntry"], str | None]:
+        """The trial's story and what is wrong with its file, if anything: built from the file's JSON
+        records, or from the index's rows when the file cannot be read (the problem says why)."""
+        from sufia.store.timeline import timeline, timeline_from_index
+
+        self.get(trial_id)
+        try:
+            trial = self.read_trial(trial_id, sensors=False)
+        except CorruptTrialFile as exc:
+            return timeline_from_index(self.index.child_rows(trial_id)), str(exc)
+        return timeline(trial.records, sensors_read=False), trial.problem
 
     def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> "TrialFile":
         """The trial's file read back (see read_trial_file; ``sensors=False`` decodes only the JSON records)."""

@@ -12,7 +12,7 @@ import numpy as np
 
 from sufia.store.codecs import TYPESTORE, ChannelSpec, ros_channel
 from sufia.store.markers import MARKER_ARRAY, MARKERS_TOPIC, SceneMarkers
-from sufia.store.records import ArmState, FrameRecord, ObjectPoses
+from sufia.records import ArmState, FrameRecord, ObjectPoses
 from sufia.store.ros_channels import (
     LOG, ROSOUT_TOPIC, TF_MESSAGE, TF_STATIC_TOPIC, VIEWER_PREFIX, camera_transforms, log_line, stamp,
 )

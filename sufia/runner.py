@@ -5,18 +5,13 @@ This is the one place where the pieces are wired together; `sufia trial run` and
 
 from __future__ import annotations
 
-import getpass
-import json
-import platform
-import socket
 import time
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from sufia import __version__
-from sufia.store.records import Event
+from sufia.records import Event
+from sufia.store.provenance import current_host, current_operator, software_versions, utc_now_iso
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 from sufia.video import VideoTap
 
@@ -51,23 +46,11 @@ class TrialSpec:
     video_rate_hz: float = DEFAULT_VIDEO_RATE_HZ
 
 
-def software_versions(grasp: str = "weld") -> dict[str, str]:
+def trial_versions(grasp: str = "weld") -> dict[str, str]:
     """Versions recorded in a trial header; ``grasp_rule`` names the grasp rule of the trial's mode."""
-    import mujoco
-
     from sufia.sim.grasp import grasp_rule_name
 
-    return {"sufia": __version__, "mujoco": mujoco.__version__, "python": platform.python_version(),
-            "grasp_rule": grasp_rule_name(grasp)}
-
-
-def _operator(given: str | None) -> str:
-    if given:
-        return given
-    try:
-        return getpass.getuser()
-    except Exception:  # no passwd entry in some containers
-        return "unknown"
+    return {**software_versions(), "grasp_rule": grasp_rule_name(grasp)}
 
 
 def build_trial(spec: TrialSpec, backend=None, workspace=None):
@@ -135,7 +118,7 @@ def run_trial(
     """Run one trial and record it; returns the index summary."""
     from sufia.llm.prompt import prompt_info
     from sufia.planner.loop import PlannerLoop
-    from sufia.store.records import ModelInfo, TrialHeader
+    from sufia.records import ModelInfo, TrialHeader
 
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
     from sufia.planner.sandbox_process import SandboxLimits, check_confinement
@@ -170,10 +153,10 @@ def run_trial(
         surgeon=spec.surgeon,
         llm_parameters=parameters,
         scene_sha256=workspace.scene_sha256,
-        versions=software_versions(scenario.grasp),
-        host=socket.gethostname(),
-        operator=_operator(spec.operator),
-        started_at=datetime.now(timezone.utc).isoformat(),
+        versions=trial_versions(scenario.grasp),
+        host=current_host(),
+        operator=current_operator(spec.operator),
+        started_at=utc_now_iso(),
         parent_trial_id=spec.parent_trial_id,
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sufia.store.records import ObjectPoses, SimCheckpoint
+from sufia.records import ObjectPoses, SimCheckpoint
 from sufia.store.video import VIDEO_SIZE, encode_jpeg
 
 

@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from sufia.store.file_seal import CHAIN_V2, attachment_digest, seal
-from sufia.store.integrity import HashChain
+from sufia.store.chain import HashChain
 
 
 def sufia(*args: str, store: Path, env: dict | None = None, timeout: int = 300) -> subprocess.CompletedProcess:

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from rosbags.typesys import get_types_from_msg, Stores, get_typestore
 
 from sufia.runner import TrialSpec, run_trial
-from sufia.store.records import ArmState, Event, LLMResponse, ObjectPoses
+from sufia.records import ArmState, Event, LLMResponse, ObjectPoses
 from sufia.store.ros_channels import epoch_ns
 from trial_helpers import open_store
 

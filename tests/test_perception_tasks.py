@@ -11,7 +11,7 @@ from sufia.perception.base import get_perception
 from sufia.perception.geometry import oriented_box
 from sufia.tasks.plan_text import GRASP_DEPTH_M
 from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import get_task
 from sufia.tasks.needle_lift import HOME

@@ -10,7 +10,7 @@ import os
 
 import pytest
 from chat_server import ChatServer, Reply
-from sufia.store.records import Event
+from sufia.records import Event
 from trial_helpers import FAST_RETRY, open_store
 
 from sufia.llm.registry import make_backend

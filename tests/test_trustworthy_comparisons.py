@@ -12,7 +12,7 @@ from pathlib import Path
 
 
 from chat_server import ChatServer, Reply, Respond
-from sufia.store.records import LLMResponse
+from sufia.records import LLMResponse
 from sufia.store.store import Store
 from trial_helpers import reference_answer
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Optional
 
@@ -13,6 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
+from sufia.cli.workers import run_in_processes
 from sufia.errors import UsageError
 from sufia.store.errors import StoreIOError
 
@@ -200,23 +199,14 @@ def _run_batch(specs, opened, store_path, results: list[dict], surgeon: str, mod
                     err_console.print(f"interrupted: {len(specs) - len(results)} trial(s) not run")
                     break
         else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                # At most `workers` trials in flight, so that after a disk failure no new trial starts.
-                queue, running, failure = list(specs), set(), None
-                while queue or running:
-                    while queue and failure is None and len(running) < workers:
-                        running.add(pool.submit(_run_one, queue.pop(0), str(store_path), cache))
-                    if not running:
-                        break
-                    done, running = wait(running, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        try:
-                            results.append(future.result())
-                        except StoreIOError as exc:  # trials already running still finish and are reported
-                            failure = failure or exc
-                        progress.advance(bar)
-                if failure is not None:
-                    raise failure
+            # At most `workers` trials in flight, so that after a disk failure no new trial starts.
+            # Collected as each finishes, so the caller still has them when a disk error is raised.
+            def finished(_job, result: dict, _count: int) -> None:
+                results.append(result)
+                progress.advance(bar)
+
+            run_in_processes(_run_one, [(spec, str(store_path), cache) for spec in specs], workers, finished,
+                             stop_on=StoreIOError)
 
 
 def register(app: typer.Typer) -> None:

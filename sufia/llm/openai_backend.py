@@ -21,7 +21,7 @@ import openai
 from sufia.llm.base import LLMBackend, LLMError, LLMReply, RetryableError, RetryPolicy, connection_failure, with_retries
 from sufia.llm.deadline import AttemptDeadline
 from sufia.llm.sse import read_stream
-from sufia.store.records import ChatMessage, TokenUsage
+from sufia.records import ChatMessage, TokenUsage
 
 # Sent as named SDK arguments; anything else in the parameters goes into the JSON body as is
 # (e.g. Ollama's "num_ctx", vLLM's "top_k").

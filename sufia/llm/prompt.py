@@ -33,7 +33,7 @@ import jinja2
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from sufia.errors import UsageError
-from sufia.store.records import PromptInfo
+from sufia.records import PromptInfo
 
 BUILTIN_TEMPLATE = "system.md"
 FRONT_MATTER_FENCE = "---"

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 from sufia.llm.base import LLMError
-from sufia.store.records import TokenUsage
+from sufia.records import TokenUsage
 
 DONE = "[DONE]"
 

@@ -13,7 +13,7 @@ from typing import ClassVar
 import numpy as np
 
 from sufia.plugins import PluginRegistry, subclass_check
-from sufia.sim.types import CameraFrame
+from sufia.records import CameraFrame
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from sufia.errors import ReachError, SufiaError
 from sufia.perception.tracking import register
 from sufia.perception.base import Detection, PerceptionModule
 from sufia.perception.detections_text import format_detections
-from sufia.store.records import ApiCall, ApiResult, CameraMeta, Event, FrameRecord, RecordSink
+from sufia.records import ApiCall, ApiResult, CameraMeta, Event, FrameRecord, RecordSink
 
 # Coordinates are metres; anything beyond this from the table origin is a unit mistake or a
 # target far outside the surgical workspace.
@@ -53,6 +53,8 @@ class ApiState:
     verify_mismatches: int = 0
     planning_steps: int = 0
     calls: int = 0
+    current_call: int | None = None
+    """The call_id of the API call running now (the frames it takes carry it)."""
     frames: int = 0
     last_detections: dict[str, list[Detection]] = field(default_factory=dict)
     full_views: dict[str, list[Detection]] = field(default_factory=dict)  # last unoccluded detections per name
@@ -98,6 +100,7 @@ class RobotAPI:
         def call(*args, **kwargs):
             call_id = self.state.calls
             self.state.calls += 1
+            self.state.current_call = call_id
             arguments = _describe_arguments(fn, args, kwargs)
             self.sink.emit(
                 ApiCall(
@@ -128,6 +131,7 @@ class RobotAPI:
                 raise
             finally:
                 self.printer = outer_printer
+                self.state.current_call = None
             self._emit_result(call_id, name, result, buffer.getvalue(), None)
             return result
 
@@ -187,6 +191,7 @@ class RobotAPI:
             frame_index=self.state.frames,
             reason="perception",
             query=name,
+            call_id=self.state.current_call,
             labels={int(k): v for k, v in frame.labels.items()},
             world_from_camera=np.asarray(frame.world_from_camera).tolist(),
             sim_time_s=frame.sim_time_s,

@@ -31,9 +31,10 @@ from typing import Callable
 
 from sufia.llm.base import LLMError, request_record
 from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
-from sufia.planner.code_blocks import extract_code_blocks, missing_code_message
+from sufia.planner import feedback
+from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
-from sufia.store.records import ChatMessage, Event, RecordSink, TrialOutcome
+from sufia.records import ChatMessage, Event, RecordSink, TrialOutcome
 from sufia.text_safety import escape_surrogates_in
 
 MAX_ERRORS = 5
@@ -121,14 +122,14 @@ class PlannerLoop:
                 if reply_text is None:  # the endpoint failed: nothing the model did
                     break
                 messages.append(ChatMessage(role="assistant", content=reply_text))
-                feedback = self._execute(reply_text)
+                sent_back = self._execute(reply_text)
                 if self.api.state.transferred:
                     follow_up = self._surgeon_follow_up()
                     if follow_up is None:
                         end_reason = f"control transferred to the surgeon: {self.api.state.transfer_reason}"
                         break
                     self.api.state.transferred = False
-                    messages.append(ChatMessage(role="user", content=feedback + "\n\nThe surgeon says: " + follow_up))
+                    messages.append(ChatMessage(role="user", content=sent_back + "\n\nThe surgeon says: " + follow_up))
                     continue
                 if self.api.state.completed:
                     end_reason = "task_completed() called"
@@ -137,7 +138,7 @@ class PlannerLoop:
                     end_reason = f"error limit of {self.max_errors} reached"
                     self._event("error_limit", end_reason, errors=self._errors)
                     break
-                messages.append(ChatMessage(role="user", content=feedback))
+                messages.append(ChatMessage(role="user", content=sent_back))
         except KeyboardInterrupt:
             self._event("interrupted", "the surgeon took control (Ctrl-C)")
             return LoopResult(self._outcome("interrupted", "the surgeon took control (Ctrl-C)"), messages)
@@ -179,7 +180,7 @@ class PlannerLoop:
         if not blocks:
             self._errors += 1
             self._event("error", "answer contained no python code block", errors=self._errors)
-            return f"{missing_code_message(text)} (error {self._errors} of {self.max_errors})"
+            return feedback.missing_code(text, self._errors, self.max_errors)
         outputs: list[str] = []
         mismatches_before = self.api.state.verify_mismatches
         for code in blocks:
@@ -200,28 +201,17 @@ class PlannerLoop:
             if not result.accepted:
                 self._errors += 1
                 self._event("error", f"code rejected: {result.rejection}", errors=self._errors)
-                return self._error_feedback("Your code was rejected before it ran", result.rejection, outputs)
+                return feedback.code_rejected(result.rejection, outputs, self._errors, self.max_errors)
             if result.exception:
                 self._errors += 1
                 self._event("error", "code raised an exception", errors=self._errors, exception=result.exception)
-                return self._error_feedback("Your code raised an error", result.exception, outputs)
+                return feedback.code_raised(result.exception, outputs, self._errors, self.max_errors)
             if self.api.state.completed:
                 break
-        output_text = "\n".join(outputs) if outputs else "(no output)"
         if self.api.state.verify_mismatches > mismatches_before and not self.api.state.completed:
             self._event("replan", "verify_object found an object away from where the plan expected; asking for a new plan")
-            return (
-                f"Execution output:\n{output_text}\n\nverify_object reported a MISMATCH: the object is not where your plan "
-                "expected it. Make a new plan from new observations (call detect_object again) and write the complete code."
-            )
-        return f"Execution output:\n{output_text}\n\nContinue with the next step, or call task_completed() if the task is done."
-
-    def _error_feedback(self, headline: str, detail: str | None, outputs: list[str]) -> str:
-        before = ("\nOutput before the error:\n" + "\n".join(outputs)) if outputs else ""
-        return (
-            f"{headline}:\n{detail}{before}\n\nFix the problem and answer with the complete corrected code. "
-            f"(error {self._errors} of {self.max_errors}; at {self.max_errors} the trial ends)"
-        )
+            return feedback.replan(outputs)
+        return feedback.executed(outputs)
 
     def _surgeon_follow_up(self) -> str | None:
         if self.surgeon != "interactive" or self.ask_surgeon is None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 
 from sufia.llm.base import LLMBackend, LLMReply
-from sufia.store.records import ChatMessage, ModelInfo, TokenUsage
+from sufia.records import ChatMessage, ModelInfo, TokenUsage
 from sufia.tasks.base import Task, get_task
 from sufia.tasks.plan_text import Conversation, give_up
 

@@ -51,7 +51,7 @@ from sufia.planner.sandbox_modules import (
     restricted_builtins,
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code
-from sufia.store.records import CodeBlock
+from sufia.records import CodeBlock
 from sufia.text_safety import escape_surrogates
 
 __all__ = [
@@ -71,7 +71,6 @@ DEFAULT_MEMORY_LIMIT_MB = 2048.0
 MAX_STDOUT_CHARS = 20_000
 MAX_EXCEPTION_CHARS = 2_000  # of the exception's message; a 10 MB message must not reach the LLM
 MAX_TRACEBACK_FRAMES = 20
-NO_OUTPUT_FEEDBACK = "The code ran without errors and printed nothing."
 
 
 class BudgetExceeded(BaseException):
@@ -85,7 +84,7 @@ class BudgetExceeded(BaseException):
 
 @dataclass
 class ExecResult:
-    """What happened when one code block ran; ``feedback()`` is the text the LLM gets back."""
+    """What happened when one code block ran (sufia.planner.feedback words what the LLM gets back)."""
 
     accepted: bool
     rejection: str | None = None
@@ -122,20 +121,6 @@ class ExecResult:
             sim_time_s=sim_time_s,
             wall_time_s=wall_time_s,
         )
-
-    def feedback(self) -> str:
-        """Printed output followed by the rejection or the trimmed traceback; never empty (some
-        chat APIs refuse an empty user message)."""
-        parts = []
-        if self.stdout:
-            parts.append(self.stdout.rstrip("\n"))
-        if self.rejection:
-            parts.append(f"The code was rejected and did not run: {self.rejection}")
-        if self.exception:
-            parts.append(self.exception.rstrip("\n"))
-        if self.signal is not None:
-            parts.append(f"The code was interrupted ({type(self.signal).__name__}).")
-        return "\n".join(parts) or NO_OUTPUT_FEEDBACK
 
 
 SOURCES_KEY = "__sufia_sources__"  # block name -> code, for tracebacks (unreachable: a dunder)
