@@ -129,8 +129,8 @@ def test_markers_follow_the_simulated_needle_and_jaws(trials):
     store, summaries = trials
     trial = store.read_trial(summaries["needle_lift"].id)
     _counts, decoded = rosbags_decode(trial.path)
-    poses = trial.of_type(ObjectPoses)
-    arms = [r for r in trial.of_type(ArmState) if r.arm == "PSM1"]
+    poses = trial.records_of(ObjectPoses)
+    arms = [r for r in trial.records_of(ArmState) if r.arm == "PSM1"]
     markers = decoded["/scene/markers"]
     assert len(markers) == len(poses)
     for index in (0, len(poses) // 2, len(poses) - 1):
@@ -149,8 +149,8 @@ def test_rosout_tells_the_trials_story(trials):
     trial = store.read_trial(summaries["needle_lift"].id)
     _counts, decoded = rosbags_decode(trial.path)
     lines = [m for _t, m in decoded["/rosout"]]
-    responses = trial.of_type(LLMResponse)
-    events = trial.of_type(Event)
+    responses = trial.records_of(LLMResponse)
+    events = trial.records_of(Event)
     assert sum(m.name == "sufia.llm" and m.msg.startswith("response") for m in lines) == len(responses)
     assert sum(m.name == "sufia.event" for m in lines) == len(events)
     assert lines[-1].name == "sufia.outcome" and lines[-1].msg.startswith(trial.outcome.outcome)
