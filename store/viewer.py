@@ -12,7 +12,7 @@ import numpy as np
 
 from sufia.store.codecs import TYPESTORE, ChannelSpec, ros_channel
 from sufia.store.markers import MARKER_ARRAY, MARKERS_TOPIC, SceneMarkers
-from sufia.records import ArmState, FrameRecord, ObjectPoses
+from sufia.records import ArmState, FrameRecord, ObjectPoses, opencv_camera_pose
 from sufia.store.ros_channels import (
     LOG, ROSOUT_TOPIC, TF_MESSAGE, TF_STATIC_TOPIC, VIEWER_PREFIX, camera_transforms, log_line, stamp,
 )
@@ -62,15 +62,13 @@ def scene_camera_pose(model, camera: str = "endoscope") -> np.ndarray | None:
     """world_from_camera (OpenCV) of the scene's camera at the model's reference state, or None."""
     import mujoco
 
-    from sufia.sim.camera import world_from_camera
-
     camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
     if camera_id < 0:
         return None
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_camlight(model, data)
-    return world_from_camera(data, camera_id)
+    return opencv_camera_pose(data.cam_xmat[camera_id], data.cam_xpos[camera_id])
 
 
 class ViewerChannels:

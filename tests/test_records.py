@@ -10,16 +10,34 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from pydantic import BaseModel
-
-from sufia.records import (
-    FORMAT_VERSION, JSON_KINDS, JSON_RECORD_ADAPTER, JSON_TOPICS, SENSOR_TYPES, ApiCall, ArmState, CameraFrame,
-    CameraIntrinsics, FrameRecord, Kind, ObjectPoses, SimCheckpoint, kind_of,
-)
-from sufia.records.names import RECORD_KEY, SCHEMA_PREFIX, canonical_record_key, record_key_kind
 from sufia.store.errors import CorruptTrialFile
 from sufia.store.reader import read_trial_file
+from sufia.store.ros_channels import VIEWER_PREFIX
 from sufia.store.store import Store
 from sufia.store.synthetic import StreamConfig, record_trial
+
+from sufia.records import (
+    FORMAT_VERSION,
+    JSON_KINDS,
+    JSON_RECORD_ADAPTER,
+    JSON_TOPICS,
+    SENSOR_TYPES,
+    ApiCall,
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    FrameRecord,
+    Kind,
+    ObjectPoses,
+    SimCheckpoint,
+    kind_of,
+)
+from sufia.records.names import (
+    RECORD_KEY,
+    SCHEMA_PREFIX,
+    canonical_record_key,
+    record_key_kind,
+)
 
 LEGACY_FILES = sorted((Path(__file__).resolve().parent.parent / "fixtures" / "trials" / "v0.1.0" / "trials").glob("*.mcap"))
 KINDS = {v for k, v in vars(Kind).items() if not k.startswith("_")}
@@ -89,7 +107,8 @@ def test_files_written_now_name_every_channel_by_kind(tmp_path):
         summary, _ = record_trial(store, "kinds", StreamConfig(duration_s=1.0))
         path = store.path / summary.file
         trial = store.read_trial(summary.id)
-    channels = channel_metadata(path)
+    # Viewer channels (/tf_static, /rosout, markers) are derived from the records, not records themselves.
+    channels = [c for c in channel_metadata(path) if not c[2].startswith(VIEWER_PREFIX)]
     keys = {key for _, _, key in channels}
     assert {record_key_kind(k) for k in keys} == KINDS
     assert all(canonical_record_key(k) == k for k in keys), keys

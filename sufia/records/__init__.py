@@ -15,7 +15,7 @@ Components never write files; they call ``sink.emit(record)``.
 """
 
 from .base import JsonRecord, RecordError, sim_time_ns
-from .camera import CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord
+from .camera import CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord, opencv_camera_pose
 from .execution import ApiCall, ApiResult, CodeBlock, Event, EventType
 from .llm import ChatMessage, LLMRequest, LLMResponse, TokenUsage
 from .names import FORMAT_VERSION, Kind, Topic
@@ -27,6 +27,7 @@ from .union import (
 )
 
 __all__ = [
+    "opencv_camera_pose",
     "FORMAT_VERSION", "JSON_KINDS", "JSON_RECORD_ADAPTER", "JSON_TOPICS", "RECORD_TYPES", "SENSOR_TYPES",
     "ApiCall", "ApiResult", "ArmState", "CameraFrame", "CameraIntrinsics", "CameraMeta", "ChatMessage", "CodeBlock",
     "Event", "EventType", "FrameRecord", "JsonRecord", "JsonRecordUnion", "Kind", "LLMRequest", "LLMResponse",

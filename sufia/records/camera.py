@@ -39,6 +39,18 @@ class CameraIntrinsics:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
+# A MuJoCo camera looks along -z with y up; CameraFrame.world_from_camera looks along +z with y down.
+MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+
+
+def opencv_camera_pose(cam_xmat: np.ndarray, cam_xpos: np.ndarray) -> np.ndarray:
+    """4x4 world_from_camera in the OpenCV convention from a MuJoCo camera's xmat (9 or 3x3) and xpos."""
+    transform = np.eye(4)
+    transform[:3, :3] = np.asarray(cam_xmat).reshape(3, 3) @ MUJOCO_TO_OPENCV
+    transform[:3, 3] = cam_xpos
+    return transform
+
+
 @dataclass(frozen=True)
 class CameraFrame:
     """One RGB-D observation with instance segmentation.

@@ -13,12 +13,10 @@ import mujoco
 import numpy as np
 
 from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
-from sufia.records import CameraFrame, CameraIntrinsics
+from sufia.records import CameraFrame, CameraIntrinsics, opencv_camera_pose
 
 # Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
 HIDDEN_GROUP = 5
-# MuJoCo camera looks along -z with y up; OpenCV looks along +z with y down.
-_MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 
 
 def pinhole_intrinsics(model: mujoco.MjModel, camera_id: int, width: int, height: int) -> CameraIntrinsics:
@@ -30,10 +28,7 @@ def pinhole_intrinsics(model: mujoco.MjModel, camera_id: int, width: int, height
 
 def world_from_camera(data: mujoco.MjData, camera_id: int) -> np.ndarray:
     """4x4 pose of a MuJoCo camera (looks along -z, y up) in the OpenCV convention (+z, y down)."""
-    transform = np.eye(4)
-    transform[:3, :3] = data.cam_xmat[camera_id].reshape(3, 3) @ _MUJOCO_TO_OPENCV
-    transform[:3, 3] = data.cam_xpos[camera_id]
-    return transform
+    return opencv_camera_pose(data.cam_xmat[camera_id], data.cam_xpos[camera_id])
 
 
 def _subtree_bodies(model: mujoco.MjModel, root: int) -> set[int]:
