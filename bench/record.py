@@ -80,7 +80,7 @@ def fill_index(store: Store, n: int) -> None:
                     planning_steps=8, llm_calls=2, errors=0, prompt_tokens=1600, completion_tokens=120,
                     llm_latency_s=1.1, sim_time_s=12.0, wall_time_s=20.0, host="bench", operator="bench",
                     file_sha256="0" * 64, status="complete", imported=False, parent_id=None, changes={},
-                    versions={"sufia": "0.1.0"}, chain_head="0" * 64, message_count=1000)
+                    versions={"sufia": "0.1.0"}, chain_head="0" * 64, message_count=1000, instruction="")
     tasks = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
     rows = []
     for i in range(n):
