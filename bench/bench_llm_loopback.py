@@ -15,11 +15,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from chat_server import FIXTURES, ChatServer, Reply  # noqa: E402
+from chat_server import FIXTURES, ChatServer, Reply
 
-from sufia.llm.base import RetryPolicy  # noqa: E402
-from sufia.llm.registry import make_backend  # noqa: E402
-from sufia.records import ChatMessage  # noqa: E402
+from sufia.llm.base import RetryPolicy
+from sufia.llm.registry import make_backend
+from sufia.records import ChatMessage
 
 
 def main() -> None:

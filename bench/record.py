@@ -23,8 +23,8 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from sufia.records import NullSink
 from sufia.store.store import Store
@@ -131,7 +131,7 @@ def bench_ls(root: Path, n: int, repeats: int) -> dict:
 class _NullRecorder:
     """Recording off: the recorder's life cycle, nothing written."""
 
-    def __enter__(self) -> "_NullRecorder":
+    def __enter__(self) -> _NullRecorder:
         return self
 
     def __exit__(self, *_exc) -> bool:

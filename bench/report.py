@@ -20,13 +20,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from report_trials import pair_specs, record_trial, table1_specs, table2_specs  # noqa: E402
-from sufia.reports.audit import build_audit  # noqa: E402
-from sufia.reports.render_audit import render_audit_html  # noqa: E402
-from sufia.reports.render_html import render_html  # noqa: E402
-from sufia.reports.report import report_from_store  # noqa: E402
-from sufia.store.integrity import verify_trial  # noqa: E402
-from sufia.store.store import Store  # noqa: E402
+from report_trials import pair_specs, record_trial, table1_specs, table2_specs
+
+from sufia.reports.audit import build_audit
+from sufia.reports.render_audit import render_audit_html
+from sufia.reports.render_html import render_html
+from sufia.reports.report import report_from_store
+from sufia.store.integrity import verify_trial
+from sufia.store.store import Store
 
 
 def timed(function, repeat: int) -> float:

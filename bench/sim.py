@@ -18,9 +18,9 @@ import platform
 import statistics
 import time
 
-import sufia  # noqa: F401  (selects the EGL renderer)
 import mujoco
 
+import sufia  # noqa: F401  (selects the EGL renderer)
 from sufia.records import ListSink
 from sufia.tasks.base import get_task, task_names
 

@@ -23,9 +23,9 @@ import numpy as np
 
 from sufia.perception.base import get_perception
 from sufia.planner.api import DEFAULT_VERIFY_TOLERANCE_M, VERIFY_METHODS, RobotAPI
+from sufia.tasks.base import get_task
 from sufia.tasks.needle_lift import PLAN_LIFT_HEIGHT as LIFT_HEIGHT_M
 from sufia.tasks.plan_text import APPROACH_HEIGHT_M, GRASP_DEPTH_M
-from sufia.tasks.base import get_task
 
 
 class _Discard:

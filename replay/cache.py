@@ -4,7 +4,7 @@ so re-running a batch against an unchanged model costs no LLM calls."""
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from sufia.llm.base import LLMBackend, LLMReply, request_sha256
 from sufia.records import ChatMessage, LLMResponse

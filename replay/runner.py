@@ -8,9 +8,9 @@ from typing import Any
 
 from sufia.errors import CheckFailed, UsageError
 from sufia.planner.api import LEGACY_VERIFY_METHOD
+from sufia.records import LLMRequest, LLMResponse, SimCheckpoint
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
-from sufia.records import LLMRequest, LLMResponse, SimCheckpoint
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -70,7 +70,7 @@ class AnnotationLog:
         if not reason.strip():
             raise UsageError("an annotation needs a reason (--reason)")
         self.directory.mkdir(parents=True, exist_ok=True)
-        created = (now or datetime.now(timezone.utc)).astimezone(timezone.utc).isoformat(timespec="microseconds")
+        created = (now or datetime.now(UTC)).astimezone(UTC).isoformat(timespec="microseconds")
         with open(self.path(trial_id), "a+", encoding="utf-8") as handle:
             fcntl.flock(handle, fcntl.LOCK_EX)  # two reviewers at once must not fork the chain
             handle.seek(0)

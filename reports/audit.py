@@ -15,21 +15,29 @@ from datetime import datetime, timedelta
 from typing import Any
 
 from sufia.errors import SufiaError
+from sufia.records import (
+    ApiCall,
+    ApiResult,
+    ArmState,
+    CameraMeta,
+    CodeBlock,
+    Event,
+    FrameRecord,
+    LLMRequest,
+    LLMResponse,
+    TrialHeader,
+    TrialOutcome,
+)
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
 from sufia.reports.audit_plots import trial_plots
 from sufia.reports.audit_summary import audit_summary
 from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
-from sufia.records import (
-    ApiCall, ApiResult, ArmState, CameraMeta, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
-    TrialHeader, TrialOutcome,
-)
 from sufia.sim.images import segmentation_image
 from sufia.store.integrity import verify_trial
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.timeline import TimelineEntry, timeline
-
 
 
 @dataclass

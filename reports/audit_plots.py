@@ -6,8 +6,8 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from sufia.reports.plots import _svg, plt
 from sufia.records import ArmState, Event, ObjectPoses
+from sufia.reports.plots import _svg, plt
 
 EVENT_COLOURS = {"grasp": "#2e7d32", "release": "#6d4c41", "verify_ok": "#1565c0", "verify_mismatch": "#c62828",
                  "replan": "#ef6c00", "transfer_control": "#c62828", "error": "#c62828", "perturbation": "#8e24aa"}

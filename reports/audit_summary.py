@@ -10,8 +10,8 @@ import json
 import re
 from typing import Any
 
-from sufia.reports.failure import ClassifiedTrial, rule_text
 from sufia.records import CodeBlock, Event, LLMResponse, TrialOutcome
+from sufia.reports.failure import ClassifiedTrial, rule_text
 from sufia.store.summary import TrialSummary
 
 

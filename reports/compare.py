@@ -30,7 +30,7 @@ class Side:
     value: str
 
     @classmethod
-    def parse(cls, text: str) -> "Side":
+    def parse(cls, text: str) -> Side:
         kind, sep, value = text.partition(":")
         if not sep:
             return cls("model", text)

@@ -10,9 +10,10 @@ earliest trial, so repeating a replay never narrows an interval.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Iterable
+from typing import Any
 
 from sufia.reports.failure import ClassifiedTrial
 from sufia.store.summary import TrialSummary
@@ -56,7 +57,7 @@ class Configuration:
     variant: str
 
     @classmethod
-    def of(cls, trial: TrialSummary) -> "Configuration":
+    def of(cls, trial: TrialSummary) -> Configuration:
         return cls(trial.task, model_label(trial), prompt_label(trial), trial.perception, trial.variant or "–")
 
     def without(self, dimension: str) -> tuple[str, ...]:

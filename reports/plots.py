@@ -12,11 +12,11 @@ from collections import defaultdict
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from sufia.reports.failure import ClassifiedTrial  # noqa: E402
-from sufia.reports.tables import Table, model_label  # noqa: E402
+from sufia.reports.failure import ClassifiedTrial
+from sufia.reports.tables import Table, model_label
 
 
 def _svg(figure) -> str:

@@ -8,11 +8,11 @@ import jinja2
 import markupsafe
 
 from sufia.errors import SufiaError
-from sufia.text_safety import neutralise_controls
 from sufia.reports.plots import comparison_plot, latency_plot, success_rate_plot
 from sufia.reports.report import Report
 from sufia.reports.tables import model_label, trials_table
 from sufia.reports.thumbnails import THUMBNAIL_SIZE, last_frame, png_data_uri
+from sufia.text_safety import neutralise_controls
 
 MAX_THUMBNAILS = 24
 FAILED = ("planning", "execution", "handed_back")

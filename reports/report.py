@@ -9,8 +9,8 @@ from sufia.errors import UnknownName
 from sufia.reports.annotations import Annotation, AnnotationLog
 from sufia.reports.compare import Side, comparison_table, flips_table
 from sufia.reports.failure import ClassifiedTrial, classify, rule_text
-from sufia.reports.taxonomy import rule_text as taxonomy_rule_text
 from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
+from sufia.reports.taxonomy import rule_text as taxonomy_rule_text
 from sufia.store.summary import TrialSummary
 
 REPORT_FORMAT = "sufia-report"

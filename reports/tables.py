@@ -8,16 +8,16 @@ compute anything.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from typing import Any
 
-from sufia.reports.configuration import (SCRIPTED_LABEL, Configuration, model_label, once_per_scenario,
-                                         prompt_instructions)
+from sufia.reports.configuration import SCRIPTED_LABEL, Configuration, model_label, once_per_scenario, prompt_instructions
 from sufia.reports.failure import ERROR_LIMIT, ClassifiedTrial
 from sufia.reports.stats import median_or_none, wilson_interval
 from sufia.reports.taxonomy import CATEGORY_LABELS
 
-__all__ = ["SCRIPTED_LABEL", "model_label", "Column", "Table", "TABLE_BUILDERS", "group_stats"]
+__all__ = ["SCRIPTED_LABEL", "TABLE_BUILDERS", "Column", "Table", "group_stats", "model_label"]
 
 
 @dataclass(frozen=True)
@@ -141,7 +141,7 @@ class Grouping:
     repeats_dropped: int
 
     @classmethod
-    def of(cls, trials: list[ClassifiedTrial], key: Callable[[Configuration], tuple]) -> "Grouping":
+    def of(cls, trials: list[ClassifiedTrial], key: Callable[[Configuration], tuple]) -> Grouping:
         by_id = {t.summary.id: t.summary for t in trials}
         raw: dict[tuple, list[ClassifiedTrial]] = defaultdict(list)
         for trial in trials:

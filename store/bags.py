@@ -6,23 +6,23 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Literal
 
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2 import Writer as Ros2Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from sufia.errors import UsageError
-from sufia.store.codecs import TYPESTORE
-from sufia.store.provenance import current_host, current_operator, software_versions
-from sufia.store.errors import CorruptTrialFile
-from sufia.store.reader import RawMessage, iter_raw
 from sufia.records import ModelInfo, PromptInfo, TrialHeader
+from sufia.store.codecs import TYPESTORE
+from sufia.store.errors import CorruptTrialFile
+from sufia.store.provenance import current_host, current_operator, software_versions
+from sufia.store.reader import RawMessage, iter_raw
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 
@@ -123,7 +123,7 @@ def import_bag(store: Store, bag: Path, task: str = IMPORTED_TASK, operator: str
             prompt=PromptInfo(template_name="", template_version="", template_sha256="", instruction="", rendered_system=""),
             perception="none", surgeon="none", scene_sha256=hashlib.sha256(b"").hexdigest(),
             versions=software_versions(), host=current_host(), operator=current_operator(operator),
-            started_at=datetime.fromtimestamp(start_ns / 1e9, timezone.utc).isoformat().replace("+00:00", "Z"),
+            started_at=datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat().replace("+00:00", "Z"),
             imported=True, source=str(bag),
         )
         # ROS 2 definitions of every type: Humble's where it has them, else the bag's own with ROS 2's Header.

@@ -13,21 +13,46 @@ FrameRecord) without guessing. Files of format 1 named them by class; the reader
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Any, Iterator
+from functools import cache
+from typing import Any
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from sufia.records import (
-    JSON_KINDS, JSON_TOPICS, RECORD_TYPES, ArmState, CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord,
-    JsonRecord, Kind, ObjectPoses, Record, Topic, kind_of,
+    JSON_KINDS,
+    JSON_TOPICS,
+    RECORD_TYPES,
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    CameraMeta,
+    FrameRecord,
+    JsonRecord,
+    Kind,
+    ObjectPoses,
+    Record,
+    Topic,
+    kind_of,
 )
 from sufia.records.canonical import json_fallback
 from sufia.records.names import (
-    CAMERA_INFO, CDR, IMAGE, JOINT_STATE, JSON, JSONSCHEMA, POSE_STAMPED, RECORD_KEY, ROS2MSG, SCHEMA_PREFIX, TF_MESSAGE,
-    WORLD_FRAME, canonical_record_key, record_key_kind,
+    CAMERA_INFO,
+    CDR,
+    IMAGE,
+    JOINT_STATE,
+    JSON,
+    JSONSCHEMA,
+    POSE_STAMPED,
+    RECORD_KEY,
+    ROS2MSG,
+    SCHEMA_PREFIX,
+    TF_MESSAGE,
+    WORLD_FRAME,
+    canonical_record_key,
+    record_key_kind,
 )
 from sufia.store import cdr_pack
 from sufia.store.errors import RecorderError
@@ -50,14 +75,14 @@ class ChannelSpec:
         return {RECORD_KEY: self.record}
 
 
-@lru_cache(maxsize=None)
+@cache
 def json_channel(cls: type[JsonRecord]) -> ChannelSpec:
     kind = kind_of(cls)
     schema = json.dumps(cls.model_json_schema(), sort_keys=True).encode()
     return ChannelSpec(JSON_TOPICS[cls], SCHEMA_PREFIX + kind, JSONSCHEMA, schema, JSON, kind)
 
 
-@lru_cache(maxsize=None)
+@cache
 def ros_channel(topic: str, msgtype: str, record: str) -> ChannelSpec:
     msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
     return ChannelSpec(topic, msgtype, ROS2MSG, msgdef.encode(), CDR, record)

@@ -10,10 +10,11 @@ from __future__ import annotations
 import json
 import os
 import weakref
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Text, create_engine, delete, event, select
 from sqlalchemy.engine import Connection, Engine
@@ -22,7 +23,6 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.pool import StaticPool
 
 from sufia.store.errors import StoreIOError, StoreReadOnly
-
 from sufia.store.summary import TrialSummary
 
 BUSY_TIMEOUT_S = 60.0

@@ -46,7 +46,7 @@ class IntegrityReport:
                 "differences": [{"what": d.what, "recorded": d.recorded, "found": d.found} for d in self.differences]}
 
 
-def verify_trial(store: "Store", trial_id: str) -> IntegrityReport:
+def verify_trial(store: Store, trial_id: str) -> IntegrityReport:
     """Re-derive everything the ledger, the index and the file's metadata claim about a trial (verification.py)."""
     from sufia.store.verification import verify_trial as verify_against_store
 

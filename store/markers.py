@@ -155,7 +155,7 @@ class _Layout:
     pose_index: np.ndarray  # flat byte indices of every marker's 7 pose doubles
 
     @classmethod
-    def of(cls, entries: list[tuple[tuple, tuple]]) -> "_Layout":
+    def of(cls, entries: list[tuple[tuple, tuple]]) -> _Layout:
         """Serialize the array once with a distinct sentinel stamp and pose per marker, and find them."""
         sentinels = [(tuple((8 * i + k + 1) * 1e-300 for k in range(7)), (_SENTINEL_SEC, i)) for i in range(len(entries))]
         template = serialize_markers([_marker(*key, pose, scale, stamp)
@@ -220,7 +220,7 @@ class SceneMarkers:
         self._layouts: dict[tuple[tuple[str, ...], tuple[str, ...]], _Layout] = {}
 
     @classmethod
-    def from_scene(cls, model, attachments: dict[str, bytes]) -> "SceneMarkers":
+    def from_scene(cls, model, attachments: dict[str, bytes]) -> SceneMarkers:
         """The markers of a compiled scene; the objects come from ``scene_objects.json`` when attached."""
         import mujoco
 

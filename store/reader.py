@@ -7,13 +7,13 @@ A CRC mismatch or a file without a readable header is a CorruptTrialFile naming 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO, Iterator, TypeVar
+from typing import BinaryIO, TypeVar
 
-from mcap.stream_reader import CRCValidationError
 from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 
 from sufia.records import FORMAT_VERSION, Record, Topic, TrialHeader, TrialOutcome
 from sufia.records.names import RECORD_KEY, SENSOR_KINDS, canonical_record_key, record_key_kind

@@ -22,13 +22,15 @@ import json
 import logging
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mcap.writer import CompressionType, Writer
 
+from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
+from sufia.records import sim_time_ns as records_sim_time_ns
 from sufia.store import signing
 from sufia.store.chain import HashChain
 from sufia.store.codecs import ChannelSpec, encode, record_sim_time, ros_channel
@@ -36,11 +38,9 @@ from sufia.store.errors import RecorderError, StoreIOError, TrialExists
 from sufia.store.file_seal import CHAIN_V2, AttachmentDigest, attachment_digest, seal
 from sufia.store.ledger import trial_entry
 from sufia.store.reader import INTEGRITY_METADATA
-from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
-from sufia.records import sim_time_ns as records_sim_time_ns
+from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, clock_metadata, epoch_ns, optical_frame
 from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
-from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, clock_metadata, epoch_ns, optical_frame
 from sufia.store.video import COMPRESSED_IMAGE, VIDEO_TOPIC, compressed_image
 from sufia.store.viewer import ViewerChannels
 
@@ -87,7 +87,7 @@ def file_sha256(path: Path) -> str:
 
 
 class TrialRecorder:
-    def __init__(self, store: "Store", header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
+    def __init__(self, store: Store, header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5):
         if not isinstance(header, TrialHeader):
             raise RecorderError(f"recorder needs a TrialHeader, got {type(header).__name__}")
@@ -123,7 +123,7 @@ class TrialRecorder:
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
 
     # ------------------------------------------------------------ life cycle
-    def __enter__(self) -> "TrialRecorder":
+    def __enter__(self) -> TrialRecorder:
         if self._writer is not None or self._summary is not None:
             raise RecorderError(f"recorder of trial {self.trial_id!r} was already entered")
         self.store.require_writable(f"record trial {self.trial_id}")

@@ -17,7 +17,7 @@ The clock: log_time and header stamps are ``epoch_ns + sim_time_ns``, epoch = th
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -53,8 +53,8 @@ def epoch_ns(header: TrialHeader) -> int:
         return 0
     started = datetime.fromisoformat(header.started_at.replace("Z", "+00:00"))
     if started.tzinfo is None:
-        started = started.replace(tzinfo=timezone.utc)
-    delta = started - datetime(1970, 1, 1, tzinfo=timezone.utc)
+        started = started.replace(tzinfo=UTC)
+    delta = started - datetime(1970, 1, 1, tzinfo=UTC)
     return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
 
 

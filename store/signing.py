@@ -19,8 +19,8 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
-from sufia.store.errors import StoreError
 from sufia.records.canonical import canonical_json
+from sufia.store.errors import StoreError
 from sufia.store.summary import TrialSummary
 
 if TYPE_CHECKING:
@@ -43,7 +43,7 @@ def manifest_for(summary: TrialSummary, chain_head: str | None) -> dict[str, Any
             "chain_head": chain_head, "index_row_sha256": row_hash(summary)}
 
 
-def manifest_path(store: "Store", trial_id: str) -> Path:
+def manifest_path(store: Store, trial_id: str) -> Path:
     return store.trials_dir / f"{trial_id}.manifest.json"
 
 
@@ -66,7 +66,7 @@ def public_pem(key: Ed25519PublicKey) -> str:
     return key.public_bytes(serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo).decode()
 
 
-def sign_if_configured(store: "Store", summary: TrialSummary, chain_head: str | None) -> Path | None:
+def sign_if_configured(store: Store, summary: TrialSummary, chain_head: str | None) -> Path | None:
     key = configured_key()
     if key is None:
         return None

@@ -7,7 +7,7 @@ import os
 import re
 import secrets
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -18,8 +18,8 @@ from sufia.store.ledger import Ledger
 from sufia.store.summary import TrialSummary
 
 if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `trial ls` needs only the index
-    from sufia.store.reader import TrialFile
     from sufia.records import TrialHeader
+    from sufia.store.reader import TrialFile
     from sufia.store.recorder import TrialRecorder
     from sufia.store.timeline import TimelineEntry
 
@@ -75,7 +75,7 @@ class Store:
 
     # ------------------------------------------------------------ opening
     @classmethod
-    def open(cls, path: Path | str, create: bool = False) -> "Store":
+    def open(cls, path: Path | str, create: bool = False) -> Store:
         path = Path(path)
         marker = path / MARKER
         if path.exists() and not path.is_dir():
@@ -131,7 +131,7 @@ class Store:
     def __reduce__(self):  # a Store sent to a worker process reopens there (read-only stays read-only)
         return (Store, (self.path, self.read_only))
 
-    def __enter__(self) -> "Store":
+    def __enter__(self) -> Store:
         return self
 
     def __exit__(self, *_exc: Any) -> None:
@@ -141,13 +141,13 @@ class Store:
     @staticmethod
     def new_trial_id() -> str:
         """Sortable by creation time, unique across processes: UTC time to the microsecond + 32 random bits."""
-        now = datetime.now(timezone.utc)
+        now = datetime.now(UTC)
         return f"{now:%Y%m%dT%H%M%S%f}Z-{secrets.token_hex(4)}"
 
     def trial_file(self, trial_id: str) -> Path:
         return self.trials_dir / f"{check_trial_id(trial_id)}.mcap"
 
-    def recorder(self, header: "TrialHeader", attachments: dict[str, bytes] | None = None, **options: Any) -> "TrialRecorder":
+    def recorder(self, header: TrialHeader, attachments: dict[str, bytes] | None = None, **options: Any) -> TrialRecorder:
         """A context manager writing one trial: ``with store.recorder(header, {"scene.xml": xml}) as rec``."""
         from sufia.store.recorder import TrialRecorder
 
@@ -184,7 +184,7 @@ class Store:
         self.get(trial_id)
         return self.index.child_rows(trial_id)
 
-    def timeline(self, trial_id: str) -> tuple[list["TimelineEntry"], str | None]:
+    def timeline(self, trial_id: str) -> tuple[list[TimelineEntry], str | None]:
         """The trial's story and what is wrong with its file, if anything: built from the file's JSON
         records, or from the index's rows when the file cannot be read (the problem says why)."""
         from sufia.store.timeline import timeline, timeline_from_index
@@ -196,7 +196,7 @@ class Store:
             return timeline_from_index(self.index.child_rows(trial_id)), str(exc)
         return timeline(trial.records, sensors_read=False), trial.problem
 
-    def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> "TrialFile":
+    def read_trial(self, trial_id: str, require_complete: bool = False, sensors: bool = True) -> TrialFile:
         """The trial's file read back (see read_trial_file; ``sensors=False`` decodes only the JSON records)."""
         from sufia.store.reader import read_trial_file
 
@@ -254,7 +254,7 @@ class Store:
             raise
         return report
 
-    def index_file(self, trial: "TrialFile") -> TrialSummary:
+    def index_file(self, trial: TrialFile) -> TrialSummary:
         from sufia.store.recorder import file_sha256
         from sufia.store.repair import REPAIR_METADATA
         from sufia.store.summarize import SummaryBuilder

@@ -8,14 +8,32 @@ and events. Values are drawn from a seeded generator, so a stream is reproducibl
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
 from sufia.records import (
-    CameraFrame, CameraIntrinsics, ApiCall, ApiResult, ArmState, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
-    ModelInfo, ObjectPoses, PromptInfo, SimCheckpoint, TokenUsage, TrialHeader, TrialOutcome,
+    ApiCall,
+    ApiResult,
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    CameraMeta,
+    ChatMessage,
+    CodeBlock,
+    Event,
+    FrameRecord,
+    LLMRequest,
+    LLMResponse,
+    ModelInfo,
+    ObjectPoses,
+    PromptInfo,
+    SimCheckpoint,
+    TokenUsage,
+    TrialHeader,
+    TrialOutcome,
 )
 
 PSM_JOINTS = ("psm_yaw_joint", "psm_pitch_end_joint", "psm_main_insertion_joint", "psm_tool_roll_joint",

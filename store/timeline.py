@@ -13,7 +13,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from sufia.records import (
-    ApiCall, ApiResult, CameraMeta, CodeBlock, Event, FrameRecord, JsonRecord, LLMRequest, LLMResponse, TrialOutcome,
+    ApiCall,
+    ApiResult,
+    CameraMeta,
+    CodeBlock,
+    Event,
+    FrameRecord,
+    JsonRecord,
+    LLMRequest,
+    LLMResponse,
+    TrialOutcome,
 )
 
 SAFETY_EVENTS = frozenset({"verify_mismatch", "transfer_control", "error_limit", "perturbation", "interrupted",

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sufia.errors import UsageError
@@ -55,7 +54,7 @@ class StoreVerification:
         return {"ok": self.ok, "ledger": self.ledger, "trials": {k: v.as_dict() for k, v in self.trials.items()}}
 
 
-def ledger_status(store: "Store", ledger: LedgerState) -> dict[str, Any]:
+def ledger_status(store: Store, ledger: LedgerState) -> dict[str, Any]:
     """The ledger checked against itself, and its head signature against the signing policy."""
     status = ledger.summary()
     status["signature"], problems = check_head(store.path, ledger)
@@ -65,7 +64,7 @@ def ledger_status(store: "Store", ledger: LedgerState) -> dict[str, Any]:
     return status
 
 
-def verify_store(store: "Store", trial_ids: list[str] | None = None) -> StoreVerification:
+def verify_store(store: Store, trial_ids: list[str] | None = None) -> StoreVerification:
     """Verify the ledger and the given trials, or (None) every trial any of files, rows and ledger names."""
     ledger = store.ledger.read()
     result = StoreVerification(ledger_status(store, ledger))
@@ -85,7 +84,7 @@ def verify_store(store: "Store", trial_ids: list[str] | None = None) -> StoreVer
     return result
 
 
-def verify_trial(store: "Store", trial_id: str, ledger: LedgerState | None = None) -> TrialVerification:
+def verify_trial(store: Store, trial_id: str, ledger: LedgerState | None = None) -> TrialVerification:
     """Re-derive everything the ledger, the index and the file's metadata claim about one trial."""
     from sufia.store.reader import read_trial_file
     from sufia.store.recorder import file_sha256
@@ -125,7 +124,7 @@ def verify_trial(store: "Store", trial_id: str, ledger: LedgerState | None = Non
     return report
 
 
-def _check_file(report: TrialVerification, trial: "TrialFile", trial_id: str) -> None:
+def _check_file(report: TrialVerification, trial: TrialFile, trial_id: str) -> None:
     report.check("file_name", trial.header.trial_id, trial_id)
     if trial.trailing_bytes:
         report.differ("file", "ends at the MCAP footer", f"{trial.trailing_bytes} bytes after the MCAP footer")
@@ -157,7 +156,7 @@ def _check_file(report: TrialVerification, trial: "TrialFile", trial_id: str) ->
     report.check("metadata.attachments", recorded, {a.name: a.sha256 for a in trial.attachment_digests})
 
 
-def _check_ledger(report: TrialVerification, trial: "TrialFile", entry: dict[str, Any] | None) -> None:
+def _check_ledger(report: TrialVerification, trial: TrialFile, entry: dict[str, Any] | None) -> None:
     if entry is None:
         if trial.chain_algorithm == CHAIN_V1:
             report.ledger = LEGACY  # recorded before stores had ledgers: only its own chain vouches for it
@@ -169,7 +168,7 @@ def _check_ledger(report: TrialVerification, trial: "TrialFile", entry: dict[str
     report.check("ledger.attachments", entry.get("attachments"), {a.name: a.sha256 for a in trial.attachment_digests})
 
 
-def _check_row(store: "Store", report: TrialVerification, trial: "TrialFile", row: dict[str, Any]) -> None:
+def _check_row(store: Store, report: TrialVerification, trial: TrialFile, row: dict[str, Any]) -> None:
     from sufia.store.summarize import SummaryBuilder
 
     builder = SummaryBuilder(trial.header, row["file"])
@@ -217,11 +216,11 @@ def _walk(path: str, a: Any, b: Any, out: list[tuple[str, Any, Any]]) -> None:
     elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         for i, (x, y) in enumerate(zip(a, b)):
             _walk(f"{path}[{i}]", x, y, out)
-    elif a != b or type(a) is not type(b) and not (isinstance(a, (int, float)) and isinstance(b, (int, float))):
+    elif a != b or (type(a) is not type(b) and not (isinstance(a, (int, float)) and isinstance(b, (int, float)))):
         out.append((path, a, b))
 
 
-def _check_signature(store: "Store", report: TrialVerification, trial: "TrialFile", row: dict[str, Any] | None,
+def _check_signature(store: Store, report: TrialVerification, trial: TrialFile, row: dict[str, Any] | None,
                      entry: dict[str, Any] | None, ledger: LedgerState, sha: str) -> None:
     """Under the store's signing policy (trials entered after it): manifest and a policy signer required."""
     import os

@@ -6,15 +6,23 @@ A pure function of the records seen so far, so files stay deterministic.
 from __future__ import annotations
 
 import logging
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
+from sufia.records import ArmState, FrameRecord, ObjectPoses
 from sufia.store.codecs import TYPESTORE, ChannelSpec, ros_channel
 from sufia.store.markers import MARKER_ARRAY, MARKERS_TOPIC, SceneMarkers
-from sufia.records import ArmState, FrameRecord, ObjectPoses
 from sufia.store.ros_channels import (
-    LOG, ROSOUT_TOPIC, TF_MESSAGE, TF_STATIC_TOPIC, VIEWER_PREFIX, camera_transforms, log_line, stamp,
+    LOG,
+    ROSOUT_TOPIC,
+    TF_MESSAGE,
+    TF_STATIC_TOPIC,
+    VIEWER_PREFIX,
+    camera_transforms,
+    log_line,
+    stamp,
 )
 
 log = logging.getLogger(__name__)

@@ -6,15 +6,15 @@ This is the one place where the pieces are wired together; `sufia trial run` and
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from sufia.records import Event
 from sufia.store.provenance import current_host, current_operator, software_versions, utc_now_iso
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 from sufia.video import VideoTap
-
 
 
 @dataclass(frozen=True)
@@ -117,12 +117,11 @@ def run_trial(
 ):
     """Run one trial and record it; returns the index summary."""
     from sufia.llm.prompt import prompt_info
-    from sufia.planner.loop import PlannerLoop
-    from sufia.records import ModelInfo, TrialHeader
-
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
+    from sufia.planner.loop import PlannerLoop
     from sufia.planner.sandbox_process import SandboxLimits, check_confinement
     from sufia.planner.sandbox_server import fork_server
+    from sufia.records import ModelInfo, TrialHeader
 
     fork_server()  # starts importing now, while the scene is built
     limits = SandboxLimits.from_env()

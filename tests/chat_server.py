@@ -23,10 +23,11 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any, Callable, Union
+from typing import Any, Union
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "conversations"
 
@@ -43,7 +44,7 @@ class Reply:
 
 @dataclass(frozen=True)
 class Drip:
-    then: "Reply"
+    then: Reply
     bytes_per_s: float = 1.0
 
 
@@ -124,7 +125,7 @@ class ChatServer:
         with self._lock:
             return len(self.script)
 
-    def __enter__(self) -> "ChatServer":
+    def __enter__(self) -> ChatServer:
         server = ThreadingHTTPServer(("127.0.0.1", 0), _handler_for(self))
         server.daemon_threads = True
         server.block_on_close = False  # a handler still sleeping in a Delay must not block exit

@@ -8,14 +8,14 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from sufia.store.file_seal import CHAIN_V2, attachment_digest, seal
 from sufia.store.chain import HashChain
+from sufia.store.file_seal import CHAIN_V2, attachment_digest, seal
 
 
 def sufia(*args: str, store: Path, env: dict | None = None, timeout: int = 300) -> subprocess.CompletedProcess:

@@ -10,8 +10,22 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sufia.records import (
-    CameraFrame, CameraIntrinsics, ApiCall, ApiResult, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse, ModelInfo,
-    PromptInfo, TokenUsage, TrialHeader, TrialOutcome,
+    ApiCall,
+    ApiResult,
+    CameraFrame,
+    CameraIntrinsics,
+    CameraMeta,
+    ChatMessage,
+    CodeBlock,
+    Event,
+    FrameRecord,
+    LLMRequest,
+    LLMResponse,
+    ModelInfo,
+    PromptInfo,
+    TokenUsage,
+    TrialHeader,
+    TrialOutcome,
 )
 from sufia.store.summary import TrialSummary
 

@@ -81,9 +81,8 @@ def test_concurrent_reviewers_keep_one_chain(tmp_path):
 def test_annotations_accept_exactly_the_trial_ids_a_store_accepts(tmp_path, trial_id):
     from sufia.store.store import Store
 
-    with Store.open(tmp_path / "store", create=True) as store:
-        with pytest.raises(UsageError, match="invalid trial id"):
-            store.trial_file(trial_id)
+    with Store.open(tmp_path / "store", create=True) as store, pytest.raises(UsageError, match="invalid trial id"):
+        store.trial_file(trial_id)
     log = AnnotationLog(tmp_path)
     with pytest.raises(UsageError, match="invalid trial id"):
         log.append(trial_id, "dr-a", "execution", "needle slipped")

@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
-
 from report_trials import TrialSpec, record_trial, run_cli
+
 from sufia.reports.audit import build_audit
 from sufia.store.store import Store
 

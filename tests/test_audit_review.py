@@ -13,12 +13,12 @@ import sys
 import numpy as np
 import pytest
 from PIL import Image
+from trial_helpers import open_store
 
+from sufia.records import Event, FrameRecord
 from sufia.reports.audit import build_audit
 from sufia.reports.audit_frames import BOX, CHOSEN, TOLERANCE, project
 from sufia.runner import TrialSpec, run_trial
-from sufia.records import Event, FrameRecord
-from trial_helpers import open_store
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 

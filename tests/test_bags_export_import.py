@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import StoragePlugin, Writer as Ros2Writer
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
 
 from sufia.errors import UsageError
+from sufia.records import ArmState, FrameRecord
 from sufia.store.bags import export_trial, import_bag
 from sufia.store.codecs import RosMessage
-from sufia.records import ArmState, FrameRecord
 from sufia.store.store import Store
 from sufia.store.synthetic import StreamConfig, record_trial
 

@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 
 import pytest
+from trial_helpers import edit_response, rewrite_trial
 
 from sufia.runner import TrialSpec, run_trial
 from sufia.store.store import Store
-from trial_helpers import edit_response, rewrite_trial
 
 COMMANDS = [
     ("sim", "solve"), ("sim", "render"), ("trial", "run"), ("trial", "ls"), ("trial", "show"), ("store", "reindex"),

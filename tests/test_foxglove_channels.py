@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from rosbags.typesys import get_types_from_msg, Stores, get_typestore
-
-from sufia.runner import TrialSpec, run_trial
-from sufia.records import ArmState, Event, LLMResponse, ObjectPoses
-from sufia.store.ros_channels import epoch_ns
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from trial_helpers import open_store
+
+from sufia.records import ArmState, Event, LLMResponse, ObjectPoses
+from sufia.runner import TrialSpec, run_trial
+from sufia.store.ros_channels import epoch_ns
 
 JS = Path(__file__).parent / "js"
 TASKS = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")

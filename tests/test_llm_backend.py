@@ -97,15 +97,13 @@ def test_429_backoff_honours_retry_after_then_exponential():
 
 
 def test_429_exhausted_and_client_errors_not_retried():
-    with ChatServer([Status(429)] * 3) as server, backend_for(server) as backend:
-        with pytest.raises(LLMError) as caught:
-            backend.complete(MESSAGES, {})
+    with ChatServer([Status(429)] * 3) as server, backend_for(server) as backend, pytest.raises(LLMError) as caught:
+        backend.complete(MESSAGES, {})
     assert caught.value.status == 429 and caught.value.attempts == 3 and "HTTP 429" in str(caught.value)
 
     with ChatServer([Status(401, "invalid api key"), Reply("never served")]) as server:
-        with backend_for(server) as backend:
-            with pytest.raises(LLMError) as caught:
-                backend.complete(MESSAGES, {})
+        with backend_for(server) as backend, pytest.raises(LLMError) as caught:
+            backend.complete(MESSAGES, {})
         assert len(server.chat_requests) == 1 and server.remaining() == 1
     assert caught.value.kind == "http_status" and caught.value.attempts == 1
     assert "HTTP 401" in str(caught.value) and "invalid api key" in str(caught.value)

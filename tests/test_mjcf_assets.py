@@ -10,13 +10,13 @@ from xml.etree import ElementTree
 
 import mujoco
 import pytest
-from sufia.store.reader import read_trial_file
 from test_legacy_files import LEGACY, LEGACY_IDS
 from trial_helpers import open_store
 
 from sufia.sim.psm import ARM_JOINTS, JAW_JOINTS, PSM_XML
 from sufia.sim.scenario import Scenario
 from sufia.sim.scene import SCENE_XML, model_bytes
+from sufia.store.reader import read_trial_file
 from sufia.tasks.base import get_task
 
 

@@ -5,11 +5,12 @@ in files that record CameraMeta.call_id and in files of format 1, which did not.
 from __future__ import annotations
 
 from chat_server import ChatServer, Reply
+from trial_helpers import FAST_RETRY, open_store, rewrite_trial
+
 from sufia.llm.registry import make_backend
 from sufia.records import ApiCall, ApiResult, FrameRecord
 from sufia.replay.offline import offline_perception_replay
 from sufia.runner import TrialSpec, run_trial
-from trial_helpers import FAST_RETRY, open_store, rewrite_trial
 
 ANSWERS = [
     # tolerance outside (0, 0.05] m: refused before the camera renders

@@ -1,7 +1,6 @@
 """Both perception modules on frames of the real task workspaces, against simulator ground truth."""
 
 import math
-
 from functools import partial
 
 import numpy as np
@@ -9,13 +8,13 @@ import pytest
 
 from sufia.perception.base import get_perception
 from sufia.perception.geometry import oriented_box
-from sufia.tasks.plan_text import GRASP_DEPTH_M
-from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.records import CameraFrame
+from sufia.sim.scene import PAD_TOP, SceneObject, build_scene
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import get_task
 from sufia.tasks.needle_lift import HOME
 from sufia.tasks.needles import VARIANTS, NeedleSpec, needle_spec
+from sufia.tasks.plan_text import GRASP_DEPTH_M
 
 MODULES = ("sim-segmentation", "color")
 TOLERANCE_M = {"sim-segmentation": 0.002, "color": 0.004}  # the project's accuracy requirement

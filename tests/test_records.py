@@ -12,8 +12,20 @@ from mcap.reader import make_reader
 from pydantic import BaseModel
 
 from sufia.records import (
-    FORMAT_VERSION, JSON_KINDS, JSON_RECORD_ADAPTER, JSON_TOPICS, SENSOR_TYPES, ApiCall, ArmState, CameraFrame,
-    CameraIntrinsics, FrameRecord, Kind, ObjectPoses, SimCheckpoint, kind_of,
+    FORMAT_VERSION,
+    JSON_KINDS,
+    JSON_RECORD_ADAPTER,
+    JSON_TOPICS,
+    SENSOR_TYPES,
+    ApiCall,
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    FrameRecord,
+    Kind,
+    ObjectPoses,
+    SimCheckpoint,
+    kind_of,
 )
 from sufia.records.names import RECORD_KEY, SCHEMA_PREFIX, canonical_record_key, record_key_kind
 from sufia.store.errors import CorruptTrialFile

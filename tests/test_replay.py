@@ -9,14 +9,14 @@ import sys
 
 import numpy as np
 import pytest
-
 from chat_server import ChatServer, Respond
+from trial_helpers import FAST_RETRY, edit_response, open_store, reference_answer, rewrite_trial
+
 from sufia.llm.registry import make_backend
+from sufia.records import CameraFrame, FrameRecord
 from sufia.replay.offline import offline_perception_replay
 from sufia.replay.runner import ReplayRefused, replay_trial
 from sufia.runner import TrialSpec, run_trial
-from sufia.records import CameraFrame, FrameRecord
-from trial_helpers import FAST_RETRY, edit_response, open_store, reference_answer, rewrite_trial
 
 
 @pytest.fixture(scope="module")

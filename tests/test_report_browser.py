@@ -7,8 +7,8 @@ import subprocess
 import numpy as np
 import pytest
 from PIL import Image
-
 from report_trials import record_trial, run_cli, table1_specs
+
 from sufia.store.store import Store
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -7,11 +7,10 @@ import shutil
 import subprocess
 
 import pytest
-
 from report_trials import PAIR_P_VALUE, TrialSpec, pair_specs, record_trial, run_cli, table1_specs, table2_specs
+
 from sufia.reports.stats import wilson_interval
 from sufia.store.store import Store
-
 
 
 @pytest.fixture(scope="module")

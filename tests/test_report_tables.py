@@ -6,8 +6,8 @@ import io
 import json
 
 import pytest
-
 from report_trials import PAIR_P_VALUE, pair_specs, table1_specs, table2_specs
+
 from sufia.errors import UnknownName, UsageError
 from sufia.reports import render_text
 from sufia.reports.failure import classify_automatic

@@ -1,11 +1,12 @@
 """Opt-in response cache: a batch re-run against an unchanged model costs no LLM calls."""
 
 from chat_server import ChatServer, Respond
+from trial_helpers import FAST_RETRY, open_store, reference_answer
+
 from sufia.llm.registry import make_backend
+from sufia.records import LLMResponse
 from sufia.replay.cache import CachingBackend, store_lookup
 from sufia.runner import TrialSpec, run_trial
-from sufia.records import LLMResponse
-from trial_helpers import FAST_RETRY, open_store, reference_answer
 
 
 def test_identical_requests_are_answered_from_the_store(tmp_path):

@@ -1,11 +1,11 @@
 """Code is taken from the answer's ```python fences, in order."""
 
-from sufia.planner.feedback import missing_code_message
 from sufia.planner.code_blocks import (
     extract_code_blocks,
     find_fences,
     unterminated_code_block,
 )
+from sufia.planner.feedback import missing_code_message
 
 
 def test_python_blocks_in_order_other_languages_ignored():

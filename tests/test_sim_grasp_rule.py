@@ -10,10 +10,10 @@ import os
 
 import pytest
 from chat_server import ChatServer, Reply
-from sufia.records import Event
 from trial_helpers import FAST_RETRY, open_store
 
 from sufia.llm.registry import make_backend
+from sufia.records import Event
 from sufia.runner import TrialSpec, run_trial
 from sufia.tasks.grasp_probe import GraspProbe
 

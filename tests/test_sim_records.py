@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sufia.errors import UnknownName, UsageError
-from sufia.sim.psm import joint_names
 from sufia.records import ArmState, Event, ListSink, ObjectPoses, SimCheckpoint
+from sufia.sim.psm import joint_names
 from sufia.tasks.base import get_task
 
 

@@ -11,7 +11,6 @@ import json
 import sys
 
 import pytest
-
 from mounts import command_lines, mount_namespace_reason, results, run_in_namespace
 
 REASON = mount_namespace_reason()

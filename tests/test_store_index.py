@@ -12,8 +12,8 @@ import time
 import pytest
 
 from sufia.errors import UnknownName
-from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
 from sufia.records import ArmState, Event
+from sufia.store.errors import CorruptTrialFile, StoreError, TrialNotFound
 from sufia.store.store import INDEX_FILE, Store
 from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, record_stream, record_trial
 
@@ -215,16 +215,15 @@ def test_llm_request_without_response_and_api_call_without_result_index_and_rein
 
     path = tmp_path / "store"
     with Store.open(path, create=True) as store:
-        with pytest.raises(KeyboardInterrupt):
-            with store.recorder(make_header("half"), {"scene.xml": SCENE_XML}) as rec:
-                rec.emit(LLMRequest(sim_time_s=0.0, call_index=0, model_id="m", request_sha256="0" * 64,
-                                    messages=[ChatMessage(role="user", content="lift")]))
-                for record in record_stream(SMALL):
-                    rec.emit(record)
-                rec.emit(LLMRequest(sim_time_s=0.6, call_index=9, model_id="m", request_sha256="1" * 64,
-                                    messages=[ChatMessage(role="user", content="again")]))
-                rec.emit(ApiCall(sim_time_s=0.6, call_id=99, block_index=0, function="close_gripper", arguments={}))
-                raise KeyboardInterrupt
+        with pytest.raises(KeyboardInterrupt), store.recorder(make_header("half"), {"scene.xml": SCENE_XML}) as rec:
+            rec.emit(LLMRequest(sim_time_s=0.0, call_index=0, model_id="m", request_sha256="0" * 64,
+                                messages=[ChatMessage(role="user", content="lift")]))
+            for record in record_stream(SMALL):
+                rec.emit(record)
+            rec.emit(LLMRequest(sim_time_s=0.6, call_index=9, model_id="m", request_sha256="1" * 64,
+                                messages=[ChatMessage(role="user", content="again")]))
+            rec.emit(ApiCall(sim_time_s=0.6, call_id=99, block_index=0, function="close_gripper", arguments={}))
+            raise KeyboardInterrupt
         timeline = store.index_children("half")
         assert timeline["llm_calls"][-1]["call_index"] == 9 and timeline["llm_calls"][-1]["finish_reason"] is None
         assert timeline["api_calls"][-1]["call_id"] == 99 and timeline["api_calls"][-1]["result"] is None

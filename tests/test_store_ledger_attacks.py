@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
 from ledger_helpers import lines_naming, rewrite_consistently, sufia
+
 from sufia.store.signing import public_pem
 from sufia.store.summarize import canonical_json
 

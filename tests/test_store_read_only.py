@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from ledger_helpers import sufia
 from mounts import command_lines, mount_namespace_reason, results, run_in_namespace
 

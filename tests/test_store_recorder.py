@@ -9,11 +9,19 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from sufia.store.errors import RecorderError, TrialExists
 from sufia.records import (
-    ApiResult, ArmState, Event, FrameRecord, LLMResponse, ObjectPoses, SimCheckpoint,
-    Topic, TrialHeader, TrialOutcome,
+    ApiResult,
+    ArmState,
+    Event,
+    FrameRecord,
+    LLMResponse,
+    ObjectPoses,
+    SimCheckpoint,
+    Topic,
+    TrialHeader,
+    TrialOutcome,
 )
+from sufia.store.errors import RecorderError, TrialExists
 from sufia.store.store import Store
 from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_outcome, record_stream, record_trial
 
@@ -179,11 +187,10 @@ def test_records_at_one_sim_time_keep_emission_order_and_time_never_goes_back(st
 
 def test_exception_inside_the_recorder_finishes_the_trial_as_interrupted(store):
     header = make_header("crashy")
-    with pytest.raises(ZeroDivisionError):
-        with store.recorder(header, {"scene.xml": SCENE_XML}) as rec:
-            for i, record in enumerate(record_stream(StreamConfig(duration_s=0.4, frame_rate_hz=0, resolution=32))):
-                rec.emit(record)
-            1 / 0
+    with pytest.raises(ZeroDivisionError), store.recorder(header, {"scene.xml": SCENE_XML}) as rec:
+        for i, record in enumerate(record_stream(StreamConfig(duration_s=0.4, frame_rate_hz=0, resolution=32))):
+            rec.emit(record)
+        1 / 0
     trial = store.read_trial("crashy", require_complete=True)
     assert trial.outcome.outcome == "interrupted" and "ZeroDivisionError" in trial.outcome.reason
     assert trial.records_of(Event)[-1].event == "interrupted"
@@ -209,9 +216,8 @@ def test_recorder_refuses_wrong_use(store):
         rec.finish(make_outcome([], 0.0))
     with pytest.raises(RecorderError, match="finished"):
         rec.emit(Event(event="note", message="x"))
-    with pytest.raises(TrialExists, match="misuse"):
-        with store.recorder(header, {"scene.xml": SCENE_XML}):
-            pass
+    with pytest.raises(TrialExists, match="misuse"), store.recorder(header, {"scene.xml": SCENE_XML}):
+        pass
 
 
 def test_outcome_wall_time_is_measured_when_not_given(store):

@@ -11,8 +11,8 @@ import sys
 import time
 
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 from mcap.records import Message
+from mcap.stream_reader import StreamReader
 
 from sufia.store.store import Store
 

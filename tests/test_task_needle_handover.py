@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from sufia.sim.psm import ARM_LIMITS
 from sufia.records import ArmState, Event, ListSink
+from sufia.sim.psm import ARM_LIMITS
 from sufia.tasks.base import get_task
 from sufia.tasks.needle_scene import NEEDLE, grasp_target, pick
 from sufia.tasks.needles import needle_spec

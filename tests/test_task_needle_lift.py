@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from sufia.errors import UnknownName
+from sufia.records import ArmState, ListSink
 from sufia.sim.psm import ARM_LIMITS
 from sufia.sim.scene import PAD_TOP
-from sufia.records import ArmState, ListSink
 from sufia.tasks.base import get_task, task_names
 from sufia.tasks.needle_scene import NEEDLE, grasp_target, needle_lowest_point, pick
 from sufia.tasks.needles import VARIANTS, needle_spec

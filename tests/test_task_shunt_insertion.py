@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
+from tasks2_helpers import trajectory_digest
 
 from sufia.sim.tubes import LIFT_HEIGHT, ShuntState
 from sufia.tasks.base import get_task, task_names
 from sufia.tasks.shunt_insertion import ARM, MIN_LENGTH_INSIDE, yaw_of
-from tasks2_helpers import trajectory_digest
 
 TASK = "shunt_insertion"
 SEEDS = range(10)

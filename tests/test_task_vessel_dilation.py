@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from tasks2_helpers import trajectory_digest
 
 from sufia.tasks.base import get_task, task_names
 from sufia.tasks.vessel_dilation import ARM, GRASP_BELOW_LEFT_POINT, MIN_RIM_DISPLACEMENT, RIM_OBJECT
-from tasks2_helpers import trajectory_digest
 
 TASK = "vessel_dilation"
 SEEDS = range(10)

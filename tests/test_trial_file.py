@@ -10,11 +10,11 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
+from trial_helpers import open_store
 
+from sufia.records import ApiCall, ArmState
 from sufia.runner import TrialSpec, run_trial
 from sufia.store.bags import export_trial
-from sufia.records import ApiCall, ArmState
-from trial_helpers import open_store
 
 
 @pytest.fixture(scope="module")

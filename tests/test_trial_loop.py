@@ -6,12 +6,12 @@ from __future__ import annotations
 import signal
 
 import pytest
-
 from chat_server import ChatServer, Malformed, Reply, Respond
-from sufia.llm.registry import make_backend
-from sufia.runner import TrialSpec, run_trial
-from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse
 from trial_helpers import FAST_RETRY, open_store, reference_answer
+
+from sufia.llm.registry import make_backend
+from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse
+from sufia.runner import TrialSpec, run_trial
 
 TASKS = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
 

@@ -10,11 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 from chat_server import ChatServer, Reply, Respond
+from trial_helpers import reference_answer
+
 from sufia.records import LLMResponse
 from sufia.store.store import Store
-from trial_helpers import reference_answer
 
 
 def sufia(*args: str, store: Path, models: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:

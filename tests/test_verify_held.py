@@ -6,11 +6,12 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+from trial_helpers import open_store
+
 from sufia.perception.base import get_perception
 from sufia.planner.api import DEFAULT_VERIFY_TOLERANCE_M
 from sufia.runner import TrialSpec, run_trial
 from sufia.tasks.base import get_task
-from trial_helpers import open_store
 
 BENCH = Path(__file__).resolve().parent.parent / "bench" / "verify_held.py"
 

@@ -4,8 +4,9 @@ reference policy over the real chat-completions protocol, and a trial-file rewri
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from sufia.llm.base import RetryPolicy
 from sufia.planner.reference import ReferencePlanner

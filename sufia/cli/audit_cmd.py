@@ -7,7 +7,6 @@ are subcommands: :class:`AuditGroup` sends a first token that is no subcommand n
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 from typer.core import TyperGroup
@@ -42,8 +41,8 @@ audit_app = typer.Typer(
 @audit_app.command(REVIEW)
 def review(
     trial_id: str = typer.Argument(..., help="Trial id."),
-    store: Optional[Path] = STORE_OPTION,
-    out: Optional[Path] = typer.Option(None, "--out", help="FILE.html (self-contained) or FILE.md (+ FILE_frames/)."),
+    store: Path | None = STORE_OPTION,
+    out: Path | None = typer.Option(None, "--out", help="FILE.html (self-contained) or FILE.md (+ FILE_frames/)."),
 ) -> None:
     """A complete review of one trial: identity, criteria, timeline, key frames, outcome, annotations, integrity."""
     from sufia.reports.audit import build_audit
@@ -64,7 +63,7 @@ def annotate(
     reviewer: str = typer.Option(..., "--reviewer", help="Who is reviewing."),
     verdict: str = typer.Option(..., "--verdict", help="planning, execution, excluded or confirmed."),
     reason: str = typer.Option(..., "--reason", help="Why."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     output_format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Append a reviewer entry (append-only, hash-chained; a later entry supersedes, never erases)."""
@@ -82,9 +81,9 @@ def annotate(
 
 @audit_app.command("verify")
 def verify(
-    trial_id: Optional[str] = typer.Argument(None, help="Trial id (or --all)."),
+    trial_id: str | None = typer.Argument(None, help="Trial id (or --all)."),
     all_trials: bool = typer.Option(False, "--all", help="Verify every trial: every file, index row and ledger entry."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     output_format: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Check trial files against the store ledger, their own seal and name, and the index rows re-derived

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 from enum import Enum
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-from sufia.cli.common import OutputFormat, err_console, print_json
-from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, open_store
+from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, err_console, open_store, print_json
 
 
 class BagFormatChoice(str, Enum):
@@ -19,7 +17,7 @@ class BagFormatChoice(str, Enum):
 
 def export_command(
     trial_id: str = typer.Argument(..., help="Trial id."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     to: BagFormatChoice = typer.Option(..., "--to", help="rosbag2 (MCAP storage) or ros1."),
     out: Path = typer.Option(..., "--out", help="Bag to create (a directory for rosbag2, a .bag file for ros1)."),
     format: OutputFormat = FORMAT_OPTION,
@@ -37,7 +35,7 @@ def export_command(
 
 def import_command(
     bag: Path = typer.Argument(..., help="A rosbag2 directory or ROS 1 .bag file (e.g. a dVRK recording)."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     task: str = typer.Option("imported", "--task", help="Task name to file the recording under."),
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:

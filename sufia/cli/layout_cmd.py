@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -12,9 +11,9 @@ from sufia.cli.common import STORE_OPTION, err_console, open_store
 
 
 def foxglove_layout_command(
-    trial_id: Optional[str] = typer.Option(None, "--trial", help="Name only the topics this trial's file has."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Layout file to write (default: stdout)."),
-    store: Optional[Path] = STORE_OPTION,
+    trial_id: str | None = typer.Option(None, "--trial", help="Name only the topics this trial's file has."),
+    out: Path | None = typer.Option(None, "--out", help="Layout file to write (default: stdout)."),
+    store: Path | None = STORE_OPTION,
 ) -> None:
     """Write the Foxglove layout (endoscope video, 3D scene, tip/jaw/joint plots, log) for trial files.
     Import it in Foxglove with Layouts > Import from file."""

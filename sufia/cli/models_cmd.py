@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.table import Table
@@ -37,7 +36,7 @@ def list_models(user_file: Path | None = None) -> list[dict]:
 def register(app: typer.Typer) -> None:
     @app.command("models")
     def models(
-        registry: Optional[Path] = typer.Option(None, "--registry", help="User registry file (default: $SUFIA_MODELS or ~/.config/sufia/models.toml)."),
+        registry: Path | None = typer.Option(None, "--registry", help="User registry file (default: $SUFIA_MODELS or ~/.config/sufia/models.toml)."),
         format: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
     ) -> None:
         """List the models --model accepts: provider, endpoint, key variable, default parameters."""

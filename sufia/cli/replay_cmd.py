@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -37,17 +36,17 @@ def _replay_one(store_path: str, trial_id: str, options: dict) -> dict:
 
 
 def replay(
-    trial_id: Optional[str] = typer.Argument(None, help="Trial to replay (or use --where)."),
-    where: Optional[str] = typer.Option(None, help="Replay every trial matching, e.g. \"task=needle_lift model=gpt-4-turbo\"."),
-    model: Optional[str] = typer.Option(None, help="'recorded' (default: exact replay) or a registry model name."),
-    prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Another prompt template or instruction."),
-    perception: Optional[str] = typer.Option(None, help="Another perception module."),
+    trial_id: str | None = typer.Argument(None, help="Trial to replay (or use --where)."),
+    where: str | None = typer.Option(None, help="Replay every trial matching, e.g. \"task=needle_lift model=gpt-4-turbo\"."),
+    model: str | None = typer.Option(None, help="'recorded' (default: exact replay) or a registry model name."),
+    prompt: Path | None = typer.Option(None, exists=True, dir_okay=False, help="Another prompt template or instruction."),
+    perception: str | None = typer.Option(None, help="Another perception module."),
     strict: bool = typer.Option(False, help="Refuse trials recorded with another scene or software version."),
     force: bool = typer.Option(False, help="With --strict: replay anyway."),
     offline: bool = typer.Option(False, help="With --perception: re-run perception on the recorded frames only."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes for --where batches."),
     cache: bool = typer.Option(False, help="Counterfactual: answer requests identical to stored ones from the store."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Replay recorded trials and report what changed."""

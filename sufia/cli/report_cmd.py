@@ -4,13 +4,21 @@ from __future__ import annotations
 
 from enum import Enum
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from sufia.cli.common import (
-    MODEL_FILTER, OUTCOME_FILTER, PERCEPTION_FILTER, STORE_OPTION, TASK_FILTER, VARIANT_FILTER,
-    OutcomeFilter, console, err_console, open_store, print_json,
+    MODEL_FILTER,
+    OUTCOME_FILTER,
+    PERCEPTION_FILTER,
+    STORE_OPTION,
+    TASK_FILTER,
+    VARIANT_FILTER,
+    OutcomeFilter,
+    console,
+    err_console,
+    open_store,
+    print_json,
 )
 
 
@@ -32,18 +40,18 @@ class Grouping(str, Enum):
 
 
 def report(
-    store: Optional[Path] = STORE_OPTION,
-    task: Optional[str] = TASK_FILTER,
-    model: Optional[str] = MODEL_FILTER,
-    outcome: Optional[OutcomeFilter] = OUTCOME_FILTER,
-    variant: Optional[str] = VARIANT_FILTER,
-    perception: Optional[str] = PERCEPTION_FILTER,
+    store: Path | None = STORE_OPTION,
+    task: str | None = TASK_FILTER,
+    model: str | None = MODEL_FILTER,
+    outcome: OutcomeFilter | None = OUTCOME_FILTER,
+    variant: str | None = VARIANT_FILTER,
+    perception: str | None = PERCEPTION_FILTER,
     by: Grouping = typer.Option(Grouping.task, "--by", help="task: Table I; variant: Table II; model / perception / prompt: x tasks."),
-    compare: Optional[tuple[str, str]] = typer.Option(
+    compare: tuple[str, str] | None = typer.Option(
         None, "--compare", help="Paired comparison of two sides, e.g. --compare reference gpt-4 or perception:A perception:B."
     ),
     output_format: ReportFormat = typer.Option(ReportFormat.table, "--format", help="table, md, csv, json, latex or html."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write to this file instead of stdout."),
+    out: Path | None = typer.Option(None, "--out", help="Write to this file instead of stdout."),
     include_exact_replays: bool = typer.Option(
         False, "--include-exact-replays", help="Also count exact replays (model 'recorded'), which repeat their originals."
     ),

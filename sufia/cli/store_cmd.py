@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, open_store, print_json
-from sufia.errors import CheckFailed, UsageError
+from sufia.errors import CheckFailed
 
 store_app = typer.Typer(name="store", help="Maintain a trial store (MCAP files + SQLite index + ledger).", no_args_is_help=True)
 ledger_app = typer.Typer(name="ledger", help="The store's append-only ledger of finished trials.", no_args_is_help=True)
 
 
 @store_app.command("reindex")
-def reindex(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
+def reindex(store: Path | None = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
     """Rebuild the index from the trial files alone; trials whose file vanished are marked missing.
 
     The ledger is never rewritten: files that disagree with it are listed as tampered (exit 1)."""
@@ -52,7 +51,7 @@ def _print_reindex(report, path: Path, format: OutputFormat) -> None:
 
 
 @ledger_app.command("head")
-def head(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
+def head(store: Path | None = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
     """The ledger head (commits to every entry), its entry count and head signature."""
     from sufia.store.verification import ledger_status
 
@@ -70,8 +69,8 @@ def head(store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_OPT
 
 @ledger_app.command("export")
 def export(
-    out: Optional[Path] = typer.Option(None, "--out", help="Write the export here (default: stdout)."),
-    store: Optional[Path] = STORE_OPTION,
+    out: Path | None = typer.Option(None, "--out", help="Write the export here (default: stdout)."),
+    store: Path | None = STORE_OPTION,
 ) -> None:
     """Every ledger entry, its head and the signed head as one JSON document, to anchor elsewhere."""
     from sufia.store.signing_policy import HEAD_FILE
@@ -93,7 +92,7 @@ def export(
 @ledger_app.command("trust")
 def trust(
     public_key: Path = typer.Argument(..., exists=True, dir_okay=False, help="PEM Ed25519 public (or private) key."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
 ) -> None:
     """Add a key to the store's signing policy. Once the store has a policy, SUFIA_SIGNING_KEY must hold
     a key already in it: the new policy entry is signed by that key."""
@@ -110,7 +109,7 @@ def trust(
 
 @store_app.command("repair")
 def repair(trial_id: str = typer.Argument(..., help="Trial id of an incomplete trial (recorder killed)."),
-           store: Optional[Path] = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
+           store: Path | None = STORE_OPTION, format: OutputFormat = FORMAT_OPTION) -> None:
     """Rewrite an incomplete trial file as a complete MCAP (summary, indexes) with every message that survived."""
     from sufia.store.repair import repair_trial
 

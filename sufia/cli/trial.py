@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 from rich.markup import escape
@@ -11,8 +11,19 @@ from rich.panel import Panel
 from rich.table import Table
 
 from sufia.cli.common import (
-    FORMAT_OPTION, MODEL_FILTER, OUTCOME_FILTER, PERCEPTION_FILTER, STORE_OPTION, TASK_FILTER, VARIANT_FILTER,
-    OutcomeFilter, OutputFormat, console, err_console, open_store, print_json,
+    FORMAT_OPTION,
+    MODEL_FILTER,
+    OUTCOME_FILTER,
+    PERCEPTION_FILTER,
+    STORE_OPTION,
+    TASK_FILTER,
+    VARIANT_FILTER,
+    OutcomeFilter,
+    OutputFormat,
+    console,
+    err_console,
+    open_store,
+    print_json,
 )
 from sufia.text_safety import neutralise_controls
 
@@ -21,13 +32,13 @@ trial_app = typer.Typer(name="trial", help="Run, list and inspect trials.", no_a
 
 @trial_app.command("ls")
 def ls(
-    store: Optional[Path] = STORE_OPTION,
-    task: Optional[str] = TASK_FILTER,
-    model: Optional[str] = MODEL_FILTER,
-    outcome: Optional[OutcomeFilter] = OUTCOME_FILTER,
-    variant: Optional[str] = VARIANT_FILTER,
-    perception: Optional[str] = PERCEPTION_FILTER,
-    parent: Optional[str] = typer.Option(None, "--parent", help="Only replays of this trial."),
+    store: Path | None = STORE_OPTION,
+    task: str | None = TASK_FILTER,
+    model: str | None = MODEL_FILTER,
+    outcome: OutcomeFilter | None = OUTCOME_FILTER,
+    variant: str | None = VARIANT_FILTER,
+    perception: str | None = PERCEPTION_FILTER,
+    parent: str | None = typer.Option(None, "--parent", help="Only replays of this trial."),
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """List trials: {"trials": [...]} with --format json."""
@@ -120,7 +131,7 @@ def _describe(entry: dict[str, Any], limit: int) -> str:
 @trial_app.command("show")
 def show(
     trial_id: str = typer.Argument(..., help="Trial id (see `sufia trial ls`)."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     full: bool = typer.Option(False, "--full", help="Do not shorten long texts."),
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -105,9 +104,9 @@ def run(
     model: str = typer.Option("reference", help="Model registry name; 'reference' is the scripted baseline (offline)."),
     trials: int = typer.Option(1, min=1, help="Number of trials; seeds are seed, seed+1, ..."),
     seed: int = typer.Option(0, help="Seed of the first trial."),
-    variant: Optional[str] = typer.Option(None, help="Needle variant N1-N5 (needle tasks)."),
+    variant: str | None = typer.Option(None, help="Needle variant N1-N5 (needle tasks)."),
     perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation, color or an installed plugin."),
-    prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
+    prompt: Path | None = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
     video_rate: float = typer.Option(0.0, "--video-rate", min=0.0, max=50.0,
@@ -116,7 +115,7 @@ def run(
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
     grasp: str = typer.Option("weld", help="Grasp mode: weld (the antipodal rule, default) or friction (stiff contacts, slower)."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Run trials of a task and record each one to the store."""

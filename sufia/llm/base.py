@@ -19,7 +19,6 @@ Failure semantics (the planner loop relies on them):
 from __future__ import annotations
 
 import hashlib
-import json
 import socket
 import ssl
 import time
@@ -97,7 +96,7 @@ class LLMReply:
     time_to_first_token_s: float | None = None  # streamed answers: request sent -> first text
 
     @classmethod
-    def from_record(cls, response: LLMResponse, *, attempts: int | None = None, cache_hit: bool = False) -> "LLMReply":
+    def from_record(cls, response: LLMResponse, *, attempts: int | None = None, cache_hit: bool = False) -> LLMReply:
         """A recorded response served again (exact replay, response cache): no provider call, no latency."""
         return cls(
             text=response.text,
@@ -244,7 +243,7 @@ class LLMBackend(ABC):
     def close(self) -> None:
         """Release connections; backends are also context managers."""
 
-    def __enter__(self) -> "LLMBackend":
+    def __enter__(self) -> LLMBackend:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

@@ -28,13 +28,13 @@ class AttemptDeadline:
             if self.fired:
                 self._shutdown()
 
-    def __call__(self, seconds: float) -> "AttemptDeadline":
+    def __call__(self, seconds: float) -> AttemptDeadline:
         self.fired, self._socket = False, None
         self._timer = threading.Timer(seconds, self._fire)
         self._timer.daemon = True
         return self
 
-    def __enter__(self) -> "AttemptDeadline":
+    def __enter__(self) -> AttemptDeadline:
         assert self._timer is not None, "call the guard with the deadline first"
         self._timer.start()
         return self

@@ -69,7 +69,7 @@ def detect_from_mask(frame: CameraFrame, mask: np.ndarray, object_class: str) ->
         position=box.centre,
         orientation=box.rotation,
         dimensions=box.dimensions,
-        pixel_count=int(len(points)),
+        pixel_count=len(points),
         circle=circle,
         grasp_candidates=grasps,
         partly_occluded=occluding_pixels(frame.depth, mask) >= MIN_OCCLUDING_PIXELS,

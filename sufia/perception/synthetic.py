@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from sufia.sim.camera import pinhole_intrinsics, world_from_camera
 from sufia.records import CameraFrame
 from sufia.sim import palette
+from sufia.sim.camera import pinhole_intrinsics, world_from_camera
 
 IMAGE_SIZE = 512
 # Camera and lights as in the task workspace (sufia/sim/scene.py): an endoscope-like oblique view
@@ -99,7 +99,7 @@ class Cover:
 class SyntheticScene:
     needles: tuple[ArcNeedle, ...] = ()
     cylinders: tuple[Cylinder, ...] = ()
-    covers: tuple["Cover", ...] = ()
+    covers: tuple[Cover, ...] = ()
     labels: dict[str, str] = field(default_factory=dict)  # body name -> class, filled by to_xml
 
     def to_xml(self) -> str:

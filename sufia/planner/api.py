@@ -11,15 +11,16 @@ from __future__ import annotations
 import functools
 import io
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from sufia.errors import ReachError, SufiaError
-from sufia.perception.tracking import register
 from sufia.perception.base import Detection, PerceptionModule
 from sufia.perception.detections_text import format_detections
+from sufia.perception.tracking import register
 from sufia.records import ApiCall, ApiResult, CameraMeta, Event, FrameRecord, RecordSink
 
 # Coordinates are metres; anything beyond this from the table origin is a unit mistake or a

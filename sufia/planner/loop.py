@@ -26,12 +26,12 @@ Outcome and failure mode (applied automatically; reviewers may override by annot
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from sufia.llm.base import LLMError, request_record
-from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
 from sufia.planner import feedback
+from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
 from sufia.records import ChatMessage, Event, RecordSink, TrialOutcome

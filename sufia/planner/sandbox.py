@@ -45,9 +45,9 @@ from sufia.planner.sandbox_modules import (
     FORMAT_HOOK,
     MUL_HOOK,
     POW_HOOK,
-    TICK_HOOK,
     SAFE_MATH,
     SAFE_NUMPY,
+    TICK_HOOK,
     restricted_builtins,
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code

@@ -32,7 +32,7 @@ class SandboxLimitError(Exception):
 class SafeModule:
     """A read-only view of a module's allowed public attributes."""
 
-    __slots__ = ("_name", "_attributes")
+    __slots__ = ("_attributes", "_name")
 
     def __init__(self, name: str, attributes: dict[str, Any]):
         object.__setattr__(self, "_name", name)

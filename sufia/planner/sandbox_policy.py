@@ -96,7 +96,7 @@ def check_format_spec(spec: str) -> None:
         return
     match = _SPEC_NUMBERS.match(spec)
     for number in (match.group(1), match.group(2)) if match else ():
-        if number and len(number) > 6 or (number and int(number) > MAX_FORMAT_WIDTH):
+        if (number and len(number) > 6) or (number and int(number) > MAX_FORMAT_WIDTH):
             raise FormatRefused(f"format width or precision {number} is over the limit of {MAX_FORMAT_WIDTH}")
 
 

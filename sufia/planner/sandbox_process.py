@@ -24,15 +24,22 @@ import os
 import signal
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from sufia.errors import SufiaError, UsageError
 from sufia.planner import sandbox_wire as wire
 from sufia.planner.sandbox import (
-    DEFAULT_MAX_STEPS, DEFAULT_TIME_LIMIT_S, MAX_EXCEPTION_CHARS, MAX_STDOUT_CHARS, ExecResult, SandboxRejected, check_code,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_TIME_LIMIT_S,
+    MAX_EXCEPTION_CHARS,
+    MAX_STDOUT_CHARS,
+    ExecResult,
+    SandboxRejected,
+    check_code,
 )
 from sufia.planner.sandbox_confine import Limits, seccomp_status
 from sufia.planner.sandbox_server import fork_server
@@ -56,7 +63,7 @@ class SandboxLimits:
     waypoints_per_trial: int = 20_000
 
     @classmethod
-    def from_env(cls) -> "SandboxLimits":
+    def from_env(cls) -> SandboxLimits:
         """Defaults, with the time limit from SUFIA_CODE_TIME_LIMIT_S where it is set."""
         value = os.environ.get("SUFIA_CODE_TIME_LIMIT_S")
         if not value:
@@ -161,7 +168,7 @@ class CodeWorker:
         if self._pid is not None:
             self._stop()
 
-    def __enter__(self) -> "CodeWorker":
+    def __enter__(self) -> CodeWorker:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
@@ -204,7 +211,7 @@ class CodeWorker:
                 api_time_s += time.perf_counter() - entered
                 signal_raised = raised or signal_raised
                 wire.send(self._sock, reply)
-        except socket.timeout:
+        except TimeoutError:
             how = self._stop()
             return self._lost(f"Stopped: the code ran past its deadline of {deadline_s:g} s (not counting API calls) "
                               f"and its worker process was ended ({how})", printed, started, api_time_s, "deadline")
@@ -321,7 +328,7 @@ class InProcessCode:
     def close(self) -> None:
         return None
 
-    def __enter__(self) -> "InProcessCode":
+    def __enter__(self) -> InProcessCode:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

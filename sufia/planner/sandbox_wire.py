@@ -31,7 +31,7 @@ class WireError(Exception):
 class Opaque:
     """A value of a type the wire does not carry: only its type name and repr cross."""
 
-    __slots__ = ("type_name", "text")
+    __slots__ = ("text", "type_name")
 
     def __init__(self, type_name: str, text: str):
         self.type_name, self.text = type_name, text

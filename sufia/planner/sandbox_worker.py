@@ -15,7 +15,8 @@ from __future__ import annotations
 import builtins
 import socket
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from sufia.planner import sandbox_wire as wire
 from sufia.planner.sandbox import BudgetExceeded, ExecResult, new_namespace, run_code

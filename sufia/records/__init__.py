@@ -23,7 +23,14 @@ from .robot import ArmState, ObjectPoses, SimCheckpoint
 from .sinks import ListSink, NullSink, RecordSink
 from .trial import ModelInfo, PromptInfo, TrialHeader, TrialOutcome
 from .union import (
-    JSON_KINDS, JSON_RECORD_ADAPTER, JSON_TOPICS, RECORD_TYPES, SENSOR_TYPES, JsonRecordUnion, Record, kind_of,
+    JSON_KINDS,
+    JSON_RECORD_ADAPTER,
+    JSON_TOPICS,
+    RECORD_TYPES,
+    SENSOR_TYPES,
+    JsonRecordUnion,
+    Record,
+    kind_of,
 )
 
 __all__ = [

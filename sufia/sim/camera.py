@@ -12,8 +12,8 @@ import math
 import mujoco
 import numpy as np
 
-from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
 from sufia.records import CameraFrame, CameraIntrinsics
+from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
 
 # Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
 HIDDEN_GROUP = 5

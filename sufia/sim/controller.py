@@ -53,7 +53,7 @@ def _as_position(value, what: str) -> np.ndarray:
 
 
 class Controller:
-    def __init__(self, workspace: "Workspace", speed: float = DEFAULT_SPEED):
+    def __init__(self, workspace: Workspace, speed: float = DEFAULT_SPEED):
         self.ws = workspace
         self.speed = speed
         self._ticks = max(1, round(CONTROL_PERIOD / workspace.timestep))

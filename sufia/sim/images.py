@@ -9,6 +9,7 @@ from PIL import Image
 
 from sufia.records import CameraFrame
 
+
 def depth_image(depth: np.ndarray) -> np.ndarray:
     """8-bit grey image, near = bright, over the range of valid (> 0) depths."""
     valid = depth > 0

@@ -46,7 +46,7 @@ class Perturbations:
     slips: list[GraspSlip]
 
     @classmethod
-    def parse(cls, specs: Iterable[dict], object_names: Sequence[str]) -> "Perturbations":
+    def parse(cls, specs: Iterable[dict], object_names: Sequence[str]) -> Perturbations:
         moves, hidden, slips = [], set(), []
         for index, spec in enumerate(specs):
             where = f"perturbation #{index} {spec!r}"

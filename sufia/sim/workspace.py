@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from sufia.errors import UnknownName
+from sufia.records import ArmState, CameraFrame, Event, NullSink, ObjectPoses, RecordSink, SimCheckpoint
 from sufia.sim.camera import Endoscope
 from sufia.sim.controller import Controller
 from sufia.sim.grasp import GraspChange, GraspManager
@@ -34,7 +35,6 @@ from sufia.sim.psm import JAW_OPEN, jaw_joint_names, joint_names, tip_site
 from sufia.sim.scenario import Scenario
 from sufia.sim.scene import Scene, model_bytes
 from sufia.sim.types import Pose
-from sufia.records import ArmState, CameraFrame, Event, NullSink, ObjectPoses, RecordSink, SimCheckpoint
 
 _STATIC_OBJECTS = ("table", "tissue_pad")
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -232,7 +232,7 @@ class Workspace:
     def close(self) -> None:
         self.camera.close()
 
-    def __enter__(self) -> "Workspace":
+    def __enter__(self) -> Workspace:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -53,7 +53,7 @@ class Criterion:
         return f"{value * self.scale:.4g}{(' ' + self.unit) if self.unit else ''}"
 
 
-def criteria_table(task: "Task", metrics: dict[str, Any]) -> list[dict[str, Any]]:
+def criteria_table(task: Task, metrics: dict[str, Any]) -> list[dict[str, Any]]:
     """Each criterion next to the value the checker measured (the audit's criteria section)."""
     rows = []
     for criterion in task.criteria:

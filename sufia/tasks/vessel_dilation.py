@@ -28,8 +28,8 @@ from sufia.sim.vessel import (
     VESSEL_BODY,
     VesselGeometry,
     VesselState,
-    segment_body,
     add_vessel,
+    segment_body,
 )
 from sufia.sim.workspace import Workspace
 from sufia.tasks.base import Criterion, Task
