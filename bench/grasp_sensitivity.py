@@ -67,7 +67,9 @@ def summarise(rows: list[dict], seeds: int) -> dict:
                 "yaw_error_deg": {str(e): rate([r for r in mine if r["yaw_error_deg"] == e and r["offset_mm"] == 0]) for e in YAW_ERRORS_DEG},
                 "offset_mm": {str(o): rate([r for r in mine if r["offset_mm"] == o and r["yaw_error_deg"] == 0]) for o in OFFSETS_MM},
             }
-    key = lambda r: (r["object"], r["seed"], r["yaw_error_deg"], r["offset_mm"])
+    def key(r):
+        return (r["object"], r["seed"], r["yaw_error_deg"], r["offset_mm"])
+
     by_mode = {mode: {key(r): r for r in rows if r["mode"] == mode} for mode in MODES}
     common = sorted(set(by_mode["weld"]) & set(by_mode["friction"]))
     agree = [k for k in common if by_mode["weld"][k]["success"] == by_mode["friction"][k]["success"]]

@@ -32,8 +32,9 @@ class Report:
     def ledger_line(self) -> str | None:
         if not self.ledger:
             return None
-        l = self.ledger
-        return f"Store ledger head {l['head']} ({l['entries']} entries, {l['signature']}{'' if l['ok'] else '; BROKEN'})"
+        ledger = self.ledger
+        broken = "" if ledger["ok"] else "; BROKEN"
+        return f"Store ledger head {ledger['head']} ({ledger['entries']} entries, {ledger['signature']}{broken})"
 
     def as_json(self) -> dict[str, Any]:
         return {

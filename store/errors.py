@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from sufia.errors import SufiaError, UsageError
 
 
@@ -48,6 +50,7 @@ class StoreIOError(SufiaError):
     """The disk failed under a write (full, I/O error): what was written before stays readable."""
 
     exit_code = 1  # an infrastructure failure, not bad input
+    report: Any = None  # Store.reindex() attaches what it indexed before the disk failed
 
     def __init__(self, path: object, error: BaseException, detail: str = ""):
         self.path, self.error, self.detail = path, error, detail

@@ -328,7 +328,7 @@ class Index:
         out = {}
         with self.engine.connect() as conn:
             for table in CHILD_TABLES:
-                key = [c for c in table.__table__.primary_key.columns if c.name != "trial_id"][0]
+                key = next(c for c in table.__table__.primary_key.columns if c.name != "trial_id")
                 rows = conn.execute(select(table.__table__).where(table.trial_id == trial_id).order_by(key))
                 out[table.__tablename__] = [dict(r._mapping) for r in rows]
         return out

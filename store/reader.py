@@ -124,7 +124,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
     problem: str | None = None
     count = 0
     size = path.stat().st_size
-    stream = open(path, "rb")
+    stream = open(path, "rb")  # noqa: SIM115 - the except clauses below read its position; finally closes it
     try:
         for item in iter_raw(stream):
             if isinstance(item, Attachment):

@@ -25,7 +25,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
 from mcap.writer import CompressionType, Writer
 
@@ -105,7 +105,7 @@ class TrialRecorder:
         self.chunk_size = chunk_size
         self.flush_every_ns = sim_time_ns(flush_every_sim_s)
         self.bytes_written = 0
-        self._file = None
+        self._file: BinaryIO | None = None
         self._writer: Writer | None = None
         self._channels: dict[ChannelSpec, int] = {}
         self._schemas: dict[tuple[str, bytes], int] = {}
@@ -128,14 +128,14 @@ class TrialRecorder:
             raise RecorderError(f"recorder of trial {self.trial_id!r} was already entered")
         self.store.require_writable(f"record trial {self.trial_id}")
         try:
-            self._file = open(self.path, "xb")
+            file = self._file = open(self.path, "xb")
         except FileExistsError:
             raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
         except OSError as exc:
             raise StoreIOError(self.path, exc) from exc
         self._started = time.monotonic()
         try:
-            self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+            self._writer = Writer(file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
             self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
             for name, data in self.attachments.items():
                 media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
@@ -157,7 +157,7 @@ class TrialRecorder:
             raise
         return self
 
-    def __exit__(self, exc_type: Any, exc: BaseException | None, _tb: Any) -> bool:
+    def __exit__(self, exc_type: Any, exc: BaseException | None, _tb: Any) -> Literal[False]:
         if self._io_error is not None:
             # The disk failed under this trial: nothing more can be written to it. The index row written
             # at the start says "incomplete", and reindex reads the file up to its last whole chunk.
@@ -222,9 +222,11 @@ class TrialRecorder:
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
         # Large payloads (images) are hashed on a helper thread while mcap compresses: both release the GIL.
         hasher = _hashing_thread() if any(len(data) >= PARALLEL_HASH_BYTES for _, data in messages) else None
-        digests = [hasher.submit(_sha256, data) if len(data) >= PARALLEL_HASH_BYTES else None for _, data in messages]
-        for (spec, data), digest in zip(messages, digests):
-            self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
+        digests = [hasher.submit(_sha256, data) if hasher is not None and len(data) >= PARALLEL_HASH_BYTES else None
+                   for _, data in messages]
+        writer = self._open_writer()
+        for (spec, data), digest in zip(messages, digests, strict=True):
+            writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
                                      sequence=self._sequence)
             if digest is None:
                 self._chain.update(spec.topic, log_time, data)
@@ -238,8 +240,9 @@ class TrialRecorder:
     def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
         log_time = self.epoch_ns + self._last_log_time if log_time is None else log_time
         self._last_log_time = log_time - self.epoch_ns
+        writer = self._open_writer()
         for spec, data in messages:
-            self._writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
+            writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
             self._chain.update(spec.topic, log_time, data)
             self._sequence += 1
             self.bytes_written += len(data)
@@ -274,9 +277,9 @@ class TrialRecorder:
             schema_key = (spec.schema_name, spec.schema_data)
             schema_id = self._schemas.get(schema_key)
             if schema_id is None:
-                schema_id = self._writer.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
+                schema_id = self._open_writer().register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
                 self._schemas[schema_key] = schema_id
-            channel_id = self._writer.register_channel(spec.topic, spec.message_encoding, schema_id, spec.metadata)
+            channel_id = self._open_writer().register_channel(spec.topic, spec.message_encoding, schema_id, spec.metadata)
             self._channels[spec] = channel_id
         return channel_id
 
@@ -296,8 +299,13 @@ class TrialRecorder:
         except Exception:  # noqa: BLE001 - the index may be on the same full disk; the file stays for reindex
             log.debug("could not index incomplete trial %s", self.trial_id, exc_info=True)
 
+    def _open_writer(self) -> Writer:
+        if self._writer is None:  # emit() says why to its caller; this guards the internal writes
+            raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
+        return self._writer
+
     def _flush(self) -> None:
-        self._writer.flush()
+        self._open_writer().flush()
         self._last_flush_ns = self._last_log_time
 
     def _wall(self) -> float:

@@ -96,8 +96,8 @@ def record_stream(config: StreamConfig = StreamConfig(), seed: int = 0) -> Itera
     """Every record of one trial except header and outcome, in emission order (sim time non-decreasing)."""
     rng = np.random.default_rng(seed)
     dt = 0.002  # simulator step; every rate is a whole number of steps
-    steps = int(round(config.duration_s / dt))
-    every = {name: max(1, int(round(1.0 / (rate * dt)))) if rate > 0 else steps + 1 for name, rate in
+    steps = round(config.duration_s / dt)
+    every = {name: max(1, round(1.0 / (rate * dt))) if rate > 0 else steps + 1 for name, rate in
              (("arm", config.arm_rate_hz), ("tf", config.tf_rate_hz), ("ckpt", config.checkpoint_rate_hz),
               ("frame", config.frame_rate_hz))}
     turn_steps = {int(steps * (k + 0.5) / max(1, config.llm_turns)): k for k in range(config.llm_turns)}

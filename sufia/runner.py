@@ -5,6 +5,7 @@ This is the one place where the pieces are wired together; `sufia trial run` and
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "conversations"
 
@@ -76,7 +76,7 @@ class Respond:
     answer: Callable[[Any], str]
 
 
-Behaviour = Union[Reply, Delay, Status, Malformed, Respond, Drip]
+Behaviour = Reply | Delay | Status | Malformed | Respond | Drip
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ def _near(pixels: np.ndarray, colour: tuple[int, int, int], tolerance: int = 40)
 
 
 def test_summary_comes_first_and_says_what_happened_and_why(lifted):
-    store, summary, out, _ = lifted
+    _store, summary, out, _ = lifted
     html = out.read_text()
     assert html.index('id="summary"') < html.index('id="identity"') < html.index('id="timeline"')
     table = html[html.index('id="summary-table"'):html.index("</table>", html.index('id="summary-table"'))]

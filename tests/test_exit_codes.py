@@ -99,7 +99,7 @@ def test_ctrl_c_in_a_batch_exits_130_and_keeps_what_was_recorded(tmp_path):
             time.sleep(0.2)
         time.sleep(1.0)  # inside the first trial
         process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=120)
+        _out, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
             process.kill()

@@ -105,7 +105,7 @@ def _cli(*args: str, store) -> subprocess.CompletedProcess:
 
 
 def test_cli_batch_replay_selects_exactly_the_matching_trials(recorded):
-    store, ids = recorded
+    store, _ids = recorded
     originals = [t.id for t in store.trials(task="vessel_dilation") if t.parent_id is None and t.status == "complete"]
     done = _cli("replay", "--where", "task=vessel_dilation model=reference", "--format", "json", store=store)
     assert done.returncode == 0, done.stderr

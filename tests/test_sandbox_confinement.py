@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -77,15 +78,15 @@ def test_a_code_worker_runs_in_seccomp_mode_with_one_descriptor_and_no_environme
             result = worker.run("x = 1\nprint(x + 1)", {})
             assert result.ok and result.stdout == "2\n"
             pid = worker._pid
-            status = open(f"/proc/{pid}/status").read()
+            status = Path(f"/proc/{pid}/status").read_text()
             assert "\nSeccomp:\t2\n" in status  # filter mode
             assert len(os.listdir(f"/proc/{pid}/fd")) == 1
             # The environment it started with is the fork server's: fixed settings, none of ours.
-            started_with = open(f"/proc/{pid}/environ", "rb").read()
+            started_with = Path(f"/proc/{pid}/environ").read_bytes()
             assert b"canary-in-env" not in started_with
             assert {item.split(b"=")[0] for item in started_with.split(b"\0") if item} <= {
                 b"PYTHONHASHSEED", b"OPENBLAS_NUM_THREADS", b"OMP_NUM_THREADS", b"MKL_NUM_THREADS"}
-            limits = open(f"/proc/{pid}/limits").read()
+            limits = Path(f"/proc/{pid}/limits").read_text()
             assert any(line.startswith("Max processes") and line.split()[2] == "0" for line in limits.splitlines())
             assert any(line.startswith("Max file size") and line.split()[3] == "0" for line in limits.splitlines())
             assert worker.run("print(x)", {}).stdout == "1\n"  # the namespace persists across blocks

@@ -1,5 +1,7 @@
 """The endoscope frame: metric depth, instance segmentation, intrinsics and pose agree with the scene."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -26,7 +28,7 @@ def _back_project(frame, mask):
 
 
 def test_frame_shapes_intrinsics_and_labels(frame_and_workspace):
-    frame, ws = frame_and_workspace
+    frame, _ws = frame_and_workspace
     assert frame.rgb.shape == (512, 512, 3) and frame.rgb.dtype == np.uint8
     assert frame.depth.shape == (512, 512) and frame.depth.dtype == np.float32
     assert frame.segmentation.shape == (512, 512) and frame.segmentation.dtype == np.int32
@@ -51,7 +53,7 @@ def test_depth_back_projects_onto_the_scene(frame_and_workspace):
     # Every needle pixel lies on the true wire (within its radius plus half a millimetre).
     spec = needle_spec("N1")
     wire = needle_world_points(ws, spec)
-    dense = np.concatenate([a + np.linspace(0, 1, 20)[:, None] * (b - a) for a, b in zip(wire[:-1], wire[1:])])
+    dense = np.concatenate([a + np.linspace(0, 1, 20)[:, None] * (b - a) for a, b in itertools.pairwise(wire)])
     nearest = np.min(np.linalg.norm(needle[:, None, :] - dense[None, :, :], axis=2), axis=1)
     assert nearest.max() < spec.wire_radius + 5e-4
 
@@ -78,7 +80,7 @@ def test_hidden_needle_is_absent_from_every_image_but_still_physical():
         mask = seen.segmentation == needle_id
         assert mask.sum() > 50
         assert not (unseen.segmentation == needle_id).any()
-        assert np.all(unseen.segmentation[mask] == next(i for i, l in unseen.labels.items() if l == "tissue_pad"))
+        assert np.all(unseen.segmentation[mask] == next(i for i, label in unseen.labels.items() if label == "tissue_pad"))
         assert np.all(unseen.depth[mask] > seen.depth[mask])
         assert np.abs(unseen.rgb[mask].astype(int) - seen.rgb[mask].astype(int)).mean() > 40
         hidden.step(200)

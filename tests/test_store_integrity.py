@@ -63,7 +63,7 @@ def rewrite_with_changed_printed_text(path):
 
 
 def test_untouched_trial_verifies(store):
-    summary, _ = record_trial(store, "clean", SMALL)
+    _summary, _ = record_trial(store, "clean", SMALL)
     report = verify_trial(store, "clean")
     assert report.ok, report.as_dict()
     assert {"file_sha256", "chain_head", "index.outcome", "index.planning_steps"} <= set(report.checked)

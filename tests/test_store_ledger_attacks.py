@@ -122,7 +122,7 @@ def test_dropped_sensor_messages_with_recomputed_chain_are_detected(store):
     dropped = rewrite_consistently(path / "trials" / f"{a}.mcap",
                                    keep_message=lambda topic, index: not (topic == "/PSM1/measured_js" and 100 <= index < 300))
     assert dropped > 10
-    reindexed, verified = reindex_then_verify(path)
+    _reindexed, verified = reindex_then_verify(path)
     assert verified.returncode == 1
     lines = lines_naming(verified.stdout, a)
     assert any(line.startswith(f"{a}: ledger.message_count") for line in lines), verified.stdout
@@ -162,7 +162,7 @@ def test_edited_json_columns_and_child_rows_are_each_named(store):
 
 
 def test_edited_ledger_entry_breaks_the_ledger(store):
-    path, a, _ = store
+    path, _a, _ = store
     ledger = path / "ledger.jsonl"
     lines = ledger.read_text().splitlines()
     entry = json.loads(lines[0])
@@ -179,7 +179,7 @@ def test_stripped_manifest_fails_whatever_the_environment(signed, tmp_path):
     shutil.copytree(source, path)
     assert sufia("audit", "verify", "--all", store=path).returncode == 0
     (path / "trials" / f"{trial_id}.manifest.json").unlink()
-    reindexed, verified = reindex_then_verify(path)  # no SUFIA_SIGNING_KEY here: the store's policy decides
+    _reindexed, verified = reindex_then_verify(path)  # no SUFIA_SIGNING_KEY here: the store's policy decides
     assert verified.returncode == 1
     assert any(line.startswith(f"{trial_id}: signature: recorded ") and "signing policy" in line
                and line.endswith("found 'no manifest'") for line in lines_naming(verified.stdout, trial_id)), verified.stdout
@@ -195,7 +195,7 @@ def test_foreign_signer_fails(signed, tmp_path):
     document["signature"] = base64.b64encode(foreign.sign(canonical_json(document["manifest"]).encode())).decode()
     document["public_key"] = public_pem(foreign.public_key())
     manifest_file.write_text(json.dumps(document))
-    reindexed, verified = reindex_then_verify(path)
+    _reindexed, verified = reindex_then_verify(path)
     assert verified.returncode == 1
     lines = lines_naming(verified.stdout, trial_id)
     assert any(line.startswith(f"{trial_id}: signature:") and "signed by an unknown key" in line for line in lines), verified.stdout
@@ -239,7 +239,7 @@ def test_a_foreign_trial_file_dropped_into_the_store_is_not_in_its_ledger(store,
     path, a, _ = store
     other_store, other_id, _ = signed
     shutil.copy(other_store / "trials" / f"{other_id}.mcap", path / "trials")
-    reindexed, verified = reindex_then_verify(path)
+    _reindexed, verified = reindex_then_verify(path)
     assert verified.returncode == 1
     assert any(line.startswith(f"{other_id}: ledger: recorded 'an entry for the trial', found 'none")
                for line in lines_naming(verified.stdout, other_id)), verified.stdout
@@ -247,7 +247,7 @@ def test_a_foreign_trial_file_dropped_into_the_store_is_not_in_its_ledger(store,
 
 
 def test_trusting_a_second_key_needs_a_key_in_force(signed, tmp_path):
-    source, trial_id, key_file = signed
+    source, _trial_id, key_file = signed
     path = tmp_path / "store"
     shutil.copytree(source, path)
     second = tmp_path / "second.pem"

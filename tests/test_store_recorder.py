@@ -80,7 +80,7 @@ def test_mcap_reader_with_crc_validation_sees_every_record_kind(recorded):
         mcap_summary = reader.get_summary()
         seen = Counter()
         encodings = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for schema, channel, _message in reader.iter_messages(log_time_order=False):
             seen[channel.topic] += 1
             encodings[channel.topic] = (schema.encoding, channel.message_encoding, schema.name)
         attachments = {a.name: a.data for a in reader.iter_attachments()}
@@ -188,9 +188,9 @@ def test_records_at_one_sim_time_keep_emission_order_and_time_never_goes_back(st
 def test_exception_inside_the_recorder_finishes_the_trial_as_interrupted(store):
     header = make_header("crashy")
     with pytest.raises(ZeroDivisionError), store.recorder(header, {"scene.xml": SCENE_XML}) as rec:
-        for i, record in enumerate(record_stream(StreamConfig(duration_s=0.4, frame_rate_hz=0, resolution=32))):
+        for record in record_stream(StreamConfig(duration_s=0.4, frame_rate_hz=0, resolution=32)):
             rec.emit(record)
-        1 / 0
+        1 / 0  # noqa: B018 - the error the recorder must record
     trial = store.read_trial("crashy", require_complete=True)
     assert trial.outcome.outcome == "interrupted" and "ZeroDivisionError" in trial.outcome.reason
     assert trial.records_of(Event)[-1].event == "interrupted"
@@ -273,7 +273,7 @@ def test_invalid_trial_id_is_refused(store):
 def test_reading_without_sensors_gives_the_json_records_and_the_same_chain(recorded):
     from sufia.records import CameraMeta, JsonRecord, SimCheckpoint
 
-    store, summary, emitted = recorded
+    store, summary, _emitted = recorded
     full = store.read_trial(summary.id)
     light = store.read_trial(summary.id, sensors=False)
     assert light.chain_head == full.chain_head and light.message_count == full.message_count

@@ -240,7 +240,7 @@ class LLMBackend(ABC):
         Raises :class:`LLMError` when no usable reply came back.
         """
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook: a backend without connections keeps this no-op
         """Release connections; backends are also context managers."""
 
     def __enter__(self) -> LLMBackend:

@@ -7,6 +7,7 @@ socket; at the deadline the timer shuts that socket down, which ends the blocked
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 from typing import Any
@@ -53,7 +54,5 @@ class AttemptDeadline:
     def _shutdown(self) -> None:
         if self._socket is None:
             return
-        try:
+        with contextlib.suppress(OSError):  # already closed
             self._socket.shutdown(socket.SHUT_RDWR)
-        except OSError:  # already closed
-            pass

@@ -10,6 +10,7 @@ objects); accuracy against the real task scenes is tested separately.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -109,7 +110,7 @@ class SyntheticScene:
             geoms = "".join(
                 f'<geom type="capsule" size="{needle.wire_radius}" rgba="{RGBA["needle"]}" '
                 f'fromto="{a[0]} {a[1]} {a[2]} {b[0]} {b[1]} {b[2]}"/>'
-                for a, b in zip(points[:-1], points[1:])
+                for a, b in itertools.pairwise(points)
             )
             bodies.append(f'<body name="needle_{index}">{geoms}</body>')
         for index, cylinder in enumerate(self.cylinders):

@@ -13,6 +13,7 @@ everything else, and the caller decides whether that is enough (see sufia.planne
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import errno
 import os
@@ -71,10 +72,8 @@ def confine(keep_fd: int, empty_dir: str, limits: Limits, use_seccomp: bool) -> 
     _libc_prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     _libc_prctl(PR_SET_DUMPABLE, 0)
     for stream in (sys.stdin, sys.stdout, sys.stderr):
-        try:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
             stream.flush()
-        except (OSError, ValueError, AttributeError):
-            pass
     os.closerange(0, keep_fd)
     os.closerange(keep_fd + 1, _max_fd())
     sys.stdin = sys.stdout = sys.stderr = _Discard()  # warnings and such go nowhere, not to a closed fd
@@ -128,10 +127,9 @@ def _install_seccomp() -> None:
 
 
 def _add(sandbox, action: int, name: str, *args) -> None:
-    try:
+    # A call this kernel or architecture does not have: nothing to allow or kill.
+    with contextlib.suppress(OSError, ValueError, RuntimeError):
         sandbox.add_rule(action, name, *args)
-    except (OSError, ValueError, RuntimeError):
-        pass  # a call this kernel or architecture does not have: nothing to allow or kill
 
 
 def _address_space_bytes() -> int:

@@ -126,11 +126,8 @@ def guarded_mul(left: Any, right: Any) -> Any:
     if type(left) not in _SEQUENCE_TYPES and type(right) not in _SEQUENCE_TYPES:
         return left * right  # numbers and arrays: the hot path
     for sequence, count in ((left, right), (right, left)):
-        if type(sequence) in _SEQUENCE_TYPES and isinstance(count, int):
-            if len(sequence) * count > MAX_SEQUENCE_ITEMS:
-                raise SandboxLimitError(
-                    f"repeating a sequence of {len(sequence)} items {count} times is too large"
-                )
+        if type(sequence) in _SEQUENCE_TYPES and isinstance(count, int) and len(sequence) * count > MAX_SEQUENCE_ITEMS:
+            raise SandboxLimitError(f"repeating a sequence of {len(sequence)} items {count} times is too large")
     return left * right
 
 

@@ -169,9 +169,9 @@ class _PolicyVisitor(ast.NodeVisitor):
     def visit_Attribute(self, node: ast.Attribute) -> None:
         self.generic_visit(node)  # report the first violation in reading order: a.__x__.y -> __x__
         self._check_attribute_name(node, node.attr)
-        if node.attr in ("format", "format_map") and isinstance(node.value, ast.Constant):
-            if isinstance(node.value.value, str) and _FORMAT_ATTRIBUTE.search(node.value.value):
-                self._reject(node, "format fields may not read attributes starting with '_'")
+        if (node.attr in ("format", "format_map") and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str) and _FORMAT_ATTRIBUTE.search(node.value.value)):
+            self._reject(node, "format fields may not read attributes starting with '_'")
 
     def _check_attribute_name(self, node: ast.AST, attr: str) -> None:
         if attr.startswith("_"):

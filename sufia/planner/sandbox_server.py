@@ -14,6 +14,7 @@ it, confines itself (sufia.planner.sandbox_confine) and serves its trial's block
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -201,10 +202,8 @@ def main() -> None:  # pragma: no cover - the server process
     _libc_prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # the evaluator gone: stop, and the workers with it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     control = socket.socket(fileno=int(sys.argv[1]))
-    try:
+    with contextlib.suppress(OSError, wire.WireError):  # the evaluator went away: nothing to tell anyone
         serve(control)
-    except (OSError, wire.WireError):  # the evaluator went away: nothing to tell anyone
-        pass
 
 
 if __name__ == "__main__":

@@ -157,7 +157,7 @@ def _list(value: Any) -> list:
 
 
 def _number(value: Any) -> Any:
-    if isinstance(value, bool) or isinstance(value, (int, float)):
+    if isinstance(value, (bool, int, float)):
         return value
     raise WireError("not a value: expected a number")
 

@@ -77,7 +77,7 @@ def settled_copy(model: mujoco.MjModel, data: mujoco.MjData, seconds: float) -> 
     """A copy of the state advanced ``seconds`` with the controls held; the trial's own state is untouched."""
     copy = mujoco.MjData(model)
     mujoco.mj_copyData(copy, model, data)
-    for _ in range(int(round(seconds / model.opt.timestep))):
+    for _ in range(round(seconds / model.opt.timestep)):
         mujoco.mj_step(model, copy)
     return copy
 
