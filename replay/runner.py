@@ -156,6 +156,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
             f"trial {trial_id} is itself an exact replay (of {header.parent_trial_id}); give --model, "
             "or replay the original"
         )
+    comparator: ReplayComparator | _InitialStateProbe
     if exact:
         template = _recorded_template(trial, header)
         comparator = ReplayComparator(records)
@@ -205,7 +206,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     report.replay_outcome = new_summary.outcome
     report.replay_reason = new_summary.reason
     report.original_outcome = summary.outcome
-    if exact:
+    if isinstance(comparator, ReplayComparator):  # an exact replay
         report.divergence = comparator.finish()
         report.compared_records = comparator.compared
         report.initial_state_identical = comparator.first_checkpoint_identical

@@ -222,7 +222,8 @@ def review_entry(entry: TimelineEntry, previous_messages: list) -> ReviewEntry:
 
 def build_timeline(records: list[Any]) -> list[ReviewEntry]:
     """The review's rows over the trial's shared timeline."""
-    rows, previous_messages = [], []
+    rows: list[ReviewEntry] = []
+    previous_messages: list[Any] = []  # the messages of the latest LLM request
     for entry in timeline(records):
         rows.append(review_entry(entry, previous_messages))
         if isinstance(entry.record, LLMRequest):
@@ -256,7 +257,7 @@ def _count_records(records: list[Any]) -> dict[str, int]:
         if isinstance(record, ArmState):
             name = f"{record.kind}/{record.arm}"
         else:
-            name = getattr(record, "kind", None) or getattr(record, "topic", "?")
+            name = str(getattr(record, "kind", None) or getattr(record, "topic", "?"))
         counts[name] = counts.get(name, 0) + 1
     return dict(sorted(counts.items()))
 

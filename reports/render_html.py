@@ -42,7 +42,8 @@ def stylesheet() -> str:
 
 def failed_thumbnails(report: Report, store, limit: int = MAX_THUMBNAILS) -> tuple[list[dict], list[str]]:
     """Last recorded frame of each failed trial; trials without frames are skipped and counted."""
-    thumbnails, notes = [], []
+    thumbnails: list[dict] = []
+    notes: list[str] = []
     failed = [t for t in report.trials if t.final in FAILED]
     without_frames = unreadable = 0
     for trial in failed:

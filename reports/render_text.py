@@ -60,8 +60,9 @@ def to_markdown(report: Report) -> str:
     parts = ["# sufia report", ""]
     parts += [table_markdown(t) for t in report.tables]
     parts += ["## Failure classification rule", "", report.rule.strip(), ""]
-    if report.ledger_line():
-        parts += ["## Integrity", "", report.ledger_line(), ""]
+    ledger = report.ledger_line()
+    if ledger:
+        parts += ["## Integrity", "", ledger, ""]
     return "\n".join(parts)
 
 

@@ -8,7 +8,7 @@ compute anything.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -206,6 +206,10 @@ def table_by_task(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -
     return Table("by_task", "Success rate and planning steps per configuration (Table I)", columns, rows, notes)
 
 
+def _cell_of(key: str) -> Callable[[dict[str, Any]], str]:
+    return lambda row: _cell(row, key)
+
+
 def _cell(row: dict[str, Any], key: str) -> str:
     cell = row.get(key)
     if not cell or not cell["n"]:
@@ -225,7 +229,7 @@ def matrix_table(
     column: str,
     with_cost: bool = True,
     extra: Callable[[list[ClassifiedTrial]], dict[str, Any]] | None = None,
-    extra_columns: list[Column] = (),
+    extra_columns: Sequence[Column] = (),
 ) -> Table:
     """Successes / n per (configuration without ``column``, value of ``column``), and totals per row.
 
@@ -266,7 +270,7 @@ def matrix_table(
         rows.append(row)
     shown = [d for d in order if d == lead or len({r[d] for r in rows}) > 1]  # constant dimensions go to a note
     columns = [Column(d, ROW_LABELS[d], align="left") for d in shown]
-    columns += [Column(col, col, (lambda r, c=col: _cell(r, c))) for col in cols]
+    columns += [Column(col, col, _cell_of(col)) for col in cols]
     columns.append(Column("success_rate", "All", _rate))
     columns.append(Column("ci_low", "95 % Wilson CI", _interval))
     columns.append(Column("excluded", "Excluded", _excluded))

@@ -91,12 +91,13 @@ def export_trial(store: Store, trial_id: str, to: BagFormat, out: Path) -> Expor
                 writer.write(connections[m.topic], m.log_time_ns, m.data)
                 report.topics[m.topic] = report.topics.get(m.topic, 0) + 1
     else:
-        with Ros1Writer(out) as writer:
-            connections = {}
+        with Ros1Writer(out) as ros1_writer:
+            ros1_connections = {}
             for m in messages:
-                if m.topic not in connections:
-                    connections[m.topic] = writer.add_connection(m.topic, m.msgtype, typestore=_ros1_typestore(m.msgtype))
-                writer.write(connections[m.topic], m.log_time_ns, bytes(TYPESTORE.cdr_to_ros1(m.data, m.msgtype)))
+                if m.topic not in ros1_connections:
+                    ros1_connections[m.topic] = ros1_writer.add_connection(m.topic, m.msgtype,
+                                                                           typestore=_ros1_typestore(m.msgtype))
+                ros1_writer.write(ros1_connections[m.topic], m.log_time_ns, bytes(TYPESTORE.cdr_to_ros1(m.data, m.msgtype)))
                 report.topics[m.topic] = report.topics.get(m.topic, 0) + 1
     return report
 

@@ -9,6 +9,7 @@ with rosbags' ``serialize_cdr`` byte for byte); everything else goes through ros
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -67,7 +68,7 @@ def _joint_state_layout(frame_id: str, names: tuple[str, ...], lengths: tuple[in
     buf.u32(len(names))
     for name in names:
         buf.string(name)
-    offsets = []
+    offsets: list[int | None] = []
     for n in lengths:
         buf.u32(n)
         if n:
@@ -125,7 +126,7 @@ def _tf_layout(parent: str, children: tuple[str, ...]):
     return buf.bytes(), tuple(offsets)
 
 
-def tf_message(log_time_ns: int, parent: str, transforms: list[tuple[str, np.ndarray, tuple[float, ...]]]) -> bytes:
+def tf_message(log_time_ns: int, parent: str, transforms: Sequence[tuple[str, np.ndarray, tuple[float, ...]]]) -> bytes:
     """transforms: (child frame, translation (3,), rotation as x, y, z, w)."""
     template, offsets = _tf_layout(parent, tuple(child for child, _, _ in transforms))
     out = bytearray(template)
@@ -152,7 +153,7 @@ def _image_layout(frame_id: str, height: int, width: int, encoding: str, step: i
 def image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
     """sensor_msgs/Image of a little-endian (H, W[, C]) array; one copy of the pixels."""
     height, width = pixels.shape[:2]
-    data = memoryview(np.ascontiguousarray(pixels)).cast("B")
+    data = np.ascontiguousarray(pixels).data.cast("B")
     template = _image_layout(frame_id, height, width, encoding, data.nbytes // height, data.nbytes)
     out = bytearray(len(template) + data.nbytes)
     out[: len(template)] = template

@@ -16,9 +16,10 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import DTypeLike
 from rosbags.typesys import Stores, get_typestore
 
 from sufia.records import (
@@ -201,7 +202,7 @@ def _quat_wxyz(q: Any) -> np.ndarray:
     return np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
 
 
-_IMAGE_DTYPES = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1),
+_IMAGE_DTYPES: dict[str, tuple[DTypeLike, int]] = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1),
                  "16UC1": (np.dtype("<u2"), 1), "mono16": (np.dtype("<u2"), 1)}
 
 
@@ -243,15 +244,15 @@ class RecordAssembler:
         cls = JSON_KINDS.get(kind)
         if cls is not None:
             record = cls.model_validate_json(data)
-            if cls is CameraMeta and self._frame_parts:
+            if isinstance(record, CameraMeta) and self._frame_parts:
                 return self._finish_frame(record)
-            return record
+            return cast(Record, record)  # JSON_KINDS holds classes of Record only
         if kind == Kind.OBJECT_POSES:
-            message = TYPESTORE.deserialize_cdr(data, msgtype)
+            tf: Any = TYPESTORE.deserialize_cdr(data, msgtype)  # rosbags builds message classes at run time
             poses = {
                 t.child_frame_id: (np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z]),
                                    _quat_wxyz(t.transform.rotation))
-                for t in message.transforms
+                for t in tf.transforms
             }
             return ObjectPoses((log_time_ns - self.epoch_ns) / 1e9, poses)
         if kind == Kind.ARM_STATE:

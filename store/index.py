@@ -16,7 +16,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Text, create_engine, delete, event, select
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Table, Text, create_engine, delete, event, select
 from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -132,6 +132,13 @@ class EventRow(Base):
 
 
 CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
+
+
+def _table(model: type[Base]) -> Table:
+    """The Core table of a row class (SQLAlchemy types ``__table__`` as any FromClause; here it is a Table)."""
+    table = model.__table__
+    assert isinstance(table, Table)
+    return table
 SUMMARY_JSON_FIELDS = tuple(n for n in SUMMARY_FIELDS if isinstance(TrialRow.__table__.c[n].type, JSON))
 LISTED_COLUMNS = (*SUMMARY_FIELDS, "chain_head", "message_count")  # not the (large) header: listing stays fast
 JSON_COLUMNS = tuple(n for n in LISTED_COLUMNS if isinstance(TrialRow.__table__.c[n].type, JSON))
@@ -211,7 +218,13 @@ class Index:
         self.engine = _make_engine(None if self.in_memory else db_path, read_only=self.read_only)
         # A forked worker must not reuse the parent's SQLite connections (SQLAlchemy's documented recipe).
         engine_ref = weakref.ref(self.engine)
-        os.register_at_fork(after_in_child=lambda: (e := engine_ref()) is not None and e.dispose(close=False))
+
+        def dispose_in_child() -> None:
+            engine = engine_ref()
+            if engine is not None:
+                engine.dispose(close=False)
+
+        os.register_at_fork(after_in_child=dispose_in_child)
         self.rebuilt = self.in_memory
         if self.read_only:
             return
@@ -241,7 +254,7 @@ class Index:
             if "readonly" in message:
                 raise StoreReadOnly(self.db_path.parent, f"write its index {self.db_path}") from exc
             if "full" in message or "I/O error" in message:
-                raise StoreIOError(self.db_path, exc.orig) from exc
+                raise StoreIOError(self.db_path, exc.orig or exc) from exc
             raise
 
     def close(self) -> None:
@@ -254,15 +267,15 @@ class Index:
         row.update(extra, chain_head=chain_head, message_count=message_count)
         with self._write() as conn:
             self._delete(conn, summary.id)
-            conn.execute(TrialRow.__table__.insert(), [row])
+            conn.execute(_table(TrialRow).insert(), [row])
             for table, rows in zip(CHILD_TABLES, (llm, api, events)):
                 rows = [dict(r, trial_id=summary.id) for r in rows]
                 if rows:
-                    conn.execute(table.__table__.insert(), rows)
+                    conn.execute(_table(table).insert(), rows)
 
     def set_status(self, trial_id: str, status: str) -> None:
         with self._write() as conn:
-            conn.execute(TrialRow.__table__.update().where(TrialRow.id == trial_id).values(status=status))
+            conn.execute(_table(TrialRow).update().where(TrialRow.id == trial_id).values(status=status))
 
     @staticmethod
     def _delete(conn: Connection, trial_id: str) -> None:
@@ -328,7 +341,7 @@ class Index:
         out = {}
         with self.engine.connect() as conn:
             for table in CHILD_TABLES:
-                key = next(c for c in table.__table__.primary_key.columns if c.name != "trial_id")
+                key = next(c for c in _table(table).primary_key.columns if c.name != "trial_id")
                 rows = conn.execute(select(table.__table__).where(table.trial_id == trial_id).order_by(key))
                 out[table.__tablename__] = [dict(r._mapping) for r in rows]
         return out
@@ -338,7 +351,7 @@ class Index:
         out = {}
         with self.engine.connect() as conn:
             for table in (TrialRow, *CHILD_TABLES):
-                keys = list(table.__table__.primary_key.columns)
+                keys = list(_table(table).primary_key.columns)
                 out[table.__tablename__] = [dict(r._mapping) for r in conn.execute(select(table.__table__).order_by(*keys))]
         return out
 

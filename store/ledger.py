@@ -86,7 +86,7 @@ class LedgerState:
 
 def check_lines(lines: list[bytes]) -> LedgerState:
     state = LedgerState(exists=True)
-    prev = GENESIS
+    prev: str | None = GENESIS
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             state.problems.append(f"line {number}: empty line")

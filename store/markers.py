@@ -40,6 +40,9 @@ _POSE = struct.Struct("<7d")
 _SENTINEL_SEC = 0x5EC0_0001
 
 
+MarkerKey = tuple[str, int, int, tuple]  # (ns, marker id, kind, rgba): what a marker is, apart from its pose
+
+
 @dataclass(frozen=True)
 class MarkerGeom:
     ns: str
@@ -118,8 +121,9 @@ def scene_geoms(model, objects: dict[str, str]) -> list[MarkerGeom]:
         matid = int(model.geom_matid[g])
         rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g]
         ns = owner or mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, bid) or "world"
-        geoms.append(MarkerGeom(ns, g, shape[0], tuple(float(v) for v in shape[1]), tuple(float(v) for v in rgba),
-                                owner, offset))
+        sx, sy, sz = (float(v) for v in shape[1])
+        r, gr, b, a = (float(v) for v in rgba)
+        geoms.append(MarkerGeom(ns, g, shape[0], (sx, sy, sz), (r, gr, b, a), owner, offset))
     return geoms
 
 
@@ -155,7 +159,7 @@ class _Layout:
     pose_index: np.ndarray  # flat byte indices of every marker's 7 pose doubles
 
     @classmethod
-    def of(cls, entries: list[tuple[tuple, tuple]]) -> _Layout:
+    def of(cls, entries: list[tuple[MarkerKey, tuple]]) -> _Layout:
         """Serialize the array once with a distinct sentinel stamp and pose per marker, and find them."""
         sentinels = [(tuple((8 * i + k + 1) * 1e-300 for k in range(7)), (_SENTINEL_SEC, i)) for i in range(len(entries))]
         template = serialize_markers([_marker(*key, pose, scale, stamp)
@@ -209,10 +213,7 @@ class SceneMarkers:
         self._static = [g for g in geoms if g.body is None]
         self._static_rows = np.array([_pose_of(g.offset) for g in self._static]).reshape(-1, 7)
         self._by_object: dict[str, tuple[list[MarkerGeom], np.ndarray, np.ndarray]] = {}
-        for g in geoms:
-            if g.body is not None:
-                self._by_object.setdefault(g.body, ([], [], []))
-        for name in self._by_object:
+        for name in dict.fromkeys(g.body for g in geoms if g.body is not None):  # objects in order of appearance
             members = [g for g in geoms if g.body == name]
             self._by_object[name] = (members, np.array([g.offset[:3, 3] for g in members]),
                                      np.array([_quat_wxyz_of(g.offset[:3, :3]) for g in members]))

@@ -137,7 +137,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
             elif isinstance(item, Footer):
                 footer = True
             else:
-                if header is None:
+                if header is None or chain is None:  # set together, at the first message
                     header = _read_header(path, item)
                     chain = HashChain(header.trial_id)
                 chain.update(item.topic, item.log_time_ns, item.data)
@@ -165,7 +165,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
         problem = f"file ends in a partial record after {count} messages ({type(exc).__name__}: {exc})"
     finally:
         stream.close()
-    if header is None:
+    if header is None or chain is None:
         raise CorruptTrialFile(path, problem or "no trial header message")
     outcome = next((r for r in reversed(records) if isinstance(r, TrialOutcome)), None)
     complete = footer and INTEGRITY_METADATA in metadata
@@ -175,7 +175,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
                    f"survived (original sha256 {repair.get('original_sha256')})") if repair else \
             "file has no footer: the recorder did not finish"
     if require_complete and not complete:
-        raise CorruptTrialFile(path, problem)
+        raise CorruptTrialFile(path, problem or "file has no footer: the recorder did not finish")
     algorithm = metadata.get(INTEGRITY_METADATA, {}).get("algorithm")
     # A v1 file (sufia 0.1.0) is identified by its chain alone; anything newer, finished or not, is sealed.
     head = chain.head if algorithm == CHAIN_V1 else seal(header.trial_id, chain.head, count, digests)

@@ -85,6 +85,8 @@ def check_signature(document: dict[str, Any]) -> tuple[bool, bool, str]:
     """(signature valid, signer is the configured key, detail)."""
     configured = configured_key()
     embedded = serialization.load_pem_public_key(document["public_key"].encode())
+    if not isinstance(embedded, Ed25519PublicKey):
+        return False, False, "the manifest's key is not an Ed25519 key"
     public = configured.public_key() if configured else embedded
     trusted = configured is not None and public_pem(public) == document["public_key"]
     try:

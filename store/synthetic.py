@@ -138,7 +138,8 @@ def record_stream(config: StreamConfig = StreamConfig(), seed: int = 0) -> Itera
                 "PSM1_tip": (rng.standard_normal(3) * 0.01, np.array([0.0, 1.0, 0.0, 0.0]))})
         if step % every["ckpt"] == 0:
             state = state + rng.standard_normal(config.state_size) * 1e-3
-            yield SimCheckpoint(sim_time_s=t, step=step, state=state.copy(), sha256=hashlib.sha256(state.tobytes()).hexdigest())
+            yield SimCheckpoint(  # type: ignore[call-arg]  # state= becomes state_f64le_b64 in its before-validator
+                sim_time_s=t, step=step, state=state.copy(), sha256=hashlib.sha256(state.tobytes()).hexdigest())
         if step % every["frame"] == 0 and step > 0:
             yield frame_record(rng, t, frame_index, config.resolution, "periodic")
             frame_index += 1

@@ -272,11 +272,14 @@ def _signature_valid(document: dict[str, Any]) -> tuple[bool, str]:
 
     from cryptography.exceptions import InvalidSignature
     from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
     from sufia.store.summarize import canonical_json
 
     try:
         public = serialization.load_pem_public_key(document["public_key"].encode())
+        if not isinstance(public, Ed25519PublicKey):
+            raise TypeError("not an Ed25519 key")
         public.verify(base64.b64decode(document["signature"]), canonical_json(document["manifest"]).encode())
     except (KeyError, ValueError, TypeError, InvalidSignature) as exc:
         return False, f"signature does not verify against the manifest's key ({type(exc).__name__})"

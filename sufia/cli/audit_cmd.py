@@ -95,7 +95,7 @@ def verify(
     opened = open_store(store)
     if not all_trials:
         opened.trial_file(trial_id)  # a malformed id is a usage error
-    result = verify_store(opened, None if all_trials else [trial_id])
+    result = verify_store(opened, None if trial_id is None else [trial_id])  # None: --all
     ledger = result.ledger
     failed = [tid for tid, report in result.trials.items() if not report.ok]
     if output_format is OutputFormat.json:

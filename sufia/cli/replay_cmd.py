@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -60,6 +61,7 @@ def replay(
         opened.get(trial_id)  # unknown id -> clear error before any work
         ids = [trial_id]
     else:
+        assert where is not None  # exactly one of the two, checked above
         ids = [t.id for t in opened.trials(where=parse_where(where)) if not t.imported and t.status == "complete" and t.parent_id is None]
         if not ids:
             raise UsageError(f"no recorded trials match --where {where!r}")
@@ -70,15 +72,15 @@ def replay(
             raise UsageError("--offline replays perception only: give --perception MODULE")
         from sufia.replay.offline import offline_perception_replay
 
-        reports = [offline_perception_replay(opened, i, perception).as_dict() for i in ids]
+        offline_reports = [offline_perception_replay(opened, i, perception).as_dict() for i in ids]
         if format == OutputFormat.json:
-            print_json({"offline": reports})
+            print_json({"offline": offline_reports})
         else:
-            for r in reports:
+            for r in offline_reports:
                 console.print(f"{r['trial_id']}: {r['found']} found, {r['not_found']} not found, median error "
                               f"{_mm(r['median_error_m'])} vs ground truth ({r['perception']}; recorded with {r['recorded_perception']})")
         return
-    options = dict(model=model, prompt_path=prompt, perception=perception, strict=strict, force=force, cache=cache)
+    options: dict[str, Any] = dict(model=model, prompt_path=prompt, perception=perception, strict=strict, force=force, cache=cache)
     reports: list[dict] = []
     if workers == 1 or len(ids) == 1:
         from sufia.replay.runner import replay_trial

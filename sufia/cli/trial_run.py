@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -158,7 +159,7 @@ def run(
                 console.print(f"finished: {t['id']} seed {t['seed']} {t['outcome']}", highlight=False)
         raise
     results.sort(key=lambda t: t["seed"])
-    document = {"trials": results, "summary": batch_summary(results)}
+    document: dict[str, Any] = {"trials": results, "summary": batch_summary(results)}
     if format == OutputFormat.json:
         print_json(document)
         report_infrastructure_errors(results)

@@ -25,7 +25,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
 from sufia.errors import SufiaError
 from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
@@ -165,7 +165,8 @@ class RetryableError(Exception):
 
 def connection_failure(error: Exception, describe: str) -> Exception:
     """Refused, DNS and TLS failures do not pass by waiting: an LLMError at once. Others are retried."""
-    chain, seen = [], error
+    chain: list[BaseException] = []
+    seen: BaseException | None = error
     while seen is not None and len(chain) < 10:
         chain.append(seen)
         seen = seen.__cause__ or seen.__context__
@@ -232,6 +233,9 @@ class LLMBackend(ABC):
     info: ModelInfo
     remote: ClassVar[bool] = False  # talks to a server: the registry gives it an API key and a retry policy
     plays_one_task: ClassVar[bool] = False  # a scripted planner: the registry gives it the trial's task name
+
+    if TYPE_CHECKING:  # the constructor every provider has (each declares its own options)
+        def __init__(self, spec: Any, **options: Any) -> None: ...
 
     @abstractmethod
     def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:

@@ -70,7 +70,8 @@ class OpenAIBackend(LLMBackend):
                             reply = self._streamed(payload, named, extra, describe, started)
                         else:
                             response = self._client.chat.completions.with_raw_response.create(
-                                model=self.spec.model_id, messages=payload, extra_body=extra or None, **named
+                                model=self.spec.model_id, messages=payload,  # type: ignore[arg-type]  # openai types each role's message as its own TypedDict
+                                extra_body=extra or None, **named
                             )
                             reply = _reply_from_body(_parse_body(response.http_response.text, describe), describe)
                     except LLMError:
@@ -168,7 +169,9 @@ def _reply_from_body(body: dict[str, Any], describe: str) -> LLMReply:
     content = message.get("content")
     if content is not None and not isinstance(content, str):
         raise LLMError(f"{describe}: malformed payload, message content is {type(content).__name__}", kind="malformed")
-    usage = body.get("usage") if isinstance(body.get("usage"), dict) else {}
+    usage = body.get("usage")
+    if not isinstance(usage, dict):
+        usage = {}
     return LLMReply(
         text=content or "",
         finish_reason=choice.get("finish_reason"),

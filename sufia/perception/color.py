@@ -78,7 +78,7 @@ def class_mask(hsv: np.ndarray, color_class: ColorClass) -> np.ndarray:
     for r in color_class.ranges:
         low = np.array([r.hue[0], r.saturation[0], r.value[0]], dtype=np.uint8)
         high = np.array([r.hue[1], r.saturation[1], r.value[1]], dtype=np.uint8)
-        mask |= cv2.inRange(hsv, low, high)
+        mask |= cv2.inRange(hsv, low, high)  # type: ignore[arg-type]  # cv2's stubs type every Mat integer|floating
     return mask
 
 
@@ -123,7 +123,7 @@ def _brightness_above_surroundings(rgb: np.ndarray, spec: ColorClass) -> np.ndar
 def _with_blended_edge(hsv: np.ndarray, tophat: np.ndarray, core: np.ndarray) -> np.ndarray:
     """``core`` plus the one-pixel rim where the wire blends with what lies behind it: paler
     and more saturated than the core, still brighter than the surroundings."""
-    rim = cv2.dilate(core, np.ones((3, 3), np.uint8)) & cv2.bitwise_not(core)
+    rim = cv2.dilate(core, np.ones((3, 3), np.uint8)) & cv2.bitwise_not(core)  # type: ignore[operator]  # uint8 masks; cv2's stubs say integer|floating
     brighter = tophat >= EDGE_TOPHAT_MIN
     pale = (hsv[..., 1] <= EDGE_MAX_SATURATION) & (hsv[..., 2] >= EDGE_MIN_VALUE)
     return core | np.where((rim > 0) & brighter & pale, 255, 0).astype(np.uint8)

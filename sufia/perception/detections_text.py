@@ -23,7 +23,8 @@ def rotation_to_rpy(matrix: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch, yaw (x-y-z extrinsic) of a rotation matrix, radians."""
     from scipy.spatial.transform import Rotation
 
-    return tuple(float(v) for v in Rotation.from_matrix(matrix).as_euler("xyz"))
+    roll, pitch, yaw = (float(v) for v in Rotation.from_matrix(matrix).as_euler("xyz"))
+    return roll, pitch, yaw
 
 
 def format_detections(name: str, detections: list[Detection]) -> str:

@@ -120,10 +120,10 @@ class SyntheticScene:
                 f'<body name="{cylinder.label}_{index}" pos="{c[0]} {c[1]} {c[2]}" quat="{quat}">'
                 f'<geom type="cylinder" size="{cylinder.radius} {cylinder.half_length}" rgba="{RGBA[cylinder.label]}"/></body>'
             )
-        for index, c in enumerate(self.covers):
+        for index, cover in enumerate(self.covers):
             bodies.append(
-                f'<body name="cover_{index}" pos="{c.centre[0]} {c.centre[1]} {c.height}">'
-                f'<geom type="box" size="{c.half_size[0]} {c.half_size[1]} 0.001" rgba="{RGBA["cover"]}"/></body>'
+                f'<body name="cover_{index}" pos="{cover.centre[0]} {cover.centre[1]} {cover.height}">'
+                f'<geom type="box" size="{cover.half_size[0]} {cover.half_size[1]} 0.001" rgba="{RGBA["cover"]}"/></body>'
             )
         x, y, z = CAMERA_POS
         return f"""

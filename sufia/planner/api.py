@@ -84,7 +84,7 @@ class RobotAPI:
     # ---- binding -------------------------------------------------------------------------
     def functions(self) -> dict[str, Callable[..., Any]]:
         """The names the LLM's code sees, each wrapped so that it is recorded."""
-        exposed = {
+        exposed: dict[str, Callable[..., Any]] = {
             "detect_object": self.detect_object,
             "verify_object": self.verify_object,
             "move_gripper": self.move_gripper,

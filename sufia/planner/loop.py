@@ -28,14 +28,20 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from sufia.llm.base import LLMError, request_record
+from sufia.llm.base import LLMBackend, LLMError, request_record
 from sufia.planner import feedback
 from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
 from sufia.records import ChatMessage, Event, RecordSink, TrialOutcome
 from sufia.text_safety import escape_surrogates_in
+
+if TYPE_CHECKING:
+    from sufia.perception.base import PerceptionModule
+    from sufia.sim.workspace import Workspace
+    from sufia.tasks.base import Task
 
 MAX_ERRORS = 5
 MAX_TURNS = 15
@@ -74,10 +80,10 @@ class _GraspWatcher:
 
 @dataclass
 class PlannerLoop:
-    workspace: object
-    task: object
-    backend: object
-    perception: object
+    workspace: Workspace
+    task: Task
+    backend: LLMBackend
+    perception: PerceptionModule
     sink: RecordSink
     system_prompt: str
     instruction: str

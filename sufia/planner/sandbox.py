@@ -345,7 +345,7 @@ class _Instrument(ast.NodeTransformer):
         node.body.insert(0, ast.Expr(_hook(CHECK_HOOK)))
         return node
 
-    def visit_Try(self, node: ast.Try) -> ast.AST:
+    def visit_Try(self, node: ast.Try | ast.TryStar) -> ast.AST:
         self.generic_visit(node)
         if node.finalbody:
             node.finalbody.insert(0, ast.Expr(_hook(CHECK_HOOK)))

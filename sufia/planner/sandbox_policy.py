@@ -180,7 +180,7 @@ class _PolicyVisitor(ast.NodeVisitor):
             hint = f"; {_HINTS[attr]}" if attr in _HINTS else ""
             self._reject(node, f"the attribute '{attr}' is not available in this environment{hint}")
 
-    def visit_Global(self, node: ast.Global) -> None:
+    def visit_Global(self, node: ast.Global | ast.Nonlocal) -> None:
         for name in node.names:
             self._check_binding(node, name)
 

@@ -8,6 +8,7 @@ the semantic class. Pixels that show no object (or a hidden one) are -1 in the s
 from __future__ import annotations
 
 import math
+from collections.abc import Set as AbstractSet
 
 import mujoco
 import numpy as np
@@ -49,7 +50,7 @@ def _subtree_bodies(model: mujoco.MjModel, root: int) -> set[int]:
 
 
 class Endoscope:
-    def __init__(self, model: mujoco.MjModel, scene: Scene, hidden: set[str] = frozenset(), camera: str = CAMERA_NAME):
+    def __init__(self, model: mujoco.MjModel, scene: Scene, hidden: AbstractSet[str] = frozenset(), camera: str = CAMERA_NAME):
         self.model = model
         self.camera = camera
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
@@ -67,7 +68,7 @@ class Endoscope:
         self._option = mujoco.MjvOption()
         self._preview: mujoco.Renderer | None = None
 
-    def _assign(self, index: int, obj: SceneObject, hidden: set[str]) -> None:
+    def _assign(self, index: int, obj: SceneObject, hidden: AbstractSet[str]) -> None:
         model = self.model
         if obj.body is not None:
             root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.body)

@@ -148,7 +148,8 @@ class Controller:
         distance = float(np.linalg.norm(target - start))
         duration = max(distance / speed, abs(target_yaw - start_yaw) / ROTATION_SPEED)
         samples = max(1, math.ceil(duration / CONTROL_PERIOD - 1e-9))
-        plan, q = [], q0
+        plan: list[np.ndarray] = []
+        q = q0
         for i in range(1, samples + 1):
             s = i / samples
             point = start + s * (target - start)

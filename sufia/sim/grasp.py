@@ -166,7 +166,8 @@ class GraspManager:
                 grip = self.grips[arm]
                 verdict = grasp_rule.assess(self.model, data, self._jaw_geoms[arm], by_jaw)
                 self._note_push(grip, verdict)
-                if grip.pushed is None and verdict.engages and self._done_aligning(data, arm, verdict.worst_angle):
+                if (grip.pushed is None and verdict.engages and verdict.worst_angle is not None
+                        and self._done_aligning(data, arm, verdict.worst_angle)):
                     self._engage(data, arm, obj, sim_time, verdict)
                     changes.append(GraspChange(arm, obj, True, _ENGAGE_REASON))
                     break
@@ -245,22 +246,25 @@ class GraspManager:
         grip.frame = grasp_slip.grasp_frame(verdict, r1.copy(), p1.copy(), data.xmat[body2].reshape(3, 3).copy())
 
     def _slips(self, data: mujoco.MjData, sim_time: float) -> list[GraspChange]:
-        changes = []
-        held = [(arm, grip) for arm, grip in self.grips.items() if grip.held is not None and grip.frame is not None]
+        changes: list[GraspChange] = []
+        held = [(arm, grip.held, grip.frame) for arm, grip in self.grips.items()
+                if grip.held is not None and grip.frame is not None]
         if not held:
             return changes
         touching = self._jaw_contacts(data) if data.ncon else {}
-        for arm, grip in held:
-            obj, a = grip.held, self.arms.index(arm)
+        for arm, obj, frame in held:
+            a = self.arms.index(arm)
             index = self._objects.index(obj)
             contacts = [i for k in (0, 1) for i, _ in touching.get((2 * a + k, index), [])]
             if self._supported(data, index, set(contacts)):
                 continue  # resting on something else: the grasp carries no load
-            load = grasp_slip.load(self.model, data, self._weld[(arm, obj)], grip.frame, self._object_body[obj],
+            load = grasp_slip.load(self.model, data, self._weld[(arm, obj)], frame, self._object_body[obj],
                                    self._tool_body[arm], contacts, self._jaw_actuators[arm])
             why = load.slip_reason()
             if why is not None:
-                changes.append(self.release(data, arm, f"grasp slipped: {why}", {"kind": "slip", **load.as_detail()}))
+                change = self.release(data, arm, f"grasp slipped: {why}", {"kind": "slip", **load.as_detail()})
+                if change is not None:  # it was held
+                    changes.append(change)
         return changes
 
     def _supported(self, data: mujoco.MjData, index: int, jaw_contacts: set[int]) -> bool:

@@ -47,6 +47,8 @@ class GraspFrame:
 
 
 def grasp_frame(assessment: GraspAssessment, object_rotation, object_position, tool_rotation) -> GraspFrame:
+    if assessment.worst_angle is None:
+        raise ValueError("a grasp frame needs an assessment with contacts on both jaws")
     return GraspFrame(
         grasp_point_local=object_rotation.T @ (assessment.grasp_point - object_position),
         closing_axis_local=tool_rotation.T @ assessment.closing_axis,

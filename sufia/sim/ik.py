@@ -142,7 +142,7 @@ class ArmIK:
     def _errors(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         position, current = self.forward(q)
         e_pos = target - position
-        e_rot = 0.5 * sum(np.cross(current[:, i], rotation[:, i]) for i in range(3))
+        e_rot = np.asarray(0.5 * sum(np.cross(current[:, i], rotation[:, i]) for i in range(3)))  # same sum, typed
         return e_pos, e_rot
 
     def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray, label: str) -> np.ndarray:

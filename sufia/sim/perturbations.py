@@ -56,7 +56,7 @@ class Perturbations:
             if kind not in KINDS:
                 raise UsageError(f"{where}: unknown kind {kind!r}; valid: {', '.join(KINDS)}")
             obj = spec.get("object")
-            if obj not in object_names:
+            if not isinstance(obj, str) or obj not in object_names:
                 raise UsageError(f"{where}: unknown object {obj!r}; valid: {', '.join(object_names)}")
             allowed = {"kind", "object"} | {
                 "move_object": {"trigger_distance", "offset"},

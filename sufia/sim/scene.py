@@ -131,6 +131,8 @@ def build_scene(
         spec.worldbody.add_frame().attach_body(psm_spec(mount).body("base"), f"{mount.arm}_", "")
     for o in objects:
         if o.graspable:
+            if o.body is None:
+                raise ValueError(f"graspable object {o.name!r} names no body to weld")
             for arm in arms:
                 add_weld(spec, weld_name(arm, o.name), o.body, tool_body(arm))
     for build in builders:

@@ -216,7 +216,7 @@ class Workspace:
         size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
         state = np.empty(size, dtype=np.float64)
         mujoco.mj_getState(self.model, self.data, state, _STATE_SPEC)
-        return SimCheckpoint(
+        return SimCheckpoint(  # type: ignore[call-arg]  # state= becomes state_f64le_b64 in its before-validator
             sim_time_s=self.sim_time, step=self._step_count, state=state, sha256=hashlib.sha256(state.tobytes()).hexdigest()
         )
 
@@ -290,7 +290,9 @@ class Workspace:
             if np.min(np.linalg.norm(tips - d.xpos[bid], axis=1)) < move.trigger_distance:
                 move.fired = True
                 for arm in self.grasp.holders(move.obj):
-                    self._emit_grasp_change(self.grasp.release(d, arm, "object moved by perturbation"))
+                    change = self.grasp.release(d, arm, "object moved by perturbation")
+                    if change is not None:  # holders() are holding it, so there is one
+                        self._emit_grasp_change(change)
                 self._teleport(move.obj, move.offset)
                 self._event(
                     "perturbation",
@@ -306,7 +308,9 @@ class Workspace:
                 if self.sim_time - self.grasp.grips[arm].engaged_at >= slip.after_s:
                     slip.fired = True
                     self._event("perturbation", f"{slip.obj} slipped out of {arm}", kind="grasp_slip", object=slip.obj, arm=arm)
-                    self._emit_grasp_change(self.grasp.release(d, arm, "grasp slip perturbation"))
+                    change = self.grasp.release(d, arm, "grasp slip perturbation")
+                    if change is not None:
+                        self._emit_grasp_change(change)
 
     def _teleport(self, obj: str, offset: tuple[float, float]) -> None:
         m, d = self.model, self.data

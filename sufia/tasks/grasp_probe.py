@@ -78,13 +78,16 @@ class GraspProbe:
             point, yaw = grasp_target(ws, spec, 0.5)
             return point - np.array([0.0, 0.0, GRASP_DEPTH]), yaw, float(point[2] + spec.wire_radius)
         if self.probe == "vessel_rim":
-            from sufia.tasks.vessel_dilation import GRASP_BELOW_LEFT_POINT
+            from sufia.tasks.vessel_dilation import GRASP_BELOW_LEFT_POINT, VesselDilation
 
+            assert isinstance(self.task, VesselDilation)  # task_for("vessel_rim")
             left = self.task.state(ws).left_point()
             return left - np.array([0.0, 0.0, GRASP_BELOW_LEFT_POINT]), 0.0, float(left[2])
         from sufia.sim.phantoms import yaw_closing_along
         from sufia.sim.tubes import ShuntState
+        from sufia.tasks.shunt_insertion import ShuntInsertion
 
+        assert isinstance(self.task, ShuntInsertion)  # task_for() of the remaining probes
         _, tube = self.task.geometries(ws)
         state = ShuntState(ws.model, ws.data, tube)
         middle, axis = state.centre(), state.axis_direction()

@@ -161,7 +161,10 @@ class NeedleHandover(Task):
 def _plan_second_grasp(conversation: Conversation) -> str:
     robots, last = conversation.robots, conversation.last
     first_answer = conversation.answer_starting("Step: first-grasp")
-    first = int(re.search(r"robot (\d+) is closest", first_answer).group(1))
+    closest = None if first_answer is None else re.search(r"robot (\d+) is closest", first_answer)
+    if first_answer is None or closest is None:
+        raise ValueError("the second grasp is planned after a first-grasp answer naming the closest robot")
+    first = int(closest.group(1))
     second = next(i for i in sorted(robots) if i != first)
     needle = pick_needle(parse_detections(last, "needle"))
     if needle is None or not needle.grasps:
@@ -190,6 +193,8 @@ def _plan_second_grasp(conversation: Conversation) -> str:
 def _first_tip(first_answer: str) -> np.ndarray:
     """Where the first arm's tip was sent at the handover location (read back from that answer)."""
     found = _FIRST_TIP_LINE.search(first_answer)
+    if found is None:
+        raise ValueError("the first-grasp answer does not move the first arm to the handover point")
     return np.array([float(found.group(i)) for i in (1, 2, 3)])
 
 

@@ -118,7 +118,7 @@ NEEDLES: dict[str, NeedleSpec] = {
 VARIANTS = tuple(NEEDLES)
 
 
-def needle_spec(variant: str) -> NeedleSpec:
-    if variant not in NEEDLES:
+def needle_spec(variant: str | None) -> NeedleSpec:
+    if variant is None or variant not in NEEDLES:
         raise UnknownName("needle variant", variant, VARIANTS)
     return NEEDLES[variant]

@@ -34,8 +34,10 @@ _STEP_LINE = re.compile(r"^Step: ([\w-]+)", re.MULTILINE)
 
 
 class Message(Protocol):
-    role: str
-    content: str
+    @property
+    def role(self) -> str: ...
+    @property
+    def content(self) -> str: ...
 
 
 @dataclass(frozen=True)
