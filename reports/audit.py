@@ -15,21 +15,29 @@ from datetime import datetime, timedelta
 from typing import Any
 
 from sufia.errors import SufiaError
+from sufia.records import (
+    ApiCall,
+    ApiResult,
+    ArmState,
+    CameraMeta,
+    CodeBlock,
+    Event,
+    FrameRecord,
+    LLMRequest,
+    LLMResponse,
+    TrialHeader,
+    TrialOutcome,
+)
 from sufia.reports.annotations import Annotation, AnnotationLog, AnnotationTampered
 from sufia.reports.audit_plots import trial_plots
 from sufia.reports.audit_summary import audit_summary
 from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
-from sufia.records import (
-    ApiCall, ApiResult, ArmState, CameraMeta, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
-    TrialHeader, TrialOutcome,
-)
 from sufia.sim.images import segmentation_image
 from sufia.store.integrity import verify_trial
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.timeline import TimelineEntry, timeline
-
 
 
 @dataclass
@@ -214,7 +222,8 @@ def review_entry(entry: TimelineEntry, previous_messages: list) -> ReviewEntry:
 
 def build_timeline(records: list[Any]) -> list[ReviewEntry]:
     """The review's rows over the trial's shared timeline."""
-    rows, previous_messages = [], []
+    rows: list[ReviewEntry] = []
+    previous_messages: list[Any] = []  # the messages of the latest LLM request
     for entry in timeline(records):
         rows.append(review_entry(entry, previous_messages))
         if isinstance(entry.record, LLMRequest):
@@ -248,7 +257,7 @@ def _count_records(records: list[Any]) -> dict[str, int]:
         if isinstance(record, ArmState):
             name = f"{record.kind}/{record.arm}"
         else:
-            name = getattr(record, "kind", None) or getattr(record, "topic", "?")
+            name = str(getattr(record, "kind", None) or getattr(record, "topic", "?"))
         counts[name] = counts.get(name, 0) + 1
     return dict(sorted(counts.items()))
 

@@ -9,8 +9,8 @@ from sufia.errors import UnknownName
 from sufia.reports.annotations import Annotation, AnnotationLog
 from sufia.reports.compare import Side, comparison_table, flips_table
 from sufia.reports.failure import ClassifiedTrial, classify, rule_text
-from sufia.reports.taxonomy import rule_text as taxonomy_rule_text
 from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
+from sufia.reports.taxonomy import rule_text as taxonomy_rule_text
 from sufia.store.summary import TrialSummary
 
 REPORT_FORMAT = "sufia-report"
@@ -32,8 +32,9 @@ class Report:
     def ledger_line(self) -> str | None:
         if not self.ledger:
             return None
-        l = self.ledger
-        return f"Store ledger head {l['head']} ({l['entries']} entries, {l['signature']}{'' if l['ok'] else '; BROKEN'})"
+        ledger = self.ledger
+        broken = "" if ledger["ok"] else "; BROKEN"
+        return f"Store ledger head {ledger['head']} ({ledger['entries']} entries, {ledger['signature']}{broken})"
 
     def as_json(self) -> dict[str, Any]:
         return {

@@ -13,21 +13,47 @@ FrameRecord) without guessing. Files of format 1 named them by class; the reader
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Any, Iterator
+from functools import cache
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import DTypeLike
 from rosbags.typesys import Stores, get_typestore
 
 from sufia.records import (
-    JSON_KINDS, JSON_TOPICS, RECORD_TYPES, ArmState, CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord,
-    JsonRecord, Kind, ObjectPoses, Record, Topic, kind_of,
+    JSON_KINDS,
+    JSON_TOPICS,
+    RECORD_TYPES,
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    CameraMeta,
+    FrameRecord,
+    JsonRecord,
+    Kind,
+    ObjectPoses,
+    Record,
+    Topic,
+    kind_of,
 )
 from sufia.records.canonical import json_fallback
 from sufia.records.names import (
-    CAMERA_INFO, CDR, IMAGE, JOINT_STATE, JSON, JSONSCHEMA, POSE_STAMPED, RECORD_KEY, ROS2MSG, SCHEMA_PREFIX, TF_MESSAGE,
-    WORLD_FRAME, canonical_record_key, record_key_kind,
+    CAMERA_INFO,
+    CDR,
+    IMAGE,
+    JOINT_STATE,
+    JSON,
+    JSONSCHEMA,
+    POSE_STAMPED,
+    RECORD_KEY,
+    ROS2MSG,
+    SCHEMA_PREFIX,
+    TF_MESSAGE,
+    WORLD_FRAME,
+    canonical_record_key,
+    record_key_kind,
 )
 from sufia.store import cdr_pack
 from sufia.store.errors import RecorderError
@@ -50,14 +76,14 @@ class ChannelSpec:
         return {RECORD_KEY: self.record}
 
 
-@lru_cache(maxsize=None)
+@cache
 def json_channel(cls: type[JsonRecord]) -> ChannelSpec:
     kind = kind_of(cls)
     schema = json.dumps(cls.model_json_schema(), sort_keys=True).encode()
     return ChannelSpec(JSON_TOPICS[cls], SCHEMA_PREFIX + kind, JSONSCHEMA, schema, JSON, kind)
 
 
-@lru_cache(maxsize=None)
+@cache
 def ros_channel(topic: str, msgtype: str, record: str) -> ChannelSpec:
     msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
     return ChannelSpec(topic, msgtype, ROS2MSG, msgdef.encode(), CDR, record)
@@ -176,7 +202,7 @@ def _quat_wxyz(q: Any) -> np.ndarray:
     return np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
 
 
-_IMAGE_DTYPES = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1),
+_IMAGE_DTYPES: dict[str, tuple[DTypeLike, int]] = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "32SC1": (np.dtype("<i4"), 1),
                  "16UC1": (np.dtype("<u2"), 1), "mono16": (np.dtype("<u2"), 1)}
 
 
@@ -218,15 +244,15 @@ class RecordAssembler:
         cls = JSON_KINDS.get(kind)
         if cls is not None:
             record = cls.model_validate_json(data)
-            if cls is CameraMeta and self._frame_parts:
+            if isinstance(record, CameraMeta) and self._frame_parts:
                 return self._finish_frame(record)
-            return record
+            return cast(Record, record)  # JSON_KINDS holds classes of Record only
         if kind == Kind.OBJECT_POSES:
-            message = TYPESTORE.deserialize_cdr(data, msgtype)
+            tf: Any = TYPESTORE.deserialize_cdr(data, msgtype)  # rosbags builds message classes at run time
             poses = {
                 t.child_frame_id: (np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z]),
                                    _quat_wxyz(t.transform.rotation))
-                for t in message.transforms
+                for t in tf.transforms
             }
             return ObjectPoses((log_time_ns - self.epoch_ns) / 1e9, poses)
         if kind == Kind.ARM_STATE:

@@ -24,7 +24,7 @@ import hashlib
 import json
 import os
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +45,7 @@ def entry_hash(entry: dict[str, Any]) -> str:
 
 
 def utc_now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="microseconds").replace("+00:00", "Z")
+    return datetime.now(UTC).isoformat(timespec="microseconds").replace("+00:00", "Z")
 
 
 @dataclass
@@ -86,7 +86,7 @@ class LedgerState:
 
 def check_lines(lines: list[bytes]) -> LedgerState:
     state = LedgerState(exists=True)
-    prev = GENESIS
+    prev: str | None = GENESIS
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             state.problems.append(f"line {number}: empty line")

@@ -7,13 +7,13 @@ A CRC mismatch or a file without a readable header is a CorruptTrialFile naming 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO, Iterator, TypeVar
+from typing import BinaryIO, TypeVar
 
-from mcap.stream_reader import CRCValidationError
 from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 
 from sufia.records import FORMAT_VERSION, Record, Topic, TrialHeader, TrialOutcome
 from sufia.records.names import RECORD_KEY, SENSOR_KINDS, canonical_record_key, record_key_kind
@@ -124,7 +124,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
     problem: str | None = None
     count = 0
     size = path.stat().st_size
-    stream = open(path, "rb")
+    stream = open(path, "rb")  # noqa: SIM115 - the except clauses below read its position; finally closes it
     try:
         for item in iter_raw(stream):
             if isinstance(item, Attachment):
@@ -137,7 +137,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
             elif isinstance(item, Footer):
                 footer = True
             else:
-                if header is None:
+                if header is None or chain is None:  # set together, at the first message
                     header = _read_header(path, item)
                     chain = HashChain(header.trial_id)
                 chain.update(item.topic, item.log_time_ns, item.data)
@@ -165,7 +165,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
         problem = f"file ends in a partial record after {count} messages ({type(exc).__name__}: {exc})"
     finally:
         stream.close()
-    if header is None:
+    if header is None or chain is None:
         raise CorruptTrialFile(path, problem or "no trial header message")
     outcome = next((r for r in reversed(records) if isinstance(r, TrialOutcome)), None)
     complete = footer and INTEGRITY_METADATA in metadata
@@ -175,7 +175,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
                    f"survived (original sha256 {repair.get('original_sha256')})") if repair else \
             "file has no footer: the recorder did not finish"
     if require_complete and not complete:
-        raise CorruptTrialFile(path, problem)
+        raise CorruptTrialFile(path, problem or "file has no footer: the recorder did not finish")
     algorithm = metadata.get(INTEGRITY_METADATA, {}).get("algorithm")
     # A v1 file (sufia 0.1.0) is identified by its chain alone; anything newer, finished or not, is sealed.
     head = chain.head if algorithm == CHAIN_V1 else seal(header.trial_id, chain.head, count, digests)

@@ -8,14 +8,32 @@ and events. Values are drawn from a seeded generator, so a stream is reproducibl
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
 from sufia.records import (
-    CameraFrame, CameraIntrinsics, ApiCall, ApiResult, ArmState, CameraMeta, ChatMessage, CodeBlock, Event, FrameRecord, LLMRequest, LLMResponse,
-    ModelInfo, ObjectPoses, PromptInfo, SimCheckpoint, TokenUsage, TrialHeader, TrialOutcome,
+    ApiCall,
+    ApiResult,
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    CameraMeta,
+    ChatMessage,
+    CodeBlock,
+    Event,
+    FrameRecord,
+    LLMRequest,
+    LLMResponse,
+    ModelInfo,
+    ObjectPoses,
+    PromptInfo,
+    SimCheckpoint,
+    TokenUsage,
+    TrialHeader,
+    TrialOutcome,
 )
 
 PSM_JOINTS = ("psm_yaw_joint", "psm_pitch_end_joint", "psm_main_insertion_joint", "psm_tool_roll_joint",
@@ -78,8 +96,8 @@ def record_stream(config: StreamConfig = StreamConfig(), seed: int = 0) -> Itera
     """Every record of one trial except header and outcome, in emission order (sim time non-decreasing)."""
     rng = np.random.default_rng(seed)
     dt = 0.002  # simulator step; every rate is a whole number of steps
-    steps = int(round(config.duration_s / dt))
-    every = {name: max(1, int(round(1.0 / (rate * dt)))) if rate > 0 else steps + 1 for name, rate in
+    steps = round(config.duration_s / dt)
+    every = {name: max(1, round(1.0 / (rate * dt))) if rate > 0 else steps + 1 for name, rate in
              (("arm", config.arm_rate_hz), ("tf", config.tf_rate_hz), ("ckpt", config.checkpoint_rate_hz),
               ("frame", config.frame_rate_hz))}
     turn_steps = {int(steps * (k + 0.5) / max(1, config.llm_turns)): k for k in range(config.llm_turns)}
@@ -120,7 +138,8 @@ def record_stream(config: StreamConfig = StreamConfig(), seed: int = 0) -> Itera
                 "PSM1_tip": (rng.standard_normal(3) * 0.01, np.array([0.0, 1.0, 0.0, 0.0]))})
         if step % every["ckpt"] == 0:
             state = state + rng.standard_normal(config.state_size) * 1e-3
-            yield SimCheckpoint(sim_time_s=t, step=step, state=state.copy(), sha256=hashlib.sha256(state.tobytes()).hexdigest())
+            yield SimCheckpoint(  # type: ignore[call-arg]  # state= becomes state_f64le_b64 in its before-validator
+                sim_time_s=t, step=step, state=state.copy(), sha256=hashlib.sha256(state.tobytes()).hexdigest())
         if step % every["frame"] == 0 and step > 0:
             yield frame_record(rng, t, frame_index, config.resolution, "periodic")
             frame_index += 1

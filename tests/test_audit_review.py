@@ -13,12 +13,12 @@ import sys
 import numpy as np
 import pytest
 from PIL import Image
+from trial_helpers import open_store
 
+from sufia.records import Event, FrameRecord
 from sufia.reports.audit import build_audit
 from sufia.reports.audit_frames import BOX, CHOSEN, TOLERANCE, project
 from sufia.runner import TrialSpec, run_trial
-from sufia.records import Event, FrameRecord
-from trial_helpers import open_store
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -46,7 +46,7 @@ def _near(pixels: np.ndarray, colour: tuple[int, int, int], tolerance: int = 40)
 
 
 def test_summary_comes_first_and_says_what_happened_and_why(lifted):
-    store, summary, out, _ = lifted
+    _store, summary, out, _ = lifted
     html = out.read_text()
     assert html.index('id="summary"') < html.index('id="identity"') < html.index('id="timeline"')
     table = html[html.index('id="summary-table"'):html.index("</table>", html.index('id="summary-table"'))]

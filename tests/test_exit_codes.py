@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 
 import pytest
+from trial_helpers import edit_response, rewrite_trial
 
 from sufia.runner import TrialSpec, run_trial
 from sufia.store.store import Store
-from trial_helpers import edit_response, rewrite_trial
 
 COMMANDS = [
     ("sim", "solve"), ("sim", "render"), ("trial", "run"), ("trial", "ls"), ("trial", "show"), ("store", "reindex"),
@@ -99,7 +99,7 @@ def test_ctrl_c_in_a_batch_exits_130_and_keeps_what_was_recorded(tmp_path):
             time.sleep(0.2)
         time.sleep(1.0)  # inside the first trial
         process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=120)
+        _out, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
             process.kill()

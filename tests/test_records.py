@@ -10,11 +10,6 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from pydantic import BaseModel
-from sufia.store.errors import CorruptTrialFile
-from sufia.store.reader import read_trial_file
-from sufia.store.ros_channels import VIEWER_PREFIX
-from sufia.store.store import Store
-from sufia.store.synthetic import StreamConfig, record_trial
 
 from sufia.records import (
     FORMAT_VERSION,
@@ -32,12 +27,12 @@ from sufia.records import (
     SimCheckpoint,
     kind_of,
 )
-from sufia.records.names import (
-    RECORD_KEY,
-    SCHEMA_PREFIX,
-    canonical_record_key,
-    record_key_kind,
-)
+from sufia.records.names import RECORD_KEY, SCHEMA_PREFIX, canonical_record_key, record_key_kind
+from sufia.store.errors import CorruptTrialFile
+from sufia.store.reader import read_trial_file
+from sufia.store.ros_channels import VIEWER_PREFIX
+from sufia.store.store import Store
+from sufia.store.synthetic import StreamConfig, record_trial
 
 LEGACY_FILES = sorted((Path(__file__).resolve().parent.parent / "fixtures" / "trials" / "v0.1.0" / "trials").glob("*.mcap"))
 KINDS = {v for k, v in vars(Kind).items() if not k.startswith("_")}

@@ -9,14 +9,14 @@ import sys
 
 import numpy as np
 import pytest
-
 from chat_server import ChatServer, Respond
+from trial_helpers import FAST_RETRY, edit_response, open_store, reference_answer, rewrite_trial
+
 from sufia.llm.registry import make_backend
+from sufia.records import CameraFrame, FrameRecord
 from sufia.replay.offline import offline_perception_replay
 from sufia.replay.runner import ReplayRefused, replay_trial
 from sufia.runner import TrialSpec, run_trial
-from sufia.records import CameraFrame, FrameRecord
-from trial_helpers import FAST_RETRY, edit_response, open_store, reference_answer, rewrite_trial
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def _cli(*args: str, store) -> subprocess.CompletedProcess:
 
 
 def test_cli_batch_replay_selects_exactly_the_matching_trials(recorded):
-    store, ids = recorded
+    store, _ids = recorded
     originals = [t.id for t in store.trials(task="vessel_dilation") if t.parent_id is None and t.status == "complete"]
     done = _cli("replay", "--where", "task=vessel_dilation model=reference", "--format", "json", store=store)
     assert done.returncode == 0, done.stderr

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Any
 
 import typer
 
@@ -37,17 +37,17 @@ def _replay_one(store_path: str, trial_id: str, options: dict) -> dict:
 
 
 def replay(
-    trial_id: Optional[str] = typer.Argument(None, help="Trial to replay (or use --where)."),
-    where: Optional[str] = typer.Option(None, help="Replay every trial matching, e.g. \"task=needle_lift model=gpt-4-turbo\"."),
-    model: Optional[str] = typer.Option(None, help="'recorded' (default: exact replay) or a registry model name."),
-    prompt: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="Another prompt template or instruction."),
-    perception: Optional[str] = typer.Option(None, help="Another perception module."),
+    trial_id: str | None = typer.Argument(None, help="Trial to replay (or use --where)."),
+    where: str | None = typer.Option(None, help="Replay every trial matching, e.g. \"task=needle_lift model=gpt-4-turbo\"."),
+    model: str | None = typer.Option(None, help="'recorded' (default: exact replay) or a registry model name."),
+    prompt: Path | None = typer.Option(None, exists=True, dir_okay=False, help="Another prompt template or instruction."),
+    perception: str | None = typer.Option(None, help="Another perception module."),
     strict: bool = typer.Option(False, help="Refuse trials recorded with another scene or software version."),
     force: bool = typer.Option(False, help="With --strict: replay anyway."),
     offline: bool = typer.Option(False, help="With --perception: re-run perception on the recorded frames only."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes for --where batches."),
     cache: bool = typer.Option(False, help="Counterfactual: answer requests identical to stored ones from the store."),
-    store: Optional[Path] = STORE_OPTION,
+    store: Path | None = STORE_OPTION,
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Replay recorded trials and report what changed."""
@@ -61,6 +61,7 @@ def replay(
         opened.get(trial_id)  # unknown id -> clear error before any work
         ids = [trial_id]
     else:
+        assert where is not None  # exactly one of the two, checked above
         ids = [t.id for t in opened.trials(where=parse_where(where)) if not t.imported and t.status == "complete" and t.parent_id is None]
         if not ids:
             raise UsageError(f"no recorded trials match --where {where!r}")
@@ -71,15 +72,15 @@ def replay(
             raise UsageError("--offline replays perception only: give --perception MODULE")
         from sufia.replay.offline import offline_perception_replay
 
-        reports = [offline_perception_replay(opened, i, perception).as_dict() for i in ids]
+        offline_reports = [offline_perception_replay(opened, i, perception).as_dict() for i in ids]
         if format == OutputFormat.json:
-            print_json({"offline": reports})
+            print_json({"offline": offline_reports})
         else:
-            for r in reports:
+            for r in offline_reports:
                 console.print(f"{r['trial_id']}: {r['found']} found, {r['not_found']} not found, median error "
                               f"{_mm(r['median_error_m'])} vs ground truth ({r['perception']}; recorded with {r['recorded_perception']})")
         return
-    options = dict(model=model, prompt_path=prompt, perception=perception, strict=strict, force=force, cache=cache)
+    options: dict[str, Any] = dict(model=model, prompt_path=prompt, perception=perception, strict=strict, force=force, cache=cache)
     reports: list[dict] = []
     if workers == 1 or len(ids) == 1:
         from sufia.replay.runner import replay_trial

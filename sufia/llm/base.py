@@ -19,14 +19,13 @@ Failure semantics (the planner loop relies on them):
 from __future__ import annotations
 
 import hashlib
-import json
 import socket
 import ssl
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
 from sufia.errors import SufiaError
 from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
@@ -97,7 +96,7 @@ class LLMReply:
     time_to_first_token_s: float | None = None  # streamed answers: request sent -> first text
 
     @classmethod
-    def from_record(cls, response: LLMResponse, *, attempts: int | None = None, cache_hit: bool = False) -> "LLMReply":
+    def from_record(cls, response: LLMResponse, *, attempts: int | None = None, cache_hit: bool = False) -> LLMReply:
         """A recorded response served again (exact replay, response cache): no provider call, no latency."""
         return cls(
             text=response.text,
@@ -166,7 +165,8 @@ class RetryableError(Exception):
 
 def connection_failure(error: Exception, describe: str) -> Exception:
     """Refused, DNS and TLS failures do not pass by waiting: an LLMError at once. Others are retried."""
-    chain, seen = [], error
+    chain: list[BaseException] = []
+    seen: BaseException | None = error
     while seen is not None and len(chain) < 10:
         chain.append(seen)
         seen = seen.__cause__ or seen.__context__
@@ -234,6 +234,9 @@ class LLMBackend(ABC):
     remote: ClassVar[bool] = False  # talks to a server: the registry gives it an API key and a retry policy
     plays_one_task: ClassVar[bool] = False  # a scripted planner: the registry gives it the trial's task name
 
+    if TYPE_CHECKING:  # the constructor every provider has (each declares its own options)
+        def __init__(self, spec: Any, **options: Any) -> None: ...
+
     @abstractmethod
     def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:
         """The reply to ``messages``; ``parameters`` override the model's defaults for this call.
@@ -241,10 +244,10 @@ class LLMBackend(ABC):
         Raises :class:`LLMError` when no usable reply came back.
         """
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook: a backend without connections keeps this no-op
         """Release connections; backends are also context managers."""
 
-    def __enter__(self) -> "LLMBackend":
+    def __enter__(self) -> LLMBackend:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

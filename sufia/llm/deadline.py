@@ -7,6 +7,7 @@ socket; at the deadline the timer shuts that socket down, which ends the blocked
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 from typing import Any
@@ -28,13 +29,13 @@ class AttemptDeadline:
             if self.fired:
                 self._shutdown()
 
-    def __call__(self, seconds: float) -> "AttemptDeadline":
+    def __call__(self, seconds: float) -> AttemptDeadline:
         self.fired, self._socket = False, None
         self._timer = threading.Timer(seconds, self._fire)
         self._timer.daemon = True
         return self
 
-    def __enter__(self) -> "AttemptDeadline":
+    def __enter__(self) -> AttemptDeadline:
         assert self._timer is not None, "call the guard with the deadline first"
         self._timer.start()
         return self
@@ -53,7 +54,5 @@ class AttemptDeadline:
     def _shutdown(self) -> None:
         if self._socket is None:
             return
-        try:
+        with contextlib.suppress(OSError):  # already closed
             self._socket.shutdown(socket.SHUT_RDWR)
-        except OSError:  # already closed
-            pass

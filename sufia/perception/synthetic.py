@@ -10,15 +10,16 @@ objects); accuracy against the real task scenes is tested separately.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from sufia.sim.camera import pinhole_intrinsics, world_from_camera
 from sufia.records import CameraFrame
 from sufia.sim import palette
+from sufia.sim.camera import pinhole_intrinsics, world_from_camera
 
 IMAGE_SIZE = 512
 # Camera and lights as in the task workspace (sufia/sim/scene.py): an endoscope-like oblique view
@@ -99,7 +100,7 @@ class Cover:
 class SyntheticScene:
     needles: tuple[ArcNeedle, ...] = ()
     cylinders: tuple[Cylinder, ...] = ()
-    covers: tuple["Cover", ...] = ()
+    covers: tuple[Cover, ...] = ()
     labels: dict[str, str] = field(default_factory=dict)  # body name -> class, filled by to_xml
 
     def to_xml(self) -> str:
@@ -109,7 +110,7 @@ class SyntheticScene:
             geoms = "".join(
                 f'<geom type="capsule" size="{needle.wire_radius}" rgba="{RGBA["needle"]}" '
                 f'fromto="{a[0]} {a[1]} {a[2]} {b[0]} {b[1]} {b[2]}"/>'
-                for a, b in zip(points[:-1], points[1:])
+                for a, b in itertools.pairwise(points)
             )
             bodies.append(f'<body name="needle_{index}">{geoms}</body>')
         for index, cylinder in enumerate(self.cylinders):
@@ -119,10 +120,10 @@ class SyntheticScene:
                 f'<body name="{cylinder.label}_{index}" pos="{c[0]} {c[1]} {c[2]}" quat="{quat}">'
                 f'<geom type="cylinder" size="{cylinder.radius} {cylinder.half_length}" rgba="{RGBA[cylinder.label]}"/></body>'
             )
-        for index, c in enumerate(self.covers):
+        for index, cover in enumerate(self.covers):
             bodies.append(
-                f'<body name="cover_{index}" pos="{c.centre[0]} {c.centre[1]} {c.height}">'
-                f'<geom type="box" size="{c.half_size[0]} {c.half_size[1]} 0.001" rgba="{RGBA["cover"]}"/></body>'
+                f'<body name="cover_{index}" pos="{cover.centre[0]} {cover.centre[1]} {cover.height}">'
+                f'<geom type="box" size="{cover.half_size[0]} {cover.half_size[1]} 0.001" rgba="{RGBA["cover"]}"/></body>'
             )
         x, y, z = CAMERA_POS
         return f"""

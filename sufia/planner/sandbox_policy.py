@@ -96,7 +96,7 @@ def check_format_spec(spec: str) -> None:
         return
     match = _SPEC_NUMBERS.match(spec)
     for number in (match.group(1), match.group(2)) if match else ():
-        if number and len(number) > 6 or (number and int(number) > MAX_FORMAT_WIDTH):
+        if (number and len(number) > 6) or (number and int(number) > MAX_FORMAT_WIDTH):
             raise FormatRefused(f"format width or precision {number} is over the limit of {MAX_FORMAT_WIDTH}")
 
 
@@ -169,9 +169,9 @@ class _PolicyVisitor(ast.NodeVisitor):
     def visit_Attribute(self, node: ast.Attribute) -> None:
         self.generic_visit(node)  # report the first violation in reading order: a.__x__.y -> __x__
         self._check_attribute_name(node, node.attr)
-        if node.attr in ("format", "format_map") and isinstance(node.value, ast.Constant):
-            if isinstance(node.value.value, str) and _FORMAT_ATTRIBUTE.search(node.value.value):
-                self._reject(node, "format fields may not read attributes starting with '_'")
+        if (node.attr in ("format", "format_map") and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str) and _FORMAT_ATTRIBUTE.search(node.value.value)):
+            self._reject(node, "format fields may not read attributes starting with '_'")
 
     def _check_attribute_name(self, node: ast.AST, attr: str) -> None:
         if attr.startswith("_"):
@@ -180,7 +180,7 @@ class _PolicyVisitor(ast.NodeVisitor):
             hint = f"; {_HINTS[attr]}" if attr in _HINTS else ""
             self._reject(node, f"the attribute '{attr}' is not available in this environment{hint}")
 
-    def visit_Global(self, node: ast.Global) -> None:
+    def visit_Global(self, node: ast.Global | ast.Nonlocal) -> None:
         for name in node.names:
             self._check_binding(node, name)
 

@@ -8,12 +8,13 @@ the semantic class. Pixels that show no object (or a hidden one) are -1 in the s
 from __future__ import annotations
 
 import math
+from collections.abc import Set as AbstractSet
 
 import mujoco
 import numpy as np
 
-from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
 from sufia.records import CameraFrame, CameraIntrinsics, opencv_camera_pose
+from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
 
 # Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
 HIDDEN_GROUP = 5
@@ -44,7 +45,7 @@ def _subtree_bodies(model: mujoco.MjModel, root: int) -> set[int]:
 
 
 class Endoscope:
-    def __init__(self, model: mujoco.MjModel, scene: Scene, hidden: set[str] = frozenset(), camera: str = CAMERA_NAME):
+    def __init__(self, model: mujoco.MjModel, scene: Scene, hidden: AbstractSet[str] = frozenset(), camera: str = CAMERA_NAME):
         self.model = model
         self.camera = camera
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
@@ -62,7 +63,7 @@ class Endoscope:
         self._option = mujoco.MjvOption()
         self._preview: mujoco.Renderer | None = None
 
-    def _assign(self, index: int, obj: SceneObject, hidden: set[str]) -> None:
+    def _assign(self, index: int, obj: SceneObject, hidden: AbstractSet[str]) -> None:
         model = self.model
         if obj.body is not None:
             root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.body)

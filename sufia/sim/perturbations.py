@@ -46,7 +46,7 @@ class Perturbations:
     slips: list[GraspSlip]
 
     @classmethod
-    def parse(cls, specs: Iterable[dict], object_names: Sequence[str]) -> "Perturbations":
+    def parse(cls, specs: Iterable[dict], object_names: Sequence[str]) -> Perturbations:
         moves, hidden, slips = [], set(), []
         for index, spec in enumerate(specs):
             where = f"perturbation #{index} {spec!r}"
@@ -56,7 +56,7 @@ class Perturbations:
             if kind not in KINDS:
                 raise UsageError(f"{where}: unknown kind {kind!r}; valid: {', '.join(KINDS)}")
             obj = spec.get("object")
-            if obj not in object_names:
+            if not isinstance(obj, str) or obj not in object_names:
                 raise UsageError(f"{where}: unknown object {obj!r}; valid: {', '.join(object_names)}")
             allowed = {"kind", "object"} | {
                 "move_object": {"trigger_distance", "offset"},
