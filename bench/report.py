@@ -26,8 +26,8 @@ from sufia.reports.audit import build_audit
 from sufia.reports.render_audit import render_audit_html
 from sufia.reports.render_html import render_html
 from sufia.reports.report import report_from_store
-from sufia.store.integrity import verify_trial
 from sufia.store.store import Store
+from sufia.store.verification import verify_trial
 
 
 def timed(function, repeat: int) -> float:

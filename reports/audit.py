@@ -34,10 +34,10 @@ from sufia.reports.audit_summary import audit_summary
 from sufia.reports.failure import ClassifiedTrial, classify
 from sufia.reports.tables import model_label
 from sufia.sim.images import segmentation_image
-from sufia.store.integrity import verify_trial
 from sufia.store.store import Store
 from sufia.store.summary import TrialSummary
 from sufia.store.timeline import TimelineEntry, timeline
+from sufia.store.verification import verify_trial
 
 
 @dataclass

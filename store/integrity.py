@@ -1,14 +1,11 @@
-"""Verification of a stored trial: re-derive what the index, the file's integrity metadata and
-the signed manifest claim (the hash chain of :mod:`sufia.store.chain` among it) and say what differs.
-The checks themselves, against the ledger too, are in :mod:`sufia.store.verification`."""
+"""The report of a trial's verification: each check made and each difference found.
+
+The checks themselves (file, ledger, index rows, signature) are in :mod:`sufia.store.verification`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from sufia.store.store import Store
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -44,10 +41,3 @@ class IntegrityReport:
         return {"trial_id": self.trial_id, "file": self.file, "ok": self.ok, "signature": self.signature,
                 "checked": self.checked,
                 "differences": [{"what": d.what, "recorded": d.recorded, "found": d.found} for d in self.differences]}
-
-
-def verify_trial(store: Store, trial_id: str) -> IntegrityReport:
-    """Re-derive everything the ledger, the index and the file's metadata claim about a trial (verification.py)."""
-    from sufia.store.verification import verify_trial as verify_against_store
-
-    return verify_against_store(store, trial_id)

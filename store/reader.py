@@ -24,6 +24,7 @@ from sufia.store.file_seal import CHAIN_V1, AttachmentDigest, attachment_digest,
 from sufia.store.ros_channels import CLOCK_METADATA, read_epoch
 
 INTEGRITY_METADATA = "sufia.integrity"
+REPAIR_METADATA = "sufia.repair"  # written by `sufia store repair` into the file it rewrites
 R = TypeVar("R")
 
 
@@ -75,6 +76,13 @@ class TrialFile:
     @property
     def trial_id(self) -> str:
         return self.header.trial_id
+
+    @property
+    def status(self) -> str:
+        """The index status the file itself implies: complete, repaired (by `store repair`) or incomplete."""
+        if self.complete:
+            return "complete"
+        return "repaired" if REPAIR_METADATA in self.metadata else "incomplete"
 
     def records_of(self, cls: type[R]) -> list[R]:
         """The records of one type, in emission order: ``trial.records_of(ApiCall)`` is a list[ApiCall]."""
@@ -170,7 +178,7 @@ def read_trial_file(path: Path, require_complete: bool = False, sensors: bool = 
     outcome = next((r for r in reversed(records) if isinstance(r, TrialOutcome)), None)
     complete = footer and INTEGRITY_METADATA in metadata
     if not complete and problem is None:
-        repair = metadata.get("sufia.repair")
+        repair = metadata.get(REPAIR_METADATA)
         problem = (f"repaired by `sufia store repair`: the recorder did not finish; {repair.get('messages')} messages "
                    f"survived (original sha256 {repair.get('original_sha256')})") if repair else \
             "file has no footer: the recorder did not finish"

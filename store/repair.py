@@ -23,9 +23,9 @@ from mcap.writer import CompressionType, Writer
 
 from sufia.errors import UsageError
 from sufia.store.errors import CorruptTrialFile
+from sufia.store.reader import REPAIR_METADATA
 from sufia.store.recorder import DEFAULT_CHUNK_SIZE, MCAP_LIBRARY, MCAP_PROFILE, file_sha256
 
-REPAIR_METADATA = "sufia.repair"
 BACKUP_SUFFIX = ".mcap.incomplete"
 
 

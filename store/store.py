@@ -256,13 +256,11 @@ class Store:
 
     def index_file(self, trial: TrialFile) -> TrialSummary:
         from sufia.store.recorder import file_sha256
-        from sufia.store.repair import REPAIR_METADATA
         from sufia.store.summarize import SummaryBuilder
 
         builder = SummaryBuilder(trial.header, str(trial.path.relative_to(self.path)))
         for record, log_time in zip(trial.records, trial.log_times_ns):
             builder.add(record, log_time)
-        status = "complete" if trial.complete else ("repaired" if REPAIR_METADATA in trial.metadata else "incomplete")
-        summary = builder.summary(status, file_sha256(trial.path))
+        summary = builder.summary(trial.status, file_sha256(trial.path))
         self.index.put_trial(summary, **builder.index_kwargs(trial.chain_head, trial.message_count))
         return summary

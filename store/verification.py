@@ -18,7 +18,6 @@ from sufia.store.errors import CorruptTrialFile, TrialNotFound
 from sufia.store.file_seal import CHAIN_V1, INTEGRITY_KEYS
 from sufia.store.integrity import IntegrityReport
 from sufia.store.ledger import LedgerState
-from sufia.store.repair import REPAIR_METADATA
 from sufia.store.ros_channels import CLOCK_METADATA, clock_metadata, epoch_ns
 from sufia.store.signing_policy import check_head, key_fingerprint, keys_in_force
 
@@ -131,7 +130,7 @@ def _check_file(report: TrialVerification, trial: TrialFile, trial_id: str) -> N
     if not trial.complete:
         report.differ("file", "complete", trial.problem)
         return
-    from sufia.store.reader import INTEGRITY_METADATA
+    from sufia.store.reader import INTEGRITY_METADATA, REPAIR_METADATA
 
     written = trial.metadata.get(INTEGRITY_METADATA, {})
     report.check("chain_head", written.get("chain_head"), trial.chain_head)
@@ -174,7 +173,7 @@ def _check_row(store: Store, report: TrialVerification, trial: TrialFile, row: d
     builder = SummaryBuilder(trial.header, row["file"])
     for record, log_time in zip(trial.records, trial.log_times_ns):
         builder.add(record, log_time)
-    status = "complete" if trial.complete else ("repaired" if REPAIR_METADATA in trial.metadata else "incomplete")
+    status = trial.status
     from_file = builder.summary(status, row["file_sha256"]).model_dump()
     for name, found in from_file.items():
         if name not in SUMMARY_FIELDS_NOT_FROM_FILE:

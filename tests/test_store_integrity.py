@@ -11,10 +11,10 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from sufia.store.integrity import verify_trial
 from sufia.store.signing import SIGNING_KEY_ENV, manifest_path
 from sufia.store.store import Store
 from sufia.store.synthetic import StreamConfig, record_trial
+from sufia.store.verification import verify_trial
 
 SMALL = StreamConfig(duration_s=0.5, frame_rate_hz=2.0, resolution=64)
 
