@@ -130,3 +130,33 @@ def _ground_truth(poses: list[ObjectPoses], name: str, sim_time: float) -> np.nd
         return None
     nearest = min(candidates, key=lambda p: abs(p.sim_time_s - sim_time))
     return np.asarray(nearest.poses[name][0], dtype=float)
+
+
+def screen_perception(store, trial_ids: list[str], perception: str) -> list[dict[str, Any]]:
+    """Offline replay of ``perception`` over the trials, summed per needle variant and object queried:
+    frames, the share where the object was found, the median box-centre error against ground truth,
+    and the same median for the modules the frames were recorded with."""
+    groups: dict[tuple[str, str], list[tuple[QueryComparison, str]]] = {}
+    for trial_id in trial_ids:
+        variant = store.get(trial_id).variant or "-"
+        try:
+            report = offline_perception_replay(store, trial_id, perception)
+        except UsageError as exc:
+            if "no recorded perception frames" in str(exc):
+                continue
+            raise
+        for query in report.queries:
+            groups.setdefault((variant, query.query), []).append((query, report.recorded_perception))
+    rows = []
+    for (variant, query_name), queries in sorted(groups.items()):
+        errors = [q.replayed_error_m for q, _ in queries if q.replayed_error_m is not None]
+        recorded_errors = [q.recorded_error_m for q, _ in queries if q.recorded_error_m is not None]
+        rows.append({
+            "variant": variant, "object": query_name, "frames": len(queries),
+            "found": sum(1 for q, _ in queries if q.replayed),
+            "found_rate": sum(1 for q, _ in queries if q.replayed) / len(queries),
+            "median_error_m": float(np.median(errors)) if errors else None,
+            "recorded_modules": sorted({module for _, module in queries}),
+            "recorded_median_error_m": float(np.median(recorded_errors)) if recorded_errors else None,
+        })
+    return rows

@@ -86,12 +86,29 @@ def provenance_warnings(header, attachments: dict[str, bytes], workspace) -> lis
     for key in ("sufia", "mujoco"):
         if header.versions.get(key) != now.get(key):
             warnings.append(f"recorded with {key} {header.versions.get(key)}, replaying with {key} {now.get(key)}")
+    recorded_weights = header.versions.get("perception_model_sha256")
+    if recorded_weights is not None:
+        warnings.extend(_perception_weights_warning(header.perception, recorded_weights))
     if recorded_model_bytes(attachments) != workspace.model_bytes:
         warnings.append(
             f"scene differs: the recorded scene (sha256 {header.scene_sha256[:12]}…) compiles to another model than the "
             f"one this software builds (scene sha256 {workspace.scene_sha256[:12]}…)"
         )
     return warnings
+
+
+def _perception_weights_warning(perception: str, recorded_sha256: str) -> list[str]:
+    """A learned perception module whose weights are not the recorded ones (the file was retrained or replaced)."""
+    from sufia.perception.base import get_perception, perception_provenance
+
+    try:
+        now = perception_provenance(get_perception(perception)).get("perception_model_sha256")
+    except UsageError as exc:  # the model file is gone: the replay itself reports it
+        return [f"perception {perception}: {exc}"]
+    if now != recorded_sha256:
+        return [f"perception weights differ: recorded with {perception} sha256 {recorded_sha256[:12]}…, "
+                f"replaying with sha256 {(now or 'none')[:12]}…"]
+    return []
 
 
 def recorded_model_bytes(attachments: dict[str, bytes]) -> bytes | None:

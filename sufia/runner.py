@@ -121,6 +121,7 @@ def run_trial(
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
     from sufia.planner.loop import PlannerLoop
     from sufia.planner.sandbox_process import SandboxLimits, check_confinement
+    from sufia.perception.base import perception_provenance
     from sufia.planner.sandbox_server import fork_server
     from sufia.records import ModelInfo, TrialHeader
 
@@ -153,7 +154,7 @@ def run_trial(
         surgeon=spec.surgeon,
         llm_parameters=parameters,
         scene_sha256=workspace.scene_sha256,
-        versions=trial_versions(scenario.grasp),
+        versions={**trial_versions(scenario.grasp), **perception_provenance(perception)},
         host=current_host(),
         operator=current_operator(spec.operator),
         started_at=utc_now_iso(),

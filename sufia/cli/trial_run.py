@@ -106,7 +106,7 @@ def run(
     trials: int = typer.Option(1, min=1, help="Number of trials; seeds are seed, seed+1, ..."),
     seed: int = typer.Option(0, help="Seed of the first trial."),
     variant: str | None = typer.Option(None, help="Needle variant N1-N5 (needle tasks)."),
-    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation, color or an installed plugin."),
+    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation, color, learned, onnx:PATH (docs/perception-onnx.md) or an installed plugin."),
     prompt: Path | None = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
@@ -133,6 +133,8 @@ def run(
     get_task(task).resolve_variant(variant)
     if get_model_spec(model).provider == "recorded":
         raise UsageError("model 'recorded' serves a recorded trial's answers: use `sufia replay ID`")
+    if perception.startswith("onnx:"):  # recorded absolute, so a replay from elsewhere finds the same file
+        perception = "onnx:" + str(Path(perception[len("onnx:"):]).expanduser().resolve())
     get_perception(perception)
     from sufia.sim.grasp import grasp_rule_name
 

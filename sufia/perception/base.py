@@ -69,4 +69,18 @@ def perception_names() -> list[str]:
 
 
 def get_perception(name: str) -> PerceptionModule:
+    """The module registered as ``name``, or for ``onnx:PATH`` the ONNX model at PATH."""
+    if name.startswith("onnx:"):
+        from sufia.perception.onnx_model import OnnxPerception, onnx_path
+
+        path = onnx_path(name)
+        assert path is not None
+        return OnnxPerception(path)
     return PERCEPTION.load(name)()
+
+
+def perception_provenance(module: PerceptionModule) -> dict[str, str]:
+    """What the trial header's versions record about a module's weights (a learned module's
+    model file and its sha256), so a replay names exactly which weights ran; {} for others."""
+    provenance = getattr(module, "provenance", None)
+    return dict(provenance()) if callable(provenance) else {}
