@@ -159,8 +159,8 @@ def intersection_over_union(predicted: list[np.ndarray], truth: list[np.ndarray]
 def train(data: Path, out: Path, options: TrainOptions = TrainOptions(),
           progress: Callable[[int, int, float], None] | None = None) -> TrainResult:
     """Train on the data set at ``data`` and write the ONNX model to ``out``."""
+    manifest = read_manifest(data)  # a bad --data is reported before torch loads (seconds)
     torch = _require_torch()
-    manifest = read_manifest(data)
     train_frames, validation_frames, validation_trials = split_by_trial(
         manifest["frames"], options.validation_fraction, options.seed)
     if not train_frames:
@@ -191,12 +191,13 @@ def train(data: Path, out: Path, options: TrainOptions = TrainOptions(),
         loss.backward()
         optimiser.step()
         schedule.step()
-        running.append(float(loss))
+        value = loss.item()
+        running.append(value)
         if len(running) == chunk or step == options.steps - 1:
             result.losses.append(round(float(np.mean(running)), 5))
             running = []
         if progress is not None:
-            progress(step + 1, options.steps, float(loss))
+            progress(step + 1, options.steps, value)
 
     network.eval()
     evaluated = validation_frames or train_frames  # a one-trial data set: IoU on what it trained on
