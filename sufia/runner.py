@@ -118,10 +118,10 @@ def run_trial(
 ):
     """Run one trial and record it; returns the index summary."""
     from sufia.llm.prompt import prompt_info
+    from sufia.perception.base import perception_provenance
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
     from sufia.planner.loop import PlannerLoop
     from sufia.planner.sandbox_process import SandboxLimits, check_confinement
-    from sufia.perception.base import perception_provenance
     from sufia.planner.sandbox_server import fork_server
     from sufia.records import ModelInfo, TrialHeader
 

@@ -95,7 +95,8 @@ def _clean(mask: np.ndarray, thin: bool) -> np.ndarray:
 
 def _without_specks(mask: np.ndarray) -> np.ndarray:
     """``mask`` without components of fewer than MIN_FRAGMENT_PX pixels (lone highlight pixels)."""
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    count, components, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    labels = np.asarray(components, dtype=np.intp)  # cv2's stubs type it Mat | ndarray, which numpy's indexing refuses
     keep = np.zeros(count, dtype=bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= MIN_FRAGMENT_PX
     return np.where(keep[labels], mask, 0).astype(np.uint8)
@@ -104,7 +105,8 @@ def _without_specks(mask: np.ndarray) -> np.ndarray:
 def _highlights_touching(hsv: np.ndarray, coloured: np.ndarray) -> np.ndarray:
     """Near-white connected regions that touch ``coloured`` (uint8 mask, 0 or 255)."""
     highlight = class_mask(hsv, COLOR_CLASSES["needle"])
-    count, labels = cv2.connectedComponents(highlight, connectivity=8)
+    count, components = cv2.connectedComponents(highlight, connectivity=8)
+    labels = np.asarray(components, dtype=np.intp)
     size = 2 * HIGHLIGHT_MARGIN_PX + 1
     near = cv2.dilate(coloured, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
     touching = np.zeros(count, dtype=bool)

@@ -80,7 +80,9 @@ def build_network(width: int, classes: int = len(CLASS_IDS)):
         return nn.Sequential(nn.Conv2d(inputs, outputs, 3, stride=stride, padding=1), nn.ReLU(inplace=True),
                              nn.Conv2d(outputs, outputs, 3, padding=1), nn.ReLU(inplace=True))
 
-    class TinyUNet(nn.Module):
+    module_base: Any = nn.Module  # torch is not analysed by mypy (pyproject.toml), so its classes are Any
+
+    class TinyUNet(module_base):
         def __init__(self) -> None:
             super().__init__()
             self.level1 = block(3, width)
