@@ -128,3 +128,9 @@ def test_shipped_model_lifts_the_needle_replays_identically_and_names_its_weight
         report = replay_trial(store, summary.id)
         assert report.identical and not report.warnings, report.as_dict()
         assert store.read_trial(report.replay_id).header.versions["perception_model_sha256"] == file_sha256(SHIPPED_MODEL)
+
+
+def test_the_cli_starts_without_torch_or_onnxruntime():
+    script = "import sys, sufia.cli.main; print(sorted({'torch', 'onnxruntime', 'onnx'} & set(sys.modules)))"
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "[]", done.stderr

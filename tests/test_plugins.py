@@ -55,7 +55,7 @@ def test_each_kind_is_listed_by_one_call_with_who_declares_it():
     rows = json.loads(done.stdout)["plugins"]
     by_kind = {kind: {r["name"] for r in rows if r["kind"] == kind} for kind in ("task", "perception", "provider")}
     assert by_kind["task"] == {"needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion"} == set(task_names())
-    assert by_kind["perception"] == {"sim-segmentation", "color"}
+    assert by_kind["perception"] == {"sim-segmentation", "color", "learned"}
     assert by_kind["provider"] == {"openai", "anthropic", "scripted", "recorded"}
     assert all(r["origin"].startswith("distribution sufia ") for r in rows)
     unknown = sufia("plugins", "--kind", "robot")
