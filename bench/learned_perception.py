@@ -6,7 +6,8 @@ Frames: the initial endoscope frame of needle_lift for N1-N5 and seeds 0..seeds-
 model was trained on seeds 100+ only, scripts/train_learned.sh). Ground truth, as in
 tests/test_perception_tasks.py: the needle body origin for the semicircles N1-N3 (the centre of
 their centreline's box), the tightest box of the true centreline for the irregular N4-N5. A needle
-is found when the module reports at least one; its error is that of the nearest detection.
+is found when the module reports at least one; its error is that of the nearest detection, and
+"extra" counts detections more than 10 mm from the needle (false instances a planner could pick).
 Target (issue 14): learned median <= 2 mm and >= 95 % found. Prints JSON.
 """
 
@@ -27,6 +28,7 @@ from sufia.tasks.needles import VARIANTS, needle_spec
 SEMICIRCLES = ("N1", "N2", "N3")
 TARGET_MEDIAN_M = 0.002
 TARGET_FOUND = 0.95
+EXTRA_DISTANCE_M = 0.01
 
 
 def needle_truth(workspace, variant: str) -> np.ndarray:
@@ -47,6 +49,7 @@ def main() -> None:
     task = get_task("needle_lift")
     errors: dict[str, dict[str, list[float | None]]] = {m: {v: [] for v in VARIANTS} for m in modules}
     milliseconds: dict[str, list[float]] = {m: [] for m in modules}
+    extra: dict[str, int] = {m: 0 for m in modules}
     for variant in VARIANTS:
         for seed in range(args.seeds):
             with task.build(task.sample_scenario(seed, variant)) as workspace:
@@ -55,6 +58,7 @@ def main() -> None:
                 started = time.perf_counter()
                 found = module.detect(frame, "needle")
                 milliseconds[name].append((time.perf_counter() - started) * 1000)
+                extra[name] += sum(float(np.linalg.norm(d.position - truth)) > EXTRA_DISTANCE_M for d in found)
                 errors[name][variant].append(
                     min(float(np.linalg.norm(d.position - truth)) for d in found) if found else None)
     result: dict = {"seeds": args.seeds, "variants": list(VARIANTS), "modules": {}}
@@ -71,7 +75,8 @@ def main() -> None:
         found = len(measured) / len(every)
         result["modules"][name] = {
             "found": round(found, 4), "median_error_mm": None if median is None else round(1000 * median, 3),
-            "median_detect_ms": round(statistics.median(milliseconds[name]), 1), "by_variant": per_variant,
+            "median_detect_ms": round(statistics.median(milliseconds[name]), 1), "extra_detections": extra[name],
+            "by_variant": per_variant,
             "meets_target": median is not None and median <= TARGET_MEDIAN_M and found >= TARGET_FOUND,
         }
     print(json.dumps(result, indent=2))

@@ -36,8 +36,10 @@ OBJECT_CLASSES = tuple(name for name in CLASS_IDS if name != "background")
 # across a needle cuts it in two.
 THIN_CLASSES = frozenset({"needle"})
 THIN_GROUPING_PX = 15
-# Fewer pixels than this is a speck, not an object.
-MIN_INSTANCE_PIXELS = {"needle": 15, "vessel": 40, "shunt": 40, "tube": 40}
+# Fewer pixels than this is a speck, not an object. A whole needle covers 240+ pixels of a 512 x 512
+# frame (one held in the jaws too); the shipped model's steady false positives, scattered pixels
+# along the pad's edge, come to at most 84: 100 keeps the one and drops the other.
+MIN_INSTANCE_PIXELS = {"needle": 100, "vessel": 40, "shunt": 40, "tube": 40}
 ONNX_PREFIX = "onnx:"
 SHIPPED_MODEL = Path(__file__).with_name("models") / "learned-needle.onnx"
 
