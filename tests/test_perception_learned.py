@@ -72,32 +72,22 @@ def test_dataset_refuses_an_existing_data_set_and_a_filter_matching_nothing(reco
 
 def test_training_lowers_the_loss_and_exports_a_model_that_runs(recorded, tmp_path):
     pytest.importorskip("torch")
-    from sufia.perception.train import TrainOptions, train
-
     root, _, _ = recorded
-    options = TrainOptions(steps=40, batch=4, crop=48, width=4, seed=1)
-    result = train(root / "data", tmp_path / "tiny.onnx", options)
-    assert result.validation_trials and result.validation_frames > 0  # one of the two trials held out
-    assert result.losses[-1] < result.losses[0]
-    assert set(result.iou) == set(CLASS_IDS) and result.iou["background"] > 0.5
+    done = sufia("perception", "train", "--data", str(root / "data"), "--out", str(tmp_path / "tiny.onnx"),
+                 "--steps", "40", "--batch", "4", "--crop", "48", "--width", "4", "--seed", "1", store=root / "store")
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)  # stdout holds only the JSON document (the progress bar is on stderr)
+    assert result["validation_trials"] and result["validation_frames"] > 0  # one of the two trials held out
+    assert result["losses"][-1] < result["losses"][0]
+    assert set(result["iou"]) == set(CLASS_IDS) and result["iou"]["background"] > 0.5
     module = get_perception(f"onnx:{tmp_path / 'tiny.onnx'}")
-    assert module.model.sha256 == result.onnx_sha256 == file_sha256(tmp_path / "tiny.onnx")
+    assert module.model.sha256 == result["onnx_sha256"] == file_sha256(tmp_path / "tiny.onnx")
     manifest = json.loads((root / "data" / "manifest.json").read_text())
     with Store.open(root / "store") as store:
         frame = next(r.frame for r in store.read_trial(manifest["frames"][0]["trial_id"]).records if isinstance(r, FrameRecord))
     labels = module.model.labels(frame.rgb)
     assert labels.shape == frame.rgb.shape[:2] and set(np.unique(labels)) <= set(CLASS_IDS.values())
     assert isinstance(module.detect(frame, "needle"), list)
-
-
-def test_train_command_prints_iou_json(recorded, tmp_path):
-    pytest.importorskip("torch")
-    root, _, _ = recorded
-    done = sufia("perception", "train", "--data", str(root / "data"), "--out", str(tmp_path / "m.onnx"),
-                 "--steps", "3", "--batch", "2", "--crop", "32", "--width", "2", store=root / "store")
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout)
-    assert set(report["iou"]) == set(CLASS_IDS) and report["onnx_sha256"] == file_sha256(tmp_path / "m.onnx")
     missing = sufia("perception", "train", "--data", str(tmp_path), "--out", str(tmp_path / "x.onnx"), store=root / "store")
     assert missing.returncode == 2 and "not a data set" in missing.stderr
 
