@@ -70,6 +70,24 @@ def test_dataset_refuses_an_existing_data_set_and_a_filter_matching_nothing(reco
     assert none.returncode == 2 and "no complete trials match" in none.stderr
 
 
+def test_screen_runs_a_model_on_every_recorded_frame_per_variant_and_object(recorded):
+    root, ids, _ = recorded
+    done = sufia("perception", "screen", "--perception", "learned", "--where", "task=needle_lift", "--format", "json",
+                 store=root / "store")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)["rows"]
+    with Store.open(root / "store") as store:
+        queries = sum(1 for i in ids for r in store.read_trial(i).records
+                      if isinstance(r, FrameRecord) and r.meta.reason == "perception")
+    assert [(r["variant"], r["object"]) for r in rows] == [("N1", "needle"), ("N4", "needle")]
+    assert sum(r["frames"] for r in rows) == queries
+    for row in rows:
+        assert row["recorded_modules"] == ["sim-segmentation"] and row["recorded_median_error_m"] is not None
+        # Ground truth is the body origin (/tf), which for the irregular N4 is ~2.5 mm off the box centre any
+        # module reports; the learned module is off by ~6 mm more where the instrument hides part of the needle.
+        assert row["found_rate"] == 1.0 and row["median_error_m"] < 0.01, row
+
+
 def test_training_lowers_the_loss_and_exports_a_model_that_runs(recorded, tmp_path):
     pytest.importorskip("torch")
     root, _, _ = recorded
