@@ -142,3 +142,25 @@ def test_the_cli_starts_without_torch_or_onnxruntime():
     script = "import sys, sufia.cli.main; print(sorted({'torch', 'onnxruntime', 'onnx'} & set(sys.modules)))"
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == "[]", done.stderr
+
+
+def test_a_replay_names_weights_that_changed_since_the_recording(tmp_path):
+    onnx = pytest.importorskip("onnx")
+    weights = tmp_path / "needle.onnx"
+    weights.write_bytes(SHIPPED_MODEL.read_bytes())
+    with Store.open(tmp_path / "store", create=True) as store:
+        summary = run_trial(TrialSpec(task="needle_lift", seed=2, variant="N3", perception=f"onnx:{weights}"), store)
+        header = store.read_trial(summary.id).header
+        assert header.perception == f"onnx:{weights}"
+        assert header.versions["perception_model"] == str(weights)
+        assert header.versions["perception_model_sha256"] == file_sha256(SHIPPED_MODEL)
+        # The same network in a file with other bytes (a new doc string): other weights as far as provenance goes.
+        model = onnx.load(str(weights))
+        model.doc_string = "retrained"
+        changed = tmp_path / "changed" / "needle.onnx"
+        changed.parent.mkdir()
+        onnx.save(model, str(changed))
+        weights.write_bytes(changed.read_bytes())
+        report = replay_trial(store, summary.id)
+        assert any("perception weights differ" in w and file_sha256(SHIPPED_MODEL)[:12] in w for w in report.warnings), report.warnings
+        assert report.identical  # the same network: the same masks, so the same trial

@@ -60,11 +60,9 @@ def rgb_input(rgb: np.ndarray) -> np.ndarray:
 class SegmentationModel:
     """One ONNX file, loaded once: RGB image -> class id per pixel."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, sha256: str):
         self.path = Path(path)
-        if not self.path.is_file():
-            raise UsageError(f"ONNX model {str(self.path)!r} not found")
-        self.sha256 = file_sha256(self.path)
+        self.sha256 = sha256
         try:
             import onnxruntime
         except ImportError:  # a runtime dependency; a broken install says so in one line
@@ -108,10 +106,17 @@ class SegmentationModel:
         return labels.astype(np.int32)
 
 
-@cache
 def load_model(path: str) -> SegmentationModel:
-    """The model at ``path``, loaded once per process (an edited file is a new path or a new process)."""
-    return SegmentationModel(Path(path))
+    """The model at ``path``, loaded once per process and content: a file rewritten in place
+    (retrained weights) is loaded again, and its new sha256 is what a trial records."""
+    if not Path(path).is_file():
+        raise UsageError(f"ONNX model {path!r} not found")
+    return _load_model(path, file_sha256(Path(path)))
+
+
+@cache
+def _load_model(path: str, sha256: str) -> SegmentationModel:
+    return SegmentationModel(Path(path), sha256)
 
 
 def instance_masks(labels: np.ndarray, object_class: str, frame: CameraFrame | None = None) -> list[np.ndarray]:
