@@ -72,7 +72,7 @@ def test_a_legacy_file_edited_after_the_fact_still_fails_its_own_chain(legacy_st
 # normal off the closing axis; the antipodal rule waits for the squeeze to settle it, so the grasp
 # engages a few milliseconds after 0.1.0's did. The other files' grasps engage at the same step.
 LATER_GRASP = {"20261215T210840218567Z-6b0d1700": "grasp: PSM1 grasped vessel_rim"}
-RULE_CHANGE = "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
+RULE_CHANGE = "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/2"
 
 
 @pytest.mark.parametrize("trial_id", LEGACY_IDS)

@@ -74,7 +74,7 @@ def test_a_legacy_file_replays_strictly_with_no_scene_warning(tmp_path):
     handover = next(i for i in LEGACY_IDS if read_trial_file(LEGACY / "trials" / f"{i}.mcap").header.task == "needle_handover")
     shutil.copy(LEGACY / "trials" / f"{handover}.mcap", store / "trials")
     assert sufia("store", "reindex", store=store).returncode == 0
-    # The grasp rule changed since 0.1.0 (antipodal-weld/1), and strict says so; the scene did not.
+    # The grasp rule changed since 0.1.0 (antipodal-weld/2), and strict says so; the scene did not.
     refused = sufia("replay", handover, "--strict", "--format", "json", store=store)
     assert refused.returncode == 1 and "grasp rule two-jaw-contact-weld/0" in " ".join(refused.stderr.split())
     assert "scene differs" not in refused.stderr
@@ -83,5 +83,5 @@ def test_a_legacy_file_replays_strictly_with_no_scene_warning(tmp_path):
     (report,) = json.loads(replayed.stdout)["replays"]
     assert report["identical"] is True
     assert report["warnings"] == [
-        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/1"
+        "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/2"
     ]

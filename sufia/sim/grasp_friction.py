@@ -41,4 +41,3 @@ def stiffen_contacts(model: mujoco.MjModel, geoms: np.ndarray) -> None:
         model.geom_solimp[g] = SOLIMP
         model.geom_solref[g] = SOLREF
         model.geom_friction[g] = (FRICTION_COEFFICIENT, FRICTION_COEFFICIENT * PATCH_RADIUS, ROLLING_FRICTION)
-        model.geom_solmix[g] = 1.0

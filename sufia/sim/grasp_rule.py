@@ -42,7 +42,7 @@ from sufia.sim.psm import (
 )
 
 RULE_NAME = "antipodal"
-RULE_VERSION = 1
+RULE_VERSION = 2  # 2: the slip rule reads the jaws' static squeeze (1 read the damped actuator force)
 FRICTION_COEFFICIENT = 0.5  # jaw-object Coulomb friction the rule assumes (cone half-angle 26.6 degrees)
 CONE_HALF_ANGLE = math.atan(FRICTION_COEFFICIENT)
 FACE_TOLERANCE = 0.35e-3  # m: a contact point this close to the inner face's plane is on it (half the jaw's thickness)

@@ -5,8 +5,15 @@ can carry. Every 5 ms (``sufia.sim.grasp.SLIP_CHECK_STEPS``) while an arm holds 
 (lifted, or pulled clear: an object still resting on the pad is carried by the pad), the rule
 reads from the simulator:
 
-- the grip ``N``: the squeeze of the two jaw actuators (their torques over the distance from the
-  jaws' hinge to the grasp), which contact forces at the jaw rims measure only intermittently;
+- the grip ``N``: the squeeze of the two jaw servos (their static torques, the position term
+  ``kp (q - q_cmd)`` without the damping term, over the distance from the jaws' hinge to the
+  grasp), which contact forces at the jaw rims measure only intermittently. The damping term is
+  left out because, with soft contacts, a closing jaw runs on into the object for a few
+  milliseconds after the weld engages; while it decelerates, damping cancels (even reverses) the
+  servo's force although a rigid jaw would be at rest and squeezing fully. Rule version 1 read the
+  whole actuator force and so let thin or long needles (N4, N5) slip at 15 degrees of yaw error
+  in the first milliseconds of the lift, with a "grip" of 0.14-0.28 N instead of the 2.3 N the
+  settled jaws apply;
 - the load: the force the grasp (weld and jaw contacts together) exerts on the object, less its
   component along the closing axis, which the jaw faces take directly. It is the object's weight,
   the lift's acceleration and anything pulling on it (the vessel's springs);
@@ -100,10 +107,20 @@ def jaw_forces(model, data, contact_indices, object_body: int) -> np.ndarray:
     return on_object
 
 
+def static_squeeze(model, data, actuator: int) -> float:
+    """The jaw servo's position term (N m): what a jaw at rest on the object presses with.
+
+    The servo's damping term is left out. Soft contacts let a closing jaw run on into the object for a
+    few milliseconds after the grasp engages, and while it decelerates the damping term cancels most of
+    the servo's force (even reverses it), although a rigid jaw would be at rest and pressing fully.
+    Reading the whole actuator force then made every grasp look gripless for those milliseconds."""
+    return float(data.actuator_force[actuator]) - float(model.actuator_biasprm[actuator, 2]) * float(data.actuator_velocity[actuator])
+
+
 def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices, jaw_actuators) -> GraspLoad:
     axis = data.xmat[tool_body].reshape(3, 3) @ frame.closing_axis_local
     from_jaws = jaw_forces(model, data, contact_indices, object_body)
-    squeeze = sum(abs(float(data.actuator_force[a])) for a in jaw_actuators) / frame.lever
+    squeeze = sum(abs(static_squeeze(model, data, a)) for a in jaw_actuators) / frame.lever
     grip = squeeze if contact_indices else 0.0
     force = weld_force(data, eq_id) + from_jaws
     tangential = force - (force @ axis) * axis

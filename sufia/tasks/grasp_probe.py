@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from sufia.sim.psm import JAW_OPEN
+from sufia.sim.psm import JAW_HALF_LENGTH, JAW_OPEN
 from sufia.tasks.base import get_task
 
 PROBES = ("needle", "vessel_rim", "shunt")
@@ -30,7 +30,16 @@ LIFT = 0.025  # m: needle and shunt are lifted this far
 PULL = 0.005  # m: the vessel rim is pulled this far outward (-x), the task's motion...
 RIM_LIFT = 0.002  # m: ...then this far up, which pushing with a jaw cannot do
 HOLD_S = 0.3
+# m: the rim is grasped with the jaw tips this far below its top, so that the wall fills the jaws from
+# 2 mm below their hinge to their tips. The task's "15 mm below the left point" would put the hinge
+# 4.8 mm below the top of the wall (the jaws are 10.2 mm long): only soft contacts let a wall pass
+# through the jaws' root; with stiff ones (--grasp friction) the jaws stop on the wall's top.
+RIM_REACHABLE_DEPTH = 2 * JAW_HALF_LENGTH - 0.002
 HELD_TOLERANCE = 0.0015  # m: the object's material point at the grasp must have followed the tip within this
+# m: the descent must bring the tip this close to the grasp point. Jaws that stop short (landed on the
+# object, or wedged open on it at their opening limit) rest on it rather than around it: whatever they
+# then drag along, pressed from above, is pushed, not held between them.
+REACH_TOLERANCE = 0.0015
 
 
 @dataclass(frozen=True)
@@ -118,6 +127,8 @@ class GraspProbe:
         ws.sink = events
         c = ws.controller
         c.move_to(arm, tuple(point), yaw, speed=DESCENT_SPEED)
+        ws._refresh()
+        self.last_reach_error = float(np.linalg.norm(ws.tip_pose(arm).position - point))
         c.close_jaw(arm)
         tip_before = ws.tip_pose(arm).position
         body = self._body()
@@ -136,7 +147,11 @@ class GraspProbe:
         followed = float(np.linalg.norm(moved_object - moved_tip)) < HELD_TOLERANCE
         engaged = events.count("grasp") > 0
         slipped = events.count("release") > 0
-        if held and followed:
+        reached = self.last_reach_error <= REACH_TOLERANCE
+        if not reached:
+            reason = (f"not grasped: the jaws stopped {self.last_reach_error * 1e3:.1f} mm from the grasp point, resting on the "
+                      "object instead of around it")
+        elif held and followed:
             reason = "held"
         elif slipped:
             reason = "slipped"
@@ -147,7 +162,7 @@ class GraspProbe:
         else:
             reason = "held but the object did not follow the jaws"
         slip = events.first("release")
-        return ProbeResult(held and followed, engaged, slipped, reason,
+        return ProbeResult(reached and held and followed, engaged, slipped, reason,
                            None if slip is None else {"sim_time_s": slip.sim_time_s, **slip.detail})
 
     def _body(self) -> int:
