@@ -6,9 +6,10 @@ when the grasp is earned. While a close command is pending, every step the antip
 the object, contact normals inside the friction cone of the closing axis, a cross-section that
 fits the jaws. A needle pinched along its wire, a shunt pressed end to end or a rim touched by
 the jaw tips is not grasped: the jaws keep colliding with it and push it. The squeeze may turn an
-object into the jaws, as friction does (see ALIGNED_ANGLE and ALIGN_LIMIT), but once a jaw tip
-has pressed on the object, or the faces first met it too far off the closing axis, that close
-grasps nothing. Once engaged, the weld holds the object at the relative pose it had at that
+object into the jaws, as friction does (see ALIGNED_ANGLE): jaws closing obliquely on a free wire
+slide along it and turn it square, however far off they met it, as the stiff-contact friction grasp
+does; the rule judges the contacts once the turning stops. Once a jaw tip has pressed on the
+object, that close grasps nothing (the jaws ride on it instead of closing around it). Once engaged, the weld holds the object at the relative pose it had at that
 moment, until the jaw is commanded open, a ``grasp_slip`` perturbation fires, or the grasp slips
 under its load by the deterministic rule of :mod:`sufia.sim.grasp_slip` (a marginal grasp: near
 the cone's edge, or far from the centre of mass).
@@ -24,7 +25,6 @@ record it (``versions["grasp_rule"]``), so a replay under another rule says so.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -43,9 +43,6 @@ GRASP_RULE = {"weld": f"{grasp_rule.RULE_NAME}-weld/{grasp_rule.RULE_VERSION}", 
 # then the jaws keep aligning the object, as they do with friction alone.
 ALIGNED_ANGLE = grasp_rule.CONE_HALF_ANGLE / 2
 ANGLE_PROGRESS = 1e-3  # rad per step
-# The squeeze turns an object only so far: if the jaws' faces first meet it further than this
-# from the closing axis, they push it along instead, and that close grasps nothing.
-ALIGN_LIMIT = 2 * grasp_rule.CONE_HALF_ANGLE
 JAW_SETTLED_SPEED = 0.05  # rad/s: the jaws have stopped closing
 SLIP_CHECK_STEPS = 5  # the slip rule reads the load every 5 steps (5 ms): deterministic, and cheap
 # What trial files recorded before the rule was versioned used: a weld on any two-jaw contact.
@@ -70,7 +67,7 @@ class ArmGrip:
     frame: grasp_slip.GraspFrame | None = None
     last_assessment: grasp_rule.GraspAssessment | None = None  # the rule's latest verdict while armed
     aligning_angle: float | None = None  # weld: the last step's contact angle while the squeeze aligns the object
-    pushed: str | None = None  # weld: why this close pushes the object instead of grasping it (a jaw tip on it, or met too far off the closing axis)
+    pushed: str | None = None  # weld: why this close pushes the object instead of grasping it (a jaw tip pressed on it)
     touch_steps: int = 0  # friction mode: consecutive steps with both jaws on the candidate object
     gone_steps: int = 0  # friction mode: consecutive steps without
     candidate: str | None = None
@@ -203,7 +200,7 @@ class GraspManager:
 
     @staticmethod
     def _note_push(grip: ArmGrip, verdict: grasp_rule.GraspAssessment) -> None:
-        """Whether this close only pushes the object: a jaw tip on it, or faces first meeting it too far off the axis."""
+        """Whether this close only pushes the object: a jaw tip pressed on it."""
         grip.last_assessment = verdict
         first_touch = grip.aligning_angle is None
         if verdict.worst_angle is not None and first_touch:
@@ -212,9 +209,6 @@ class GraspManager:
             return
         if any(c.where == "tip" for c in verdict.contacts):
             grip.pushed = verdict.reason
-        elif first_touch and verdict.worst_angle is not None and verdict.worst_angle > ALIGN_LIMIT:
-            grip.pushed = (f"the jaws met the object {math.degrees(verdict.worst_angle):.0f} deg from their closing axis, too far "
-                           f"for the squeeze to turn it (limit {math.degrees(ALIGN_LIMIT):.0f} deg): it is pushed")
 
     def _done_aligning(self, data: mujoco.MjData, arm: str, angle: float) -> bool:
         grip = self.grips[arm]

@@ -7,6 +7,9 @@ measured settings): elliptic friction cones, ``impratio`` 10, ``condim`` 6, soli
 friction: sliding ``FRICTION_COEFFICIENT``, torsional ``FRICTION_COEFFICIENT * PATCH_RADIUS``, so
 the two modes differ in mechanics only, not in assumed coefficients.
 
+Both sides of every jaw-object contact get the same settings, so MuJoCo's mixing of the two geoms'
+parameters cannot soften them (MuJoCo 4.2 has no per-geom ``solmix`` to set; 4.0 had one).
+
 The settings are applied to the compiled model (the scene's MJCF text stays that of the weld
 mode, so its hash names the scene; the trial header records the grasp mode).
 
@@ -14,6 +17,10 @@ An arm *holds* an object in this mode while its jaw is commanded closed and both
 in contact with the object for ``HOLD_DEBOUNCE_S``; it stops holding when that contact has been
 gone for ``HOLD_DEBOUNCE_S`` (or the jaw opens). Holding and letting go are reported as ``grasp``
 and ``release`` events, so a slip without an ``open_gripper`` is an execution failure here too.
+Touching is not yet holding: the grasp probe (:mod:`sufia.tasks.grasp_probe`), which the weld rule
+is calibrated with, counts a grasp only when the jaws reached around the object (the descent got
+the tip to the grasp point instead of stopping on the object) and the object's material point at
+the grasp followed the jaws through the lift.
 """
 
 from __future__ import annotations

@@ -10,6 +10,12 @@ Targets (the experts' grasps): a needle across its wire at the middle of its len
 rim 15 mm below its left point, closing across the wall; the shunt at its middle, closing across
 its axis. ``yaw_error`` turns the jaws from that yaw; ``offset`` moves the grasp point along the
 correct closing direction (off the wire, the wall or the shunt's axis).
+
+A grasp succeeds when, in either grasp mode, (1) the descent brought the tip to within
+``REACH_TOLERANCE`` of the grasp point (jaws that stop short rest on the object, wedged open on it,
+instead of closing around it), (2) the grasp manager holds the object at the end, and (3) the
+object's material point that was at the tip when the jaws closed is still there after the lift
+(it was lifted with the jaws and is still between them).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from sufia.sim.psm import JAW_HALF_LENGTH, JAW_OPEN
+from sufia.sim.psm import JAW_OPEN
 from sufia.tasks.base import get_task
 
 PROBES = ("needle", "vessel_rim", "shunt")
@@ -30,11 +36,6 @@ LIFT = 0.025  # m: needle and shunt are lifted this far
 PULL = 0.005  # m: the vessel rim is pulled this far outward (-x), the task's motion...
 RIM_LIFT = 0.002  # m: ...then this far up, which pushing with a jaw cannot do
 HOLD_S = 0.3
-# m: the rim is grasped with the jaw tips this far below its top, so that the wall fills the jaws from
-# 2 mm below their hinge to their tips. The task's "15 mm below the left point" would put the hinge
-# 4.8 mm below the top of the wall (the jaws are 10.2 mm long): only soft contacts let a wall pass
-# through the jaws' root; with stiff ones (--grasp friction) the jaws stop on the wall's top.
-RIM_REACHABLE_DEPTH = 2 * JAW_HALF_LENGTH - 0.002
 HELD_TOLERANCE = 0.0015  # m: the object's material point at the grasp must have followed the tip within this
 # m: the descent must bring the tip this close to the grasp point. Jaws that stop short (landed on the
 # object, or wedged open on it at their opening limit) rest on it rather than around it: whatever they
