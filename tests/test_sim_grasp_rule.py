@@ -28,10 +28,11 @@ def test_the_right_yaw_engages_and_the_jaws_turned_90_degrees_do_not(probe, vari
         assert right.engaged and right.success and not right.slipped, right.reason
         turned = p.run(math.pi / 2)
     # Turned 90 degrees the jaws hold nothing: either the rule refuses the grasp (the object is
-    # pushed), or, where a curved wire happens to meet both faces inside the cone, the grasp is so
-    # marginal that it slips as soon as it carries the needle (N3).
+    # pushed), or, where the jaws pinch a curved wire across its arc inside the cone, the grasp
+    # slips by the load rule as soon as it carries the needle, as the friction grasp loses it too.
     assert not turned.success, turned.reason
-    assert turned.reason.startswith("not grasped: ") or (turned.slipped and turned.slip["friction_per_newton"] < 0.1)
+    if not turned.reason.startswith("not grasped: "):
+        assert turned.slipped and turned.slip["kind"] == "slip" and turned.slip["reason"].startswith("grasp slipped: "), turned
 
 
 def test_a_grasp_point_off_the_object_grasps_nothing():
@@ -93,10 +94,13 @@ def test_a_marginal_grasp_that_slips_in_a_trial_is_an_execution_failure_and_slip
     assert slips[0] == slips[1]
 
 
-# A fixed sample across objects and yaw errors: both modes must give the same outcome.
+# A fixed sample across objects and yaw errors: both modes must give the same outcome. It includes
+# needles at 60 degrees, which the squeeze turns square in both modes. The vessel rim's grasp at the
+# task's depth (15 mm below the top, deeper than the 10.2 mm jaws) is left out: only the weld mode's
+# soft jaw contacts let the wall into the jaws' root; the stiff jaws stop on it (docs/grasp-rule.md).
 AGREEMENT_SAMPLE = [
-    ("needle", "N1", 0), ("needle", "N1", 90), ("needle", "N3", 15), ("needle", "N5", 75),
-    ("vessel_rim", None, 0), ("shunt", None, 0), ("shunt", None, 60),
+    ("needle", "N1", 0), ("needle", "N1", 90), ("needle", "N2", 60), ("needle", "N3", 15), ("needle", "N5", 75),
+    ("vessel_rim", None, 90), ("shunt", None, 0), ("shunt", None, 60),
 ]
 
 
