@@ -21,6 +21,16 @@ jaws do. ``FRICTION_COEFFICIENT`` is the documented jaw-object friction the rule
 calibrated against the friction grasp with stiff contacts (``--grasp friction``, see
 :mod:`sufia.sim.grasp_friction` and ``bench/grasp_sensitivity.py``).
 
+Versions (``RULE_VERSION``, recorded in trial headers as ``antipodal-weld/<version>``):
+
+- 1: as above; the squeeze was allowed to turn an object only if the faces first met it within
+  twice the cone angle (53 degrees), and the slip rule read the jaws' whole actuator force.
+- 2: no such limit: jaws closing obliquely on a free needle slide along the wire and turn it
+  square (as the stiff-contact friction grasp does from 45 and 60 degrees), and the rule judges
+  the contacts once the turning stops; a jaw tip pressing on the object still makes that close a
+  push. The slip rule reads the servos' static squeeze (:mod:`sufia.sim.grasp_slip`). Both change
+  decisions, so files recorded under version 1 replay with the rule change named first.
+
 The jaws' inner faces are taken from the jaw box geoms' frames (``<arm>_jaw1_geom`` has its
 inner face at local -x, ``<arm>_jaw2_geom`` at local +x), so the rule needs no extra model
 elements.
