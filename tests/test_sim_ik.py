@@ -111,3 +111,34 @@ def test_repeated_turns_never_wind_the_tool_roll_past_its_limit(workspace):
         assert ARM_LIMITS[3, 0] <= roll <= ARM_LIMITS[3, 1]
         closing = workspace.tip_rotation("PSM1")[:, 0]
         assert abs(closing[0] * np.sin(yaw) - closing[1] * np.cos(yaw)) < 0.01
+
+
+def test_path_ik_matches_the_per_sample_solve_bit_for_bit(workspace):
+    """Moves plan all their samples' analytic IK at once (ArmIK.plan_down); each sample must come
+    out exactly as solve_down gives it, errors included, or recorded trials would stop replaying."""
+    rng = np.random.default_rng(7)
+    lows, highs = np.array([-0.08, -0.08, -0.01]), np.array([0.08, 0.08, 0.12])  # some unreachable
+    solved = refused = 0
+    for arm in ("PSM1", "PSM2"):
+        ik = workspace.ik[arm]
+        for _ in range(12):
+            start, end = rng.uniform(lows, highs), rng.uniform(lows, highs)
+            yaw0, yaw1 = rng.uniform(-4, 4, 2)
+            fractions = np.arange(1, 41) / 40
+            path = ik.plan_down(start + fractions[:, None] * (end - start), yaw0 + fractions * (yaw1 - yaw0))
+            seed_single = seed_path = workspace.arm_target(arm)
+            for i in range(40):
+                s = (i + 1) / 40
+                try:
+                    seed_single = ik.solve_down(start + s * (end - start), yaw0 + s * (yaw1 - yaw0), seed_single)
+                    single = seed_single.tobytes()
+                except ReachError as exc:
+                    single = str(exc)
+                try:
+                    seed_path = path.solve(i, seed_path)
+                    batched = seed_path.tobytes()
+                except ReachError as exc:
+                    batched = str(exc)
+                assert batched == single
+                solved, refused = solved + isinstance(single, bytes), refused + isinstance(single, str)
+    assert solved > 500 and refused > 10  # both kinds of sample were compared

@@ -150,11 +150,13 @@ class Controller:
         samples = max(1, math.ceil(duration / CONTROL_PERIOD - 1e-9))
         plan: list[np.ndarray] = []
         q = q0
-        for i in range(1, samples + 1):
-            s = i / samples
-            point = start + s * (target - start)
+        # Sample i at s = i / samples, the analytic IK of all samples at once (bit for bit the per-sample solve).
+        fractions = np.arange(1, samples + 1) / samples
+        points = start + fractions[:, None] * (target - start)
+        path = self.ws.ik[arm].plan_down(points, start_yaw + fractions * (target_yaw - start_yaw))
+        for i, point in enumerate(points):
             try:
-                q = self.ws.ik[arm].solve_down(point, start_yaw + s * (target_yaw - start_yaw), q)
+                q = path.solve(i, q)
             except ReachError as exc:
                 raise ReachError(
                     f"{arm} cannot move to target {format_target(target, target_yaw)}: the straight path leaves "

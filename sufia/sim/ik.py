@@ -53,6 +53,37 @@ def _rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def _rot_x_many(angles: list[float]) -> np.ndarray:
+    out = np.zeros((len(angles), 3, 3))
+    out[:, 0, 0] = 1.0
+    c, s = [math.cos(a) for a in angles], [math.sin(a) for a in angles]
+    out[:, 1, 1], out[:, 1, 2], out[:, 2, 1], out[:, 2, 2] = c, np.negative(s), s, c
+    return out
+
+
+def _rot_y_many(angles: list[float]) -> np.ndarray:
+    out = np.zeros((len(angles), 3, 3))
+    out[:, 1, 1] = 1.0
+    c, s = [math.cos(a) for a in angles], [math.sin(a) for a in angles]
+    out[:, 0, 0], out[:, 0, 2], out[:, 2, 0], out[:, 2, 2] = c, s, np.negative(s), c
+    return out
+
+
+def _rot_z_many(angles: list[float]) -> np.ndarray:
+    out = np.zeros((len(angles), 3, 3))
+    out[:, 2, 2] = 1.0
+    c, s = [math.cos(a) for a in angles], [math.sin(a) for a in angles]
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, np.negative(s), s, c
+    return out
+
+
+def _down_rotations(yaws: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(yaws), 3, 3))
+    c, s = [math.cos(float(y)) for y in yaws], [math.sin(float(y)) for y in yaws]
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1], out[:, 2, 2] = c, s, s, np.negative(c), -1.0
+    return out
+
+
 def format_target(position, yaw: float | None = None) -> str:
     x, y, z = (float(v) for v in position)
     text = f"({x:.4f}, {y:.4f}, {z:.4f}) m"
@@ -103,6 +134,11 @@ class ArmIK:
         """Gripper pointing straight down, jaws closing along (cos yaw, sin yaw, 0)."""
         return self.solve(position, down_rotation(yaw), seed, yaw)
 
+    def plan_down(self, positions: np.ndarray, yaws: np.ndarray) -> DownPath:
+        """The analytic part of ``solve_down`` for many samples at once (a straight move's path);
+        ``DownPath.solve(i, seed)`` then finishes sample ``i`` exactly as ``solve_down`` would."""
+        return DownPath(self, np.asarray(positions, dtype=float), np.asarray(yaws, dtype=float))
+
     def _analytic(self, target: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None, label: str) -> np.ndarray:
         tool = rotation @ _SITE_FROM_TOOL  # rotation of the wrist-yaw body
         approach = -tool[:, 2]  # tool bodies point along local -z
@@ -131,6 +167,53 @@ class ArmIK:
         roll = self._nearest_roll(roll, None if seed is None else float(seed[3]))
         return np.array([yaw, pitch, insertion, roll, wrist_pitch, wrist_yaw])
 
+    def _analytic_batch(self, targets: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``_analytic`` for rows of targets and rotations, bit for bit: every array operation is the
+        per-sample one applied along a leading axis (numpy's stacked matmul runs the same BLAS call
+        per matrix, elementwise arithmetic is exact IEEE), the scalar trigonometry stays in ``math``,
+        and each row leaves the fixed-point loop at the iteration the scalar loop would.
+        Returns joints (roll not yet chosen against a seed) and a mask of rows on the RCM."""
+        n = len(targets)
+        tool = rotations @ _SITE_FROM_TOOL
+        approach = -tool[:, :, 2]
+        yaw_point = targets - WRIST_YAW_TO_TIP * approach
+        link = -approach
+        joints = np.empty((n, 6))
+        on_rcm = np.zeros(n, dtype=bool)
+        active = np.arange(n)
+        base_t = self.base_rotation.T
+        e3 = np.array([0.0, 0.0, 1.0])
+        for _ in range(30):
+            if active.size == 0:
+                break
+            pitch_point = yaw_point[active] + WRIST_PITCH_TO_YAW * link[active]
+            offset = pitch_point - self.rcm
+            distance = np.sqrt((offset[:, None, :] @ offset[:, :, None])[:, 0, 0])  # norm: the same ddot
+            close = distance < 1e-9
+            if close.any():
+                on_rcm[active[close]] = True
+                keep = ~close
+                active, offset, distance = active[keep], offset[keep], distance[keep]
+                if active.size == 0:
+                    break
+            d_base = (base_t @ (offset / distance[:, None])[:, :, None])[:, :, 0]
+            pitch = [math.asin(max(-1.0, min(1.0, -float(v)))) for v in d_base[:, 0]]
+            yaw = [math.atan2(float(a), -float(b)) for a, b in zip(d_base[:, 1], d_base[:, 2])]
+            shaft = self.base_rotation @ _rot_x_many(yaw) @ _rot_y_many(pitch)
+            m = shaft.transpose(0, 2, 1) @ tool[active]
+            wrist_pitch = [math.asin(max(-1.0, min(1.0, float(v)))) for v in m[:, 2, 1]]
+            wrist_yaw = [math.atan2(-float(a), float(b)) for a, b in zip(m[:, 2, 0], m[:, 2, 2])]
+            roll = [math.atan2(-float(a), float(b)) for a, b in zip(m[:, 0, 1], m[:, 1, 1])]
+            new_link = shaft @ _rot_z_many(roll) @ _rot_x_many(wrist_pitch) @ e3
+            step = new_link - link[active]
+            converged = np.sqrt((step[:, None, :] @ step[:, :, None])[:, 0, 0]) < 1e-12
+            link[active] = new_link
+            joints[active] = np.column_stack(
+                [yaw, pitch, distance - WRIST_PITCH_FROM_RCM, roll, wrist_pitch, wrist_yaw]
+            )
+            active = active[~converged]
+        return joints, on_rcm
+
     def _nearest_roll(self, roll: float, seed_roll: float | None) -> float:
         lo, hi = self.limits[3]
         options = [roll + k * _TWO_PI for k in (-1, 0, 1) if lo <= roll + k * _TWO_PI <= hi]
@@ -142,7 +225,14 @@ class ArmIK:
     def _errors(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         position, current = self.forward(q)
         e_pos = target - position
-        e_rot = np.asarray(0.5 * sum(np.cross(current[:, i], rotation[:, i]) for i in range(3)))  # same sum, typed
+        # 0.5 * sum over columns of cross(current[:, i], rotation[:, i]), written out in floats with
+        # np.cross's own operations in its order (a1*b2 - a2*b1, ...) and the sum's (0 + c0 + c1 + c2):
+        # the same bits, without numpy's per-call overhead (this runs once per planned sample).
+        a, b = current.T.tolist(), rotation.T.tolist()
+        x = y = z = 0
+        for (a0, a1, a2), (b0, b1, b2) in zip(a, b):
+            x, y, z = x + (a1 * b2 - a2 * b1), y + (a2 * b0 - a0 * b2), z + (a0 * b1 - a1 * b0)
+        e_rot = np.array([0.5 * x, 0.5 * y, 0.5 * z])
         return e_pos, e_rot
 
     def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray, label: str) -> np.ndarray:
@@ -175,3 +265,34 @@ class ArmIK:
                     f"{self.arm} cannot reach target {label}: {kind} "
                     f"({names[index]} would be {value:.4f}, limits {lo:g} .. {hi:g})"
                 )
+
+
+class DownPath:
+    """Samples of a gripper-down path with the analytic IK done for all of them at once; each
+    sample is finished (roll against its seed, MuJoCo check and polish, limits) one at a time, in
+    order, exactly as ``ArmIK.solve_down`` does it, errors included."""
+
+    def __init__(self, ik: ArmIK, positions: np.ndarray, yaws: np.ndarray):
+        self.ik, self.positions, self.yaws = ik, positions, yaws
+        self.rotations = _down_rotations(yaws)
+        above = positions[:, 2] >= TABLE_SURFACE
+        self.joints = np.empty((len(positions), 6))
+        self.on_rcm = np.zeros(len(positions), dtype=bool)
+        if above.any():
+            self.joints[above], self.on_rcm[above] = ik._analytic_batch(positions[above], self.rotations[above])
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def solve(self, index: int, seed: np.ndarray | None) -> np.ndarray:
+        ik, target, rotation = self.ik, self.positions[index], self.rotations[index]
+        label = format_target(target, float(self.yaws[index]))
+        if target[2] < TABLE_SURFACE:
+            raise ReachError(f"{ik.arm} cannot reach target {label}: it is inside the table (z < {TABLE_SURFACE:g} m)")
+        if self.on_rcm[index]:
+            raise ReachError(f"{ik.arm} cannot reach target {label}: it puts the wrist on the remote centre of motion")
+        q = self.joints[index].copy()
+        q[3] = ik._nearest_roll(float(q[3]), None if seed is None else float(seed[3]))
+        q = ik._polish(q, target, rotation, label)
+        ik._check_limits(q, label)
+        return q
