@@ -32,6 +32,7 @@ class AuditGroup(TyperGroup):
 
 
 audit_app = typer.Typer(
+    rich_markup_mode=None,  # plain click help: rich help formatting imports markdown and pygments (~250 ms)
     cls=AuditGroup, no_args_is_help=True, add_completion=False,
     help="Review a trial (sufia audit ID --out FILE.html|.md), annotate it, verify its integrity.",
 )

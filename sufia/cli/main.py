@@ -11,6 +11,7 @@ from sufia.cli.common import err_console
 from sufia.errors import SufiaError
 
 app = typer.Typer(
+    rich_markup_mode=None,  # plain click help: rich help formatting imports markdown and pygments (~250 ms)
     name="sufia",
     help="Record, replay, report and audit language-guided surgical robot trials (SuFIA on a simulated dVRK).",
     no_args_is_help=True,

@@ -6,14 +6,14 @@ import os
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
 from sufia.cli.common import OutputFormat, console, print_json
-from sufia.llm.registry import load_registry, user_models_file
 
 
 def list_models(user_file: Path | None = None) -> list[dict]:
     """One JSON-able row per registry entry; ``key_set`` says whether its key variable is set."""
+    from sufia.llm.registry import load_registry  # records and pydantic: not for every CLI start
+
     rows = []
     for name, spec in sorted(load_registry(user_file).items()):
         rows.append(
@@ -40,11 +40,15 @@ def register(app: typer.Typer) -> None:
         format: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
     ) -> None:
         """List the models --model accepts: provider, endpoint, key variable, default parameters."""
+        from sufia.llm.registry import user_models_file
+
         user_file = registry if registry is not None else user_models_file()
         rows = list_models(user_file)
         if format is OutputFormat.json:
             print_json({"models": rows, "user_file": str(user_file) if user_file else None})
             return
+        from rich.table import Table
+
         table = Table("name", "provider", "model id", "endpoint", "key", "description")
         for row in rows:
             key = "-" if row["api_key_env"] is None else f"{row['api_key_env']} ({'set' if row['key_set'] else 'not set'})"

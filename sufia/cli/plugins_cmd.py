@@ -3,12 +3,15 @@ the distribution that declares it. Reads only metadata: no plugin is imported.""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import typer
-from rich.table import Table
 
 from sufia.cli.common import FORMAT_OPTION, OutputFormat, console, print_json
 from sufia.errors import UnknownName
-from sufia.plugins import PluginRegistry
+
+if TYPE_CHECKING:
+    from sufia.plugins import PluginRegistry
 
 
 def plugin_kinds() -> dict[str, PluginRegistry]:
@@ -44,6 +47,8 @@ def register(app: typer.Typer) -> None:
         if format is OutputFormat.json:
             print_json({"plugins": rows})
             return
+        from rich.table import Table
+
         table = Table("kind", "name", "target", "declared by")
         for row in rows:
             table.add_row(row["kind"], row["name"], row["target"], row["origin"])

@@ -8,7 +8,6 @@ from typing import Any
 import typer
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
-from sufia.cli.workers import run_in_processes
 from sufia.errors import UsageError
 
 FILTER_KEYS = ("task", "model", "outcome", "variant", "perception")
@@ -89,6 +88,8 @@ def replay(
             err_console.print(f"replaying {i} ({index + 1}/{len(ids)})")
             reports.append(replay_trial(opened, i, **options).as_dict())
     else:
+        from sufia.cli.workers import run_in_processes
+
         reports = run_in_processes(
             _replay_one, [(str(store_path), i, options) for i in ids], workers,
             lambda job, _report, done: err_console.print(f"replayed {job[1]} ({done}/{len(ids)})"))

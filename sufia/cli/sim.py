@@ -10,7 +10,7 @@ from sufia.cli.common import OutputFormat, console, err_console, print_json
 
 
 def register(app: typer.Typer) -> None:
-    sim = typer.Typer(help="The simulated dVRK workspace: solve tasks with their experts, render scenes.", no_args_is_help=True)
+    sim = typer.Typer(rich_markup_mode=None, help="The simulated dVRK workspace: solve tasks with their experts, render scenes.", no_args_is_help=True)
 
     @sim.command("solve")
     def solve_cmd(

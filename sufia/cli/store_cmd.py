@@ -10,8 +10,8 @@ import typer
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, open_store, print_json
 from sufia.errors import CheckFailed
 
-store_app = typer.Typer(name="store", help="Maintain a trial store (MCAP files + SQLite index + ledger).", no_args_is_help=True)
-ledger_app = typer.Typer(name="ledger", help="The store's append-only ledger of finished trials.", no_args_is_help=True)
+store_app = typer.Typer(rich_markup_mode=None, name="store", help="Maintain a trial store (MCAP files + SQLite index + ledger).", no_args_is_help=True)
+ledger_app = typer.Typer(rich_markup_mode=None, name="ledger", help="The store's append-only ledger of finished trials.", no_args_is_help=True)
 
 
 @store_app.command("reindex")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from sufia.cli.common import (
 )
 from sufia.text_safety import neutralise_controls
 
-trial_app = typer.Typer(name="trial", help="Run, list and inspect trials.", no_args_is_help=True)
+trial_app = typer.Typer(rich_markup_mode=None, name="trial", help="Run, list and inspect trials.", no_args_is_help=True)
 
 
 @trial_app.command("ls")
@@ -46,7 +47,16 @@ def ls(
         trials = opened.trials(task=task, model=model, outcome=outcome.value if outcome else None, variant=variant,
                                perception=perception, parent_id=parent)
     if format == OutputFormat.json:
-        print_json({"trials": [t.model_dump(mode="json") for t in trials]})
+        if sys.stdout.isatty():
+            print_json({"trials": [t.model_dump(mode="json") for t in trials]})
+        else:  # piped: pydantic writes the compact document straight from the models (no dicts, no second pass)
+            from pydantic import TypeAdapter
+
+            from sufia.store.summary import TrialSummary
+
+            body = TypeAdapter(list[TrialSummary]).dump_json(trials)
+            sys.stdout.buffer.write(b'{"trials":' + body + b"}\n")
+            sys.stdout.flush()
         return
     rows = [{"id": t.id, "task": t.task, "model": t.model, "variant": t.variant or "", "seed": str(t.seed),
              "outcome": t.outcome + (f"/{t.failure_mode}" if t.failure_mode else ""), "steps": str(t.planning_steps),

@@ -7,11 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
-from sufia.cli.workers import run_in_processes
 from sufia.errors import UsageError
 from sufia.store.errors import StoreIOError
 
@@ -164,6 +161,8 @@ def run(
         print_json(document)
         report_infrastructure_errors(results)
         return
+    from rich.table import Table
+
     table = Table(title=f"{task} — model {model}" + (" (scripted baseline, not an LLM)" if model == "reference" else ""))
     table.add_column("id", no_wrap=True, min_width=32)  # the handle for show/replay/audit: never cut
     table.add_column("seed", justify="right")
@@ -183,6 +182,10 @@ def run(
 def _run_batch(specs, opened, store_path, results: list[dict], surgeon: str, model: str, cache: bool, workers: int,
                task: str, trials: int) -> None:
     """Run the specs, appending each finished trial's JSON to ``results`` as it finishes."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sufia.cli.workers import run_in_processes
+
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=err_console, transient=True,
                   disable=surgeon == "interactive") as progress:  # a live bar would hide the surgeon's prompt
