@@ -1,0 +1,229 @@
+"""A trial against its physical floor, and batch throughput with where the time goes: prints JSON.
+
+Floor of a trial = its simulated steps / the raw ``mj_step`` rate on the same scene (arms holding
+still, nothing else running) + its camera frames x the cost of one RGB+depth+segmentation frame
+(+ video previews x the cost of one preview). The trial is a reference (scripted) trial with
+recording on, run in this one process after a warm-up; wall time covers all of ``run_trial``
+(scene build, planning, physics, rendering, perception, recording). Median over seeds.
+
+The split (exclusive seconds per trial, nested timers subtract their children): physics (mj_step),
+render (perception frames and video previews), ik_planning (straight-line move planning),
+perception (detect_object less its render), recording (the recorder's emit/write/finish),
+llm_sandbox (the planner backend and the planner-code worker less the API calls it makes),
+other (scene build, the loop, everything else).
+
+Batch throughput: a real ``sufia trial run --trials N`` process, trials per CPU-second (user+sys of
+the process and its children); start-up is the CPU of a ``--trials 1`` process less one trial's.
+
+    python bench/floor.py [--quick] [--tasks needle_lift ...] [--seeds 5] [--batch 20]
+
+The machine is shared: quote medians and ratios from one run, and say how loaded it was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+import mujoco
+
+import sufia  # noqa: F401  (selects the EGL renderer)
+from sufia.tasks.base import get_task, task_names
+
+CATEGORIES = ("physics", "render", "ik_planning", "perception", "recording", "llm_sandbox")
+
+
+class Split:
+    """Exclusive wall time per category: a timed call nested in another is taken out of its parent."""
+
+    def __init__(self) -> None:
+        self.totals = dict.fromkeys(CATEGORIES, 0.0)
+        self._stack: list[list[float]] = []  # [start, time spent in timed children]
+
+    def wrap(self, owner, name: str, category: str, stack: ExitStack) -> None:
+        original = getattr(owner, name)
+        split = self
+
+        def timed(*args, **kwargs):
+            split._stack.append([time.perf_counter(), 0.0])
+            try:
+                return original(*args, **kwargs)
+            finally:
+                started, children = split._stack.pop()
+                spent = time.perf_counter() - started
+                split.totals[category] += spent - children
+                if split._stack:
+                    split._stack[-1][1] += spent
+
+        setattr(owner, name, timed)
+        stack.callback(setattr, owner, name, original)
+
+
+def instrument(split: Split, stack: ExitStack) -> None:
+    from sufia.planner import api, loop, sandbox_process
+    from sufia.planner.reference import ReferencePlanner
+    from sufia.sim import camera, controller, workspace
+    from sufia.store import recorder
+
+    split.wrap(workspace.mujoco, "mj_step", "physics", stack)  # the module workspace steps through
+    split.wrap(camera.Endoscope, "render", "render", stack)
+    split.wrap(camera.Endoscope, "preview_rgb", "render", stack)
+    split.wrap(controller.Controller, "_plan_segment", "ik_planning", stack)
+    split.wrap(api.RobotAPI, "detect_object", "perception", stack)
+    for method in ("emit", "write_video_frame", "finish"):
+        split.wrap(recorder.TrialRecorder, method, "recording", stack)
+    split.wrap(ReferencePlanner, "complete", "llm_sandbox", stack)
+    split.wrap(sandbox_process.CodeWorker, "run", "llm_sandbox", stack)
+    split.wrap(sandbox_process.InProcessCode, "run", "llm_sandbox", stack)
+    del loop  # imported so the planner's modules are loaded before timing starts
+
+
+def counted(workspace) -> dict[str, int]:
+    """Count the frames a workspace renders (instance attributes shadow its methods)."""
+    counts = {"frames": 0, "previews": 0}
+    render, preview = workspace.render, workspace.render_preview
+
+    def render_counted():
+        counts["frames"] += 1
+        return render()
+
+    def preview_counted(size):
+        counts["previews"] += 1
+        return preview(size)
+
+    workspace.render, workspace.render_preview = render_counted, preview_counted
+    return counts
+
+
+def raw_step_rate(task, seed: int, steps: int) -> float:
+    with task.build(task.sample_scenario(seed)) as ws:
+        model, data = ws.model, ws.data
+        for _ in range(50):
+            mujoco.mj_step(model, data)
+        started = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        return steps / (time.perf_counter() - started)
+
+
+def frame_costs(task, seed: int, video_size: int | None, repeats: int = 5) -> tuple[float, float]:
+    with task.build(task.sample_scenario(seed)) as ws:
+        ws.render()  # the first frame creates the GL context
+        full = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            ws.render()
+            full.append(time.perf_counter() - started)
+        preview = []
+        if video_size:
+            ws.render_preview(video_size)
+            for _ in range(repeats):
+                started = time.perf_counter()
+                ws.render_preview(video_size)
+                preview.append(time.perf_counter() - started)
+        return statistics.median(full), statistics.median(preview) if preview else 0.0
+
+
+def one_trial(name: str, seed: int, store, video_rate_hz: float | None) -> dict:
+    from sufia.runner import TrialSpec, build_trial, run_trial
+
+    spec = TrialSpec(task=name, seed=seed) if video_rate_hz is None else TrialSpec(task=name, seed=seed,
+                                                                                   video_rate_hz=video_rate_hz)
+    split = Split()
+    started = time.perf_counter()
+    workspace = build_trial(spec, None, None)[2]  # the scene run_trial would build, so frames can be counted
+    counts = counted(workspace)
+    with ExitStack() as stack:
+        instrument(split, stack)
+        summary = run_trial(spec, store, workspace=workspace)
+    wall = time.perf_counter() - started
+    return {"wall_s": wall, "steps": workspace.step_count, "outcome": summary.outcome, **counts,
+            "split_s": split.totals, "video_rate_hz": spec.video_rate_hz}
+
+
+def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dict:
+    from sufia.store.video import VIDEO_SIZE
+
+    task = get_task(name)
+    one_trial(name, 0, store, video_rate_hz)  # warm-up: imports, GL, sandbox server
+    trials = [one_trial(name, seed, store, video_rate_hz) for seed in range(seeds)]
+    rate = raw_step_rate(task, 0, 3000)
+    frame_s, preview_s = frame_costs(task, 0, VIDEO_SIZE if trials[0]["video_rate_hz"] > 0 else None)
+    ratios, floors = [], []
+    for trial in trials:
+        floor = trial["steps"] / rate + trial["frames"] * frame_s + trial["previews"] * preview_s
+        floors.append(floor)
+        ratios.append(trial["wall_s"] / floor)
+    split = {c: round(statistics.median(t["split_s"][c] for t in trials), 4) for c in CATEGORIES}
+    split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in trials), 4)
+    return {
+        "seeds": seeds,
+        "outcomes": [t["outcome"] for t in trials],
+        "wall_s_median": round(statistics.median(t["wall_s"] for t in trials), 4),
+        "floor_s_median": round(statistics.median(floors), 4),
+        "wall_over_floor_median": round(statistics.median(ratios), 3),
+        "target_wall_over_floor": 1.3,
+        "steps_median": statistics.median(t["steps"] for t in trials),
+        "frames": trials[0]["frames"], "video_previews": trials[0]["previews"],
+        "raw_mj_step_per_s": round(rate),
+        "frame_ms": round(frame_s * 1e3, 2), "preview_ms": round(preview_s * 1e3, 2),
+        "split_s_median": split,
+    }
+
+
+def cpu_of(command: list[str], env: dict) -> tuple[float, float]:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def bench_batch(root: Path, trials: int) -> dict:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    run = [sys.executable, "-m", "sufia.cli", "trial", "run", "--task", "needle_lift", "--format", "json"]
+    wall_one, cpu_one = cpu_of(run + ["--trials", "1", "--store", str(root / "batch1")], env)
+    wall_n, cpu_n = cpu_of(run + ["--trials", str(trials), "--store", str(root / "batchN")], env)
+    per_trial = (cpu_n - cpu_one) / (trials - 1)
+    return {"trials": trials, "wall_s": round(wall_n, 2), "cpu_s": round(cpu_n, 2),
+            "trials_per_cpu_s": round(trials / cpu_n, 3), "cpu_s_per_trial_marginal": round(per_trial, 3),
+            "startup_cpu_s": round(cpu_one - per_trial, 3), "one_trial_process_wall_s": round(wall_one, 2)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="needle_lift only, 3 seeds, a batch of 4")
+    parser.add_argument("--tasks", nargs="*", default=None)
+    parser.add_argument("--seeds", type=int, default=None)
+    parser.add_argument("--batch", type=int, default=None)
+    parser.add_argument("--video-rate", type=float, default=None, help="default: the recording default")
+    args = parser.parse_args()
+    tasks = args.tasks or (["needle_lift"] if args.quick else task_names())
+    seeds = args.seeds or (3 if args.quick else 5)
+    batch = args.batch or (4 if args.quick else 20)
+    from sufia.store.store import Store
+
+    load_start = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        store = Store.open(root / "store", create=True)
+        report = {"benchmark": "floor", "mujoco": mujoco.__version__, "cpu_count": os.cpu_count(),
+                  "tasks": {name: bench_task(name, seeds, store, args.video_rate) for name in tasks}}
+        store.close()
+        report["batch"] = bench_batch(root, batch) if batch > 1 else None
+    report["load_average_1min"] = {"start": round(load_start, 2), "end": round(os.getloadavg()[0], 2)}
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
