@@ -7,10 +7,11 @@ recording on, run in this one process after a warm-up; wall time covers all of `
 (scene build, planning, physics, rendering, perception, recording). Median over seeds.
 
 The split (exclusive seconds per trial, nested timers subtract their children): physics (mj_step),
-render (perception frames and video previews), ik_planning (straight-line move planning),
-perception (detect_object less its render), recording (the recorder's emit/write/finish),
-llm_sandbox (the planner backend and the planner-code worker less the API calls it makes),
-other (scene build, the loop, everything else).
+sim_loop (Workspace.step around it: grasp rule, perturbations, building state records), render
+(perception frames and video previews), ik_planning (straight-line move planning), perception
+(detect_object less its render), recording (the recorder's emit/write/finish), robot_api (the API
+calls the planner code makes, less all of the above), llm_sandbox (the planner backend and the
+code worker less the API calls), other (scene build, the loop, everything else).
 
 Batch throughput: a real ``sufia trial run --trials N`` process, trials per CPU-second (user+sys of
 the process and its children); start-up is the CPU of a ``--trials 1`` process less one trial's.
@@ -39,7 +40,7 @@ import mujoco
 import sufia  # noqa: F401  (selects the EGL renderer)
 from sufia.tasks.base import get_task, task_names
 
-CATEGORIES = ("physics", "render", "ik_planning", "perception", "recording", "llm_sandbox")
+CATEGORIES = ("physics", "sim_loop", "render", "ik_planning", "perception", "recording", "robot_api", "llm_sandbox")
 
 
 class Split:
@@ -75,6 +76,8 @@ def instrument(split: Split, stack: ExitStack) -> None:
     from sufia.store import recorder
 
     split.wrap(workspace.mujoco, "mj_step", "physics", stack)  # the module workspace steps through
+    split.wrap(workspace.Workspace, "step", "sim_loop", stack)
+    split.wrap(sandbox_process.CodeWorker, "_answer", "robot_api", stack)
     split.wrap(camera.Endoscope, "render", "render", stack)
     split.wrap(camera.Endoscope, "preview_rgb", "render", stack)
     split.wrap(controller.Controller, "_plan_segment", "ik_planning", stack)

@@ -96,3 +96,16 @@ def test_one_segmentation_colouring_tells_every_instance_apart():
     assert len({tuple(c) for c in rgb[1:]}) == 200 and all(c.any() for c in rgb[1:])
     legend = instance_colours({12: "needle", 3: "PSM1"})
     assert legend == {"3:PSM1": rgb[4].tolist(), "12:needle": rgb[13].tolist()}
+
+
+def test_one_pass_depth_and_segmentation_equal_mujocos_separate_passes(frame_and_workspace):
+    """Endoscope.render reads depth and segmentation from one draw; the pixels must be exactly those of
+    mujoco.Renderer's own depth and segmentation passes (recorded frames are compared on replay)."""
+    frame, ws = frame_and_workspace
+    camera = ws.camera
+    camera.update(ws.data)
+    assert np.array_equal(camera.depth()[frame.segmentation >= 0], frame.depth[frame.segmentation >= 0])
+    separate = camera._instances(camera._raw_segmentation())
+    assert np.array_equal(separate, frame.segmentation)
+    depth, raw = camera._depth_and_raw_segmentation()
+    assert depth.tobytes() == camera.depth().tobytes() and raw.tobytes() == camera._raw_segmentation().tobytes()

@@ -95,8 +95,7 @@ class Endoscope:
     def render(self, data: mujoco.MjData, sim_time: float) -> CameraFrame:
         self.update(data)
         rgb = self.rgb()
-        depth = self.depth()
-        raw = self._raw_segmentation()
+        depth, raw = self._depth_and_raw_segmentation()
         segmentation = self._instances(raw)
         depth[raw[..., 0] < 0] = 0.0  # nothing drawn: no depth (the buffer holds the far plane)
         return CameraFrame(
@@ -135,6 +134,50 @@ class Endoscope:
             return renderer.render()
         finally:
             renderer.disable_segmentation_rendering()
+
+    def _depth_and_raw_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
+        """depth() and _raw_segmentation() from one pass: mujoco.Renderer draws both with the same
+        segment/id-colour flags, so one mjr_render read back into both buffers gives the same pixels
+        for half the (CPU GL) cost. The conversions are mujoco.Renderer.render's, step for step;
+        tests/test_sim_render.py checks the result against the two separate passes bit for bit."""
+        renderer = self.renderer
+        scene, rect, context = renderer.scene, renderer._rect, renderer._mjr_context
+        flags = scene.flags.copy()
+        try:
+            scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            if renderer._gl_context:
+                renderer._gl_context.make_current()
+            ids = np.empty((renderer.height, renderer.width, 3), dtype=np.uint8)
+            z = np.empty((renderer.height, renderer.width), dtype=np.float32)
+            mujoco.mjr_render(rect, scene, context)
+            mujoco.mjr_readPixels(ids, z, rect, context)
+            extent = self.model.stat.extent
+            zfar, znear = np.float32(self.model.vis.map.zfar * extent), np.float32(self.model.vis.map.znear * extent)
+            z64 = z.astype(np.float64)
+            if scene.camera[0].orthographic:
+                z64 = zfar - z64 * (zfar - znear)
+            else:
+                c_coef = -(zfar + znear) / (zfar - znear)
+                d_coef = -(np.float32(2) * zfar * znear) / (zfar - znear)
+                c_coef = np.float32(-0.5) * c_coef - np.float32(0.5)
+                d_coef = np.float32(-0.5) * d_coef
+                z64 = d_coef / (z64 + c_coef)
+            z[:] = z64.astype(np.float32)
+            image3 = ids.astype(np.uint32)
+            segimage = image3[:, :, 0] + image3[:, :, 1] * (2**8) + image3[:, :, 2] * (2**16)
+            ngeoms = scene.ngeom
+            segid2output = np.full((ngeoms + 1, 2), fill_value=-1, dtype=np.int32)
+            visible = [g for g in scene.geoms[:ngeoms] if g.segid != -1]
+            segid2output[np.array([g.segid + 1 for g in visible], np.int32), 0] = np.array([g.objid for g in visible], np.int32)
+            segid2output[np.array([g.segid + 1 for g in visible], np.int32), 1] = np.array([g.objtype for g in visible], np.int32)
+            raw = segid2output[segimage]
+            if renderer._gl_context:  # EGL / OSMesa / GLFW images come out upside down (as in Renderer.render)
+                z[:] = np.flipud(z)
+                raw[:] = np.flipud(raw)
+            return z.copy(), raw
+        finally:
+            np.copyto(scene.flags, flags)
 
     def _instances(self, raw: np.ndarray) -> np.ndarray:
         ids, types = raw[..., 0], raw[..., 1]
