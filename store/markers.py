@@ -171,7 +171,7 @@ class _Layout:
     def message(self, stamp: tuple[int, int], poses: np.ndarray) -> bytes:
         out = np.frombuffer(bytearray(self.template), dtype=np.uint8)
         n = len(self.stamp_index) // 8
-        out[self.stamp_index] = np.tile(np.frombuffer(_STAMP.pack(*stamp), dtype=np.uint8), n)
+        out[self.stamp_index] = np.frombuffer(_STAMP.pack(*stamp) * n, dtype=np.uint8)  # the stamp, marker after marker
         out[self.pose_index] = np.ascontiguousarray(poses, dtype="<f8").view(np.uint8).ravel()
         return out.tobytes()
 
@@ -199,10 +199,15 @@ def _unit(q) -> tuple[float, float, float, float]:
 
 
 def _rotation(q: tuple[float, float, float, float]) -> np.ndarray:
+    return np.array(_rotation_rows(q))
+
+
+def _rotation_rows(q: tuple[float, float, float, float]) -> tuple[tuple[float, float, float], ...]:
+    """The rotation matrix of unit quaternion ``q`` (wxyz) as rows of floats."""
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+            (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+            (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
 
 
 class SceneMarkers:
@@ -268,7 +273,7 @@ class SceneMarkers:
         """Tip site: z out of the jaws, x the closing direction; each jaw pivots JAW_LENGTH behind the tip
         and turns by half the opening about the tip's y axis (plain floats: two markers, numpy would cost more)."""
         w, x, y, z = _unit(quat)
-        r = _rotation((w, x, y, z))
+        r = _rotation_rows((w, x, y, z))
         half = max(jaw, 0.0) / 2
         c, s = math.cos(half / 2), math.sin(half / 2)
         rows = []
