@@ -12,12 +12,15 @@ needle).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from skimage.measure import CircleModel, ransac
 
 from sufia.perception.base import CircleFit, GraspCandidate
 from sufia.perception.geometry import principal_axes
+
+if TYPE_CHECKING:
+    from skimage.measure import CircleModel
 
 # Points of the wire's visible surface lie up to one wire radius (0.4-0.8 mm) off its centre line.
 CIRCLE_INLIER_DISTANCE_M = 0.001
@@ -70,6 +73,8 @@ def fit_needle_circle(points: np.ndarray) -> CircleFit | None:
     """RANSAC circle (scikit-image) of the points projected into their plane; None if too few."""
     if len(points) < MIN_CIRCLE_POINTS:
         return None
+    from skimage.measure import CircleModel, ransac  # ~0.5 s of imports (scipy.optimize): only when a needle is fitted
+
     origin, basis = needle_plane(points)
     planar = (points - origin) @ basis[:, :2]
     sample = planar[:: max(1, len(planar) // MAX_RANSAC_POINTS)]
