@@ -109,3 +109,26 @@ def test_one_pass_depth_and_segmentation_equal_mujocos_separate_passes(frame_and
     assert np.array_equal(separate, frame.segmentation)
     depth, raw = camera._depth_and_raw_segmentation()
     assert depth.tobytes() == camera.depth().tobytes() and raw.tobytes() == camera._raw_segmentation().tobytes()
+
+
+def test_a_renderer_handed_on_to_another_scene_draws_what_a_fresh_one_draws():
+    """Closed workspaces hand their warm GL context to the next one (sufia.sim.renderers); the frames of
+    the next scene must be those of a renderer made for it alone."""
+    import mujoco
+
+    task = get_task("needle_lift")
+    with task.build(task.sample_scenario(1)) as first:
+        first.render()
+        handed_on = first.camera._renderer
+    with task.build(task.sample_scenario(2)) as ws:
+        reused = ws.render()
+        assert ws.camera._renderer is handed_on  # the same GL context, bound to this scene's model
+        fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
+        try:
+            ws.camera._renderer, pooled = fresh, ws.camera._renderer
+            alone = ws.render()
+        finally:
+            ws.camera._renderer = pooled
+            fresh.close()
+    for part in ("rgb", "depth", "segmentation"):
+        assert getattr(reused, part).tobytes() == getattr(alone, part).tobytes(), part

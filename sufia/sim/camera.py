@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from sufia.records import CameraFrame, CameraIntrinsics, opencv_camera_pose
+from sufia.sim import renderers
 from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
 
 # Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
@@ -86,7 +87,7 @@ class Endoscope:
     @property
     def renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            self._renderer = renderers.acquire(self.model, self.height, self.width)  # a warm GL context if one is idle
         return self._renderer
 
     def world_from_camera(self, data: mujoco.MjData) -> np.ndarray:
@@ -209,5 +210,5 @@ class Endoscope:
             self._preview.close()
             self._preview = None
         if self._renderer is not None:
-            self._renderer.close()
+            renderers.release(self._renderer)
             self._renderer = None

@@ -1,0 +1,78 @@
+"""Offscreen renderers reused across the workspaces of one process.
+
+A fresh ``mujoco.Renderer`` makes a new GL context, and on a CPU GL (llvmpipe) the first frame of a
+new context costs two to three ordinary ones (~0.3-0.4 s here) before the context is warm. A batch
+of trials builds one workspace per trial, so a closed workspace hands its renderer back here and
+the next workspace of the same image size takes it, bound to its own model: a new MjvScene and
+MjrContext (the model's meshes and textures), the warm GL context kept. The pixels are the same as
+a fresh renderer's (tests/test_sim_render.py). This touches mujoco.Renderer's private fields; when
+they are not there (another mujoco), every workspace simply gets a fresh renderer.
+"""
+
+from __future__ import annotations
+
+import atexit
+import threading
+
+import mujoco
+
+MAX_IDLE = 2  # idle renderers kept per process (a batch needs one; tests hold a few workspaces open)
+_FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
+_MAX_GEOM = 10000  # mujoco.Renderer's default
+_idle: list[tuple[int, mujoco.Renderer]] = []  # (owning thread, renderer): GL contexts are per thread
+_lock = threading.Lock()
+
+
+def acquire(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A renderer of ``height`` x ``width`` for ``model``: an idle one rebound to it, else a new one."""
+    thread = threading.get_ident()
+    with _lock:
+        for index in range(len(_idle) - 1, -1, -1):  # the most recently released first
+            owner, renderer = _idle[index]
+            if owner == thread and (renderer.height, renderer.width) == (height, width):
+                del _idle[index]
+                break
+        else:
+            renderer = None
+    if renderer is not None:
+        try:
+            _rebind(renderer, model)
+            return renderer
+        except Exception:  # noqa: BLE001 - a renderer that cannot be rebound is replaced, never reused
+            renderer.close()
+    return mujoco.Renderer(model, height, width)
+
+
+def release(renderer: mujoco.Renderer) -> None:
+    """Give a renderer back for the next workspace (closed instead when enough are idle or it cannot be reused)."""
+    if not _reusable(renderer):
+        renderer.close()
+        return
+    with _lock:
+        if len(_idle) < MAX_IDLE:
+            _idle.append((threading.get_ident(), renderer))
+            return
+    renderer.close()
+
+
+def _reusable(renderer: mujoco.Renderer) -> bool:
+    return all(getattr(renderer, name, None) is not None for name in ("_gl_context", "_mjr_context", "_scene", "_model"))
+
+
+def _rebind(renderer: mujoco.Renderer, model: mujoco.MjModel) -> None:
+    """What mujoco.Renderer.__init__ does after making its GL context, for another model."""
+    renderer._gl_context.make_current()
+    renderer._mjr_context.free()
+    renderer._model = model
+    renderer._scene = mujoco.MjvScene(model=model, maxgeom=_MAX_GEOM)
+    renderer._mjr_context = mujoco.MjrContext(model, _FONT_SCALE)
+    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, renderer._mjr_context)
+    renderer._mjr_context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+
+@atexit.register
+def _close_idle() -> None:
+    with _lock:
+        idle, _idle[:] = list(_idle), []
+    for _owner, renderer in idle:
+        renderer.close()
