@@ -10,6 +10,12 @@ Targets (the experts' grasps): a needle across its wire at the middle of its len
 rim 15 mm below its left point, closing across the wall; the shunt at its middle, closing across
 its axis. ``yaw_error`` turns the jaws from that yaw; ``offset`` moves the grasp point along the
 correct closing direction (off the wire, the wall or the shunt's axis).
+
+A grasp succeeds when, in either grasp mode, (1) the descent brought the tip to within
+``REACH_TOLERANCE`` of the grasp point (jaws that stop short rest on the object, wedged open on it,
+instead of closing around it), (2) the grasp manager holds the object at the end, and (3) the
+object's material point that was at the tip when the jaws closed is still there after the lift
+(it was lifted with the jaws and is still between them).
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ PULL = 0.005  # m: the vessel rim is pulled this far outward (-x), the task's mo
 RIM_LIFT = 0.002  # m: ...then this far up, which pushing with a jaw cannot do
 HOLD_S = 0.3
 HELD_TOLERANCE = 0.0015  # m: the object's material point at the grasp must have followed the tip within this
+# m: the descent must bring the tip this close to the grasp point. Jaws that stop short (landed on the
+# object, or wedged open on it at their opening limit) rest on it rather than around it: whatever they
+# then drag along, pressed from above, is pushed, not held between them.
+REACH_TOLERANCE = 0.0015
 
 
 @dataclass(frozen=True)
@@ -118,6 +128,8 @@ class GraspProbe:
         ws.sink = events
         c = ws.controller
         c.move_to(arm, tuple(point), yaw, speed=DESCENT_SPEED)
+        ws._refresh()
+        self.last_reach_error = float(np.linalg.norm(ws.tip_pose(arm).position - point))
         c.close_jaw(arm)
         tip_before = ws.tip_pose(arm).position
         body = self._body()
@@ -136,7 +148,11 @@ class GraspProbe:
         followed = float(np.linalg.norm(moved_object - moved_tip)) < HELD_TOLERANCE
         engaged = events.count("grasp") > 0
         slipped = events.count("release") > 0
-        if held and followed:
+        reached = self.last_reach_error <= REACH_TOLERANCE
+        if not reached:
+            reason = (f"not grasped: the jaws stopped {self.last_reach_error * 1e3:.1f} mm from the grasp point, resting on the "
+                      "object instead of around it")
+        elif held and followed:
             reason = "held"
         elif slipped:
             reason = "slipped"
@@ -147,7 +163,7 @@ class GraspProbe:
         else:
             reason = "held but the object did not follow the jaws"
         slip = events.first("release")
-        return ProbeResult(held and followed, engaged, slipped, reason,
+        return ProbeResult(reached and held and followed, engaged, slipped, reason,
                            None if slip is None else {"sim_time_s": slip.sim_time_s, **slip.detail})
 
     def _body(self) -> int:
