@@ -3,14 +3,19 @@
 Before answering call i it compares the request it was sent with recorded request i (canonical
 hash of model id, messages and parameters). A different request is the divergence: the replay
 stops being exact there, and the difference is kept for the report.
+
+Each purpose has its own sequence: the planner's calls are 0, 1, ...; the scene-context calls
+(``--scene-context``) -1, -2, ... A model serves the records of one purpose only, so a recording
+with a scene description pairs the planner's answers exactly as one without it.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 from sufia.llm.base import LLMBackend, LLMError, LLMReply, error_from_record, request_sha256
-from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo
+from sufia.records import ChatMessage, LLMPurpose, LLMRequest, LLMResponse, ModelInfo
 
 
 @dataclass(frozen=True)
@@ -24,12 +29,15 @@ class RequestDivergence:
 
 
 class RecordedModel(LLMBackend):
+    takes_images = True  # a recorded scene-context call is served like any other
+
     def __init__(
         self,
         original: ModelInfo,
         requests: list[LLMRequest],
         responses: list[LLMResponse],
         on_divergence=None,
+        purpose: LLMPurpose = "planner",
     ):
         self.info = ModelInfo(
             name="recorded",
@@ -39,22 +47,30 @@ class RecordedModel(LLMBackend):
             fingerprint=original.fingerprint,
             scripted=original.scripted,
         )
-        self.requests = {r.call_index: r for r in requests}
-        self.responses = {r.call_index: r for r in responses}
+        self.purpose = purpose
+        self.requests = {r.call_index: r for r in requests if r.purpose == purpose}
+        self.responses = {r.call_index: r for r in responses if r.purpose == purpose}
         self.calls = 0
         self.divergence: RequestDivergence | None = None
         self.on_divergence = on_divergence
 
     def complete(self, messages: list[ChatMessage], parameters: dict) -> LLMReply:
-        index = self.calls
+        return self._serve(messages, parameters, ())
+
+    def complete_with_image(self, messages: list[ChatMessage], parameters: dict, image_png: bytes) -> LLMReply:
+        return self._serve(messages, parameters, (hashlib.sha256(image_png).hexdigest(),))
+
+    def _serve(self, messages: list[ChatMessage], parameters: dict, image_sha256s: tuple[str, ...]) -> LLMReply:
+        index = self.calls if self.purpose == "planner" else -(self.calls + 1)
         self.calls += 1
         recorded_request = self.requests.get(index)
         if recorded_request is None or index not in self.responses:
+            what = "LLM response" if self.purpose == "planner" else f"{self.purpose} response"
             raise LLMError(
-                f"the recording has no LLM response #{index}: the replayed trial asked more than the original",
+                f"the recording has no {what} #{index}: the replayed trial asked more than the original",
                 kind="config", cause="recording exhausted",
             )
-        replayed_hash = request_sha256(self.info.model_id, messages, parameters)
+        replayed_hash = request_sha256(self.info.model_id, messages, parameters, image_sha256s)
         if replayed_hash != recorded_request.request_sha256 and self.divergence is None:
             self._diverged(_first_difference(index, recorded_request.messages, messages))
         response = self.responses[index]

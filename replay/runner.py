@@ -3,12 +3,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from sufia.errors import CheckFailed, UsageError
 from sufia.planner.api import LEGACY_VERIFY_METHOD
-from sufia.records import LLMRequest, LLMResponse, SimCheckpoint
+from sufia.records import LLMRequest, LLMResponse, ModelInfo, SimCheckpoint
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
@@ -216,9 +216,24 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     )
     if not exact:
         comparator = _InitialStateProbe(records)
+    scene_backend = None
+    recorded_scene = header.config.get("scene_context")
+    if recorded_scene is not None:
+        # The recorded description is served again, in exact and counterfactual replays alike: it
+        # is part of the recorded scene's inputs, and asking a vision model again is not a replay.
+        scene_backend = RecordedModel(
+            ModelInfo.model_validate(recorded_scene["model"]),
+            trial.records_of(LLMRequest),
+            trial.records_of(LLMResponse),
+            on_divergence=comparator.note_llm_divergence if isinstance(comparator, ReplayComparator) else None,
+            purpose="scene_context",
+        )
+        spec = replace(spec, scene_context=str(recorded_scene["model"]["name"]),
+                       scene_context_parameters=dict(recorded_scene["parameters"]))
     report = ReplayReport(original_id=trial_id, replay_id=None, mode="exact" if exact else "counterfactual",
                           changes=changes, warnings=warnings)
-    new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace)
+    new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace,
+                            scene_backend=scene_backend)
     report.replay_id = new_summary.id
     report.replay_outcome = new_summary.outcome
     report.replay_reason = new_summary.reason

@@ -45,6 +45,10 @@ class TrialSpec:
     verify_method: str | None = None  # None: the current default (replay passes the recorded one)
     # Endoscope video stream (CompressedImage) frames per simulated second; 0 records none.
     video_rate_hz: float = DEFAULT_VIDEO_RATE_HZ
+    # --scene-context: the vision model (registry name) that describes the endoscope image before
+    # planning (sufia.planner.scene_context); None: no scene context, the trial is as before.
+    scene_context: str | None = None
+    scene_context_parameters: dict[str, Any] | None = None  # None: the registry entry's, answer shortened
 
 
 def trial_versions(grasp: str = "weld") -> dict[str, str]:
@@ -107,6 +111,21 @@ def environment_info(workspace, task=None) -> dict[str, Any]:
     return info
 
 
+def scene_context_for(spec: TrialSpec, backend=None):
+    """The trial's SceneContext (None without --scene-context) and what the header records of it.
+    ``backend``: one to use instead of the registry's (replay passes the recorded answers)."""
+    if spec.scene_context is None:
+        return None, None
+    from sufia.llm.registry import get_model_spec, make_backend
+    from sufia.planner.scene_context import SceneContext, scene_parameters
+
+    parameters = (scene_parameters(get_model_spec(spec.scene_context).request_parameters())
+                  if spec.scene_context_parameters is None else dict(spec.scene_context_parameters))
+    backend = backend or make_backend(spec.scene_context)
+    recorded = {"model": backend.info.model_dump(mode="json"), "parameters": parameters}
+    return SceneContext(backend, parameters), recorded
+
+
 def run_trial(
     spec: TrialSpec,
     store,
@@ -115,8 +134,10 @@ def run_trial(
     ask_surgeon: Callable[[str], str] | None = None,
     extra_sink=None,
     workspace=None,
+    scene_backend=None,
 ):
-    """Run one trial and record it; returns the index summary."""
+    """Run one trial and record it; returns the index summary. ``scene_backend``: the vision model
+    of ``spec.scene_context`` to use instead of the registry's (replay serves the recorded answer)."""
     from sufia.llm.prompt import prompt_info
     from sufia.perception.base import perception_provenance
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
@@ -128,6 +149,11 @@ def run_trial(
     fork_server()  # starts importing now, while the scene is built
     limits = SandboxLimits.from_env()
     task, scenario, workspace, backend, perception, resolved, system_prompt, parameters = build_trial(spec, backend, workspace)
+    try:
+        scene, scene_config = scene_context_for(spec, scene_backend)
+    except Exception:
+        workspace.close()
+        raise
     try:
         # The scripted planner is ours and may run unconfined; an LLM's code may not, unless the user says so.
         confinement_warning = check_confinement(trusted=bool(backend.info.scripted))
@@ -162,7 +188,8 @@ def run_trial(
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz,
                 "verify_method": verify_method,
-                "video_rate_hz": spec.video_rate_hz},
+                "video_rate_hz": spec.video_rate_hz,
+                **({"scene_context": scene_config} if scene_config is not None else {})},
     )
     # scene.xml is readable MJCF (MuJoCo writes 6 significant digits); scene.mjb is the exact model that ran;
     # scene_objects.json names each object's body, for the 3D scene viewers draw (store/markers.py).
@@ -191,6 +218,7 @@ def run_trial(
                 verify_method=verify_method,
                 sandbox_limits=limits,
                 require_seccomp=confinement_warning is None,
+                scene_context=scene,
             )
             sink.emit(workspace.checkpoint())
             result = loop.run()
@@ -200,6 +228,8 @@ def run_trial(
             return recorder.finish(result.outcome)
     finally:
         workspace.close()
+        if scene is not None and scene_backend is None:
+            scene.backend.close()
 
 
 class _WallStamp:

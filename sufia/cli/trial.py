@@ -105,14 +105,23 @@ def _clip(text: str, limit: int) -> str:
     return text if len(text) <= limit or limit <= 0 else text[:limit] + f" … [{len(text) - limit} more chars]"
 
 
+def _purpose(entry: dict[str, Any]) -> str:
+    """'scene-context ' before the calls of --scene-context; nothing before the planner's."""
+    purpose = entry.get("purpose", "planner")
+    return "" if purpose == "planner" else purpose.replace("_", "-") + " "
+
+
 def _describe(entry: dict[str, Any], limit: int) -> str:
     kind = entry["kind"]
     if kind == "llm_request":
         last = entry["messages"][-1]["content"] if entry["messages"] else ""
-        return f"LLM #{entry['call_index']} request to {entry['model_id']} ({len(entry['messages'])} messages): {_clip(last, limit)}"
+        images = "".join(f", image of frame {image['frame_index']} sha256 {image['sha256'][:12]}…"
+                         for image in entry.get("images") or [])
+        return (f"{_purpose(entry)}LLM #{entry['call_index']} request to {entry['model_id']} ({len(entry['messages'])} "
+                f"messages{images}): {_clip(last, limit)}")
     if kind == "llm_response":
         usage = entry["usage"]
-        head = (f"LLM #{entry['call_index']} response ({entry['finish_reason']}, {usage['prompt_tokens']}+"
+        head = (f"{_purpose(entry)}LLM #{entry['call_index']} response ({entry['finish_reason']}, {usage['prompt_tokens']}+"
                 f"{usage['completion_tokens']} tokens, {entry['latency_s']:.2f} s)")
         return head + (f" ERROR {entry['error']}" if entry.get("error") else f":\n{_clip(entry['text'], limit)}")
     if kind == "code":

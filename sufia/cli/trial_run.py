@@ -84,6 +84,17 @@ def cached_backend(model: str, task: str, store):
     return CachingBackend(make_backend(model, task=task), store_lookup(store))
 
 
+def check_scene_context_model(name: str) -> None:
+    """A --scene-context model must exist and take images; anything else is a usage error before a trial runs."""
+    from sufia.llm.providers import load_provider
+    from sufia.llm.registry import get_model_spec
+
+    spec = get_model_spec(name)
+    if spec.provider == "recorded" or not load_provider(spec.provider).takes_images:
+        raise UsageError(f"--scene-context {name!r}: provider {spec.provider!r} does not take images; "
+                         "name a vision model served by an OpenAI-compatible endpoint (sufia models)")
+
+
 def parse_perturbations(values: list[str]) -> tuple[dict, ...]:
     perturbations = []
     for value in values:
@@ -113,6 +124,11 @@ def run(
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
     grasp: str = typer.Option("weld", help="Grasp mode: weld (the antipodal rule, default) or friction (stiff contacts, slower)."),
+    scene_context: str | None = typer.Option(
+        None, "--scene-context", metavar="MODEL",
+        help="Vision model that describes the endoscope image before planning: a registry name (`sufia models`) "
+             "of an OpenAI-compatible endpoint, added like any --model ($SUFIA_MODELS). Its description goes into "
+             "the prompt (docs/scene-context.md)."),
     store: Path | None = STORE_OPTION,
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
@@ -133,6 +149,8 @@ def run(
     if perception.startswith("onnx:"):  # recorded absolute, so a replay from elsewhere finds the same file
         perception = "onnx:" + str(Path(perception[len("onnx:"):]).expanduser().resolve())
     get_perception(perception)
+    if scene_context is not None:
+        check_scene_context_model(scene_context)
     from sufia.sim.grasp import grasp_rule_name
 
     grasp_rule_name(grasp)  # an unknown mode is a usage error before anything runs
@@ -142,7 +160,7 @@ def run(
     specs = [
         TrialSpec(task=task, seed=seed + i, variant=variant, model=model, perception=perception, prompt_path=prompt,
                   surgeon=surgeon, perturbations=parse_perturbations(perturb), video_rate_hz=video_rate,
-                  grasp=grasp)
+                  grasp=grasp, scene_context=scene_context)
         for i in range(trials)
     ]
     results: list[dict] = []

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
 from sufia.errors import SufiaError
-from sufia.records import ChatMessage, LLMRequest, LLMResponse, ModelInfo, TokenUsage
+from sufia.records import ChatMessage, ImageReference, LLMPurpose, LLMRequest, LLMResponse, ModelInfo, TokenUsage
 from sufia.records.canonical import canonical_bytes
 
 # Set explicitly on every request (and therefore recorded) unless the registry or caller says otherwise.
@@ -47,10 +47,11 @@ class LLMError(SufiaError):
         super().__init__(message)
 
     def to_record(self, call_index: int, *, model_id: str = "", sim_time_s: float = 0.0,
-                  wall_time_s: float = 0.0) -> LLMResponse:
+                  wall_time_s: float = 0.0, purpose: LLMPurpose = "planner") -> LLMResponse:
         """The /sufia/llm/response record of a call that got no usable reply."""
         return LLMResponse(
             call_index=call_index,
+            purpose=purpose,
             text="",
             model_id=model_id,
             attempts=self.attempts,
@@ -110,9 +111,11 @@ class LLMReply:
             cache_hit=cache_hit,
         )
 
-    def to_record(self, call_index: int, *, sim_time_s: float = 0.0, wall_time_s: float = 0.0) -> LLMResponse:
+    def to_record(self, call_index: int, *, sim_time_s: float = 0.0, wall_time_s: float = 0.0,
+                  purpose: LLMPurpose = "planner") -> LLMResponse:
         return LLMResponse(
             call_index=call_index,
+            purpose=purpose,
             text=self.text,
             finish_reason=self.finish_reason,
             usage=self.usage,
@@ -233,6 +236,7 @@ class LLMBackend(ABC):
     info: ModelInfo
     remote: ClassVar[bool] = False  # talks to a server: the registry gives it an API key and a retry policy
     plays_one_task: ClassVar[bool] = False  # a scripted planner: the registry gives it the trial's task name
+    takes_images: ClassVar[bool] = False  # implements complete_with_image (a vision model, --scene-context)
 
     if TYPE_CHECKING:  # the constructor every provider has (each declares its own options)
         def __init__(self, spec: Any, **options: Any) -> None: ...
@@ -244,6 +248,14 @@ class LLMBackend(ABC):
         Raises :class:`LLMError` when no usable reply came back.
         """
 
+    def complete_with_image(self, messages: list[ChatMessage], parameters: dict[str, Any], image_png: bytes) -> LLMReply:
+        """The reply to ``messages`` whose last (user) message also carries the PNG image ``image_png``.
+
+        Only backends with ``takes_images`` implement it; the CLI refuses the others up front.
+        """
+        raise LLMError(f"model {self.info.name!r} (provider {self.info.provider}) does not take images",
+                       kind="config", cause="model takes no images")
+
     def close(self) -> None:  # noqa: B027 - optional hook: a backend without connections keeps this no-op
         """Release connections; backends are also context managers."""
 
@@ -254,25 +266,32 @@ class LLMBackend(ABC):
         self.close()
 
 
-def request_sha256(model_id: str, messages: list[ChatMessage], parameters: dict[str, Any]) -> str:
-    """Canonical hash of a request (LLMRequest.request_sha256): replay looks answers up by it."""
-    document = {
+def request_sha256(model_id: str, messages: list[ChatMessage], parameters: dict[str, Any],
+                   image_sha256s: tuple[str, ...] = ()) -> str:
+    """Canonical hash of a request (LLMRequest.request_sha256): replay looks answers up by it.
+    A request with images also covers their sha256s; one without hashes exactly as before images."""
+    document: dict[str, Any] = {
         "model_id": model_id,
         "messages": [message.model_dump() for message in messages],
         "parameters": parameters,
     }
+    if image_sha256s:
+        document["image_sha256s"] = list(image_sha256s)
     return hashlib.sha256(canonical_bytes(document)).hexdigest()
 
 
 def request_record(call_index: int, model_id: str, messages: list[ChatMessage], parameters: dict[str, Any], *,
-                   sim_time_s: float = 0.0, wall_time_s: float = 0.0) -> LLMRequest:
+                   sim_time_s: float = 0.0, wall_time_s: float = 0.0, purpose: LLMPurpose = "planner",
+                   images: tuple[ImageReference, ...] = ()) -> LLMRequest:
     """The /sufia/llm/request record, with its canonical hash."""
     return LLMRequest(
         call_index=call_index,
         model_id=model_id,
         messages=list(messages),
         parameters=dict(parameters),
-        request_sha256=request_sha256(model_id, messages, parameters),
+        request_sha256=request_sha256(model_id, messages, parameters, tuple(image.sha256 for image in images)),
+        purpose=purpose,
+        images=list(images),
         sim_time_s=sim_time_s,
         wall_time_s=wall_time_s,
     )

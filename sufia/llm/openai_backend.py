@@ -8,10 +8,13 @@ as such instead of surfacing as an attribute error deep in the loop.
 ``timeout_s`` is a total deadline per attempt, body included (sufia.llm.deadline). A refused
 connection, a DNS failure and a TLS failure end the call at once: waiting does not fix them.
 With ``stream = true`` in the parameters the answer is read as server-sent events (sse.py).
+``complete_with_image`` sends the last user message as content parts, its text and the image as
+a PNG data URL (the OpenAI vision format, also spoken by Ollama, vLLM and llama.cpp server).
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import time
 from typing import Any
@@ -34,6 +37,7 @@ LOCAL_SERVER_KEY = "not-needed"  # the SDK insists on a key; local servers ignor
 
 class OpenAIBackend(LLMBackend):
     remote = True
+    takes_images = True
 
     def __init__(self, spec, *, api_key: str | None = None, retry: RetryPolicy | None = None, sleep=time.sleep):
         self.spec = spec
@@ -53,11 +57,23 @@ class OpenAIBackend(LLMBackend):
         self._client.close()
 
     def complete(self, messages: list[ChatMessage], parameters: dict[str, Any]) -> LLMReply:
+        payload: list[dict[str, Any]] = [{"role": message.role, "content": message.content} for message in messages]
+        return self._complete(payload, parameters)
+
+    def complete_with_image(self, messages: list[ChatMessage], parameters: dict[str, Any], image_png: bytes) -> LLMReply:
+        if not messages or messages[-1].role != "user":
+            raise LLMError("an image goes with the last message, which must be the user's", kind="config")
+        payload: list[dict[str, Any]] = [{"role": message.role, "content": message.content} for message in messages[:-1]]
+        url = "data:image/png;base64," + base64.b64encode(image_png).decode("ascii")
+        payload.append({"role": "user", "content": [{"type": "text", "text": messages[-1].content},
+                                                    {"type": "image_url", "image_url": {"url": url}}]})
+        return self._complete(payload, parameters)
+
+    def _complete(self, payload: list[dict[str, Any]], parameters: dict[str, Any]) -> LLMReply:
         sent = self.spec.request_parameters(parameters)
         stream = bool(sent.get("stream"))
         named = {key: value for key, value in sent.items() if key in _NAMED_PARAMETERS}
         extra = {key: value for key, value in sent.items() if key not in _NAMED_PARAMETERS and key != "stream"}
-        payload = [{"role": message.role, "content": message.content} for message in messages]
         describe = f"model {self.spec.name!r} ({self.spec.model_id} at {self.spec.base_url})"
         timeout = self.retry.timeout_s
 

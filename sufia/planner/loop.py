@@ -35,11 +35,12 @@ from sufia.planner import feedback
 from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
-from sufia.records import ChatMessage, Event, RecordSink, TrialOutcome
+from sufia.records import CameraMeta, ChatMessage, Event, FrameRecord, ImageReference, RecordSink, TrialOutcome
 from sufia.text_safety import escape_surrogates_in
 
 if TYPE_CHECKING:
     from sufia.perception.base import PerceptionModule
+    from sufia.planner.scene_context import SceneContext
     from sufia.sim.workspace import Workspace
     from sufia.tasks.base import Task
 
@@ -97,6 +98,7 @@ class PlannerLoop:
     verify_method: str = DEFAULT_VERIFY_METHOD
     sandbox_limits: SandboxLimits | None = None
     require_seccomp: bool = True  # False only where the caller accepted unconfined code (check_confinement)
+    scene_context: SceneContext | None = None  # --scene-context: a vision model describes the scene first
     _errors: int = field(default=0, init=False)
     _llm_calls: int = field(default=0, init=False)
     _blocks: int = field(default=0, init=False)
@@ -116,7 +118,19 @@ class PlannerLoop:
             return self._run()
 
     def _run(self) -> LoopResult:
-        messages = [ChatMessage(role="system", content=self.system_prompt), ChatMessage(role="user", content=self.instruction)]
+        instruction = self.instruction
+        if self.scene_context is not None:
+            try:
+                description = self._describe_scene(self.scene_context)
+            except KeyboardInterrupt:
+                self._event("interrupted", "the surgeon took control (Ctrl-C)")
+                return LoopResult(self._outcome("interrupted", "the surgeon took control (Ctrl-C)"), [])
+            if description is None:  # the vision endpoint failed: no planning without the context asked for
+                return LoopResult(self._outcome(None, ""), [])
+            from sufia.planner.scene_context import with_scene_description
+
+            instruction = with_scene_description(instruction, description)
+        messages = [ChatMessage(role="system", content=self.system_prompt), ChatMessage(role="user", content=instruction)]
         end_reason = ""
         try:
             while True:
@@ -178,6 +192,51 @@ class PlannerLoop:
         # A lone surrogate in the answer (JSON allows "\ud800") must not stop the recorder.
         reply.text, reply.raw = escape_surrogates_in(reply.text), escape_surrogates_in(reply.raw)
         self.watcher.emit(reply.to_record(call_index, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
+        return reply.text
+
+    # ---- scene context (before planning) ------------------------------------------------------
+    def _describe_scene(self, scene: SceneContext) -> str | None:
+        """Render the endoscope frame as perception does, record it, and ask the vision model about
+        it; the description, or None when the endpoint failed (an infrastructure error, as for the planner)."""
+        import hashlib
+
+        from sufia.planner.scene_context import png_bytes, scene_messages
+
+        frame = self.workspace.render()
+        frame_index = self.api.state.frames
+        self.api.state.frames += 1  # perception frames keep unique indices after this one
+        self.watcher.emit(FrameRecord(frame=frame, meta=CameraMeta(
+            frame_index=frame_index, reason="scene_context", labels={int(k): v for k, v in frame.labels.items()},
+            world_from_camera=frame.world_from_camera.tolist(), sim_time_s=frame.sim_time_s, wall_time_s=self.clock(),
+        )))
+        image = png_bytes(frame.rgb)
+        reference = ImageReference(frame_index=frame_index, sha256=hashlib.sha256(image).hexdigest())
+        messages = scene_messages(self.instruction)
+        call_index = -1  # scene-context calls count down, so the planner's keep 0, 1, ...
+        model_id = scene.backend.info.model_id
+        self.watcher.emit(request_record(call_index, model_id, messages, scene.parameters, purpose="scene_context",
+                                         images=(reference,), sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
+        started = time.monotonic()
+        try:
+            reply = scene.backend.complete_with_image(list(messages), dict(scene.parameters), image)
+        except LLMError as exc:
+            self.watcher.emit(exc.to_record(call_index, model_id=model_id, purpose="scene_context",
+                                            sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
+            self._infrastructure = (exc.cause, f"scene context: {exc}")
+            self._event("infrastructure_error", f"scene-context call failed: {exc}", cause=exc.cause, kind=exc.kind)
+            return None
+        finally:
+            self._llm_seconds += time.monotonic() - started
+        if not reply.model_id:
+            reply.model_id = model_id
+        reply.text, reply.raw = escape_surrogates_in(reply.text), escape_surrogates_in(reply.raw)
+        self.watcher.emit(reply.to_record(call_index, purpose="scene_context", sim_time_s=self.workspace.sim_time,
+                                          wall_time_s=self.clock()))
+        if not reply.text.strip():
+            message = f"scene context: model {scene.backend.info.name!r} ({model_id}) gave an empty description"
+            self._infrastructure = ("empty scene description", message)
+            self._event("infrastructure_error", message, cause="empty scene description", kind="malformed")
+            return None
         return reply.text
 
     def _execute(self, text: str) -> str:

@@ -17,7 +17,7 @@ Components never write files; they call ``sink.emit(record)``.
 from .base import JsonRecord, RecordError, sim_time_ns
 from .camera import CameraFrame, CameraIntrinsics, CameraMeta, FrameRecord, opencv_camera_pose
 from .execution import ApiCall, ApiResult, CodeBlock, Event, EventType
-from .llm import ChatMessage, LLMRequest, LLMResponse, TokenUsage
+from .llm import ChatMessage, ImageReference, LLMPurpose, LLMRequest, LLMResponse, TokenUsage
 from .names import FORMAT_VERSION, Kind, Topic
 from .robot import ArmState, ObjectPoses, SimCheckpoint
 from .sinks import ListSink, NullSink, RecordSink
@@ -51,9 +51,11 @@ __all__ = [
     "Event",
     "EventType",
     "FrameRecord",
+    "ImageReference",
     "JsonRecord",
     "JsonRecordUnion",
     "Kind",
+    "LLMPurpose",
     "LLMRequest",
     "LLMResponse",
     "ListSink",

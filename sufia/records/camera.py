@@ -77,7 +77,8 @@ class CameraMeta(JsonRecord):
 
     kind: Literal["camera_meta"] = Field("camera_meta", description="Record kind tag.")
     frame_index: int = Field(description="Index of the frame over the trial, from 0.")
-    reason: Literal["perception", "periodic"] = Field(description="Why the frame was taken.")
+    reason: Literal["perception", "periodic", "scene_context"] = Field(
+        description="Why the frame was taken (scene_context: the image sent to the scene-context model).")
     query: str | None = Field(None, description="For perception frames: the object asked for.")
     call_id: int | None = Field(
         None, description="For perception frames: the ApiCall that took it (None in files of format 1).")
