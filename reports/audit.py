@@ -173,10 +173,17 @@ def _prompt_body(request: LLMRequest, previous: list) -> str:
     new = request.messages[len(previous):] if is_continuation else request.messages
     parts = [f"[{len(previous)} earlier message(s) of this conversation are shown above]"] if is_continuation else []
     parts += [f"--- {m.role} ---\n{m.content}" for m in new]
+    parts += [f"[image sent with the last message: camera frame {image.frame_index} as {image.media_type}, "
+              f"sha256 {image.sha256}]" for image in request.images]
     if request.parameters:
         parts.append(f"parameters: {json.dumps(request.parameters, sort_keys=True)}")
     parts.append(f"request sha256: {request.request_sha256}")
     return "\n".join(parts)
+
+
+def _purpose(record: LLMRequest | LLMResponse) -> str:
+    """'Scene-context ' before the --scene-context call's titles; nothing before the planner's."""
+    return "" if record.purpose == "planner" else record.purpose.replace("_", "-").capitalize() + " "
 
 
 def review_entry(entry: TimelineEntry, previous_messages: list) -> ReviewEntry:
@@ -184,13 +191,13 @@ def review_entry(entry: TimelineEntry, previous_messages: list) -> ReviewEntry:
     record = entry.record
     frame_index = None
     if isinstance(record, LLMRequest):
-        kind, title, body = "prompt", f"LLM request #{record.call_index} to {record.model_id}", _prompt_body(record, previous_messages)
+        kind, title, body = "prompt", f"{_purpose(record)}LLM request #{record.call_index} to {record.model_id}", _prompt_body(record, previous_messages)
     elif isinstance(record, LLMResponse):
         details = (f"tokens {record.usage.prompt_tokens} in / {record.usage.completion_tokens} out · "
                    f"latency {record.latency_s:.3f} s · finish {record.finish_reason} · attempts {record.attempts}"
                    + (" · cache hit" if record.cache_hit else ""))
         body = record.text + f"\n\n[{details}]" + (f"\nerror: {record.error}" if record.error else "")
-        kind, title = "response", f"LLM response #{record.call_index}"
+        kind, title = "response", f"{_purpose(record)}LLM response #{record.call_index}"
     elif isinstance(record, CodeBlock):
         status = "ran" if record.accepted else f"refused: {record.rejection}"
         body = record.code + (f"\n--- stdout ---\n{record.stdout}" if record.stdout else "")
@@ -232,14 +239,15 @@ def build_timeline(records: list[Any]) -> list[ReviewEntry]:
 
 
 def key_frames(records: list[Any], size: int = 384, perception: str | None = None) -> list[KeyFrame]:
-    """The frames of perception queries; with ``perception``, the detections drawn on them (audit_frames)."""
+    """The frames of perception queries and the one a scene-context model saw; with ``perception``, the
+    detections drawn on them (audit_frames)."""
     from sufia.reports.audit_frames import annotated_frames
     from sufia.reports.thumbnails import png_data_uri
 
     drawn = annotated_frames(records, perception) if perception else {}
     frames = []
     for record in records:
-        if isinstance(record, FrameRecord) and record.meta.reason == "perception":
+        if isinstance(record, FrameRecord) and record.meta.reason in ("perception", "scene_context"):
             rgb, overlay = drawn.get(record.meta.frame_index, (record.frame.rgb, None))
             height, width = rgb.shape[:2]
             scale = min(size / width, size / height, 1.0)
