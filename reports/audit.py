@@ -125,6 +125,15 @@ def _ended_at(started_at: str, wall_time_s: float) -> str:
     return (start + timedelta(seconds=wall_time_s)).isoformat(timespec="milliseconds")
 
 
+def _scene_context_identity(header: TrialHeader) -> list[tuple[str, str]]:
+    """The --scene-context model of the trial, where it had one."""
+    scene = header.config.get("scene_context")
+    if not isinstance(scene, dict):
+        return []
+    model = scene.get("model", {})
+    return [("Scene-context model", f"{model.get('name')} ({model.get('model_id')} at {model.get('base_url') or '–'})")]
+
+
 def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMResponse]) -> list[tuple[str, str]]:
     fingerprints = sorted({r.fingerprint for r in responses if r.fingerprint})
     served_ids = sorted({r.model_id for r in responses if r.model_id})
@@ -148,6 +157,7 @@ def _identity(header: TrialHeader, summary: TrialSummary, responses: list[LLMRes
         ("Model id", model.model_id + (f" (served as {', '.join(served_ids)})" if served_ids and served_ids != [model.model_id] else "")),
         ("Endpoint", model.base_url or "–"),
         ("Model fingerprint", ", ".join(fingerprints) or model.fingerprint or "–"),
+        *_scene_context_identity(header),
         ("LLM parameters", _pretty(header.llm_parameters) if header.llm_parameters else "–"),
         ("Prompt template", f"{header.prompt.template_name} v{header.prompt.template_version}"),
         ("Prompt template sha256", header.prompt.template_sha256),
@@ -297,7 +307,7 @@ def build_audit(store: Store, trial_id: str) -> AuditDocument:
     return AuditDocument(
         summary=summary,
         header=header,
-        identity=_identity(header, summary, trial_file.records_of(LLMResponse)),
+        identity=_identity(header, summary, [r for r in trial_file.records_of(LLMResponse) if r.purpose == "planner"]),
         success_criteria=success_criteria_for(header.task),
         criteria=criteria_measured(header.task, trial_file.outcome.checker.get("metrics", {}) if trial_file.outcome else {}),
         timeline=build_timeline(records),

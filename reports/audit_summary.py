@@ -38,7 +38,7 @@ def audit_summary(summary: TrialSummary, outcome: TrialOutcome | None, classific
     """(label, value, tone) rows; tone is ok, bad or '' (neutral)."""
     events = [r for r in records if isinstance(r, Event)]
     count = lambda *names: sum(e.event in names for e in events)  # noqa: E731
-    responses = [r for r in records if isinstance(r, LLMResponse)]
+    responses = [r for r in records if isinstance(r, LLMResponse) and r.purpose == "planner"]  # the planner's turns
     blocks = [r for r in records if isinstance(r, CodeBlock)]
     code_errors = sum(1 for b in blocks if b.exception or not b.accepted)
     if outcome is not None:

@@ -46,7 +46,8 @@ class SummaryBuilder:
                        response_chars=len(record.text), answered=True)
             if not row.get("model_id"):
                 row["model_id"] = record.model_id
-            self.fingerprint = self.fingerprint or record.fingerprint
+            if record.purpose == "planner":  # the planner model's fingerprint, not the scene-context model's
+                self.fingerprint = self.fingerprint or record.fingerprint
             self._usage[0] += record.usage.prompt_tokens
             self._usage[1] += record.usage.completion_tokens
             self._usage[2] += record.latency_s
@@ -89,7 +90,8 @@ class SummaryBuilder:
             errors = sum(1 for e in self.event_rows if e["event"] == "error")
             reason = f"imported from {h.source} for review: no outcome" if h.imported else INCOMPLETE_REASON
             return TrialSummary(**common, success=None, outcome="incomplete", reason=reason,
-                                planning_steps=len(self.api_rows), llm_calls=sum(1 for r in self.llm_rows.values() if r.get("answered")),
+                                planning_steps=len(self.api_rows), llm_calls=sum(1 for r in self.llm_rows.values()
+                                              if r.get("answered") and r["call_index"] >= 0),
                                 errors=errors, wall_time_s=self.max_wall_time_s)
         return TrialSummary(**common, success=o.success, outcome=o.outcome, failure_mode=o.failure_mode, reason=o.reason,
                             planning_steps=o.planning_steps, llm_calls=o.llm_calls, errors=o.errors,

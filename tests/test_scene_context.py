@@ -136,6 +136,7 @@ def test_trial_show_and_the_audit_show_the_call_and_its_frame(recorded, tmp_path
     assert audit.returncode == 0, audit.stderr
     text = (tmp_path / "audit.md").read_text()
     assert "Scene-context LLM request #-1" in text and "camera frame 0 as image/png" in text
+    assert "Scene-context model" in text and f"{VISION_MODEL} (llava at http://127.0.0.1:" in text
 
 
 @pytest.mark.parametrize("behaviour, cause", [(Delay(3.0), "timeout"), (Malformed("<html>not json</html>"), "protocol mismatch")])
