@@ -126,6 +126,16 @@ def test_exact_replay_is_identical_without_the_server(recorded):
     assert answer.text == DESCRIPTION
 
 
+def test_sufia_replay_needs_neither_the_server_nor_the_registry_entry(recorded):
+    store, summary, _, _ = recorded
+    environment = {key: value for key, value in os.environ.items() if key != "SUFIA_MODELS"}
+    done = subprocess.run([sys.executable, "-m", "sufia.cli", "replay", summary.id, "--format", "json"], capture_output=True,
+                          text=True, timeout=300, env={**environment, "SUFIA_STORE": str(store.path),
+                                                       "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    assert done.returncode == 0, done.stderr
+    assert '"identical": true' in done.stdout, done.stdout
+
+
 def test_trial_show_and_the_audit_show_the_call_and_its_frame(recorded, tmp_path):
     store, summary, _, _ = recorded
     shown = _sufia("trial", "show", summary.id, store=store.path)
