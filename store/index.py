@@ -1,8 +1,13 @@
-"""The SQLite index of a store (SQLAlchemy 2 ORM, WAL mode): trials, llm_calls, api_calls, events.
+"""The index of a store (SQLAlchemy 2): trials, llm_calls, api_calls, events, sweeps.
 
-Several processes write one index at once: every write is one short ``BEGIN IMMEDIATE``
+The index is a SQLAlchemy URL: SQLite by default (``<store>/index.sqlite``, WAL mode), or any other
+database SQLAlchemy speaks, PostgreSQL (``postgresql+psycopg://...``) being the one tested, for many
+writers on many machines. The trial files stay the source of truth either way.
+
+On SQLite several processes write one file at once: every write is one short ``BEGIN IMMEDIATE``
 transaction (so writers queue on the busy timeout instead of failing on a lock upgrade), and
-readers use plain deferred transactions, which WAL lets run beside a writer.
+readers use plain deferred transactions, which WAL lets run beside a writer. On PostgreSQL each
+write is an ordinary READ COMMITTED transaction: writers of different trials take row locks only.
 """
 
 from __future__ import annotations
@@ -16,8 +21,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Table, Text, create_engine, delete, event, select
-from sqlalchemy.engine import Connection, Engine
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Table, Text, create_engine, delete, event, inspect, select, text
+from sqlalchemy.engine import Connection, Engine, make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.pool import StaticPool
@@ -26,8 +31,9 @@ from sufia.store.errors import StoreIOError, StoreReadOnly
 from sufia.store.summary import TrialSummary
 
 BUSY_TIMEOUT_S = 60.0
-INDEX_SCHEMA_VERSION = 1  # bump when the tables change: older indexes are rebuilt from the files on open
+INDEX_SCHEMA_VERSION = 2  # bump when the tables change: older indexes are rebuilt from the files on open
 SUMMARY_FIELDS = tuple(TrialSummary.model_fields)
+INDEX_URL_ENV = "SUFIA_INDEX_URL"
 
 
 class Base(DeclarativeBase):
@@ -80,6 +86,29 @@ class TrialRow(Base):
     """The whole TrialHeader (scenario, prompt, LLM parameters, config...)."""
     checker: Mapped[dict] = mapped_column(JSON, default=dict)
     """The outcome's CheckResult (success, reason, metrics)."""
+    sweep_id: Mapped[str | None] = mapped_column(String, index=True, default=None)
+    """The sweep that ran this trial (header config 'sweep'), and the cell of its plan it fills."""
+    cell_key: Mapped[str | None] = mapped_column(String, index=True, default=None)
+
+
+class SweepRow(Base):
+    """A sweep (sufia/sweep): its plan as normalized, so a re-run with the same file is the same sweep."""
+
+    __tablename__ = "sweeps"
+
+    id: Mapped[str] = mapped_column(String, primary_key=True)
+    name: Mapped[str] = mapped_column(String)
+    cells: Mapped[int] = mapped_column(Integer)
+    plan: Mapped[dict] = mapped_column(JSON)
+    created_at: Mapped[str] = mapped_column(String)
+
+
+class SchemaRow(Base):
+    """The index layout version, for databases without SQLite's PRAGMA user_version."""
+
+    __tablename__ = "sufia_index_schema"
+
+    version: Mapped[int] = mapped_column(Integer, primary_key=True)
 
 
 class LLMCallRow(Base):
@@ -155,7 +184,9 @@ def _read_only_url(db_path: Path) -> str:
     return f"sqlite:///{uri}?{'mode=ro' if wal.exists() else 'immutable=1'}&uri=true"
 
 
-def _make_engine(db_path: Path | None, read_only: bool = False) -> Engine:
+def _make_engine(db_path: Path | None, read_only: bool = False, url: str | None = None) -> Engine:
+    if url is not None:  # another database (PostgreSQL): its server does the locking
+        return create_engine(url, pool_pre_ping=True, pool_size=2, max_overflow=4)
     if db_path is None:  # an in-memory index: one connection shared, or every connection is a new database
         engine = create_engine("sqlite://", poolclass=StaticPool, connect_args={"check_same_thread": False})
     elif read_only:
@@ -184,11 +215,31 @@ def _make_engine(db_path: Path | None, read_only: bool = False) -> Engine:
 
 def _tables_differ(conn: Connection) -> bool:
     """True when some table of ours exists with other columns than this code defines."""
+    inspector = inspect(conn)
+    existing = set(inspector.get_table_names())
     for table in Base.metadata.sorted_tables:
-        found = [row[1] for row in conn.exec_driver_sql(f"PRAGMA table_info({table.name})")]
-        if found and set(found) != {c.name for c in table.columns}:
-            return True
+        if table.name in existing:
+            found = {c["name"] for c in inspector.get_columns(table.name)}
+            if found != {c.name for c in table.columns}:
+                return True
     return False
+
+
+def _schema_version(conn: Connection) -> int:
+    """The layout version the index was written with; 0 for a new (empty) one."""
+    if conn.dialect.name == "sqlite":
+        return int(conn.exec_driver_sql("PRAGMA user_version").scalar() or 0)
+    if not inspect(conn).has_table(SchemaRow.__tablename__):
+        return -1 if inspect(conn).has_table(TrialRow.__tablename__) else 0
+    return int(conn.execute(select(SchemaRow.version)).scalar() or 0)
+
+
+def _set_schema_version(conn: Connection) -> None:
+    if conn.dialect.name == "sqlite":
+        conn.exec_driver_sql(f"PRAGMA user_version={INDEX_SCHEMA_VERSION}")
+    else:
+        conn.execute(delete(SchemaRow))
+        conn.execute(_table(SchemaRow).insert(), [{"version": INDEX_SCHEMA_VERSION}])
 
 
 def _usable_read_only(db_path: Path) -> bool:
@@ -198,24 +249,33 @@ def _usable_read_only(db_path: Path) -> bool:
     engine = _make_engine(db_path, read_only=True)
     try:
         with engine.connect() as conn:
-            return conn.exec_driver_sql("PRAGMA user_version").scalar() == INDEX_SCHEMA_VERSION and not _tables_differ(conn)
+            return _schema_version(conn) == INDEX_SCHEMA_VERSION and not _tables_differ(conn)
     except OperationalError:
         return False
     finally:
         engine.dispose()
 
 
+def describe_url(url: str) -> str:
+    """The URL without its password, for messages."""
+    return make_url(url).render_as_string(hide_password=True)
+
+
 class Index:
     """``read_only``: the file is opened read-only (mode=ro / immutable) and never written; when it is
     missing or of another layout, the store's index is built in memory from the files instead."""
 
-    def __init__(self, db_path: Path, read_only: bool = False):
+    def __init__(self, db_path: Path, read_only: bool = False, url: str | None = None):
+        if url is not None and make_url(url).get_backend_name() == "sqlite":
+            db_path, url = Path(make_url(url).database or db_path), None
         self.db_path = db_path
+        self.url = url
         self.read_only = read_only
-        self.in_memory = read_only and not _usable_read_only(db_path)
+        self.in_memory = url is None and read_only and not _usable_read_only(db_path)
         if self.in_memory:
             self.read_only = False
-        self.engine = _make_engine(None if self.in_memory else db_path, read_only=self.read_only)
+        self.engine = _make_engine(None if self.in_memory else db_path, read_only=self.read_only, url=url)
+        self.dialect = self.engine.dialect.name
         # A forked worker must not reuse the parent's SQLite connections (SQLAlchemy's documented recipe).
         engine_ref = weakref.ref(self.engine)
 
@@ -229,7 +289,9 @@ class Index:
         if self.read_only:
             return
         with self._write() as conn:
-            version = conn.exec_driver_sql("PRAGMA user_version").scalar()
+            if self.dialect == "postgresql":  # many workers open a new index at once: one creates it
+                conn.execute(text("SELECT pg_advisory_xact_lock(4207001)"))
+            version = _schema_version(conn)
             if version == 0 and _tables_differ(conn):
                 version = -1  # an unversioned index from an earlier layout
             if version not in (0, INDEX_SCHEMA_VERSION):
@@ -238,12 +300,17 @@ class Index:
                 self.rebuilt = True
             Base.metadata.create_all(conn)
             if version != INDEX_SCHEMA_VERSION:
-                conn.exec_driver_sql(f"PRAGMA user_version={INDEX_SCHEMA_VERSION}")
+                _set_schema_version(conn)
+
+    @property
+    def where(self) -> str:
+        """The index for messages: its file, or its URL without the password."""
+        return str(self.db_path) if self.url is None else describe_url(self.url)
 
     @contextmanager
     def _write(self) -> Iterator[Connection]:
         if self.read_only:
-            raise StoreReadOnly(self.db_path.parent, f"write its index {self.db_path}")
+            raise StoreReadOnly(self.db_path.parent, f"write its index {self.where}")
         try:
             with self.engine.connect() as conn:
                 conn.execution_options(sufia_write=True)
@@ -251,6 +318,8 @@ class Index:
                     yield conn
         except OperationalError as exc:
             message = str(exc.orig)
+            if self.url is not None:
+                raise StoreIOError(self.where, exc.orig or exc) from exc
             if "readonly" in message:
                 raise StoreReadOnly(self.db_path.parent, f"write its index {self.db_path}") from exc
             if "full" in message or "I/O error" in message:
@@ -290,17 +359,13 @@ class Index:
         statement = select(*(table.c[name] for name in LISTED_COLUMNS))
         for name, value in (filters or {}).items():
             statement = statement.where(table.c[name] == value)
-        statement = statement.order_by(TrialRow.started_at, TrialRow.id)
         with self.engine.connect() as conn:
-            compiled = statement.compile(conn)
-            result = conn.exec_driver_sql(str(compiled), tuple(compiled.params[k] for k in compiled.positiontup or ()))
-            keys = list(result.keys())
-            rows = [dict(zip(keys, values)) for values in result.cursor.fetchall()]
-            result.close()
-        loads = lru_cache(maxsize=1024)(json.loads)  # rows mostly share their versions/changes text
+            keys, values = _fetch_raw(conn, statement.order_by(*_listing_order(conn)))
+        rows = [dict(zip(keys, row)) for row in values]
+        loads = _json_loader()
         for row in rows:
             for name in JSON_COLUMNS:
-                row[name] = loads(row[name]) if row[name] is not None else None
+                row[name] = loads(row[name])
             for name in BOOL_COLUMNS:
                 if row[name] is not None:
                     row[name] = bool(row[name])
@@ -313,24 +378,42 @@ class Index:
         statement = select(*(table.c[name] for name in SUMMARY_FIELDS))
         for name, value in (filters or {}).items():
             statement = statement.where(table.c[name] == value)
-        statement = statement.order_by(TrialRow.started_at, TrialRow.id)
         with self.engine.connect() as conn:
-            compiled = statement.compile(conn)
-            result = conn.exec_driver_sql(str(compiled), tuple(compiled.params[k] for k in compiled.positiontup or ()))
-            values = result.cursor.fetchall()
-            result.close()
-        loads = lru_cache(maxsize=1024)(json.loads)  # rows mostly share their versions/changes text
+            _keys, values = _fetch_raw(conn, statement.order_by(*_listing_order(conn)))
+        loads = _json_loader()
         validate = TrialSummary.model_validate
         out = []
         for row in values:
             fields = dict(zip(SUMMARY_FIELDS, row))
             for name in SUMMARY_JSON_FIELDS:
-                if fields[name] is not None:
-                    fields[name] = loads(fields[name])
+                fields[name] = loads(fields[name])
             if existing_files is not None and fields["file"] not in existing_files:
                 fields["status"] = "missing"
             out.append(validate(fields))
         return out
+
+    # ------------------------------------------------------------ sweeps
+    def put_sweep(self, sweep_id: str, name: str, cells: int, plan: dict[str, Any], created_at: str) -> bool:
+        """Record a sweep once (a re-run of the same plan finds it); True when it was new."""
+        with self._write() as conn:
+            if conn.execute(select(SweepRow.id).where(SweepRow.id == sweep_id)).first() is not None:
+                return False
+            conn.execute(_table(SweepRow).insert(), [dict(id=sweep_id, name=name, cells=cells, plan=plan, created_at=created_at)])
+            return True
+
+    def sweeps(self) -> list[dict[str, Any]]:
+        with self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(select(SweepRow.__table__).order_by(SweepRow.created_at, SweepRow.id))]
+
+    def sweep_cells(self, sweep_id: str) -> list[dict[str, Any]]:
+        """Every trial of a sweep: id, cell_key, status, outcome, oldest first."""
+        table = TrialRow.__table__
+        statement = (select(table.c.id, table.c.cell_key, table.c.status, table.c.outcome, table.c.success,
+                            table.c.failure_mode, table.c.wall_time_s)
+                     .where(table.c.sweep_id == sweep_id))
+        with self.engine.connect() as conn:
+            keys, values = _fetch_raw(conn, statement.order_by(*_listing_order(conn)))
+        return [dict(zip(keys, row)) for row in values]
 
     def trial_row(self, trial_id: str) -> dict[str, Any] | None:
         with self.engine.connect() as conn:
@@ -354,6 +437,39 @@ class Index:
                 keys = list(_table(table).primary_key.columns)
                 out[table.__tablename__] = [dict(r._mapping) for r in conn.execute(select(table.__table__).order_by(*keys))]
         return out
+
+
+def _listing_order(conn: Connection) -> tuple[Any, ...]:
+    """Oldest first, ties by id, in byte order on every database (PostgreSQL's default collation
+    follows the locale, which would order ids unlike SQLite)."""
+    if conn.dialect.name == "postgresql":
+        return TrialRow.started_at.collate("C"), TrialRow.id.collate("C")
+    return TrialRow.started_at, TrialRow.id
+
+
+def _fetch_raw(conn: Connection, statement: Any) -> tuple[list[str], list[tuple]]:
+    """Column names and rows of ``statement`` fetched on the driver directly: SQLAlchemy's per-row
+    result processing would double the cost of listing 10,000 trials."""
+    compiled = statement.compile(conn)
+    if compiled.positiontup is not None:  # qmark (sqlite3)
+        parameters: Any = tuple(compiled.params[k] for k in compiled.positiontup)
+    else:  # pyformat (psycopg)
+        parameters = dict(compiled.params)
+    result = conn.exec_driver_sql(str(compiled), parameters)
+    keys = list(result.keys())
+    values = result.cursor.fetchall()
+    result.close()
+    return keys, values
+
+
+def _json_loader():
+    """JSON text to values (sqlite3 hands JSON columns over as text, psycopg already decoded)."""
+    loads = lru_cache(maxsize=1024)(json.loads)  # rows mostly share their versions/changes text
+
+    def load(value: Any) -> Any:
+        return loads(value) if isinstance(value, str) else value
+
+    return load
 
 
 def summary_from_row(row: dict[str, Any], store_root: Path | None = None,

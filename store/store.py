@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from sufia.errors import UnknownName, UsageError
 from sufia.store.errors import CorruptTrialFile, StoreError, StoreIOError, StoreReadOnly, TrialNotFound
-from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
+from sufia.store.index import FILTER_COLUMNS, INDEX_URL_ENV, Index, summary_from_row
 from sufia.store.ledger import Ledger
 from sufia.store.summary import TrialSummary
 
@@ -66,16 +66,18 @@ def _is_read_only(path: Path) -> bool:
 
 
 class Store:
-    def __init__(self, path: Path, read_only: bool = False):
+    def __init__(self, path: Path, read_only: bool = False, index_url: str | None = None):
         self.path = Path(path)
         self.read_only = read_only
         self.trials_dir = self.path / TRIALS_DIR
-        self.index = Index(self.path / INDEX_FILE, read_only=read_only)
+        # The index: <store>/index.sqlite, or the database of --index / $SUFIA_INDEX_URL (store/index.py).
+        self.index_url = index_url or os.environ.get(INDEX_URL_ENV) or None
+        self.index = Index(self.path / INDEX_FILE, read_only=read_only, url=self.index_url)
         self.ledger = Ledger(self.path)
 
     # ------------------------------------------------------------ opening
     @classmethod
-    def open(cls, path: Path | str, create: bool = False) -> Store:
+    def open(cls, path: Path | str, create: bool = False, index_url: str | None = None) -> Store:
         path = Path(path)
         marker = path / MARKER
         if path.exists() and not path.is_dir():
@@ -102,7 +104,7 @@ class Store:
         read_only = _is_read_only(path)
         if not read_only:
             (path / TRIALS_DIR).mkdir(exist_ok=True)
-        store = cls(path, read_only=read_only)
+        store = cls(path, read_only=read_only, index_url=index_url)
         if store.index.rebuilt:
             store.reindex()  # on a read-only store, into an index held in memory
         return store
@@ -129,7 +131,7 @@ class Store:
         self.index.close()
 
     def __reduce__(self):  # a Store sent to a worker process reopens there (read-only stays read-only)
-        return (Store, (self.path, self.read_only))
+        return (Store, (self.path, self.read_only, self.index_url))
 
     def __enter__(self) -> Store:
         return self

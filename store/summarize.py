@@ -101,8 +101,10 @@ class SummaryBuilder:
         # The header is written before the first call; the server's fingerprint arrives with its answers.
         if header["model"].get("fingerprint") is None and self.fingerprint is not None:
             header["model"]["fingerprint"] = self.fingerprint
+        sweep = self.header.config.get("sweep") or {}  # set by sufia.sweep for each cell it runs
         return {"template_name": self.header.prompt.template_name, "instruction": self.header.prompt.instruction,
-                "header": header, "checker": self.outcome.checker if self.outcome else {}}
+                "header": header, "checker": self.outcome.checker if self.outcome else {},
+                "sweep_id": sweep.get("id"), "cell_key": sweep.get("cell")}
 
     def index_kwargs(self, chain_head: str | None, message_count: int, with_children: bool = True) -> dict[str, Any]:
         """Keyword arguments of Index.put_trial for what this builder has seen."""

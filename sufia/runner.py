@@ -45,6 +45,8 @@ class TrialSpec:
     verify_method: str | None = None  # None: the current default (replay passes the recorded one)
     # Endoscope video stream (CompressedImage) frames per simulated second; 0 records none.
     video_rate_hz: float = DEFAULT_VIDEO_RATE_HZ
+    # The sweep cell this trial fills ({"id": sweep id, "cell": cell key}; sufia/sweep), recorded in config.
+    sweep: dict[str, str] | None = None
 
 
 def trial_versions(grasp: str = "weld") -> dict[str, str]:
@@ -161,7 +163,7 @@ def run_trial(
         changes=dict(spec.changes),
         config={"state_rate_hz": workspace.state_rate_hz, "checkpoint_rate_hz": workspace.checkpoint_rate_hz,
                 "verify_method": verify_method,
-                "video_rate_hz": spec.video_rate_hz},
+                "video_rate_hz": spec.video_rate_hz, **({"sweep": dict(spec.sweep)} if spec.sweep else {})},
     )
     # scene.xml is readable MJCF (MuJoCo writes 6 significant digits); scene.mjb is the exact model that ran;
     # scene_objects.json names each object's body, for the 3D scene viewers draw (store/markers.py).
