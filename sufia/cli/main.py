@@ -20,7 +20,7 @@ app = typer.Typer(
 
 # Modules that add commands; each exposes register(app: typer.Typer).
 COMMAND_MODULES = ("sim", "trial", "trial_run", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags", "models_cmd",
-                   "plugins_cmd", "layout_cmd")
+                   "plugins_cmd", "layout_cmd", "sweep_cmd")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"sufia.cli.{_name}").register(app)

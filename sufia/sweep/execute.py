@@ -1,0 +1,171 @@
+"""Running a sweep's plan: skip the cells recorded complete, run the rest on an executor, collect results.
+
+A cell is *complete* when the index holds a trial of it (sweep_id + cell_key, from the trial's
+header) that finished with a result about the model: status complete/repaired and outcome success,
+failure or transferred. A trial ended by the infrastructure (outcome error), interrupted, or cut
+short with its worker (incomplete file) does not complete its cell, so a re-run runs the cell again.
+Recording is idempotent per cell: a worker about to run a cell that another attempt already
+completed (a retried Ray task whose first attempt got as far as recording) returns that trial.
+
+Executors: ``local`` runs trials in this process (one worker) or in spawned processes
+(sufia/cli/workers.run_in_processes); ``ray`` runs each as a Ray task (sufia/sweep/ray_executor.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sufia.store.errors import StoreIOError
+from sufia.sweep.plan import Cell, SweepPlan
+
+COMPLETE_OUTCOMES = ("success", "failure", "transferred")
+COMPLETE_STATUSES = ("complete", "repaired")
+CRASHED = "crashed"
+"""Outcome of a cell whose trial raised or whose worker died: nothing about the model was measured."""
+
+
+def complete_cells(index, sweep_id: str) -> dict[str, str]:
+    """Cell key -> id of the (first) trial that completed it."""
+    done: dict[str, str] = {}
+    for row in index.sweep_cells(sweep_id):
+        if row["cell_key"] and row["status"] in COMPLETE_STATUSES and row["outcome"] in COMPLETE_OUTCOMES:
+            done.setdefault(row["cell_key"], row["id"])
+    return done
+
+
+def cell_result(cell: Cell, summary: Any = None, *, trial: dict[str, Any] | None = None, outcome: str | None = None,
+                reason: str | None = None, already: bool = False) -> dict[str, Any]:
+    """One line of the sweep's results: the cell and what its trial came to."""
+    if summary is not None:
+        data = summary.model_dump()
+        trial = {k: data[k] for k in ("id", "outcome", "success", "failure_mode", "wall_time_s", "reason")}
+    out: dict[str, Any] = {"cell": cell.key, "task": cell.task, "variant": cell.variant, "seed": cell.seed,
+                           "model": cell.model, "perception": cell.perception, "repeat": cell.repeat}
+    if trial is not None:
+        out.update(trial_id=trial["id"], outcome=trial["outcome"], success=trial["success"],
+                   failure_mode=trial["failure_mode"], wall_time_s=trial["wall_time_s"])
+        if trial["outcome"] not in COMPLETE_OUTCOMES:
+            out["reason"] = trial.get("reason", "")
+    else:
+        out.update(trial_id=None, outcome=outcome or CRASHED, success=None, failure_mode=None, wall_time_s=None,
+                   reason=reason or "")
+    if already:
+        out["already_recorded"] = True
+    return out
+
+
+def run_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) -> dict[str, Any]:
+    """Run one cell into the store and return its result; runs in a worker (process or Ray task).
+
+    A StoreIOError (the disk or the index failed) is raised: the driver stops starting cells. Any
+    other failure of the trial comes back as outcome 'crashed' with its reason."""
+    from sufia.store.store import Store
+
+    store = Store.open(Path(store_path), create=True, index_url=index_url)
+    try:
+        done = complete_cells(store.index, sweep_id).get(cell.key)
+        if done is not None:  # another attempt at this cell got as far as recording it
+            return cell_result(cell, store.get(done), already=True)
+        from sufia.runner import run_trial
+
+        try:
+            summary = run_trial(cell.spec(sweep_id), store)
+        except StoreIOError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - one cell's failure is reported, the sweep goes on
+            return cell_result(cell, outcome=CRASHED, reason=f"{type(exc).__name__}: {exc}")
+        return cell_result(cell, summary)
+    finally:
+        store.close()
+
+
+@dataclass
+class SweepRun:
+    plan: SweepPlan
+    skipped: list[dict[str, Any]] = field(default_factory=list)
+    """Cells already complete before this run (their recorded trials)."""
+    results: list[dict[str, Any]] = field(default_factory=list)
+    """Cells run now, in the order they finished."""
+    stopped: str | None = None
+    """Why the run stopped before every cell was tried (a full disk, a broken worker pool)."""
+
+    def outcomes(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for result in self.results:
+            counts[result["outcome"]] = counts.get(result["outcome"], 0) + 1
+        return counts
+
+    def incomplete_cells(self) -> int:
+        """Planned cells that still have no complete trial."""
+        complete = {r["cell"] for r in self.skipped + self.results if r["outcome"] in COMPLETE_OUTCOMES}
+        return sum(1 for c in self.plan.cells if c.key not in complete)
+
+    def as_json(self) -> dict[str, Any]:
+        return {"sweep": {"id": self.plan.id, "name": self.plan.name}, "count": len(self.plan.cells),
+                "skipped": len(self.skipped), "ran": len(self.results), "outcomes": self.outcomes(),
+                "incomplete_cells": self.incomplete_cells(), "stopped": self.stopped,
+                "results": sorted(self.skipped + self.results, key=lambda r: r["cell"])}
+
+
+def record_sweep(store, plan: SweepPlan) -> None:
+    from sufia.store.provenance import utc_now_iso
+
+    store.require_writable("run a sweep")
+    store.index.put_sweep(plan.id, plan.name, len(plan.cells), plan.normalized, utc_now_iso())
+
+
+def run_sweep(plan: SweepPlan, store, *, executor: str = "local", workers: int = 1, ray_address: str | None = None,
+              on_start: Callable[[int, int], None] | None = None,
+              on_result: Callable[[dict[str, Any]], None] | None = None) -> SweepRun:
+    """Run the cells of ``plan`` not yet complete in ``store``. ``on_start(to_run, skipped)`` is called
+    once before the first cell, ``on_result(result)`` as each cell finishes (in this process)."""
+    record_sweep(store, plan)
+    done = complete_cells(store.index, plan.id)
+    run = SweepRun(plan)
+    todo = []
+    for cell in plan.cells:
+        if cell.key in done:
+            run.skipped.append(cell_result(cell, store.get(done[cell.key]), already=True))
+        else:
+            todo.append(cell)
+    if on_start is not None:
+        on_start(len(todo), len(run.skipped))
+
+    def finished(result: dict[str, Any]) -> None:
+        run.results.append(result)
+        if on_result is not None:
+            on_result(result)
+
+    store_path, index_url = str(store.path), store.index_url
+    if executor == "ray":
+        from sufia.sweep.ray_executor import run_on_ray
+
+        run.stopped = run_on_ray(todo, plan.id, store_path, index_url, finished, address=ray_address, num_cpus=workers)
+    elif workers == 1 or len(todo) <= 1:
+        try:
+            for cell in todo:
+                finished(run_cell(cell, plan.id, store_path, index_url))
+                if run.results[-1]["outcome"] == "interrupted":  # Ctrl-C inside the trial: stop the sweep
+                    run.stopped = "interrupted"
+                    break
+        except StoreIOError as exc:
+            run.stopped = str(exc)
+    else:
+        from concurrent.futures.process import BrokenProcessPool
+
+        from sufia.cli.workers import run_in_processes
+
+        def on_done(_job: tuple, result: dict[str, Any], _count: int) -> None:
+            finished(result)
+
+        try:
+            run_in_processes(run_cell, [(c, plan.id, store_path, index_url) for c in todo], workers, on_done,
+                             stop_on=StoreIOError)
+        except BrokenProcessPool:  # a worker died (killed, out of memory): the cells not finished stay to run
+            run.stopped = "a worker process died; run the sweep again to run the cells left"
+        except StoreIOError as exc:
+            run.stopped = str(exc)
+    return run
