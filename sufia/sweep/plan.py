@@ -78,7 +78,7 @@ def _canonical(value: Any) -> str:
 def _list(table: dict[str, Any], key: str, default: list[Any], source: Path) -> list[Any]:
     value = table.get(key, default)
     if not isinstance(value, list) or not value:
-        raise UsageError(f"{source}: [sweep] {key} must be a non-empty list, got {value!r}")
+        raise UsageError(f"{source}: sweep.{key} must be a non-empty list, got {value!r}")
     return value
 
 
@@ -104,20 +104,20 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
 
     extra = set(document) - {"sweep"}
     if extra or not isinstance(document.get("sweep"), dict):
-        raise UsageError(f"{source}: a sweep file holds one [sweep] table" + (f"; unexpected {sorted(extra)}" if extra else ""))
+        raise UsageError(f"{source}: a sweep file holds one table, sweep" + (f"; unexpected {sorted(extra)}" if extra else ""))
     table = document["sweep"]
     unknown = sorted(set(table) - set(AXES) - set(OPTIONS))
     if unknown:
-        raise UsageError(f"{source}: unknown [sweep] key {unknown[0]!r}; valid: {', '.join(OPTIONS + AXES)}")
+        raise UsageError(f"{source}: unknown key sweep.{unknown[0]}; valid: {', '.join(OPTIONS + AXES)}")
     name = table.get("name")
     if not isinstance(name, str) or not name.strip():
-        raise UsageError(f"{source}: [sweep] name must be a non-empty string")
+        raise UsageError(f"{source}: sweep.name must be a non-empty string")
     repeats = table.get("repeats", 1)
     if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
-        raise UsageError(f"{source}: [sweep] repeats must be a whole number ≥ 1, got {repeats!r}")
+        raise UsageError(f"{source}: sweep.repeats must be a whole number ≥ 1, got {repeats!r}")
     video_rate = table.get("video_rate", 0.0)
     if not isinstance(video_rate, int | float) or isinstance(video_rate, bool) or not 0 <= video_rate <= 50:
-        raise UsageError(f"{source}: [sweep] video_rate must be a number from 0 to 50, got {video_rate!r}")
+        raise UsageError(f"{source}: sweep.video_rate must be a number from 0 to 50, got {video_rate!r}")
 
     tasks = _list(table, "tasks", [], source)
     for task in tasks:
@@ -125,7 +125,7 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
     variants = _list(table, "variants", [None], source)
     seeds = _list(table, "seeds", [0], source)
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
-        raise UsageError(f"{source}: [sweep] seeds must be whole numbers, got {seeds!r}")
+        raise UsageError(f"{source}: sweep.seeds must be whole numbers, got {seeds!r}")
     models = _list(table, "models", ["reference"], source)
     for model in models:
         if get_model_spec(model).provider == "recorded":
@@ -136,7 +136,7 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
     surgeon = _list(table, "surgeon", ["scripted"], source)
     for mode in surgeon:
         if mode not in SURGEON_MODES:
-            raise UsageError(f"{source}: [sweep] surgeon must be among {', '.join(SURGEON_MODES)}, got {mode!r}")
+            raise UsageError(f"{source}: sweep.surgeon must be among {', '.join(SURGEON_MODES)}, got {mode!r}")
     if "interactive" in surgeon:
         raise UsageError(f"{source}: a sweep runs unattended: surgeon 'interactive' needs `sufia trial run`")
     grasp = _list(table, "grasp", ["weld"], source)
@@ -145,7 +145,7 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
     perturbations = _list(table, "perturbations", [[]], source)
     for item in perturbations:
         if not isinstance(item, list) or not all(isinstance(p, dict) and "kind" in p for p in item):
-            raise UsageError(f"{source}: [sweep] perturbations is a list of perturbation sets, each a list of tables "
+            raise UsageError(f"{source}: sweep.perturbations is a list of perturbation sets, each a list of tables "
                              f"with a 'kind' (e.g. [[], [{{kind = \"hide_object\", object = \"needle\"}}]]); got {item!r}")
     prompts: list[tuple[str | None, str | None]] = []
     for prompt in _list(table, "prompts", [None], source):
@@ -153,7 +153,7 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
             prompts.append((None, None))
             continue
         if not isinstance(prompt, str):
-            raise UsageError(f"{source}: [sweep] prompts must be file paths, got {prompt!r}")
+            raise UsageError(f"{source}: sweep.prompts must be file paths, got {prompt!r}")
         file = (source.parent / prompt).resolve()
         try:
             prompts.append((str(file), hashlib.sha256(file.read_bytes()).hexdigest()))

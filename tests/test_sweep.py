@@ -1,0 +1,135 @@
+"""`sufia sweep plan|run` as a user runs them: real processes, real trials, a real SIGKILL, exit codes."""
+
+import json
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+from collections import Counter
+
+import pytest
+
+from sufia.store.store import Store
+
+LIFT_GRID = """
+[sweep]
+name = "lift-grid"
+tasks = ["needle_lift"]
+variants = ["N1", "N2"]
+seeds = [0, 1]
+models = ["reference"]
+perception = ["sim-segmentation"]
+"""
+
+
+def _sufia(*args, cwd, env=None, timeout=600):
+    return subprocess.run([sys.executable, "-m", "sufia.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "MUJOCO_GL": "egl", **(env or {})})
+
+
+def _complete_per_cell(store_path, sweep_id):
+    with Store.open(store_path) as store:
+        rows = store.index.sweep_cells(sweep_id)
+    return Counter(r["cell_key"] for r in rows if r["status"] == "complete" and r["outcome"] == "success"), rows
+
+
+def test_plan_lists_every_cell_of_the_grid(tmp_path):
+    (tmp_path / "lift.toml").write_text(LIFT_GRID)
+    done = _sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    plan = json.loads(done.stdout)
+    assert plan["count"] == 4 == len(plan["cells"]) == len({c["key"] for c in plan["cells"]})
+    assert sorted((c["variant"], c["seed"]) for c in plan["cells"]) == [("N1", 0), ("N1", 1), ("N2", 0), ("N2", 1)]
+    assert plan["id"].startswith("lift-grid-")
+    # The plan is a function of the file's grid: the same grid written otherwise is the same sweep.
+    (tmp_path / "again.toml").write_text(LIFT_GRID.replace('seeds = [0, 1]', 'seeds = [0, 1]\nrepeats = 1\nsurgeon = ["scripted"]'))
+    again = json.loads(_sufia("sweep", "plan", "again.toml", "--format", "json", cwd=tmp_path).stdout)
+    assert again["id"] == plan["id"] and [c["key"] for c in again["cells"]] == [c["key"] for c in plan["cells"]]
+    # Every axis is a list: models × perception × perturbation sets × repeats multiply.
+    (tmp_path / "wide.toml").write_text(LIFT_GRID.replace('models = ["reference"]', 'models = ["reference"]\nrepeats = 2\n'
+                                        'perturbations = [[], [{kind = "hide_object", object = "needle"}]]')
+                                        .replace('perception = ["sim-segmentation"]', 'perception = ["sim-segmentation", "color"]'))
+    wide = json.loads(_sufia("sweep", "plan", "wide.toml", "--format", "json", cwd=tmp_path).stdout)
+    assert wide["count"] == 4 * 2 * 2 * 2 and wide["id"] != plan["id"]
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    (LIFT_GRID.replace("seeds", "sedes"), "unknown key sweep.sedes"),
+    (LIFT_GRID.replace('"N2"', '"N9"'), "unknown variant for task needle_lift 'N9'"),
+    (LIFT_GRID.replace('tasks = ["needle_lift"]', 'tasks = []'), "tasks must be a non-empty list"),
+    (LIFT_GRID.replace('[sweep]', '[sweep'), "is not valid TOML"),
+])
+def test_bad_sweep_file_is_exit_2_naming_the_problem(tmp_path, text, expected):
+    (tmp_path / "bad.toml").write_text(text)
+    for args in (("plan",), ("run", "--store", str(tmp_path / "store"))):
+        done = _sufia("sweep", args[0], "bad.toml", *args[1:], cwd=tmp_path)
+        assert done.returncode == 2 and expected in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert not (tmp_path / "store").exists()  # nothing recorded
+
+
+def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
+    (tmp_path / "lift.toml").write_text(LIFT_GRID)
+    store_path = tmp_path / "store"
+    plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
+    process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
+                                "--format", "json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
+    deadline = time.monotonic() + 300
+    try:  # kill it once one cell is recorded complete and the next trial is under way
+        while time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.2)
+            try:
+                with sqlite3.connect(f"file:{store_path / 'index.sqlite'}?mode=ro", uri=True) as db:
+                    states = [r[0] for r in db.execute("SELECT status FROM trials WHERE sweep_id = ?", (plan["id"],))]
+            except sqlite3.Error:
+                continue
+            if "complete" in states and "incomplete" in states:
+                break
+        assert process.poll() is None, "the sweep ended before it could be killed"
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.communicate()
+    assert process.returncode == -signal.SIGKILL
+    before, _rows = _complete_per_cell(store_path, plan["id"])
+    assert 1 <= sum(before.values()) < 4
+
+    resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    document = json.loads(resumed.stdout)
+    assert document["skipped"] == sum(before.values()) and document["skipped"] + document["ran"] == 4
+    assert document["incomplete_cells"] == 0 and sorted(r["cell"] for r in document["results"]) == sorted(c["key"] for c in plan["cells"])
+    after, rows = _complete_per_cell(store_path, plan["id"])
+    assert after == Counter({c["key"]: 1 for c in plan["cells"]})  # exactly the planned cells, each once
+    assert any(r["status"] == "incomplete" for r in rows)  # the trial cut by the kill stays, as evidence
+    # Run again: nothing left to do.
+    again = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert again.returncode == 0 and json.loads(again.stdout)["ran"] == 0
+    with Store.open(store_path) as store:
+        assert [s["id"] for s in store.index.sweeps()] == [plan["id"]]
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_cell_ended_by_the_infrastructure_is_exit_1_and_runs_again(tmp_path):
+    # An LLM endpoint that refuses connections: that trial's outcome is 'error', which completes no cell.
+    registry = tmp_path / "models.toml"
+    registry.write_text(f'[models.unreachable]\nprovider = "openai"\nbase_url = "http://127.0.0.1:{_free_port()}/v1"\n'
+                        'model_id = "unreachable"\napi_key_env = "SUFIA_TEST_KEY"\nmax_attempts = 1\ntimeout_s = 5\n')
+    env = {"SUFIA_MODELS": str(registry), "SUFIA_TEST_KEY": "test-key"}
+    (tmp_path / "two.toml").write_text('[sweep]\nname = "two"\ntasks = ["needle_lift"]\nseeds = [3]\n'
+                                       'models = ["reference", "unreachable"]\n')
+    args = ("sweep", "run", "two.toml", "--store", str(tmp_path / "store"), "--format", "json", "--workers", "2")
+    first = _sufia(*args, cwd=tmp_path, env=env)
+    assert first.returncode == 1, first.stderr
+    document = json.loads(first.stdout)
+    assert document["outcomes"] == {"success": 1, "error": 1} and document["incomplete_cells"] == 1
+    assert "run the same command again" in first.stderr
+    second = _sufia(*args, cwd=tmp_path, env=env)
+    assert second.returncode == 1 and json.loads(second.stdout)["skipped"] == 1 and json.loads(second.stdout)["ran"] == 1
