@@ -1,0 +1,76 @@
+"""`sufia sweep run --executor ray` on a real local Ray instance: a worker killed mid-trial is retried
+and its cell recorded once; the trial cut short stays as an incomplete file."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from sufia.store.store import Store
+
+ray = pytest.importorskip("ray", reason="ray is in the [test] extra")
+
+
+@pytest.fixture(scope="session")
+def ray_address():
+    """One local Ray instance (2 CPUs) for the session; sweeps in subprocesses join it by its address."""
+    context = ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield context.address_info["gcs_address"]
+    finally:
+        ray.shutdown()
+
+
+def _running_sweep_cell_pids() -> list[int]:
+    """Ray workers running a sweep cell now (their process title is ray::sweep_cell)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if (entry / "cmdline").read_bytes().startswith(b"ray::sweep_cell"):
+                    pids.append(int(entry.name))
+            except OSError:
+                continue
+    return pids
+
+
+def test_worker_killed_mid_trial_is_retried_and_its_cell_recorded_once(tmp_path, ray_address):
+    (tmp_path / "grid.toml").write_text('[sweep]\nname = "ray-grid"\ntasks = ["needle_lift"]\nseeds = [0, 1]\n')
+    store_path = tmp_path / "store"
+    process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "grid.toml", "--executor", "ray",
+                                "--ray-address", ray_address, "--store", str(store_path), "--format", "json"],
+                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "MUJOCO_GL": "egl"})
+    killed = None
+    deadline = time.monotonic() + 240
+    while killed is None and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.2)
+        try:  # a trial of the sweep is under way (its index row says incomplete): kill the worker running it
+            with sqlite3.connect(f"file:{store_path / 'index.sqlite'}?mode=ro", uri=True) as db:
+                running = db.execute("SELECT count(*) FROM trials WHERE sweep_id IS NOT NULL AND status = 'incomplete'").fetchone()[0]
+        except sqlite3.Error:
+            continue
+        pids = _running_sweep_cell_pids()
+        if running and pids:
+            killed = pids[0]
+            os.kill(killed, signal.SIGKILL)
+    stdout, stderr = process.communicate(timeout=300)
+    assert killed is not None, f"no running sweep cell was seen to kill: {stderr[-2000:]}"
+    assert process.returncode == 0, stderr[-3000:]
+    document = json.loads(stdout)
+    assert document["ran"] == 2 and document["outcomes"] == {"success": 2} and document["incomplete_cells"] == 0
+    with Store.open(store_path) as store:
+        (sweep,) = store.index.sweeps()
+        rows = store.index.sweep_cells(sweep["id"])
+    complete = Counter(r["cell_key"] for r in rows if r["status"] == "complete")
+    assert sorted(complete.values()) == [1, 1] and set(complete) == {r["cell"] for r in document["results"]}
+    assert [r["status"] for r in rows].count("incomplete") == 1  # the attempt that died with its worker
