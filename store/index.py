@@ -342,6 +342,18 @@ class Index:
                 if rows:
                     conn.execute(_table(table).insert(), rows)
 
+    def put_trials(self, trials: Iterable[tuple[TrialSummary, dict[str, Any]]]) -> None:
+        """Insert many trials without child rows in one transaction (a bulk load: the benchmark's 100,000
+        rows); each item is (summary, put_trial's chain_head/message_count/extra keywords)."""
+        rows = []
+        for summary, kwargs in trials:
+            row = summary.model_dump()
+            row.update(kwargs.get("extra", {}), chain_head=kwargs.get("chain_head"), message_count=kwargs.get("message_count", 0))
+            rows.append(row)
+        with self._write() as conn:
+            for start in range(0, len(rows), 5000):
+                conn.execute(_table(TrialRow).insert(), rows[start:start + 5000])
+
     def set_status(self, trial_id: str, status: str) -> None:
         with self._write() as conn:
             conn.execute(_table(TrialRow).update().where(TrialRow.id == trial_id).values(status=status))
