@@ -21,7 +21,22 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Table, Text, create_engine, delete, event, inspect, select, text
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    Float,
+    ForeignKey,
+    Integer,
+    String,
+    Table,
+    Text,
+    create_engine,
+    delete,
+    event,
+    inspect,
+    select,
+    text,
+)
 from sqlalchemy.engine import Connection, Engine, make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -459,7 +474,7 @@ def _listing_order(conn: Connection) -> tuple[Any, ...]:
     return TrialRow.started_at, TrialRow.id
 
 
-def _fetch_raw(conn: Connection, statement: Any) -> tuple[list[str], list[tuple]]:
+def _fetch_raw(conn: Connection, statement: Any) -> tuple[list[str], list[Any]]:
     """Column names and rows of ``statement`` fetched on the driver directly: SQLAlchemy's per-row
     result processing would double the cost of listing 10,000 trials."""
     compiled = statement.compile(conn)
@@ -469,7 +484,7 @@ def _fetch_raw(conn: Connection, statement: Any) -> tuple[list[str], list[tuple]
         parameters = dict(compiled.params)
     result = conn.exec_driver_sql(str(compiled), parameters)
     keys = list(result.keys())
-    values = result.cursor.fetchall()
+    values = list(result.cursor.fetchall())
     result.close()
     return keys, values
 

@@ -60,7 +60,7 @@ def test_reindex_into_postgres_gives_the_same_index_listings_and_reports(known_s
         postgres_run = _sufia(*args, "--store", str(known_store), "--format", "json", env={"SUFIA_INDEX_URL": url})
         assert sqlite_run.returncode == postgres_run.returncode == 0, postgres_run.stderr
         assert json.loads(postgres_run.stdout) == json.loads(sqlite_run.stdout)
-    assert not (known_store / "index.sqlite").stat().st_size == 0  # the SQLite index is still there, untouched
+    assert (known_store / "index.sqlite").stat().st_size > 0  # the SQLite index is still there
 
 
 WRITER = textwrap.dedent("""
