@@ -118,8 +118,10 @@ def replay_trial(
     force: bool = False,
     backend=None,
     cache: bool = False,
+    sweep: dict[str, str] | None = None,
 ) -> ReplayReport:
-    """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay."""
+    """Replay one trial. ``model`` None or "recorded" with no other change is an exact replay.
+    ``sweep``: the sweep cell the replay fills (TrialSpec.sweep)."""
     from sufia.sim.scenario import Scenario
     from sufia.tasks.base import get_task
 
@@ -131,12 +133,13 @@ def replay_trial(
     scenario = Scenario.from_dict(trial.header.scenario)
     workspace = task.build(scenario)  # built once: checked here, then run
     try:
-        return _replay_on(workspace, store, trial, summary, model, prompt_path, perception, strict, force, backend, cache)
+        return _replay_on(workspace, store, trial, summary, model, prompt_path, perception, strict, force, backend, cache, sweep)
     finally:
         workspace.close()  # run_trial closes it too; closing twice is harmless
 
 
-def _replay_on(workspace, store, trial, summary, model, prompt_path, perception, strict, force, backend, cache) -> ReplayReport:
+def _replay_on(workspace, store, trial, summary, model, prompt_path, perception, strict, force, backend, cache,
+               sweep=None) -> ReplayReport:
     from sufia.runner import TrialSpec, run_trial
 
     header, records, trial_id = trial.header, trial.records, summary.id
@@ -196,6 +199,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         # How verify_object located objects is part of the recorded environment (0.1.0: visible box).
         verify_method=header.config.get("verify_method", LEGACY_VERIFY_METHOD),
         video_rate_hz=float(header.config.get("video_rate_hz", DEFAULT_VIDEO_RATE_HZ)),
+        sweep=sweep,
     )
     if not exact:
         comparator = _InitialStateProbe(records)

@@ -133,3 +133,28 @@ def test_cell_ended_by_the_infrastructure_is_exit_1_and_runs_again(tmp_path):
     assert "run the same command again" in first.stderr
     second = _sufia(*args, cwd=tmp_path, env=env)
     assert second.returncode == 1 and json.loads(second.stdout)["skipped"] == 1 and json.loads(second.stdout)["ran"] == 1
+
+
+def test_replay_sweep_replays_the_selected_trials_with_new_components_once(tmp_path):
+    store_path = tmp_path / "store"
+    recorded = _sufia("trial", "run", "--task", "needle_lift", "--seed", "4", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert recorded.returncode == 0, recorded.stderr
+    (original,) = [t["id"] for t in json.loads(recorded.stdout)["trials"]]
+    (tmp_path / "replays.toml").write_text('[sweep]\nname = "replays"\nreplay = "task=needle_lift model=reference"\n'
+                                           'perception = ["color"]\n')
+    args = ("sweep", "run", "replays.toml", "--store", str(store_path), "--format", "json")
+    first = _sufia(*args, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    (result,) = json.loads(first.stdout)["results"]
+    assert result["replay_of"] == original
+    with Store.open(store_path) as store:
+        replayed = store.get(result["trial_id"])
+        assert replayed.parent_id == original and replayed.perception == "color"
+        assert store.index_row(replayed.id)["sweep_id"] == json.loads(first.stdout)["sweep"]["id"]
+    # Replays are not originals: a re-run selects the same one trial and finds its cell complete.
+    again = _sufia(*args, cwd=tmp_path)
+    assert again.returncode == 0 and json.loads(again.stdout)["skipped"] == 1 and json.loads(again.stdout)["ran"] == 0
+    # Axes a replay takes from its original are refused, naming the key.
+    (tmp_path / "bad.toml").write_text('[sweep]\nname = "bad"\nreplay = "task=needle_lift"\nseeds = [1]\n')
+    bad = _sufia("sweep", "plan", "bad.toml", "--store", str(store_path), cwd=tmp_path)
+    assert bad.returncode == 2 and "leave sweep.seeds out" in bad.stderr

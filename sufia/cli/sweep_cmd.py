@@ -30,11 +30,12 @@ class Executor(str, Enum):
 
 
 @sweep_app.command("plan")
-def plan_command(sweep_file: Path = SWEEP_FILE, format: OutputFormat = FORMAT_OPTION) -> None:
-    """Print the cells of a sweep and their count, running nothing."""
+def plan_command(sweep_file: Path = SWEEP_FILE, index: str | None = INDEX_OPTION, store: Path | None = STORE_OPTION,
+                 format: OutputFormat = FORMAT_OPTION) -> None:
+    """Print the cells of a sweep and their count, running nothing (a replay sweep reads the store)."""
     from sufia.sweep.plan import load_plan
 
-    plan = load_plan(sweep_file)
+    plan = load_plan(sweep_file, _existing_store(store, index))
     if format == OutputFormat.json:
         print_json(plan.as_json())
         return
@@ -44,7 +45,7 @@ def plan_command(sweep_file: Path = SWEEP_FILE, format: OutputFormat = FORMAT_OP
     for column in ("cell", "task", "variant", "seed", "model", "perception", "prompt", "perturbations", "repeat"):
         table.add_column(column, no_wrap=column == "cell")
     for c in plan.cells:
-        table.add_row(c.key, c.task, c.variant or "-", str(c.seed), c.model, c.perception,
+        table.add_row(c.key, c.task, c.variant or "-", str(c.seed), c.model or "as recorded", c.perception or "as recorded",
                       (c.prompt_sha256 or "")[:12] or "task's", str(len(c.perturbations)), str(c.repeat))
     console.print(table)
 
@@ -64,7 +65,7 @@ def run_command(
     from sufia.sweep.execute import COMPLETE_OUTCOMES, run_sweep
     from sufia.sweep.plan import load_plan
 
-    plan = load_plan(sweep_file)
+    plan = load_plan(sweep_file, _existing_store(store, index))  # bad input: nothing created or recorded
     if ray_address is not None and executor != Executor.ray:
         raise UsageError("--ray-address needs --executor ray")
     store_path = resolve_store(store)
@@ -107,6 +108,14 @@ def run_command(
     if document["incomplete_cells"]:
         err_console.print(f"{document['incomplete_cells']} cell(s) without a complete trial: run the same command again to run them")
         raise typer.Exit(1)
+
+
+def _existing_store(store: Path | None, index: str | None):
+    """The store if it exists (a replay sweep selects its recorded trials there), else None."""
+    from sufia.store.store import MARKER, Store
+
+    path = resolve_store(store)
+    return Store.open(path, index_url=index) if (path / MARKER).is_file() else None
 
 
 def _counts_text(counts: dict[str, int]) -> str:

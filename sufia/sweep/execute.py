@@ -44,6 +44,8 @@ def cell_result(cell: Cell, summary: Any = None, *, trial: dict[str, Any] | None
         trial = {k: data[k] for k in ("id", "outcome", "success", "failure_mode", "wall_time_s", "reason")}
     out: dict[str, Any] = {"cell": cell.key, "task": cell.task, "variant": cell.variant, "seed": cell.seed,
                            "model": cell.model, "perception": cell.perception, "repeat": cell.repeat}
+    if cell.replay_of is not None:
+        out["replay_of"] = cell.replay_of
     if trial is not None:
         out.update(trial_id=trial["id"], outcome=trial["outcome"], success=trial["success"],
                    failure_mode=trial["failure_mode"], wall_time_s=trial["wall_time_s"])
@@ -72,7 +74,16 @@ def run_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) 
         from sufia.runner import run_trial
 
         try:
-            summary = run_trial(cell.spec(sweep_id), store)
+            if cell.replay_of is not None:
+                from sufia.replay.runner import replay_trial
+
+                report = replay_trial(store, cell.replay_of, model=cell.model, perception=cell.perception,
+                                      prompt_path=Path(cell.prompt) if cell.prompt else None,
+                                      sweep={"id": sweep_id, "cell": cell.key})
+                assert report.replay_id is not None
+                summary = store.get(report.replay_id)
+            else:
+                summary = run_trial(cell.spec(sweep_id), store)
         except StoreIOError:
             raise
         except Exception as exc:  # noqa: BLE001 - one cell's failure is reported, the sweep goes on

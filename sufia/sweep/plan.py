@@ -20,7 +20,9 @@ from sufia.errors import UsageError
 
 PLAN_VERSION = 1  # of the normalized plan; part of the hash, so bump it when a cell's meaning changes
 AXES = ("tasks", "variants", "seeds", "models", "prompts", "perception", "perturbations", "surgeon", "grasp")
-OPTIONS = ("name", "repeats", "video_rate")
+OPTIONS = ("name", "repeats", "video_rate", "replay")
+# A replay sweep takes its scenarios from the recorded originals that ``replay`` selects.
+REPLAY_AXES = ("models", "prompts", "perception")
 SURGEON_MODES = ("scripted", "interactive")
 
 
@@ -32,27 +34,31 @@ class Cell:
     task: str
     seed: int
     variant: str | None
-    model: str
+    model: str | None
+    """None in a replay cell: the recorded model (with no other change, an exact replay)."""
     prompt: str | None
     """Absolute path of the prompt file, or None for the task's own."""
     prompt_sha256: str | None
-    perception: str
+    perception: str | None
     perturbations: tuple[dict, ...]
     surgeon: str
     grasp: str
     repeat: int
     video_rate_hz: float
+    replay_of: str | None = None
+    """A replay cell: the recorded trial it replays (its scenario, task, seed and variant)."""
 
     def as_json(self) -> dict[str, Any]:
         return {"key": self.key, "task": self.task, "seed": self.seed, "variant": self.variant, "model": self.model,
                 "prompt": self.prompt, "prompt_sha256": self.prompt_sha256, "perception": self.perception,
                 "perturbations": [dict(p) for p in self.perturbations], "surgeon": self.surgeon, "grasp": self.grasp,
-                "repeat": self.repeat, "video_rate_hz": self.video_rate_hz}
+                "repeat": self.repeat, "video_rate_hz": self.video_rate_hz, "replay_of": self.replay_of}
 
     def spec(self, sweep_id: str):
         """The TrialSpec that runs this cell, marked with its sweep and cell (recorded in the header)."""
         from sufia.runner import TrialSpec
 
+        assert self.model is not None and self.perception is not None, "a replay cell runs through replay_trial"
         return TrialSpec(task=self.task, seed=self.seed, variant=self.variant, model=self.model, perception=self.perception,
                          prompt_path=Path(self.prompt) if self.prompt else None, surgeon=self.surgeon,
                          perturbations=self.perturbations, grasp=self.grasp, video_rate_hz=self.video_rate_hz,
@@ -82,8 +88,9 @@ def _list(table: dict[str, Any], key: str, default: list[Any], source: Path) -> 
     return value
 
 
-def load_plan(path: Path) -> SweepPlan:
-    """The plan of the sweep file at ``path``; bad input is a UsageError naming the key."""
+def load_plan(path: Path, store=None) -> SweepPlan:
+    """The plan of the sweep file at ``path``; bad input is a UsageError naming the key. A replay
+    sweep selects its originals in ``store``."""
     path = Path(path)
     try:
         document = tomllib.loads(path.read_text())
@@ -93,10 +100,68 @@ def load_plan(path: Path) -> SweepPlan:
         raise UsageError(f"sweep file {path} is unreadable: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"sweep file {path} is not valid TOML: {exc}") from None
-    return plan_from_table(document, path)
+    return plan_from_table(document, path, store)
 
 
-def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
+def _prompt_files(table: dict[str, Any], source: Path, default: list[Any]) -> list[tuple[str | None, str | None]]:
+    """(absolute path, sha256 of the content) of each prompt file; (None, None) for the default."""
+    prompts: list[tuple[str | None, str | None]] = []
+    for prompt in _list(table, "prompts", default, source):
+        if prompt is None:
+            prompts.append((None, None))
+            continue
+        if not isinstance(prompt, str):
+            raise UsageError(f"{source}: sweep.prompts must be file paths, got {prompt!r}")
+        file = (source.parent / prompt).resolve()
+        try:
+            prompts.append((str(file), hashlib.sha256(file.read_bytes()).hexdigest()))
+        except OSError as exc:
+            raise UsageError(f"{source}: prompt file {prompt!r} is unreadable: {exc.strerror or exc}") from None
+    return prompts
+
+
+def _replay_plan(table: dict[str, Any], source: Path, store, name: str, repeats: int) -> SweepPlan:
+    """Recorded originals matching ``replay`` (a --where filter) × models × prompts × perception."""
+    from sufia.cli.replay_cmd import parse_where
+    from sufia.llm.registry import get_model_spec
+    from sufia.perception.base import get_perception
+
+    where = table["replay"]
+    if not isinstance(where, str):
+        raise UsageError(f"{source}: sweep.replay is a --where filter, e.g. \"task=needle_lift model=reference\"; got {where!r}")
+    filters = parse_where(where)
+    fixed = sorted(set(table) & (set(AXES) - set(REPLAY_AXES)))
+    if fixed:
+        raise UsageError(f"{source}: a replay sweep takes {fixed[0]} from the recorded trials; leave sweep.{fixed[0]} out")
+    if store is None:
+        raise UsageError(f"{source}: a replay sweep replays recorded trials: no store found (give --store)")
+    originals = sorted(t.id for t in store.trials(where=filters)
+                       if not t.imported and t.status == "complete" and t.parent_id is None)
+    models = _list(table, "models", [None], source)
+    for model in models:
+        if model is not None:
+            get_model_spec(model)
+    perception = _list(table, "perception", [None], source)
+    for module in perception:
+        get_perception(module)
+    prompts = _prompt_files(table, source, [None])
+    normalized = {"version": PLAN_VERSION, "name": name, "replay": " ".join(f"{k}={v}" for k, v in sorted(filters.items())),
+                  "models": models, "prompts": [sha for _path, sha in prompts], "perception": perception, "repeats": repeats}
+    sweep_id = f"{name}-{hashlib.sha256(_canonical(normalized).encode()).hexdigest()[:12]}"
+    cells = []
+    for original in originals:
+        summary = store.get(original)
+        for model, (prompt, prompt_sha), module, repeat in itertools.product(
+                dict.fromkeys(models), dict.fromkeys(prompts), dict.fromkeys(perception), range(repeats)):
+            identity = {"replay_of": original, "model": model, "prompt_sha256": prompt_sha, "perception": module, "repeat": repeat}
+            key = hashlib.sha256(_canonical(identity).encode()).hexdigest()[:16]
+            cells.append(Cell(key=key, task=summary.task, seed=summary.seed, variant=summary.variant, model=model,
+                              prompt=prompt, prompt_sha256=prompt_sha, perception=module, perturbations=(), surgeon="scripted",
+                              grasp="weld", repeat=repeat, video_rate_hz=0.0, replay_of=original))
+    return SweepPlan(id=sweep_id, name=name, cells=tuple(cells), normalized=normalized)
+
+
+def plan_from_table(document: dict[str, Any], source: Path, store=None) -> SweepPlan:
     from sufia.llm.registry import get_model_spec
     from sufia.perception.base import get_perception
     from sufia.sim.grasp import grasp_rule_name
@@ -118,6 +183,8 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
     video_rate = table.get("video_rate", 0.0)
     if not isinstance(video_rate, int | float) or isinstance(video_rate, bool) or not 0 <= video_rate <= 50:
         raise UsageError(f"{source}: sweep.video_rate must be a number from 0 to 50, got {video_rate!r}")
+    if "replay" in table:
+        return _replay_plan(table, source, store, name, repeats)
 
     tasks = _list(table, "tasks", [], source)
     for task in tasks:
@@ -147,18 +214,7 @@ def plan_from_table(document: dict[str, Any], source: Path) -> SweepPlan:
         if not isinstance(item, list) or not all(isinstance(p, dict) and "kind" in p for p in item):
             raise UsageError(f"{source}: sweep.perturbations is a list of perturbation sets, each a list of tables "
                              f"with a 'kind' (e.g. [[], [{{kind = \"hide_object\", object = \"needle\"}}]]); got {item!r}")
-    prompts: list[tuple[str | None, str | None]] = []
-    for prompt in _list(table, "prompts", [None], source):
-        if prompt is None:
-            prompts.append((None, None))
-            continue
-        if not isinstance(prompt, str):
-            raise UsageError(f"{source}: sweep.prompts must be file paths, got {prompt!r}")
-        file = (source.parent / prompt).resolve()
-        try:
-            prompts.append((str(file), hashlib.sha256(file.read_bytes()).hexdigest()))
-        except OSError as exc:
-            raise UsageError(f"{source}: prompt file {prompt!r} is unreadable: {exc.strerror or exc}") from None
+    prompts = _prompt_files(table, source, [None])
 
     normalized = {"version": PLAN_VERSION, "name": name, "tasks": tasks, "variants": variants, "seeds": seeds,
                   "models": models, "prompts": [sha for _path, sha in prompts], "perception": perception,
