@@ -37,6 +37,7 @@ OUTCOMES = (("success", None, "checker passed"), ("failure", "planning", "wrong 
 
 
 def sweep_throughput(cells: int, skip_ray: bool) -> dict:
+    from sufia.cli.workers import run_in_processes
     from sufia.sweep.execute import run_sweep
     from sufia.sweep.plan import plan_from_table
 
@@ -53,7 +54,7 @@ def sweep_throughput(cells: int, skip_ray: bool) -> dict:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
                 out["ray_start_s"] = round(time.perf_counter() - start, 2)
             start = time.perf_counter()
-            run = run_sweep(plan, store, executor=executor, workers=workers)
+            run = run_sweep(plan, store, executor=executor, workers=workers, pool=run_in_processes)
             wall = time.perf_counter() - start
             if executor == "ray":
                 ray.shutdown()

@@ -140,7 +140,7 @@ def test_replay_sweep_replays_the_selected_trials_with_new_components_once(tmp_p
     recorded = _sufia("trial", "run", "--task", "needle_lift", "--seed", "4", "--store", str(store_path), "--format", "json", cwd=tmp_path)
     assert recorded.returncode == 0, recorded.stderr
     (original,) = [t["id"] for t in json.loads(recorded.stdout)["trials"]]
-    (tmp_path / "replays.toml").write_text('[sweep]\nname = "replays"\nreplay = "task=needle_lift model=reference"\n'
+    (tmp_path / "replays.toml").write_text('[sweep]\nname = "replays"\nreplay = {task = "needle_lift", model = "reference"}\n'
                                            'perception = ["color"]\n')
     args = ("sweep", "run", "replays.toml", "--store", str(store_path), "--format", "json")
     first = _sufia(*args, cwd=tmp_path)
@@ -155,6 +155,6 @@ def test_replay_sweep_replays_the_selected_trials_with_new_components_once(tmp_p
     again = _sufia(*args, cwd=tmp_path)
     assert again.returncode == 0 and json.loads(again.stdout)["skipped"] == 1 and json.loads(again.stdout)["ran"] == 0
     # Axes a replay takes from its original are refused, naming the key.
-    (tmp_path / "bad.toml").write_text('[sweep]\nname = "bad"\nreplay = "task=needle_lift"\nseeds = [1]\n')
+    (tmp_path / "bad.toml").write_text('[sweep]\nname = "bad"\nreplay = {task = "needle_lift"}\nseeds = [1]\n')
     bad = _sufia("sweep", "plan", "bad.toml", "--store", str(store_path), cwd=tmp_path)
     assert bad.returncode == 2 and "leave sweep.seeds out" in bad.stderr

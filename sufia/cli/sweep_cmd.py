@@ -61,6 +61,7 @@ def run_command(
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Run every cell of a sweep not yet recorded complete in the store."""
+    from sufia.cli.workers import run_in_processes
     from sufia.store.store import Store
     from sufia.sweep.execute import COMPLETE_OUTCOMES, run_sweep
     from sufia.sweep.plan import load_plan
@@ -90,7 +91,7 @@ def run_command(
             progress.update(bar, advance=1, counts=_counts_text(counts))
 
         run = run_sweep(plan, opened, executor=executor.value, workers=workers, ray_address=ray_address,
-                        on_start=started, on_result=finished)
+                        pool=run_in_processes, on_start=started, on_result=finished)
     document = run.as_json()
     if format == OutputFormat.json:
         print_json(document)

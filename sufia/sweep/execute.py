@@ -129,10 +129,14 @@ def record_sweep(store, plan: SweepPlan) -> None:
 
 
 def run_sweep(plan: SweepPlan, store, *, executor: str = "local", workers: int = 1, ray_address: str | None = None,
+              pool: Callable[..., list[Any]] | None = None,
               on_start: Callable[[int, int], None] | None = None,
               on_result: Callable[[dict[str, Any]], None] | None = None) -> SweepRun:
     """Run the cells of ``plan`` not yet complete in ``store``. ``on_start(to_run, skipped)`` is called
-    once before the first cell, ``on_result(result)`` as each cell finishes (in this process)."""
+    once before the first cell, ``on_result(result)`` as each cell finishes (in this process).
+
+    ``pool``: the local executor's worker pool for ``workers`` > 1, with the signature of
+    sufia.cli.workers.run_in_processes (the CLI's one pool, passed in so this library stays below the CLI)."""
     record_sweep(store, plan)
     done = complete_cells(store.index, plan.id)
     run = SweepRun(plan)
@@ -155,7 +159,7 @@ def run_sweep(plan: SweepPlan, store, *, executor: str = "local", workers: int =
         from sufia.sweep.ray_executor import run_on_ray
 
         run.stopped = run_on_ray(todo, plan.id, store_path, index_url, finished, address=ray_address, num_cpus=workers)
-    elif workers == 1 or len(todo) <= 1:
+    elif workers == 1 or len(todo) <= 1 or pool is None:
         try:
             for cell in todo:
                 finished(run_cell(cell, plan.id, store_path, index_url))
@@ -167,14 +171,11 @@ def run_sweep(plan: SweepPlan, store, *, executor: str = "local", workers: int =
     else:
         from concurrent.futures.process import BrokenProcessPool
 
-        from sufia.cli.workers import run_in_processes
-
         def on_done(_job: tuple, result: dict[str, Any], _count: int) -> None:
             finished(result)
 
         try:
-            run_in_processes(run_cell, [(c, plan.id, store_path, index_url) for c in todo], workers, on_done,
-                             stop_on=StoreIOError)
+            pool(run_cell, [(c, plan.id, store_path, index_url) for c in todo], workers, on_done, stop_on=StoreIOError)
         except BrokenProcessPool:  # a worker died (killed, out of memory): the cells not finished stay to run
             run.stopped = "a worker process died; run the sweep again to run the cells left"
         except StoreIOError as exc:

@@ -121,15 +121,14 @@ def _prompt_files(table: dict[str, Any], source: Path, default: list[Any]) -> li
 
 
 def _replay_plan(table: dict[str, Any], source: Path, store, name: str, repeats: int) -> SweepPlan:
-    """Recorded originals matching ``replay`` (a --where filter) × models × prompts × perception."""
-    from sufia.cli.replay_cmd import parse_where
+    """Recorded originals matching ``replay`` (trial fields, as `replay --where`) × models × prompts × perception."""
     from sufia.llm.registry import get_model_spec
     from sufia.perception.base import get_perception
 
-    where = table["replay"]
-    if not isinstance(where, str):
-        raise UsageError(f"{source}: sweep.replay is a --where filter, e.g. \"task=needle_lift model=reference\"; got {where!r}")
-    filters = parse_where(where)
+    filters = table["replay"]
+    if not isinstance(filters, dict) or not filters or not all(isinstance(v, str | int | bool) for v in filters.values()):
+        raise UsageError(f"{source}: sweep.replay selects recorded trials by their fields, e.g. "
+                         f"replay = {{task = \"needle_lift\", model = \"reference\"}}; got {filters!r}")
     fixed = sorted(set(table) & (set(AXES) - set(REPLAY_AXES)))
     if fixed:
         raise UsageError(f"{source}: a replay sweep takes {fixed[0]} from the recorded trials; leave sweep.{fixed[0]} out")
@@ -145,7 +144,7 @@ def _replay_plan(table: dict[str, Any], source: Path, store, name: str, repeats:
     for module in perception:
         get_perception(module)
     prompts = _prompt_files(table, source, [None])
-    normalized = {"version": PLAN_VERSION, "name": name, "replay": " ".join(f"{k}={v}" for k, v in sorted(filters.items())),
+    normalized = {"version": PLAN_VERSION, "name": name, "replay": dict(sorted(filters.items())),
                   "models": models, "prompts": [sha for _path, sha in prompts], "perception": perception, "repeats": repeats}
     sweep_id = f"{name}-{hashlib.sha256(_canonical(normalized).encode()).hexdigest()[:12]}"
     cells = []
