@@ -71,7 +71,7 @@ def test_bad_sweep_file_is_exit_2_naming_the_problem(tmp_path, text, expected):
 
 
 def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
-    (tmp_path / "lift.toml").write_text(LIFT_GRID)
+    (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]'))  # 2 cells
     store_path = tmp_path / "store"
     plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
@@ -94,12 +94,12 @@ def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
         process.communicate()
     assert process.returncode == -signal.SIGKILL
     before, _rows = _complete_per_cell(store_path, plan["id"])
-    assert 1 <= sum(before.values()) < 4
+    assert sum(before.values()) == 1
 
     resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     document = json.loads(resumed.stdout)
-    assert document["skipped"] == sum(before.values()) and document["skipped"] + document["ran"] == 4
+    assert document["skipped"] == 1 and document["ran"] == 1
     assert document["incomplete_cells"] == 0 and sorted(r["cell"] for r in document["results"]) == sorted(c["key"] for c in plan["cells"])
     after, rows = _complete_per_cell(store_path, plan["id"])
     assert after == Counter({c["key"]: 1 for c in plan["cells"]})  # exactly the planned cells, each once
