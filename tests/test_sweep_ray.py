@@ -44,7 +44,8 @@ def _running_sweep_cell_pids() -> list[int]:
 
 
 def test_worker_killed_mid_trial_is_retried_and_its_cell_recorded_once(tmp_path, ray_address):
-    (tmp_path / "grid.toml").write_text('[sweep]\nname = "ray-grid"\ntasks = ["needle_lift"]\nseeds = [0, 1]\n')
+    # One cell, so the one worker running a sweep cell is the one whose trial is under way.
+    (tmp_path / "grid.toml").write_text('[sweep]\nname = "ray-grid"\ntasks = ["needle_lift"]\nseeds = [0]\n')
     store_path = tmp_path / "store"
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "grid.toml", "--executor", "ray",
                                 "--ray-address", ray_address, "--store", str(store_path), "--format", "json"],
@@ -67,10 +68,12 @@ def test_worker_killed_mid_trial_is_retried_and_its_cell_recorded_once(tmp_path,
     assert killed is not None, f"no running sweep cell was seen to kill: {stderr[-2000:]}"
     assert process.returncode == 0, stderr[-3000:]
     document = json.loads(stdout)
-    assert document["ran"] == 2 and document["outcomes"] == {"success": 2} and document["incomplete_cells"] == 0
+    assert document["ran"] == 1 and document["outcomes"] == {"success": 1} and document["incomplete_cells"] == 0
     with Store.open(store_path) as store:
         (sweep,) = store.index.sweeps()
         rows = store.index.sweep_cells(sweep["id"])
+    (result,) = document["results"]
     complete = Counter(r["cell_key"] for r in rows if r["status"] == "complete")
-    assert sorted(complete.values()) == [1, 1] and set(complete) == {r["cell"] for r in document["results"]}
-    assert [r["status"] for r in rows].count("incomplete") == 1  # the attempt that died with its worker
+    assert complete == Counter({result["cell"]: 1})  # retried by Ray, recorded once
+    # The attempt that died with its worker stays as an incomplete trial of the same cell.
+    assert [(r["status"], r["cell_key"]) for r in rows if r["id"] != result["trial_id"]] == [("incomplete", result["cell"])]
