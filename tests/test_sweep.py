@@ -71,12 +71,14 @@ def test_bad_sweep_file_is_exit_2_naming_the_problem(tmp_path, text, expected):
 
 
 def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
-    (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]'))  # 2 cells
+    # Three cells on two worker processes; SIGKILL reaches the driver alone (its workers die with it).
+    (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]')
+                                        .replace("seeds = [0, 1]", "seeds = [0, 1, 2]"))
     store_path = tmp_path / "store"
     plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
-                                "--format", "json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
+                                "--format", "json", "--workers", "2"], cwd=tmp_path, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
     deadline = time.monotonic() + 300
     try:  # kill it once one cell is recorded complete and the next trial is under way
         while time.monotonic() < deadline and process.poll() is None:
@@ -89,17 +91,24 @@ def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
             if "complete" in states and "incomplete" in states:
                 break
         assert process.poll() is None, "the sweep ended before it could be killed"
+        os.kill(process.pid, signal.SIGKILL)
+        process.communicate(timeout=60)  # workers outliving their driver would hold its stdout open
+        assert process.returncode == -signal.SIGKILL
+        time.sleep(3)  # a worker that outlived its driver would go on recording here
+        before, _rows = _complete_per_cell(store_path, plan["id"])
+        time.sleep(3)
+        assert _complete_per_cell(store_path, plan["id"])[0] == before, "workers went on after their driver died"
     finally:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.communicate()
-    assert process.returncode == -signal.SIGKILL
-    before, _rows = _complete_per_cell(store_path, plan["id"])
-    assert sum(before.values()) == 1
+        try:
+            os.killpg(process.pid, signal.SIGKILL)  # anything left of the group (nothing, when the test passes)
+        except ProcessLookupError:
+            pass
+    assert 1 <= sum(before.values()) < 3
 
     resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     document = json.loads(resumed.stdout)
-    assert document["skipped"] == 1 and document["ran"] == 1
+    assert document["skipped"] == sum(before.values()) and document["skipped"] + document["ran"] == 3
     assert document["incomplete_cells"] == 0 and sorted(r["cell"] for r in document["results"]) == sorted(c["key"] for c in plan["cells"])
     after, rows = _complete_per_cell(store_path, plan["id"])
     assert after == Counter({c["key"]: 1 for c in plan["cells"]})  # exactly the planned cells, each once

@@ -13,6 +13,8 @@ Executors: ``local`` runs trials in this process (one worker) or in spawned proc
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,12 +61,32 @@ def cell_result(cell: Cell, summary: Any = None, *, trial: dict[str, Any] | None
     return out
 
 
+def _die_with_parent() -> None:
+    """In a local worker process: be killed when the driver dies (Linux PR_SET_PDEATHSIG). A driver
+    SIGKILLed alone would otherwise leave its workers finishing their trials while a resumed sweep
+    runs the same cells again."""
+    import multiprocessing
+
+    if multiprocessing.parent_process() is None or not sys.platform.startswith("linux"):
+        return  # the driver's own process, or a Ray worker (Ray retries what its dead driver left)
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    parent = multiprocessing.parent_process()
+    if parent is not None and not parent.is_alive():  # the driver died before the call above
+        os._exit(1)
+
+
 def run_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) -> dict[str, Any]:
     """Run one cell into the store and return its result; runs in a worker (process or Ray task).
 
     A StoreIOError (the disk or the index failed) is raised: the driver stops starting cells. Any
     other failure of the trial comes back as outcome 'crashed' with its reason."""
     from sufia.store.store import Store
+
+    _die_with_parent()
 
     store = Store.open(Path(store_path), create=True, index_url=index_url)
     try:
