@@ -1,5 +1,6 @@
 """`sufia sweep plan|run` as a user runs them: real processes, real trials, a real SIGKILL, exit codes."""
 
+import contextlib
 import json
 import os
 import signal
@@ -99,10 +100,8 @@ def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
         time.sleep(3)
         assert _complete_per_cell(store_path, plan["id"])[0] == before, "workers went on after their driver died"
     finally:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)  # anything left of the group (nothing, when the test passes)
-        except ProcessLookupError:
-            pass
     assert 1 <= sum(before.values()) < 3
 
     resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
