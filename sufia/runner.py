@@ -120,6 +120,7 @@ def run_trial(
 ):
     """Run one trial and record it; returns the index summary."""
     from sufia.llm.prompt import prompt_info
+    from sufia.perception.base import perception_provenance
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
     from sufia.planner.loop import PlannerLoop
     from sufia.planner.sandbox_process import SandboxLimits, check_confinement
@@ -155,7 +156,7 @@ def run_trial(
         surgeon=spec.surgeon,
         llm_parameters=parameters,
         scene_sha256=workspace.scene_sha256,
-        versions=trial_versions(scenario.grasp),
+        versions={**trial_versions(scenario.grasp), **perception_provenance(perception)},
         host=current_host(),
         operator=current_operator(spec.operator),
         started_at=utc_now_iso(),

@@ -11,6 +11,7 @@ from sufia.cli.common import err_console
 from sufia.errors import SufiaError
 
 app = typer.Typer(
+    rich_markup_mode=None,  # plain click help: rich help formatting imports markdown and pygments (~250 ms)
     name="sufia",
     help="Record, replay, report and audit language-guided surgical robot trials (SuFIA on a simulated dVRK).",
     no_args_is_help=True,
@@ -20,7 +21,7 @@ app = typer.Typer(
 
 # Modules that add commands; each exposes register(app: typer.Typer).
 COMMAND_MODULES = ("sim", "trial", "trial_run", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags", "models_cmd",
-                   "plugins_cmd", "layout_cmd", "sweep_cmd")
+                   "plugins_cmd", "layout_cmd", "perception_cmd", "sweep_cmd")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"sufia.cli.{_name}").register(app)

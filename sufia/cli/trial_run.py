@@ -7,11 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
-from sufia.cli.workers import run_in_processes
 from sufia.errors import UsageError
 from sufia.store.errors import StoreIOError
 
@@ -106,7 +103,7 @@ def run(
     trials: int = typer.Option(1, min=1, help="Number of trials; seeds are seed, seed+1, ..."),
     seed: int = typer.Option(0, help="Seed of the first trial."),
     variant: str | None = typer.Option(None, help="Needle variant N1-N5 (needle tasks)."),
-    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation, color or an installed plugin."),
+    perception: str = typer.Option("sim-segmentation", help="Perception module: sim-segmentation, color, learned, onnx:PATH (docs/perception-onnx.md) or an installed plugin."),
     prompt: Path | None = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
@@ -133,6 +130,8 @@ def run(
     get_task(task).resolve_variant(variant)
     if get_model_spec(model).provider == "recorded":
         raise UsageError("model 'recorded' serves a recorded trial's answers: use `sufia replay ID`")
+    if perception.startswith("onnx:"):  # recorded absolute, so a replay from elsewhere finds the same file
+        perception = "onnx:" + str(Path(perception[len("onnx:"):]).expanduser().resolve())
     get_perception(perception)
     from sufia.sim.grasp import grasp_rule_name
 
@@ -164,6 +163,8 @@ def run(
         print_json(document)
         report_infrastructure_errors(results)
         return
+    from rich.table import Table
+
     table = Table(title=f"{task} — model {model}" + (" (scripted baseline, not an LLM)" if model == "reference" else ""))
     table.add_column("id", no_wrap=True, min_width=32)  # the handle for show/replay/audit: never cut
     table.add_column("seed", justify="right")
@@ -183,6 +184,10 @@ def run(
 def _run_batch(specs, opened, store_path, results: list[dict], surgeon: str, model: str, cache: bool, workers: int,
                task: str, trials: int) -> None:
     """Run the specs, appending each finished trial's JSON to ``results`` as it finishes."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sufia.cli.workers import run_in_processes
+
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=err_console, transient=True,
                   disable=surgeon == "interactive") as progress:  # a live bar would hide the surgeon's prompt
