@@ -1,7 +1,8 @@
 """A disk that fills up under a batch: one line naming the path, the finished trials' JSON, the trial
 in progress kept as incomplete, and a store that still lists, verifies and reindexes.
 
-The store lives on a real 2 MiB tmpfs mounted in a private mount namespace (a reference trial with
+The store lives on a real 2 MiB tmpfs (2.5 MiB for two workers, whose two trials in flight and the
+index's sweep columns need ~1.3 MiB before the first finishes) mounted in a private mount namespace (a reference trial with
 its viewer channels is about 0.5 MB, and the index grows with each); a 768 KiB filler file is
 removed afterwards to free space."""
 
@@ -17,7 +18,7 @@ REASON = mount_namespace_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"needs a small tmpfs: {REASON}")
 
 
-@pytest.mark.parametrize("workers, disk_kib, filler_kib, trials", [("1", 2048, 768, "4"), ("2", 2048, 768, "8")])
+@pytest.mark.parametrize("workers, disk_kib, filler_kib, trials", [("1", 2048, 768, "4"), ("2", 2560, 768, "8")])
 def test_a_full_disk_keeps_what_was_recorded(tmp_path, workers, disk_kib, filler_kib, trials):
     disk, out = tmp_path / "disk", tmp_path / "out"
     disk.mkdir(), out.mkdir()
