@@ -43,12 +43,11 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.pool import StaticPool
 
 from sufia.store.errors import StoreIOError, StoreReadOnly
+from sufia.store.layout import INDEX_SCHEMA_VERSION
 from sufia.store.summary import TrialSummary
 
 BUSY_TIMEOUT_S = 60.0
-INDEX_SCHEMA_VERSION = 2  # bump when the tables change: older indexes are rebuilt from the files on open
 SUMMARY_FIELDS = tuple(TrialSummary.model_fields)
-INDEX_URL_ENV = "SUFIA_INDEX_URL"
 
 
 class Base(DeclarativeBase):
@@ -397,6 +396,15 @@ class Index:
                 if row[name] is not None:
                     row[name] = bool(row[name])
         return rows
+
+    def listing_rows(self, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple]:
+        """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them)."""
+        table = TrialRow.__table__
+        statement = select(*(table.c[name] for name in fields))
+        for name, value in filters.items():
+            statement = statement.where(table.c[name] == value)
+        with self.engine.connect() as conn:
+            return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
 
     def summaries(self, filters: dict[str, Any] | None = None, existing_files: set[str] | None = None) -> list[TrialSummary]:
         """TrialSummary of every matching trial, oldest first: the `trial ls` path, kept lean for 10,000 rows

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 from sufia.errors import UnknownName, UsageError
 from sufia.store.errors import CorruptTrialFile, StoreError, StoreIOError, StoreReadOnly, TrialNotFound
-from sufia.store.index import FILTER_COLUMNS, INDEX_URL_ENV, Index, summary_from_row
+from sufia.store.index import FILTER_COLUMNS, Index, summary_from_row
+from sufia.store.layout import INDEX_FILE, INDEX_URL_ENV, MARKER, STORE_FORMAT, STORE_VERSION, TRIALS_DIR
 from sufia.store.ledger import Ledger
 from sufia.store.summary import TrialSummary
 
@@ -23,11 +24,6 @@ if TYPE_CHECKING:  # the MCAP side (mcap, rosbags) is imported on first use: `tr
     from sufia.store.recorder import TrialRecorder
     from sufia.store.timeline import TimelineEntry
 
-MARKER = "sufia-store.json"
-STORE_FORMAT = "sufia-store"
-STORE_VERSION = 1
-INDEX_FILE = "index.sqlite"
-TRIALS_DIR = "trials"
 TRIAL_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 

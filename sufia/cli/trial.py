@@ -25,6 +25,7 @@ from sufia.cli.common import (
     err_console,
     open_store,
     print_json,
+    resolve_store,
 )
 from sufia.text_safety import neutralise_controls
 
@@ -43,30 +44,29 @@ def ls(
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """List trials: {"trials": [...]} with --format json."""
-    with open_store(store) as opened:
-        trials = opened.trials(task=task, model=model, outcome=outcome.value if outcome else None, variant=variant,
-                               perception=perception, parent_id=parent)
+    from sufia.store.listing import LISTING_FIELDS, TABLE_FIELDS, listing
+
+    filters = {k: v for k, v in dict(task=task, model=model, outcome=outcome.value if outcome else None, variant=variant,
+                                     perception=perception, parent_id=parent).items() if v is not None}
+    store_path = resolve_store(store)
+    # Rows straight from the index (store/listing.py): no SQLAlchemy, pydantic or model per row on a SQLite store.
+    trials = listing(store_path, LISTING_FIELDS if format == OutputFormat.json else TABLE_FIELDS, filters)
     if format == OutputFormat.json:
         if sys.stdout.isatty():
-            print_json({"trials": [t.model_dump(mode="json") for t in trials]})
-        else:  # piped: pydantic writes the compact document straight from the models (no dicts, no second pass)
-            from pydantic import TypeAdapter
+            print_json({"trials": trials})
+        else:  # piped: compact, written by orjson in one pass
+            import orjson
 
-            from sufia.store.summary import TrialSummary
-
-            body = TypeAdapter(list[TrialSummary]).dump_json(trials)
-            sys.stdout.buffer.write(b'{"trials":' + body + b"}\n")
+            sys.stdout.buffer.write(orjson.dumps({"trials": trials}) + b"\n")
             sys.stdout.flush()
         return
-    rows = [{"id": t.id, "task": t.task, "model": t.model, "variant": t.variant or "", "seed": str(t.seed),
-             "outcome": t.outcome + (f"/{t.failure_mode}" if t.failure_mode else ""), "steps": str(t.planning_steps),
-             "llm": str(t.llm_calls), "sim s": f"{t.sim_time_s:.2f}",
-             "status": t.status + (" (imported)" if t.imported else "")} for t in trials]
+    rows = [ls_row(t) for t in trials]
     if not console.is_terminal:  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
-        console.out(plain_columns(LS_COLUMNS, rows), highlight=False)
+        sys.stdout.write(plain_columns(LS_COLUMNS, rows) + "\n")
+        sys.stdout.flush()
         return
     columns = fit_columns(LS_COLUMNS, rows, console.width)
-    table = Table(title=f"{len(trials)} trial(s) in {opened.path}")
+    table = Table(title=f"{len(trials)} trial(s) in {store_path}")
     for column in columns:
         table.add_column(column, no_wrap=True, justify="right" if column in NUMERIC_COLUMNS else "left")
     for row in rows:
@@ -75,6 +75,14 @@ def ls(
     if len(columns) < len(LS_COLUMNS):
         left_out = ", ".join(c for c in LS_COLUMNS if c not in columns)
         err_console.print(f"(narrow terminal: {left_out} left out; --format json has every field)", highlight=False)
+
+
+def ls_row(t: Any) -> dict[str, str]:
+    """One trial's cells in `trial ls` (``t``: a listing row or a TrialSummary's dump)."""
+    return {"id": t["id"], "task": t["task"], "model": t["model"], "variant": t["variant"] or "", "seed": str(t["seed"]),
+            "outcome": t["outcome"] + (f"/{t['failure_mode']}" if t["failure_mode"] else ""),
+            "steps": str(t["planning_steps"]), "llm": str(t["llm_calls"]), "sim s": f"{t['sim_time_s']:.2f}",
+            "status": t["status"] + (" (imported)" if t["imported"] else "")}
 
 
 LS_COLUMNS = ("id", "task", "model", "variant", "seed", "outcome", "steps", "llm", "sim s", "status")
