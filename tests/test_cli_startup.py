@@ -50,5 +50,6 @@ def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
     code, stdout, modules = loaded_modules("trial", "ls", "--store", str(tmp_path / "store"), "--format", "json",
                                            cwd=tmp_path)
     assert code == 0 and json.loads(stdout) == {"trials": []}
-    assert "sufia.store.index" in modules  # it did open the store
-    assert heavy(modules) == []
+    assert "sufia.store.listing" in modules  # it did read the store's index
+    # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy.
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index")) == []
