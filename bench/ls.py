@@ -28,9 +28,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from sweep import synthetic_trials  # noqa: E402
+from sweep import synthetic_trials
 
-from sufia.store.store import Store  # noqa: E402
+from sufia.store.store import Store
 
 SUFIA = [sys.executable, "-m", "sufia.cli"]
 
@@ -76,7 +76,7 @@ def main() -> None:
     args = parser.parse_args()
     rows_list, repeat = ([10_000], 3) if args.quick else (args.rows, args.repeat)
     env = {k: v for k, v in os.environ.items() if k != "SUFIA_INDEX_URL"}
-    results: dict = {"note": "whole processes, median of %d, one run on a shared machine: compare ratios" % repeat,
+    results: dict = {"note": f"whole processes, median of {repeat}, one run on a shared machine: compare ratios",
                      "floor": {"python_pass": median_process([sys.executable, "-c", "pass"], repeat, env),
                                "trial_ls_help": median_process([*SUFIA, "trial", "ls", "--help"], repeat, env)},
                      "sqlite": {}}

@@ -11,6 +11,7 @@ The filters, the order (oldest first, ties by id, in byte order) and the columns
 from __future__ import annotations
 
 import json
+import math
 import os
 import sqlite3
 from pathlib import Path
@@ -28,6 +29,7 @@ LISTING_FIELDS = (
 )
 JSON_FIELDS = ("changes", "versions")
 BOOL_FIELDS = ("scripted", "success", "imported")
+FLOAT_FIELDS = ("llm_latency_s", "sim_time_s", "wall_time_s")  # consecutive in LISTING_FIELDS
 # What the plain and rich tables show (plus file, for the 'missing' status).
 TABLE_FIELDS = ("id", "task", "model", "variant", "seed", "outcome", "failure_mode", "planning_steps", "llm_calls",
                 "sim_time_s", "status", "imported", "file")
@@ -66,6 +68,50 @@ def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) 
     return out
 
 
+def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str] | None:
+    """Each matching trial's JSON object (LISTING_FIELDS, in order), oldest first, built by SQLite itself
+    on a store's own current SQLite index (a Python loop over 100,000 rows of 35 values costs seconds);
+    None where listing() must decide. SQLite writes reals to 15 digits only, so the float columns are
+    fetched as floats and written by Python's repr (shortest round-trip)."""
+    unknown = set(filters) - FILTER_FIELDS
+    if unknown:
+        raise ValueError(f"not a listing filter: {sorted(unknown)}")
+    first = LISTING_FIELDS.index(FLOAT_FIELDS[0])
+    assert LISTING_FIELDS[first:first + len(FLOAT_FIELDS)] == FLOAT_FIELDS
+    head, tail = LISTING_FIELDS[:first], LISTING_FIELDS[first + len(FLOAT_FIELDS):]
+    existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(store_path / TRIALS_DIR)} if (store_path / TRIALS_DIR).is_dir() else set()
+    columns = (f"json_object({_json_pairs(head)})", *FLOAT_FIELDS, f"json_object({_json_pairs(tail)})")
+    rows = _sqlite_rows(store_path, columns, filters, {"sufia_present": existing.__contains__})
+    if rows is None:
+        return None
+    names = [f',"{name}":' for name in FLOAT_FIELDS]
+    out = []
+    for row in rows:
+        parts = [row[0][:-1]]
+        for name, value in zip(names, row[1:-1]):
+            parts += (name, repr(value) if value.__class__ is float and math.isfinite(value) else "null")
+        parts += (",", row[-1][1:])
+        out.append("".join(parts))
+    return out
+
+
+def _json_pairs(fields: tuple[str, ...]) -> str:
+    """json_object arguments of ``fields``: bools as JSON booleans, JSON columns as JSON, the status
+    'missing' where the file is gone."""
+    pairs = []
+    for name in fields:
+        if name in BOOL_FIELDS:
+            value = f"json(CASE WHEN {name} IS NULL THEN 'null' WHEN {name} THEN 'true' ELSE 'false' END)"
+        elif name in JSON_FIELDS:
+            value = f"json({name})"
+        elif name == "status":
+            value = "CASE WHEN sufia_present(file) THEN status ELSE 'missing' END"
+        else:
+            value = name
+        pairs.append(f"'{name}', {value}")
+    return ", ".join(pairs)
+
+
 def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, collate: str) -> tuple[str, list[Any]]:
     where = " AND ".join(f"{name} = {placeholder}" for name in filters)
     sql = (f"SELECT {', '.join(fields)} FROM trials" + (f" WHERE {where}" if where else "")
@@ -73,7 +119,8 @@ def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, 
     return sql, list(filters.values())
 
 
-def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple] | None:
+def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any],
+                 functions: dict[str, Any] | None = None) -> list[tuple] | None:
     """Rows through sqlite3 when the store's own index file is current; None where Store.open must decide."""
     if os.environ.get(INDEX_URL_ENV) or not _marker_accepted(store_path):
         return None
@@ -89,6 +136,8 @@ def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, A
     try:
         if db.execute("PRAGMA user_version").fetchone()[0] != INDEX_SCHEMA_VERSION:
             return None  # an older layout: Store.open rebuilds it from the files
+        for name, function in (functions or {}).items():
+            db.create_function(name, 1, function, deterministic=True)
         sql, parameters = _select(fields, filters, "?", "")
         return db.execute(sql, parameters).fetchall()
     except sqlite3.Error:  # another layout under the same version, a locked or unreadable file

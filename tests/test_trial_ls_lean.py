@@ -43,7 +43,7 @@ def reference(store_path, **filters) -> list[TrialSummary]:
 
 
 def test_listing_fields_are_the_summary_fields():
-    assert LISTING_FIELDS == tuple(TrialSummary.model_fields)
+    assert tuple(TrialSummary.model_fields) == LISTING_FIELDS
 
 
 @pytest.mark.parametrize("filters", [{}, {"task": "shunt_insertion", "outcome": "failure"}, {"parent": "p-orig-01"},

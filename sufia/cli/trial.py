@@ -44,17 +44,23 @@ def ls(
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """List trials: {"trials": [...]} with --format json."""
-    from sufia.store.listing import LISTING_FIELDS, TABLE_FIELDS, listing
+    from sufia.store.listing import LISTING_FIELDS, TABLE_FIELDS, json_objects, listing
 
     filters = {k: v for k, v in dict(task=task, model=model, outcome=outcome.value if outcome else None, variant=variant,
                                      perception=perception, parent_id=parent).items() if v is not None}
     store_path = resolve_store(store)
     # Rows straight from the index (store/listing.py): no SQLAlchemy, pydantic or model per row on a SQLite store.
+    if format == OutputFormat.json and not sys.stdout.isatty():  # piped: compact, each object written by SQLite
+        objects = json_objects(store_path, filters)
+        if objects is not None:
+            sys.stdout.write('{"trials":[' + ",".join(objects) + "]}\n")
+            sys.stdout.flush()
+            return
     trials = listing(store_path, LISTING_FIELDS if format == OutputFormat.json else TABLE_FIELDS, filters)
     if format == OutputFormat.json:
         if sys.stdout.isatty():
             print_json({"trials": trials})
-        else:  # piped: compact, written by orjson in one pass
+        else:  # piped, another database: compact, written by orjson in one pass
             import orjson
 
             sys.stdout.buffer.write(orjson.dumps({"trials": trials}) + b"\n")
