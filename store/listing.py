@@ -52,8 +52,8 @@ def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) 
     loads = _json_loader()
     file_at = wanted.index("file")
     out = []
-    for row in values:
-        row = list(row)
+    for fetched in values:
+        row = list(fetched)
         for i in json_at:
             row[i] = loads(row[i])
         for i in bool_at:
