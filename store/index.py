@@ -30,10 +30,13 @@ from sqlalchemy import (
     String,
     Table,
     Text,
+    cast,
     create_engine,
     delete,
     event,
+    func,
     inspect,
+    literal_column,
     select,
     text,
 )
@@ -401,6 +404,25 @@ class Index:
         """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them)."""
         table = TrialRow.__table__
         statement = select(*(table.c[name] for name in fields))
+        for name, value in filters.items():
+            statement = statement.where(table.c[name] == value)
+        with self.engine.connect() as conn:
+            return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+
+    def listing_json_rows(self, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple] | None:
+        """On PostgreSQL, each matching trial as (JSON text of the fields before 'status', status, file,
+        JSON text of the fields after), oldest first, built by the server (its float8 text is the shortest
+        that round-trips); None on other databases."""
+        if self.dialect != "postgresql":
+            return None
+        table = TrialRow.__table__
+        at = fields.index("status")
+
+        def json_text(names: tuple[str, ...]) -> Any:
+            pairs = [part for name in names for part in (literal_column(f"'{name}'"), table.c[name])]
+            return cast(func.json_build_object(*pairs), Text)
+
+        statement = select(json_text(fields[:at]), table.c.status, table.c.file, json_text(fields[at + 1:]))
         for name, value in filters.items():
             statement = statement.where(table.c[name] == value)
         with self.engine.connect() as conn:

@@ -46,7 +46,14 @@ def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) 
     values = _sqlite_rows(store_path, wanted, filters)
     if values is None:
         values = _store_rows(store_path, wanted, filters)
-    existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(store_path / TRIALS_DIR)}
+    return _finish(values, wanted, fields, _existing_files(store_path))
+
+
+def _existing_files(store_path: Path) -> set[str]:
+    return {f"{TRIALS_DIR}/{name}" for name in os.listdir(store_path / TRIALS_DIR)}
+
+
+def _finish(values: list[tuple], wanted: tuple[str, ...], fields: tuple[str, ...], existing: set[str]) -> list[dict[str, Any]]:
     json_at = [i for i, name in enumerate(wanted) if name in JSON_FIELDS]
     bool_at = [i for i, name in enumerate(wanted) if name in BOOL_FIELDS]
     loads = _json_loader()
@@ -68,10 +75,11 @@ def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) 
     return out
 
 
-def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str] | None:
+def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str]:
     """Each matching trial's JSON object (LISTING_FIELDS, in order), oldest first, built by SQLite itself
     on a store's own current SQLite index (a Python loop over 100,000 rows of 35 values costs seconds);
-    None where listing() must decide. SQLite writes reals to 15 digits only, so the float columns are
+    PostgreSQL builds them too (Index.listing_json_rows); other databases get listing()'s rows written
+    by orjson. SQLite writes reals to 15 digits only, so the float columns are
     fetched as floats and written by Python's repr (shortest round-trip)."""
     unknown = set(filters) - FILTER_FIELDS
     if unknown:
@@ -79,11 +87,11 @@ def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str] | None:
     first = LISTING_FIELDS.index(FLOAT_FIELDS[0])
     assert LISTING_FIELDS[first:first + len(FLOAT_FIELDS)] == FLOAT_FIELDS
     head, tail = LISTING_FIELDS[:first], LISTING_FIELDS[first + len(FLOAT_FIELDS):]
-    existing = {f"{TRIALS_DIR}/{name}" for name in os.listdir(store_path / TRIALS_DIR)} if (store_path / TRIALS_DIR).is_dir() else set()
+    existing = _existing_files(store_path) if (store_path / TRIALS_DIR).is_dir() else set()
     columns = (f"json_object({_json_pairs(head)})", *FLOAT_FIELDS, f"json_object({_json_pairs(tail)})")
     rows = _sqlite_rows(store_path, columns, filters, {"sufia_present": existing.__contains__})
     if rows is None:
-        return None
+        return _server_json_objects(store_path, filters, existing)
     names = [f',"{name}":' for name in FLOAT_FIELDS]
     out = []
     for row in rows:
@@ -92,6 +100,27 @@ def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str] | None:
             parts += (name, repr(value) if value.__class__ is float and math.isfinite(value) else "null")
         parts += (",", row[-1][1:])
         out.append("".join(parts))
+    return out
+
+
+def _server_json_objects(store_path: Path, filters: dict[str, Any], existing: set[str]) -> list[str]:
+    """The objects built by PostgreSQL (Index.listing_json_rows), status spliced in; elsewhere (an index
+    rebuilt in memory, another database) listing()'s rows written by orjson."""
+    from sufia.store.store import Store
+
+    with Store.open(store_path) as store:
+        rows = store.index.listing_json_rows(LISTING_FIELDS, filters)
+        if rows is None:
+            import orjson
+
+            values = store.index.listing_rows(LISTING_FIELDS, filters)
+            existing = _existing_files(store_path)
+            return [orjson.dumps(item).decode() for item in _finish(values, LISTING_FIELDS, LISTING_FIELDS, existing)]
+    status_text = {status: json.dumps(status) for status in ("complete", "incomplete", "repaired", "missing")}
+    out = []
+    for head, status, file, tail in rows:
+        status = status if file in existing else "missing"
+        out.append(f'{head[:-1]}, "status" : {status_text.get(status) or json.dumps(status)}, {tail[1:]}')
     return out
 
 

@@ -50,21 +50,13 @@ def ls(
                                      perception=perception, parent_id=parent).items() if v is not None}
     store_path = resolve_store(store)
     # Rows straight from the index (store/listing.py): no SQLAlchemy, pydantic or model per row on a SQLite store.
-    if format == OutputFormat.json and not sys.stdout.isatty():  # piped: compact, each object written by SQLite
-        objects = json_objects(store_path, filters)
-        if objects is not None:
-            sys.stdout.write('{"trials":[' + ",".join(objects) + "]}\n")
-            sys.stdout.flush()
-            return
+    if format == OutputFormat.json and not sys.stdout.isatty():  # piped: compact, each object built by the database
+        sys.stdout.write('{"trials":[' + ",".join(json_objects(store_path, filters)) + "]}\n")
+        sys.stdout.flush()
+        return
     trials = listing(store_path, LISTING_FIELDS if format == OutputFormat.json else TABLE_FIELDS, filters)
     if format == OutputFormat.json:
-        if sys.stdout.isatty():
-            print_json({"trials": trials})
-        else:  # piped, another database: compact, written by orjson in one pass
-            import orjson
-
-            sys.stdout.buffer.write(orjson.dumps({"trials": trials}) + b"\n")
-            sys.stdout.flush()
+        print_json({"trials": trials})  # at a terminal: indented
         return
     rows = [ls_row(t) for t in trials]
     if not console.is_terminal:  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
