@@ -63,6 +63,25 @@ def test_reindex_into_postgres_gives_the_same_index_listings_and_reports(known_s
     assert (known_store / "index.sqlite").stat().st_size > 0  # the SQLite index is still there
 
 
+
+def test_trial_ls_on_postgres_prints_what_the_summaries_say(known_store, postgres, tmp_path):
+    """The JSON objects PostgreSQL builds for `trial ls` (store/listing.py), a deleted file's status included."""
+    copy = tmp_path / "store"
+    subprocess.run(["cp", "-a", str(known_store), str(copy)], check=True)
+    url = postgres.new_database()
+    with Store.open(copy, index_url=url) as store:
+        store.reindex()
+        gone = store.trials()[3].id
+        store.trial_file(gone).unlink()
+        expected = [t.model_dump(mode="json") for t in store.trials()]
+        failures = [t.model_dump(mode="json") for t in store.trials(task="needle_lift", outcome="failure")]
+    listed = _sufia("trial", "ls", "--store", str(copy), "--format", "json", env={"SUFIA_INDEX_URL": url})
+    assert listed.returncode == 0, listed.stderr
+    assert json.loads(listed.stdout)["trials"] == expected and expected[3]["status"] == "missing"
+    filtered = _sufia("trial", "ls", "--store", str(copy), "--task", "needle_lift", "--outcome", "failure", "--format", "json",
+                      env={"SUFIA_INDEX_URL": url})
+    assert json.loads(filtered.stdout)["trials"] == failures and failures
+
 WRITER = textwrap.dedent("""
     import sys
     from sufia.store.store import Store
