@@ -1,0 +1,206 @@
+"""The `trial ls` read path: rows straight from the index cursor, no pydantic model per row.
+
+A store whose index is its own SQLite file (no ``$SUFIA_INDEX_URL``) of this code's layout is read
+with the standard library's sqlite3 alone: importing SQLAlchemy and pydantic costs more than the
+query over 10,000 trials. Anything else (another database, a missing index, an older layout that
+must be rebuilt, a marker that Store.open would refuse) goes through Store.open, which builds,
+rebuilds or refuses exactly as every other command does, then reads the same columns on the driver.
+The filters, the order (oldest first, ties by id, in byte order) and the columns are the SQL's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+from sufia.store.layout import INDEX_FILE, INDEX_SCHEMA_VERSION, INDEX_URL_ENV, MARKER, STORE_FORMAT, STORE_VERSION, TRIALS_DIR
+
+# TrialSummary's fields in its order (tests/test_trial_ls_lean.py checks they agree): the JSON object of a trial.
+LISTING_FIELDS = (
+    "id", "task", "seed", "variant", "model", "provider", "model_id", "scripted", "perception", "surgeon",
+    "prompt_sha256", "instruction", "scene_sha256", "success", "outcome", "failure_mode", "reason",
+    "planning_steps", "llm_calls", "errors", "prompt_tokens", "completion_tokens", "llm_latency_s",
+    "sim_time_s", "wall_time_s", "started_at", "host", "operator", "file", "file_sha256", "status",
+    "imported", "parent_id", "changes", "versions",
+)
+JSON_FIELDS = ("changes", "versions")
+BOOL_FIELDS = ("scripted", "success", "imported")
+FLOAT_FIELDS = ("llm_latency_s", "sim_time_s", "wall_time_s")  # consecutive in LISTING_FIELDS
+# What the plain and rich tables show (plus file, for the 'missing' status).
+TABLE_FIELDS = ("id", "task", "model", "variant", "seed", "outcome", "failure_mode", "planning_steps", "llm_calls",
+                "sim_time_s", "status", "imported", "file")
+FILTER_FIELDS = frozenset(("task", "model", "outcome", "variant", "perception", "parent_id"))
+
+
+def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) -> list[dict[str, Any]]:
+    """``fields`` of every trial matching ``filters`` (column == value), oldest first, as the index holds
+    them, with bools as bools, JSON columns decoded and status 'missing' where the file is gone."""
+    unknown = set(filters) - FILTER_FIELDS
+    if unknown:
+        raise ValueError(f"not a listing filter: {sorted(unknown)}")
+    wanted = fields if "file" in fields else (*fields, "file")
+    values = _sqlite_rows(store_path, wanted, filters)
+    if values is None:
+        values = _store_rows(store_path, wanted, filters)
+    return _finish(values, wanted, fields, _existing_files(store_path))
+
+
+def _existing_files(store_path: Path) -> set[str]:
+    return {f"{TRIALS_DIR}/{name}" for name in os.listdir(store_path / TRIALS_DIR)}
+
+
+def _finish(values: list[tuple], wanted: tuple[str, ...], fields: tuple[str, ...], existing: set[str]) -> list[dict[str, Any]]:
+    json_at = [i for i, name in enumerate(wanted) if name in JSON_FIELDS]
+    bool_at = [i for i, name in enumerate(wanted) if name in BOOL_FIELDS]
+    loads = _json_loader()
+    file_at = wanted.index("file")
+    out = []
+    for fetched in values:
+        row = list(fetched)
+        for i in json_at:
+            row[i] = loads(row[i])
+        for i in bool_at:
+            if row[i] is not None:
+                row[i] = bool(row[i])
+        item = dict(zip(wanted, row))
+        if row[file_at] not in existing:
+            item["status"] = "missing"
+        if wanted is not fields:
+            del item["file"]
+        out.append(item)
+    return out
+
+
+def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str]:
+    """Each matching trial's JSON object (LISTING_FIELDS, in order), oldest first, built by SQLite itself
+    on a store's own current SQLite index (a Python loop over 100,000 rows of 35 values costs seconds);
+    PostgreSQL builds them too (Index.listing_json_rows); other databases get listing()'s rows written
+    by orjson. SQLite writes reals to 15 digits only, so the float columns are
+    fetched as floats and written by Python's repr (shortest round-trip)."""
+    unknown = set(filters) - FILTER_FIELDS
+    if unknown:
+        raise ValueError(f"not a listing filter: {sorted(unknown)}")
+    first = LISTING_FIELDS.index(FLOAT_FIELDS[0])
+    assert LISTING_FIELDS[first:first + len(FLOAT_FIELDS)] == FLOAT_FIELDS
+    head, tail = LISTING_FIELDS[:first], LISTING_FIELDS[first + len(FLOAT_FIELDS):]
+    existing = _existing_files(store_path) if (store_path / TRIALS_DIR).is_dir() else set()
+    columns = (f"json_object({_json_pairs(head)})", *FLOAT_FIELDS, f"json_object({_json_pairs(tail)})")
+    rows = _sqlite_rows(store_path, columns, filters, {"sufia_present": existing.__contains__})
+    if rows is None:
+        return _server_json_objects(store_path, filters, existing)
+    names = [f',"{name}":' for name in FLOAT_FIELDS]
+    out = []
+    for row in rows:
+        parts = [row[0][:-1]]
+        for name, value in zip(names, row[1:-1]):
+            parts += (name, repr(value) if value.__class__ is float and math.isfinite(value) else "null")
+        parts += (",", row[-1][1:])
+        out.append("".join(parts))
+    return out
+
+
+def _server_json_objects(store_path: Path, filters: dict[str, Any], existing: set[str]) -> list[str]:
+    """The objects built by PostgreSQL (Index.listing_json_rows), status spliced in; elsewhere (an index
+    rebuilt in memory, another database) listing()'s rows written by orjson."""
+    from sufia.store.store import Store
+
+    with Store.open(store_path) as store:
+        rows = store.index.listing_json_rows(LISTING_FIELDS, filters)
+        if rows is None:
+            import orjson
+
+            values = store.index.listing_rows(LISTING_FIELDS, filters)
+            existing = _existing_files(store_path)
+            return [orjson.dumps(item).decode() for item in _finish(values, LISTING_FIELDS, LISTING_FIELDS, existing)]
+    status_text = {status: json.dumps(status) for status in ("complete", "incomplete", "repaired", "missing")}
+    out = []
+    for head, status, file, tail in rows:
+        status = status if file in existing else "missing"
+        out.append(f'{head[:-1]}, "status" : {status_text.get(status) or json.dumps(status)}, {tail[1:]}')
+    return out
+
+
+def _json_pairs(fields: tuple[str, ...]) -> str:
+    """json_object arguments of ``fields``: bools as JSON booleans, JSON columns as JSON, the status
+    'missing' where the file is gone."""
+    pairs = []
+    for name in fields:
+        if name in BOOL_FIELDS:
+            value = f"json(CASE WHEN {name} IS NULL THEN 'null' WHEN {name} THEN 'true' ELSE 'false' END)"
+        elif name in JSON_FIELDS:
+            value = f"json({name})"
+        elif name == "status":
+            value = "CASE WHEN sufia_present(file) THEN status ELSE 'missing' END"
+        else:
+            value = name
+        pairs.append(f"'{name}', {value}")
+    return ", ".join(pairs)
+
+
+def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, collate: str) -> tuple[str, list[Any]]:
+    where = " AND ".join(f"{name} = {placeholder}" for name in filters)
+    sql = (f"SELECT {', '.join(fields)} FROM trials" + (f" WHERE {where}" if where else "")
+           + f" ORDER BY started_at{collate}, id{collate}")
+    return sql, list(filters.values())
+
+
+def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any],
+                 functions: dict[str, Any] | None = None) -> list[tuple] | None:
+    """Rows through sqlite3 when the store's own index file is current; None where Store.open must decide."""
+    if os.environ.get(INDEX_URL_ENV) or not _marker_accepted(store_path):
+        return None
+    index = store_path / INDEX_FILE
+    if not index.is_file():
+        return None
+    # mode=ro never writes (a read-only store, a copy); SQLite still reads a -wal beside it.
+    uri = index.resolve().as_uri() + "?mode=ro"
+    try:
+        db = sqlite3.connect(uri, uri=True, timeout=60.0)
+    except sqlite3.Error:
+        return None
+    try:
+        if db.execute("PRAGMA user_version").fetchone()[0] != INDEX_SCHEMA_VERSION:
+            return None  # an older layout: Store.open rebuilds it from the files
+        for name, function in (functions or {}).items():
+            db.create_function(name, 1, function, deterministic=True)
+        sql, parameters = _select(fields, filters, "?", "")
+        return db.execute(sql, parameters).fetchall()
+    except sqlite3.Error:  # another layout under the same version, a locked or unreadable file
+        return None
+    finally:
+        db.close()
+
+
+def _marker_accepted(store_path: Path) -> bool:
+    try:
+        info = json.loads((store_path / MARKER).read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(info, dict) and info.get("format") == STORE_FORMAT
+            and int(info.get("version", 0)) <= STORE_VERSION and (store_path / TRIALS_DIR).is_dir())
+
+
+def _store_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple]:
+    from sufia.store.store import Store
+
+    with Store.open(store_path) as store:
+        return store.index.listing_rows(fields, filters)
+
+
+def _json_loader():
+    """JSON text to values (sqlite3 hands JSON columns over as text, psycopg already decoded); rows
+    mostly share their versions/changes text, so each distinct text is parsed once."""
+    cache: dict[str, Any] = {}
+
+    def load(value: Any) -> Any:
+        if not isinstance(value, str):
+            return value
+        if value not in cache:
+            cache[value] = json.loads(value)
+        return cache[value]
+
+    return load
