@@ -30,12 +30,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from sufia.llm.base import LLMBackend, LLMError, request_record
+from sufia.llm.base import LLMBackend, LLMError, LLMReply, request_record
 from sufia.planner import feedback
 from sufia.planner.api import DEFAULT_VERIFY_METHOD, RobotAPI
 from sufia.planner.code_blocks import extract_code_blocks
 from sufia.planner.sandbox_process import CodeWorker, SandboxLimits
-from sufia.records import CameraMeta, ChatMessage, Event, FrameRecord, ImageReference, RecordSink, TrialOutcome
+from sufia.records import CameraMeta, ChatMessage, Event, FrameRecord, ImageReference, LLMPurpose, RecordSink, TrialOutcome
 from sufia.text_safety import escape_surrogates_in
 
 if TYPE_CHECKING:
@@ -173,17 +173,27 @@ class PlannerLoop:
             return None
         call_index = self._llm_calls
         self._llm_calls += 1
-        model_id = self.backend.info.model_id
-        self.watcher.emit(
-            request_record(call_index, model_id, messages, self.parameters, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock())
-        )
+        reply = self._exchange(self.backend, call_index, messages, self.parameters, purpose="planner",
+                               send=lambda: self.backend.complete(list(messages), dict(self.parameters)))
+        return None if reply is None else reply.text
+
+    def _exchange(self, backend: LLMBackend, call_index: int, messages: list[ChatMessage], parameters: dict, *,
+                  purpose: LLMPurpose, send: Callable[[], LLMReply], images: tuple[ImageReference, ...] = ()) -> LLMReply | None:
+        """One recorded LLM call: the request record, the call, then its reply (or its failure) record.
+        None when the endpoint failed, which ends the trial as an infrastructure error."""
+        model_id = backend.info.model_id
+        self.watcher.emit(request_record(call_index, model_id, messages, parameters, purpose=purpose, images=images,
+                                         sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
         started = time.monotonic()
         try:
-            reply = self.backend.complete(list(messages), dict(self.parameters))
+            reply = send()
         except LLMError as exc:
-            self.watcher.emit(exc.to_record(call_index, model_id=model_id, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
-            self._infrastructure = (exc.cause, str(exc))
-            self._event("infrastructure_error", f"LLM call failed: {exc}", cause=exc.cause, kind=exc.kind)
+            self.watcher.emit(exc.to_record(call_index, model_id=model_id, purpose=purpose,
+                                            sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
+            scene = purpose == "scene_context"
+            self._infrastructure = (exc.cause, f"scene context: {exc}" if scene else str(exc))
+            self._event("infrastructure_error", f"{'scene-context' if scene else 'LLM'} call failed: {exc}",
+                        cause=exc.cause, kind=exc.kind)
             return None
         finally:
             self._llm_seconds += time.monotonic() - started
@@ -191,8 +201,8 @@ class PlannerLoop:
             reply.model_id = model_id
         # A lone surrogate in the answer (JSON allows "\ud800") must not stop the recorder.
         reply.text, reply.raw = escape_surrogates_in(reply.text), escape_surrogates_in(reply.raw)
-        self.watcher.emit(reply.to_record(call_index, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
-        return reply.text
+        self.watcher.emit(reply.to_record(call_index, purpose=purpose, sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
+        return reply
 
     # ---- scene context (before planning) ------------------------------------------------------
     def _describe_scene(self, scene: SceneContext) -> str | None:
@@ -214,24 +224,10 @@ class PlannerLoop:
         messages = scene_messages(self.instruction)
         call_index = -1  # scene-context calls count down, so the planner's keep 0, 1, ...
         model_id = scene.backend.info.model_id
-        self.watcher.emit(request_record(call_index, model_id, messages, scene.parameters, purpose="scene_context",
-                                         images=(reference,), sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
-        started = time.monotonic()
-        try:
-            reply = scene.backend.complete_with_image(list(messages), dict(scene.parameters), image)
-        except LLMError as exc:
-            self.watcher.emit(exc.to_record(call_index, model_id=model_id, purpose="scene_context",
-                                            sim_time_s=self.workspace.sim_time, wall_time_s=self.clock()))
-            self._infrastructure = (exc.cause, f"scene context: {exc}")
-            self._event("infrastructure_error", f"scene-context call failed: {exc}", cause=exc.cause, kind=exc.kind)
+        reply = self._exchange(scene.backend, call_index, messages, scene.parameters, purpose="scene_context", images=(reference,),
+                               send=lambda: scene.backend.complete_with_image(list(messages), dict(scene.parameters), image))
+        if reply is None:
             return None
-        finally:
-            self._llm_seconds += time.monotonic() - started
-        if not reply.model_id:
-            reply.model_id = model_id
-        reply.text, reply.raw = escape_surrogates_in(reply.text), escape_surrogates_in(reply.raw)
-        self.watcher.emit(reply.to_record(call_index, purpose="scene_context", sim_time_s=self.workspace.sim_time,
-                                          wall_time_s=self.clock()))
         if not reply.text.strip():
             message = f"scene context: model {scene.backend.info.name!r} ({model_id}) gave an empty description"
             self._infrastructure = ("empty scene description", message)
