@@ -17,7 +17,7 @@ import numpy as np
 
 from sufia.errors import UnknownName
 from sufia.perception.base import Detection, PerceptionModule
-from sufia.perception.occlusion import merge_occluded_pieces
+from sufia.perception.occlusion import object_masks
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
 from sufia.records import CameraFrame
 
@@ -69,7 +69,6 @@ EDGE_MAX_SATURATION = 120
 EDGE_MIN_VALUE = 100
 CLOSING_PX = 9
 MIN_FRAGMENT_PX = 5  # a piece of a needle cut by a jaw is longer than this
-THIN_GROUPING_PX = 15  # ~6 mm on the pad at the workspace camera's distance
 _COLOURED_OBJECTS = ("vessel", "shunt", "tube")
 
 
@@ -160,16 +159,7 @@ def segment_class(frame: CameraFrame, object_class: str) -> list[np.ndarray]:
     cleaned = _clean(raw, spec.thin)
     if spec.thin:
         cleaned = _without_specks(cleaned)
-        # A jaw lying across a needle cuts it into pieces; pieces this close are one needle.
-        grouping = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (THIN_GROUPING_PX, THIN_GROUPING_PX))
-        groups = cv2.dilate(cleaned, grouping)
-    else:
-        groups = cleaned
-    count, labels = cv2.connectedComponents(groups, connectivity=8)
-    # Label 0 is the background; grouping only decides which pixels form one object.
-    masks = [(labels == index) & (cleaned > 0) for index in range(1, count)]
-    if spec.thin:
-        masks = merge_occluded_pieces(frame, masks)
+    masks = object_masks(cleaned, spec.thin, frame)
     return [mask for mask in masks if np.count_nonzero(mask) >= spec.min_pixels]
 
 

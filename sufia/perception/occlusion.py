@@ -21,6 +21,7 @@ MIN_OCCLUDER_FRACTION = 0.6  # of the gap's pixels that must show the instrument
 INSTRUMENT_MAX_VALUE = 90
 OUTLINE_SLACK_PX = 3
 INSTRUMENT_MAX_SATURATION = 80
+THIN_GROUPING_PX = 15  # ~6 mm on the pad at the workspace camera's distance
 
 
 def instrument_mask(rgb: np.ndarray) -> np.ndarray:
@@ -75,3 +76,20 @@ def merge_occluded_pieces(frame: CameraFrame, pieces: list[np.ndarray]) -> list[
         r = root(i)
         merged[r] = merged[r] | piece if r in merged else piece
     return [merged[r] for r in sorted(merged)]
+
+
+def object_masks(pixels: np.ndarray, thin: bool, frame: CameraFrame | None) -> list[np.ndarray]:
+    """Boolean masks, one per object, from a uint8 mask of one class's pixels. A jaw lying across a
+    thin object (a needle) cuts it into pieces: pieces within THIN_GROUPING_PX are one object, and,
+    given the frame, pieces an instrument splits further apart are re-joined."""
+    if thin:
+        grouping = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (THIN_GROUPING_PX, THIN_GROUPING_PX))
+        groups = cv2.dilate(pixels, grouping)
+    else:
+        groups = pixels
+    count, labels = cv2.connectedComponents(groups, connectivity=8)
+    # Label 0 is the background; grouping only decides which pixels form one object.
+    masks = [(labels == index) & (pixels > 0) for index in range(1, count)]
+    if thin and frame is not None:
+        masks = merge_occluded_pieces(frame, masks)
+    return masks

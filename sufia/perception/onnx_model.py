@@ -20,22 +20,19 @@ from functools import cache
 from pathlib import Path
 from typing import Any, ClassVar
 
-import cv2
 import numpy as np
 
 from sufia.errors import UnknownName, UsageError
 from sufia.perception.base import Detection, PerceptionModule
-from sufia.perception.occlusion import merge_occluded_pieces
+from sufia.perception.occlusion import object_masks
 from sufia.perception.pipeline import detect_from_masks, normalise_object_name
 from sufia.records import CameraFrame
 
 # Class ids of the contract (docs/perception-onnx.md); 0 is everything else.
 CLASS_IDS: dict[str, int] = {"background": 0, "needle": 1, "vessel": 2, "shunt": 3, "tube": 4}
 OBJECT_CLASSES = tuple(name for name in CLASS_IDS if name != "background")
-# Thin classes: pieces this close (pixels) are one object, as in the color module; a jaw lying
-# across a needle cuts it in two.
+# Thin classes: their pieces are grouped into objects as the color module's are (occlusion.object_masks).
 THIN_CLASSES = frozenset({"needle"})
-THIN_GROUPING_PX = 15
 # Fewer pixels than this is a speck, not an object. A whole needle covers 240+ pixels of a 512 x 512
 # frame (one held in the jaws too); the shipped model's steady false positives, scattered pixels
 # along the pad's edge, come to at most 84: 100 keeps the one and drops the other.
@@ -122,15 +119,7 @@ def _load_model(path: str, sha256: str) -> SegmentationModel:
 def instance_masks(labels: np.ndarray, object_class: str, frame: CameraFrame | None = None) -> list[np.ndarray]:
     """Boolean masks, one per instance of ``object_class`` in a class-id image."""
     class_pixels = (labels == CLASS_IDS[object_class]).astype(np.uint8)
-    if object_class in THIN_CLASSES:
-        grouping = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (THIN_GROUPING_PX, THIN_GROUPING_PX))
-        groups = cv2.dilate(class_pixels, grouping)
-    else:
-        groups = class_pixels
-    count, components = cv2.connectedComponents(groups, connectivity=8)
-    masks = [(components == index) & (class_pixels > 0) for index in range(1, count)]
-    if object_class in THIN_CLASSES and frame is not None:
-        masks = merge_occluded_pieces(frame, masks)
+    masks = object_masks(class_pixels, object_class in THIN_CLASSES, frame)
     return [mask for mask in masks if np.count_nonzero(mask) >= MIN_INSTANCE_PIXELS[object_class]]
 
 
