@@ -69,7 +69,7 @@ def confine(keep_fd: int, empty_dir: str, limits: Limits, use_seccomp: bool) -> 
     """Confine the calling process; returns None when seccomp is on, else why it is not."""
     os.environ.clear()
     os.chdir(empty_dir)
-    _libc_prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    die_with_parent()
     _libc_prctl(PR_SET_DUMPABLE, 0)
     for stream in (sys.stdin, sys.stdout, sys.stderr):
         with contextlib.suppress(OSError, ValueError, AttributeError):
@@ -150,6 +150,11 @@ _libc = ctypes.CDLL(None, use_errno=True)
 
 def _libc_prctl(option: int, value: int) -> None:
     _libc.prctl(option, value, 0, 0, 0)
+
+
+def die_with_parent() -> None:
+    """Have the kernel SIGKILL this process when its parent dies (Linux PR_SET_PDEATHSIG)."""
+    _libc_prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
 class _Discard:

@@ -27,7 +27,7 @@ from typing import Any
 
 from sufia.planner import sandbox_wire as wire
 from sufia.planner import sandbox_worker
-from sufia.planner.sandbox_confine import PR_SET_PDEATHSIG, Limits, _libc_prctl, confine, prepare_seccomp, seccomp_status
+from sufia.planner.sandbox_confine import Limits, confine, die_with_parent, prepare_seccomp, seccomp_status
 
 # Exercised once before forking, so that the lazy imports of numpy and of traceback formatting
 # are done: a confined worker cannot open a module file.
@@ -199,7 +199,7 @@ def fork_server() -> ForkServer:
 
 
 def main() -> None:  # pragma: no cover - the server process
-    _libc_prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # the evaluator gone: stop, and the workers with it
+    die_with_parent()  # the evaluator gone: stop, and the workers with it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     control = socket.socket(fileno=int(sys.argv[1]))
     with contextlib.suppress(OSError, wire.WireError):  # the evaluator went away: nothing to tell anyone

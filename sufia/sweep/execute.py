@@ -69,11 +69,9 @@ def _die_with_parent() -> None:
 
     if multiprocessing.parent_process() is None or not sys.platform.startswith("linux"):
         return  # the driver's own process, or a Ray worker (Ray retries what its dead driver left)
-    import ctypes
-    import signal
+    from sufia.planner.sandbox_confine import die_with_parent
 
-    pr_set_pdeathsig = 1
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    die_with_parent()
     parent = multiprocessing.parent_process()
     if parent is not None and not parent.is_alive():  # the driver died before the call above
         os._exit(1)
