@@ -166,3 +166,33 @@ def test_replay_sweep_replays_the_selected_trials_with_new_components_once(tmp_p
     (tmp_path / "bad.toml").write_text('[sweep]\nname = "bad"\nreplay = {task = "needle_lift"}\nseeds = [1]\n')
     bad = _sufia("sweep", "plan", "bad.toml", "--store", str(store_path), cwd=tmp_path)
     assert bad.returncode == 2 and "leave sweep.seeds out" in bad.stderr
+
+
+def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
+    # Ctrl-C (SIGINT) in the first trial of a one-worker sweep: exit 130, the cut trial kept as
+    # incomplete, and the same command run again completes every planned cell exactly once.
+    (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]'))
+    store_path = tmp_path / "store"
+    plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
+    process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
+                                "--format", "json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
+    deadline = time.monotonic() + 300
+    try:  # interrupt once the first trial is being recorded
+        while time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.1)
+            if any((store_path / "trials").glob("*.mcap")):
+                break
+        assert process.poll() is None, "the sweep ended before it could be interrupted"
+        os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends: the whole foreground group
+        _stdout, stderr = process.communicate(timeout=120)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr, stderr
+    assert sum(_complete_per_cell(store_path, plan["id"])[0].values()) < len(plan["cells"])
+
+    resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert _complete_per_cell(store_path, plan["id"])[0] == Counter({c["key"]: 1 for c in plan["cells"]})
