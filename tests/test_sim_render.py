@@ -120,9 +120,11 @@ def test_a_renderer_handed_on_to_another_scene_draws_what_a_fresh_one_draws():
     with task.build(task.sample_scenario(1)) as first:
         first.render()
         handed_on = first.camera._renderer
+        abstract_scene = handed_on.scene
     with task.build(task.sample_scenario(2)) as ws:
         reused = ws.render()
         assert ws.camera._renderer is handed_on  # the same GL context, bound to this scene's model
+        assert ws.camera._renderer.scene is abstract_scene  # no skins or flexes: the MjvScene is kept too
         fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
         try:
             ws.camera._renderer, pooled = fresh, ws.camera._renderer

@@ -60,14 +60,23 @@ def _reusable(renderer: mujoco.Renderer) -> bool:
 
 
 def _rebind(renderer: mujoco.Renderer, model: mujoco.MjModel) -> None:
-    """What mujoco.Renderer.__init__ does after making its GL context, for another model."""
+    """What mujoco.Renderer.__init__ does after making its GL context, for another model.
+
+    The MjvScene is kept when neither model has skins or flexes: mjv_makeScene then allocates only
+    the geom buffers (model independent, refilled by every update_scene), and a new one costs
+    ~50 ms (10,000 geoms) on this machine, as much as a frame."""
     renderer._gl_context.make_current()
     renderer._mjr_context.free()
-    renderer._model = model
-    renderer._scene = mujoco.MjvScene(model=model, maxgeom=_MAX_GEOM)
+    previous, renderer._model = renderer._model, model
+    if not (_scene_free_of_model_buffers(previous) and _scene_free_of_model_buffers(model)):
+        renderer._scene = mujoco.MjvScene(model=model, maxgeom=_MAX_GEOM)
     renderer._mjr_context = mujoco.MjrContext(model, _FONT_SCALE)
     mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, renderer._mjr_context)
     renderer._mjr_context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+
+def _scene_free_of_model_buffers(model: mujoco.MjModel) -> bool:
+    return model.nskin == 0 and model.nflex == 0
 
 
 @atexit.register
