@@ -5,11 +5,17 @@ from __future__ import annotations
 import getpass
 import platform
 from datetime import UTC, datetime
+from functools import cache
 from importlib import metadata
 
 
 def software_versions(*extra_distributions: str) -> dict[str, str]:
     """Versions of python, sufia, mujoco and the recording libraries (those installed)."""
+    return dict(_installed_versions(extra_distributions))
+
+
+@cache  # read once per process: each metadata.version parses a METADATA file (~5 ms a trial in all)
+def _installed_versions(extra_distributions: tuple[str, ...]) -> dict[str, str]:
     versions = {"python": platform.python_version()}
     for name in ("sufia", "mujoco", "numpy", "mcap", "rosbags", "pydantic", "sqlalchemy", *extra_distributions):
         try:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -147,7 +148,7 @@ def render_system_prompt(template: PromptTemplate, environment: dict[str, Any] |
     except ValidationError as error:
         raise UsageError(f"prompt environment is invalid: {error}") from None
     try:
-        return _jinja.from_string(template.body).render(**values.model_dump())
+        return _compiled(template.body).render(**values.model_dump())
     except jinja2.UndefinedError as error:
         raise UsageError(f"prompt template {template.name} uses an undefined variable: {error.message}") from None
     except jinja2.TemplateError as error:
@@ -172,6 +173,12 @@ _jinja = jinja2.Environment(
     keep_trailing_newline=True,
     trim_blocks=False,
 )
+
+
+@lru_cache(maxsize=32)
+def _compiled(body: str) -> jinja2.Template:
+    """The compiled template of ``body`` (compiling costs ~20 ms, and a batch renders the same body each trial)."""
+    return _jinja.from_string(body)
 
 
 def _read(path: Path) -> str:
@@ -201,7 +208,7 @@ def _parse_template(text: str, source: str, path: str | None) -> PromptTemplate:
         raise UsageError(f"prompt template {source}: the front matter must declare 'version:'")
     body = "\n".join(lines[end + 1 :])
     try:
-        _jinja.parse(body)
+        _compiled(body)  # a syntax error shows here; the compiled template is kept for rendering
     except jinja2.TemplateSyntaxError as error:
         raise UsageError(f"prompt template {source} line {error.lineno + end + 1}: {error.message}") from None
     return PromptTemplate(
