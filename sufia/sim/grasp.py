@@ -109,6 +109,8 @@ class GraspManager:
                 ids.append(np.flatnonzero(model.geom_bodyid == bid))
                 self._geom_jaw[ids[-1]] = 2 * a + k
             self._jaw_geoms[arm] = (ids[0], ids[1])
+        self._geom_object_list: list[int] = self._geom_object.tolist()  # for the per-contact loops
+        self._geom_jaw_list: list[int] = self._geom_jaw.tolist()
         self._jaw_dofs = {
             arm: [int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in jaw_joint_names(arm)]
             for arm in self.arms
@@ -187,15 +189,22 @@ class GraspManager:
     # --- internals ----------------------------------------------------------------------------
     def _jaw_contacts(self, data: mujoco.MjData) -> dict[tuple[int, int], list[tuple[int, int]]]:
         """(jaw slot, object index) -> [(contact index, jaw geom id)] for jaw-object contacts."""
-        geoms = data.contact.geom[: data.ncon]
+        # Plain Python over a few dozen contacts: a dozen small numpy operations cost more (~0.1 ms a call).
+        pairs = data.contact.geom[: data.ncon].tolist()
+        jaw_of, object_of = self._geom_jaw_list, self._geom_object_list
+        # (slot, object, contact, jaw geom), the jaw as geom 1 first, then as geom 2, each in contact order
+        first: list[tuple[int, int, int, int]] = []
+        second: list[tuple[int, int, int, int]] = []
+        for i, (geom1, geom2) in enumerate(pairs):
+            if geom1 < 0 or geom2 < 0:
+                continue
+            if jaw_of[geom1] >= 0 and object_of[geom2] >= 0:
+                first.append((jaw_of[geom1], object_of[geom2], i, geom1))
+            if jaw_of[geom2] >= 0 and object_of[geom1] >= 0:
+                second.append((jaw_of[geom2], object_of[geom1], i, geom2))
         found: dict[tuple[int, int], list[tuple[int, int]]] = {}
-        for side, other in ((0, 1), (1, 0)):
-            jaw_geom, obj_geom = geoms[:, side], geoms[:, other]
-            valid = (jaw_geom >= 0) & (obj_geom >= 0)
-            slots = np.where(valid, self._geom_jaw[np.maximum(jaw_geom, 0)], -1)
-            objects = np.where(valid, self._geom_object[np.maximum(obj_geom, 0)], -1)
-            for i in np.flatnonzero((slots >= 0) & (objects >= 0)):
-                found.setdefault((int(slots[i]), int(objects[i])), []).append((int(i), int(jaw_geom[i])))
+        for slot, index, i, jaw_geom in first + second:
+            found.setdefault((slot, index), []).append((i, jaw_geom))
         return found
 
     @staticmethod
@@ -263,9 +272,12 @@ class GraspManager:
 
     def _supported(self, data: mujoco.MjData, index: int, jaw_contacts: set[int]) -> bool:
         """Whether object ``index`` touches anything but the given jaw contacts."""
-        geoms = data.contact.geom[: data.ncon]
-        mine = (self._geom_object[np.maximum(geoms[:, 0], 0)] == index) | (self._geom_object[np.maximum(geoms[:, 1], 0)] == index)
-        return any(int(i) not in jaw_contacts for i in np.flatnonzero(mine))
+        object_of = self._geom_object_list
+        for i, (geom1, geom2) in enumerate(data.contact.geom[: data.ncon].tolist()):
+            # a geom id of -1 (a flex contact) reads geom 0's object, as np.maximum(id, 0) did
+            if (object_of[max(geom1, 0)] == index or object_of[max(geom2, 0)] == index) and i not in jaw_contacts:
+                return True
+        return False
 
     def _track_friction(self, data: mujoco.MjData, sim_time: float) -> list[GraspChange]:
         changes = []

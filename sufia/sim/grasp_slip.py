@@ -87,9 +87,13 @@ class GraspLoad:
                 "friction_per_newton": round(self.friction, 4), "friction_coefficient": FRICTION_COEFFICIENT}
 
 
+# As a plain int: numpy compares an array with the mujoco enum object element by element in Python (~0.4 ms).
+_EQUALITY_ROW = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+
+
 def weld_force(data, eq_id: int) -> np.ndarray:
     """The weld's translational constraint force (world frame) from the last constraint solve."""
-    rows = np.flatnonzero((data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (data.efc_id == eq_id))
+    rows = np.flatnonzero((data.efc_type == _EQUALITY_ROW) & (data.efc_id == eq_id))
     if rows.size < 3:
         return np.zeros(3)
     return np.array(data.efc_force[rows[:3]])
@@ -99,10 +103,12 @@ def jaw_forces(model, data, contact_indices, object_body: int) -> np.ndarray:
     """The jaw contacts' summed force on the object (world)."""
     wrench = np.zeros(6)
     on_object = np.zeros(3)
+    contact = data.contact  # its field arrays, indexed by contact: data.contact[i] builds a struct view per call
+    frames, geom1 = contact.frame, contact.geom[:, 0]
     for i in contact_indices:
         mujoco.mj_contactForce(model, data, i, wrench)
-        world = data.contact[i].frame.reshape(3, 3).T @ wrench[:3]  # the force geom1 exerts on geom2
-        geom1_is_object = _in_subtree(model, int(model.geom_bodyid[data.contact[i].geom[0]]), object_body)
+        world = frames[i].reshape(3, 3).T @ wrench[:3]  # the force geom1 exerts on geom2
+        geom1_is_object = _in_subtree(model, int(model.geom_bodyid[geom1[i]]), object_body)
         on_object += -world if geom1_is_object else world
     return on_object
 
