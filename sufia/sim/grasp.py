@@ -47,7 +47,8 @@ JAW_SETTLED_SPEED = 0.05  # rad/s: the jaws have stopped closing
 SLIP_CHECK_STEPS = 5  # the slip rule reads the load every 5 steps (5 ms): deterministic, and cheap
 # What trial files recorded before the rule was versioned used: a weld on any two-jaw contact.
 LEGACY_GRASP_RULE = "two-jaw-contact-weld/0"
-_ENGAGE_REASON = "both jaws closed on the object"  # the grasp event's reason, unchanged since 0.1.0
+_ENGAGE_REASON = "both jaws closed on the object"
+_NO_WORK_AHEAD = 1 << 30  # idle_updates(): no update() call has work until a command changes a grip  # the grasp event's reason, unchanged since 0.1.0
 
 
 def grasp_rule_name(mode: str) -> str:
@@ -171,6 +172,25 @@ class GraspManager:
                     changes.append(GraspChange(arm, obj, True, _ENGAGE_REASON))
                     break
         return changes
+
+    def idle_updates(self) -> int:
+        """How many of the next update() calls would do nothing but count the step, so the workspace
+        may take those steps in one mj_step call (0: the next call has work). Mirrors update()."""
+        grips = self.grips.values()
+        if not self._objects:
+            return _NO_WORK_AHEAD
+        if self.mode == "friction":
+            return 0 if any(grip.armed or grip.held is not None for grip in grips) else _NO_WORK_AHEAD
+        if any(grip.armed and grip.held is None for grip in grips):
+            return 0  # a pending close reads the contacts every step
+        if any(grip.held is not None and grip.frame is not None for grip in grips):
+            return -(self._steps + 1) % SLIP_CHECK_STEPS  # the calls before the next slip check
+        return _NO_WORK_AHEAD
+
+    def skip_idle(self, steps: int) -> None:
+        """Count ``steps`` update() calls that idle_updates() said would do nothing else."""
+        if self._objects and self.mode != "friction":
+            self._steps += steps
 
     def release(self, data: mujoco.MjData, arm: str, reason: str, detail: dict | None = None) -> GraspChange | None:
         grip = self.grips[arm]

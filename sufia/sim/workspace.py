@@ -120,13 +120,25 @@ class Workspace:
         m, d = self.model, self.data
         state_every = max(1, round(1.0 / (self.state_rate_hz * m.opt.timestep)))
         checkpoint_every = max(1, round(1.0 / (self.checkpoint_rate_hz * m.opt.timestep)))
-        for _ in range(int(n)):
-            if self.perturbations.pending:
-                self._apply_perturbations()
-            for change in self.grasp.update(d, self.sim_time):
-                self._emit_grasp_change(change)
-            mujoco.mj_step(m, d)
-            self._step_count += 1
+        left = int(n)
+        while left > 0:
+            # Steps before which nothing runs (no perturbation armed, the grasp rule idle) and that reach
+            # no record go to mujoco in one call: the same integration, without the Python between steps.
+            idle = 0 if self.perturbations.pending else self.grasp.idle_updates()
+            if idle:
+                steps = min(left, idle, state_every - self._step_count % state_every,
+                            checkpoint_every - self._step_count % checkpoint_every)
+                self.grasp.skip_idle(steps)
+                mujoco.mj_step(m, d, steps)
+            else:
+                steps = 1
+                if self.perturbations.pending:
+                    self._apply_perturbations()
+                for change in self.grasp.update(d, self.sim_time):
+                    self._emit_grasp_change(change)
+                mujoco.mj_step(m, d)
+            left -= steps
+            self._step_count += steps
             self._kinematics_stale = True
             if self._step_count % state_every == 0:
                 self.emit_state()
