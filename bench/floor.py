@@ -4,9 +4,12 @@ Floor of a trial = its simulated steps / the raw ``mj_step`` rate on the same sc
 still, nothing else running) + its camera frames x the cost of one RGB+depth+segmentation frame
 (+ video previews x the cost of one preview). The trial is a reference (scripted) trial with
 recording on, run in this one process after a warm-up; wall time covers all of ``run_trial``
-(scene build, planning, physics, rendering, perception, recording). Median over seeds.
+(scene build, planning, physics, rendering, perception, recording). Median over seeds. The wall
+time against the floor comes from uninstrumented trials; the split from a second, timed run of
+each seed (its own wall time is reported as instrumented_wall_s_median).
 
-The split (exclusive seconds per trial, nested timers subtract their children): physics (mj_step),
+The split (exclusive seconds per trial, nested timers subtract their children): physics (mj_step,
+also the nstep calls that take several steps at once),
 sim_loop (Workspace.step around it: grasp rule, perturbations, building state records), render
 (perception frames and video previews), ik_planning (straight-line move planning), perception
 (detect_object less its render), recording (the recorder's emit/write/finish), robot_api (the API
@@ -136,20 +139,23 @@ def frame_costs(task, seed: int, video_size: int | None, repeats: int = 5) -> tu
         return statistics.median(full), statistics.median(preview) if preview else 0.0
 
 
-def one_trial(name: str, seed: int, store, video_rate_hz: float | None) -> dict:
+def one_trial(name: str, seed: int, store, video_rate_hz: float | None, instrumented: bool) -> dict:
+    """One trial's wall and CPU time; ``instrumented``: also its split (the timers slow the trial down,
+    by ~2 us a timed call, so the wall time quoted against the floor comes from an uninstrumented run)."""
     from sufia.runner import TrialSpec, build_trial, run_trial
 
     spec = TrialSpec(task=name, seed=seed) if video_rate_hz is None else TrialSpec(task=name, seed=seed,
                                                                                    video_rate_hz=video_rate_hz)
     split = Split()
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     workspace = build_trial(spec, None, None)[2]  # the scene run_trial would build, so frames can be counted
     counts = counted(workspace)
     with ExitStack() as stack:
-        instrument(split, stack)
+        if instrumented:
+            instrument(split, stack)
         summary = run_trial(spec, store, workspace=workspace)
-    wall = time.perf_counter() - started
-    return {"wall_s": wall, "steps": workspace.step_count, "outcome": summary.outcome, **counts,
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+    return {"wall_s": wall, "cpu_s": cpu, "steps": workspace.step_count, "outcome": summary.outcome, **counts,
             "split_s": split.totals, "video_rate_hz": spec.video_rate_hz}
 
 
@@ -157,8 +163,11 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
     from sufia.store.video import VIDEO_SIZE
 
     task = get_task(name)
-    one_trial(name, 0, store, video_rate_hz)  # warm-up: imports, GL, sandbox server
-    trials = [one_trial(name, seed, store, video_rate_hz) for seed in range(seeds)]
+    one_trial(name, 0, store, video_rate_hz, instrumented=False)  # warm-up: imports, GL, sandbox server
+    trials, timed = [], []
+    for seed in range(seeds):  # alternating, so both see the same machine load
+        trials.append(one_trial(name, seed, store, video_rate_hz, instrumented=False))
+        timed.append(one_trial(name, seed, store, video_rate_hz, instrumented=True))
     rate = raw_step_rate(task, 0, 3000)
     frame_s, preview_s = frame_costs(task, 0, VIDEO_SIZE if trials[0]["video_rate_hz"] > 0 else None)
     ratios, floors = [], []
@@ -166,12 +175,14 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
         floor = trial["steps"] / rate + trial["frames"] * frame_s + trial["previews"] * preview_s
         floors.append(floor)
         ratios.append(trial["wall_s"] / floor)
-    split = {c: round(statistics.median(t["split_s"][c] for t in trials), 4) for c in CATEGORIES}
-    split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in trials), 4)
+    split = {c: round(statistics.median(t["split_s"][c] for t in timed), 4) for c in CATEGORIES}
+    split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in timed), 4)
     return {
         "seeds": seeds,
         "outcomes": [t["outcome"] for t in trials],
         "wall_s_median": round(statistics.median(t["wall_s"] for t in trials), 4),
+        "cpu_s_median": round(statistics.median(t["cpu_s"] for t in trials), 4),  # all threads (llvmpipe renders on several)
+        "instrumented_wall_s_median": round(statistics.median(t["wall_s"] for t in timed), 4),
         "floor_s_median": round(statistics.median(floors), 4),
         "wall_over_floor_median": round(statistics.median(ratios), 3),
         "target_wall_over_floor": 1.3,
