@@ -197,13 +197,13 @@ class ArmIK:
                 if active.size == 0:
                     break
             d_base = (base_t @ (offset / distance[:, None])[:, :, None])[:, :, 0]
-            pitch = [math.asin(max(-1.0, min(1.0, -float(v)))) for v in d_base[:, 0]]
-            yaw = [math.atan2(float(a), -float(b)) for a, b in zip(d_base[:, 1], d_base[:, 2])]
+            pitch = [math.asin(max(-1.0, min(1.0, -v))) for v in d_base[:, 0].tolist()]  # tolist: the same floats, without numpy scalars
+            yaw = [math.atan2(a, -b) for a, b in zip(d_base[:, 1].tolist(), d_base[:, 2].tolist())]
             shaft = self.base_rotation @ _rot_x_many(yaw) @ _rot_y_many(pitch)
             m = shaft.transpose(0, 2, 1) @ tool[active]
-            wrist_pitch = [math.asin(max(-1.0, min(1.0, float(v)))) for v in m[:, 2, 1]]
-            wrist_yaw = [math.atan2(-float(a), float(b)) for a, b in zip(m[:, 2, 0], m[:, 2, 2])]
-            roll = [math.atan2(-float(a), float(b)) for a, b in zip(m[:, 0, 1], m[:, 1, 1])]
+            wrist_pitch = [math.asin(max(-1.0, min(1.0, v))) for v in m[:, 2, 1].tolist()]
+            wrist_yaw = [math.atan2(-a, b) for a, b in zip(m[:, 2, 0].tolist(), m[:, 2, 2].tolist())]
+            roll = [math.atan2(-a, b) for a, b in zip(m[:, 0, 1].tolist(), m[:, 1, 1].tolist())]
             new_link = shaft @ _rot_z_many(roll) @ _rot_x_many(wrist_pitch) @ e3
             step = new_link - link[active]
             converged = np.sqrt((step[:, None, :] @ step[:, :, None])[:, 0, 0]) < 1e-12
