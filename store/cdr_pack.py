@@ -92,6 +92,11 @@ def joint_state(log_time_ns: int, frame_id: str, names: tuple[str, ...] | list[s
     return bytes(out)
 
 
+def _floats(values) -> list[float]:
+    """``[float(v) for v in values]``, the same numbers, without a numpy scalar per element."""
+    return np.asarray(values, dtype=np.float64).tolist()
+
+
 @lru_cache(maxsize=64)
 def _pose_layout(frame_id: str):
     buf = _Buffer()
@@ -106,7 +111,7 @@ def pose_stamped(log_time_ns: int, frame_id: str, position: np.ndarray, quaterni
     template, offset = _pose_layout(frame_id)
     out = bytearray(template)
     _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
-    _F64x7.pack_into(out, offset, *(float(v) for v in position), *quaternion_xyzw)
+    _F64x7.pack_into(out, offset, *_floats(position), *quaternion_xyzw)
     return bytes(out)
 
 
@@ -133,7 +138,7 @@ def tf_message(log_time_ns: int, parent: str, transforms: Sequence[tuple[str, np
     sec, nanosec = log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000
     for (stamp, numbers), (_, translation, rotation_xyzw) in zip(offsets, transforms):
         _STAMP.pack_into(out, stamp, sec, nanosec)
-        _F64x7.pack_into(out, numbers, *(float(v) for v in translation), *rotation_xyzw)
+        _F64x7.pack_into(out, numbers, *_floats(translation), *rotation_xyzw)
     return bytes(out)
 
 

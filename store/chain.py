@@ -18,19 +18,18 @@ class HashChain:
     def __init__(self, trial_id: str):
         self._head = hashlib.sha256(b"sufia-chain-v1\0" + trial_id.encode()).digest()
         self.count = 0
+        self._topics: dict[str, bytes] = {}  # topic -> its bytes and the 0 separator
 
     def update(self, topic: str, log_time_ns: int, data: bytes) -> None:
         self.update_digest(topic, log_time_ns, hashlib.sha256(data).digest())
 
     def update_digest(self, topic: str, log_time_ns: int, data_sha256: bytes) -> None:
         """The same step as update(), given sha256(data) computed elsewhere (e.g. beside compression)."""
-        digest = hashlib.sha256()
-        digest.update(self._head)
-        digest.update(topic.encode())
-        digest.update(b"\0")
-        digest.update(int(log_time_ns).to_bytes(8, "big"))
-        digest.update(data_sha256)
-        self._head = digest.digest()
+        prefix = self._topics.get(topic)
+        if prefix is None:
+            prefix = self._topics[topic] = topic.encode() + b"\0"
+        # one sha256 over the concatenation: the same digest as feeding the parts one by one
+        self._head = hashlib.sha256(b"".join((self._head, prefix, int(log_time_ns).to_bytes(8, "big"), data_sha256))).digest()
         self.count += 1
 
     @property

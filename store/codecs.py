@@ -148,22 +148,31 @@ def encode(record: Record, log_time_ns: int) -> Iterator[tuple[ChannelSpec, byte
 
 
 def _xyzw(wxyz: np.ndarray) -> tuple[float, float, float, float]:
-    w, x, y, z = (float(v) for v in wxyz)
+    w, x, y, z = np.asarray(wxyz, dtype=np.float64).tolist()  # the same floats as float(v) one by one, faster
     return x, y, z, w
 
 
 _NO_EFFORT = np.zeros(0)
 
 
+@cache
+def _arm_channels(arm: str) -> tuple[ChannelSpec, ChannelSpec, ChannelSpec]:
+    """An arm's measured_js, measured_cp and jaw channels (built once: ArmState is written at 50 Hz)."""
+    return (ros_channel(Topic.measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:js:{arm}"),
+            ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"{Kind.ARM_STATE}:cp:{arm}"),
+            ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:jaw:{arm}"))
+
+
 def _encode_arm(state: ArmState, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     arm = state.arm
+    js_channel, cp_channel, jaw_channel = _arm_channels(arm)
     js = cdr_pack.joint_state(log_time_ns, arm, state.joint_names, state.positions, state.velocities, _NO_EFFORT)
-    yield ros_channel(Topic.measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:js:{arm}"), js
+    yield js_channel, js
     cp = cdr_pack.pose_stamped(log_time_ns, WORLD_FRAME, state.tip_position, _xyzw(state.tip_quaternion))
-    yield ros_channel(Topic.measured_cp(arm), POSE_STAMPED, f"{Kind.ARM_STATE}:cp:{arm}"), cp
+    yield cp_channel, cp
     jaw = cdr_pack.joint_state(log_time_ns, arm, ("jaw",), np.array([state.jaw_angle]), np.array([state.jaw_velocity]),
                                _NO_EFFORT)
-    yield ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:jaw:{arm}"), jaw
+    yield jaw_channel, jaw
 
 
 _FRAME_PART = {part: f"{Kind.CAMERA_FRAME}:{part}" for part in ("color", "depth", "segmentation", "camera_info")}
