@@ -47,8 +47,8 @@ JAW_SETTLED_SPEED = 0.05  # rad/s: the jaws have stopped closing
 SLIP_CHECK_STEPS = 5  # the slip rule reads the load every 5 steps (5 ms): deterministic, and cheap
 # What trial files recorded before the rule was versioned used: a weld on any two-jaw contact.
 LEGACY_GRASP_RULE = "two-jaw-contact-weld/0"
-_ENGAGE_REASON = "both jaws closed on the object"
-_NO_WORK_AHEAD = 1 << 30  # idle_updates(): no update() call has work until a command changes a grip  # the grasp event's reason, unchanged since 0.1.0
+_ENGAGE_REASON = "both jaws closed on the object"  # the grasp event's reason, unchanged since 0.1.0
+_NO_WORK_AHEAD = 1 << 30  # idle_updates(): no update() call has work until a command changes a grip
 
 
 def grasp_rule_name(mode: str) -> str:
