@@ -92,3 +92,47 @@ def test_grasp_slip_perturbation_drops_the_needle():
         events = [r for r in sink.records if isinstance(r, Event)]
         assert [e.event for e in events] == ["grasp", "perturbation", "release"]
         assert events[1].sim_time_s - events[0].sim_time_s == pytest.approx(0.3, abs=0.002)
+
+
+@pytest.mark.parametrize("perturbations", [(), ({"kind": "grasp_slip", "object": NEEDLE, "after_s": 0.2},)],
+                         ids=["held", "slip-perturbation"])
+def test_steps_taken_together_give_the_states_of_steps_taken_one_by_one(perturbations):
+    """Workspace.step hands runs of idle steps to one mj_step(nstep) call (GraspManager.idle_updates).
+    Stepped one by one instead, a grasp, lift, carry and release must give the same states and records
+    bit for bit, and every update() that idle_updates() called idle must change nothing."""
+    import pickle
+
+    from sufia.sim.grasp import GraspManager
+
+    def run(one_by_one: bool):
+        with _lift_workspace(perturbations=perturbations) as ws:
+            ws.sink = sink = ListSink()
+            idle_checked = [0]
+            if one_by_one:
+                grasp, update = ws.grasp, ws.grasp.update
+                grasp.idle_updates = lambda: 0  # every step through update() and a single mj_step
+
+                def checked_update(data, sim_time):
+                    idle = GraspManager.idle_updates(grasp)
+                    before = pickle.dumps(grasp.grips)
+                    changes = update(data, sim_time)
+                    if idle:
+                        assert changes == [] and pickle.dumps(grasp.grips) == before
+                        idle_checked[0] += 1
+                    return changes
+
+                grasp.update = checked_update
+            point = _descend(ws)
+            ws.controller.close_jaw("PSM1")
+            ws.controller.move_to("PSM1", (point[0], point[1], point[2] + 0.02))
+            ws.controller.move_to("PSM1", (point[0] + 0.02, point[1], point[2] + 0.02))
+            ws.controller.open_jaw("PSM1")
+            ws.controller.hold(0.1)
+            state = b"".join(np.ascontiguousarray(a).tobytes() for a in (ws.data.qpos, ws.data.qvel, ws.data.act))
+            records = [(type(r).__name__, getattr(r, "sim_time_s", None), getattr(r, "sha256", None),
+                        getattr(r, "event", None)) for r in sink.records]
+            return state, records, ws.step_count, idle_checked[0]
+
+    batched, one_by_one = run(False), run(True)
+    assert one_by_one[3] > 1000  # the idle claim was checked on many steps
+    assert batched[:3] == one_by_one[:3]
