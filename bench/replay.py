@@ -1,5 +1,6 @@
 """Replay benchmark: exact-replay wall time / original wall time for reference trials (target
-<= 1.2), and offline perception replay throughput (frames per second).
+<= 1.1, issue 15), and offline perception replay throughput (frames per second). One trial and
+its replay run first, untimed, so imports, the GL context and the sandbox server are warm.
 
     python bench/replay.py [--tasks needle_lift,...] [--seeds 3]
 
@@ -31,6 +32,8 @@ def main() -> None:
     fps: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         store = Store.open(Path(tmp) / "store", create=True)
+        warm = run_trial(TrialSpec(task=args.tasks.split(",")[0], seed=0), store)
+        replay_trial(store, warm.id)
         for task in args.tasks.split(","):
             ratios, identical = [], 0
             for seed in range(args.seeds):
@@ -50,7 +53,7 @@ def main() -> None:
             }
     print(json.dumps({
         "exact_replay": results,
-        "target_replay_ratio": 1.2,
+        "target_replay_ratio": 1.1,
         "offline_perception_frames_per_second_median": statistics.median(fps) if fps else None,
     }, indent=2))
 
