@@ -6,7 +6,8 @@ still, nothing else running) + its camera frames x the cost of one RGB+depth+seg
 recording on, run in this one process after a warm-up; wall time covers all of ``run_trial``
 (scene build, planning, physics, rendering, perception, recording). Median over seeds. The wall
 time against the floor comes from uninstrumented trials; the split from a second, timed run of
-each seed (its own wall time is reported as instrumented_wall_s_median).
+each seed (its own wall time is reported as instrumented_wall_s_median). cpu_over_cpu_floor is the
+same ratio in CPU seconds of the process (all GL threads), steadier when other work shares the cores.
 
 The split (exclusive seconds per trial, nested timers subtract their children): physics (mj_step,
 also the nstep calls that take several steps at once),
@@ -110,25 +111,28 @@ def counted(workspace) -> dict[str, int]:
     return counts
 
 
-def raw_step_rate(task, seed: int, steps: int) -> float:
+def raw_step_rate(task, seed: int, steps: int) -> tuple[float, float]:
+    """Raw mj_step rate per wall second and per CPU second."""
     with task.build(task.sample_scenario(seed)) as ws:
         model, data = ws.model, ws.data
         for _ in range(50):
             mujoco.mj_step(model, data)
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         for _ in range(steps):
             mujoco.mj_step(model, data)
-        return steps / (time.perf_counter() - started)
+        return steps / (time.perf_counter() - started), steps / (time.process_time() - cpu_started)
 
 
-def frame_costs(task, seed: int, video_size: int | None, repeats: int = 5) -> tuple[float, float]:
+def frame_costs(task, seed: int, video_size: int | None, repeats: int = 5) -> tuple[float, float, float]:
+    """Wall seconds of a frame and of a preview, and CPU seconds of a frame (all GL threads)."""
     with task.build(task.sample_scenario(seed)) as ws:
         ws.render()  # the first frame creates the GL context
-        full = []
+        full, full_cpu = [], []
         for _ in range(repeats):
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.process_time()
             ws.render()
             full.append(time.perf_counter() - started)
+            full_cpu.append(time.process_time() - cpu_started)
         preview = []
         if video_size:
             ws.render_preview(video_size)
@@ -136,7 +140,7 @@ def frame_costs(task, seed: int, video_size: int | None, repeats: int = 5) -> tu
                 started = time.perf_counter()
                 ws.render_preview(video_size)
                 preview.append(time.perf_counter() - started)
-        return statistics.median(full), statistics.median(preview) if preview else 0.0
+        return statistics.median(full), statistics.median(preview) if preview else 0.0, statistics.median(full_cpu)
 
 
 def one_trial(name: str, seed: int, store, video_rate_hz: float | None, instrumented: bool) -> dict:
@@ -168,13 +172,15 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
     for seed in range(seeds):  # alternating, so both see the same machine load
         trials.append(one_trial(name, seed, store, video_rate_hz, instrumented=False))
         timed.append(one_trial(name, seed, store, video_rate_hz, instrumented=True))
-    rate = raw_step_rate(task, 0, 3000)
-    frame_s, preview_s = frame_costs(task, 0, VIDEO_SIZE if trials[0]["video_rate_hz"] > 0 else None)
-    ratios, floors = [], []
+    rate, cpu_rate = raw_step_rate(task, 0, 3000)
+    frame_s, preview_s, frame_cpu_s = frame_costs(task, 0, VIDEO_SIZE if trials[0]["video_rate_hz"] > 0 else None)
+    ratios, floors, cpu_ratios = [], [], []
     for trial in trials:
         floor = trial["steps"] / rate + trial["frames"] * frame_s + trial["previews"] * preview_s
         floors.append(floor)
         ratios.append(trial["wall_s"] / floor)
+        # The same in CPU seconds (previews left out): steadier than wall time on a loaded machine.
+        cpu_ratios.append(trial["cpu_s"] / (trial["steps"] / cpu_rate + trial["frames"] * frame_cpu_s))
     split = {c: round(statistics.median(t["split_s"][c] for t in timed), 4) for c in CATEGORIES}
     split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in timed), 4)
     return {
@@ -186,6 +192,7 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
         "floor_s_median": round(statistics.median(floors), 4),
         "wall_over_floor_median": round(statistics.median(ratios), 3),
         "target_wall_over_floor": 1.3,
+        "cpu_over_cpu_floor_median": round(statistics.median(cpu_ratios), 3),
         "steps_median": statistics.median(t["steps"] for t in trials),
         "frames": trials[0]["frames"], "video_previews": trials[0]["previews"],
         "raw_mj_step_per_s": round(rate),
