@@ -159,17 +159,20 @@ def measure_recording_overhead(run_one: Callable[[object], object], store: Store
     ``run_one(store_like)`` must run one complete, deterministic trial against ``store_like``
     (anything with new_trial_id() and recorder(header, attachments)). Runs alternate off/on.
     """
-    off, on = [], []
+    off, on, off_cpu, on_cpu = [], [], [], []
     run_one(NullStore())  # warm-up: imports, scene compilation caches
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run_one(NullStore())
         off.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        off_cpu.append(time.process_time() - c0)
+        t0, c0 = time.perf_counter(), time.process_time()
         run_one(store)
         on.append(time.perf_counter() - t0)
+        on_cpu.append(time.process_time() - c0)
     return {"off_s_median": round(median(off), 3), "on_s_median": round(median(on), 3),
             "ratio": round(median(on) / median(off), 3),
+            "cpu_ratio": round(median(on_cpu) / median(off_cpu), 3),  # process CPU: steadier on a shared machine
             "ratio_of_fastest": round(min(on) / min(off), 3),  # less sensitive to other load on the machine
             "target_ratio": 1.10, "repeats": repeats}
 
