@@ -136,6 +136,12 @@ class GraspManager:
         self.grips = {arm: ArmGrip() for arm in self.arms}
         self._steps = 0
 
+    def jaw_object_contacts(self, data: mujoco.MjData, arm: str, index: int) -> list[list[tuple[int, int]]]:
+        """For each of ``arm``'s jaws, its contacts (contact index, jaw geom id) with graspable object ``index``."""
+        touching = self._jaw_contacts(data) if data.ncon else {}
+        a = self.arms.index(arm)
+        return [touching.get((2 * a + k, index), []) for k in (0, 1)]
+
     def arm_close(self, arm: str) -> None:
         self.grips[arm].armed = True
 

@@ -11,9 +11,12 @@ rim 15 mm below its left point, closing across the wall; the shunt at its middle
 its axis. ``yaw_error`` turns the jaws from that yaw; ``offset`` moves the grasp point along the
 correct closing direction (off the wire, the wall or the shunt's axis).
 
-A grasp succeeds when, in either grasp mode, (1) the descent brought the tip to within
-``REACH_TOLERANCE`` of the grasp point (jaws that stop short rest on the object, wedged open on it,
-instead of closing around it), (2) the grasp manager holds the object at the end, and (3) the
+A grasp succeeds when, in either grasp mode, (1) the jaws closed around the object: the descent
+brought the tip to within ``REACH_TOLERANCE`` of the grasp point, or, where the object stopped
+the descent between the jaws (a wall taller than the jaws are long, which stiff jaws cannot
+swallow), both jaws touch it with their inner faces and neither rests at its opening limit
+(``WEDGED_MARGIN``): jaws that stop short on their tips or wedged open at their limit rest on the
+object instead of squeezing it; (2) the grasp manager holds the object at the end, and (3) the
 object's material point that was at the tip when the jaws closed is still there after the lift
 (it was lifted with the jaws and is still between them).
 """
@@ -26,7 +29,8 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from sufia.sim.psm import JAW_OPEN
+from sufia.sim import grasp_rule
+from sufia.sim.psm import JAW_LIMITS, JAW_OPEN
 from sufia.tasks.base import get_task
 
 PROBES = ("needle", "vessel_rim", "shunt")
@@ -41,6 +45,8 @@ HELD_TOLERANCE = 0.0015  # m: the object's material point at the grasp must have
 # object, or wedged open on it at their opening limit) rest on it rather than around it: whatever they
 # then drag along, pressed from above, is pushed, not held between them.
 REACH_TOLERANCE = 0.0015
+# rad: a jaw within this of its opening limit after the close is wedged open by the object, not squeezing it.
+WEDGED_MARGIN = 0.02
 
 
 @dataclass(frozen=True)
@@ -131,6 +137,7 @@ class GraspProbe:
         ws._refresh()
         self.last_reach_error = float(np.linalg.norm(ws.tip_pose(arm).position - point))
         c.close_jaw(arm)
+        closed_on = self._closed_on_it()
         tip_before = ws.tip_pose(arm).position
         body = self._body()
         rotation, origin = ws.data.xmat[body].reshape(3, 3).copy(), ws.data.xpos[body].copy()
@@ -148,10 +155,10 @@ class GraspProbe:
         followed = float(np.linalg.norm(moved_object - moved_tip)) < HELD_TOLERANCE
         engaged = events.count("grasp") > 0
         slipped = events.count("release") > 0
-        reached = self.last_reach_error <= REACH_TOLERANCE
+        reached = self.last_reach_error <= REACH_TOLERANCE or closed_on
         if not reached:
             reason = (f"not grasped: the jaws stopped {self.last_reach_error * 1e3:.1f} mm from the grasp point, resting on the "
-                      "object instead of around it")
+                      "object instead of closing around it")
         elif held and followed:
             reason = "held"
         elif slipped:
@@ -165,6 +172,18 @@ class GraspProbe:
         slip = events.first("release")
         return ProbeResult(reached and held and followed, engaged, slipped, reason,
                            None if slip is None else {"sim_time_s": slip.sim_time_s, **slip.detail})
+
+    def _closed_on_it(self) -> bool:
+        """Whether the jaws, however far the descent got, close on the object between their inner faces."""
+        ws, arm = self.ws, self.arm
+        if np.any(ws.data.qpos[ws._jaw_qpos[arm]] >= JAW_LIMITS[1] / 2 - WEDGED_MARGIN):
+            return False
+        index = ws.grasp.object_names.index(self.probe)
+        for jaw, contacts in enumerate(ws.grasp.jaw_object_contacts(ws.data, arm, index)):
+            described = [grasp_rule.jaw_contact(ws.model, ws.data, jaw, geom, i) for i, geom in contacts]
+            if not any(c.where == "inner face" for c in described):
+                return False
+        return True
 
     def _body(self) -> int:
         return self.ws._body_ids[self.probe]
