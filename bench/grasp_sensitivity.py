@@ -26,6 +26,8 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import mujoco
+
 YAW_ERRORS_DEG = (0, 15, 30, 45, 60, 75, 90)
 OFFSETS_MM = (0, 1, 2, 3, 4)
 OBJECTS = tuple(("needle", v) for v in ("N1", "N2", "N3", "N4", "N5")) + (("vessel_rim", None), ("shunt", None))
@@ -88,8 +90,12 @@ def summarise(rows: list[dict], seeds: int) -> dict:
         mine = [r for r in rows if r["mode"] == mode and r["offset_mm"] == 0]
         small = rate([r for r in mine if r["yaw_error_deg"] <= 15])
         large = rate([r for r in mine if r["yaw_error_deg"] >= 60])
+        # Not a target: shows how much of the >= 60 figure is the 60 degree column, where the squeeze
+        # turns a free needle square (in both modes) before it is lifted.
+        beyond = rate([r for r in mine if r["yaw_error_deg"] >= 75])
         targets[mode] = {"yaw_le_15_success": small, "yaw_le_15_target_met": small is not None and small >= 0.95,
-                         "yaw_ge_60_success": large, "yaw_ge_60_target_met": large is not None and large <= 0.05}
+                         "yaw_ge_60_success": large, "yaw_ge_60_target_met": large is not None and large <= 0.05,
+                         "yaw_ge_75_success": beyond}
     targets["agreement"] = overall_agreement
     targets["agreement_target_met"] = overall_agreement is not None and overall_agreement >= 0.90
     return {
@@ -126,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.extend(result)
     document = summarise(rows, seeds)
     document["wall_s"] = round(time.perf_counter() - started, 1)
+    document["mujoco"] = mujoco.__version__
     print(json.dumps(document, indent=1))
     return 0
 
