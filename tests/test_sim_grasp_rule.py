@@ -95,12 +95,13 @@ def test_a_marginal_grasp_that_slips_in_a_trial_is_an_execution_failure_and_slip
 
 
 # A fixed sample across objects and yaw errors: both modes must give the same outcome. It includes
-# needles at 60 degrees, which the squeeze turns square in both modes. The vessel rim's grasp at the
-# task's depth (15 mm below the top, deeper than the 10.2 mm jaws) is left out: only the weld mode's
-# soft jaw contacts let the wall into the jaws' root; the stiff jaws stop on it (docs/grasp-rule.md).
+# needles at 60 degrees, which the squeeze turns square in both modes, and the vessel rim at the
+# task's depth (15 mm below the top, deeper than the 10.2 mm jaws): the stiff friction jaws stop with
+# the wall at their root and grasp it there (held, as the weld mode's grasp is), while at 30 and 90
+# degrees they are wedged open at their limit on it (not held; the weld rule refuses both).
 AGREEMENT_SAMPLE = [
     ("needle", "N1", 0), ("needle", "N1", 90), ("needle", "N2", 60), ("needle", "N3", 15), ("needle", "N5", 75),
-    ("vessel_rim", None, 90), ("shunt", None, 0), ("shunt", None, 60),
+    ("vessel_rim", None, 0), ("vessel_rim", None, 30), ("vessel_rim", None, 90), ("shunt", None, 0), ("shunt", None, 60),
 ]
 
 
