@@ -107,10 +107,12 @@ AGREEMENT_SAMPLE = [
 
 def test_weld_rule_and_friction_grasp_agree_on_a_fixed_sample():
     outcomes = {}
+    objects = dict.fromkeys((probe, variant) for probe, variant, _ in AGREEMENT_SAMPLE)
     for mode in ("weld", "friction"):
-        for probe, variant, yaw_deg in AGREEMENT_SAMPLE:
+        for probe, variant in objects:  # one compiled scene per object and mode
             with GraspProbe(probe, seed=1, variant=variant, grasp=mode) as p:
-                outcomes[(mode, probe, variant, yaw_deg)] = p.run(math.radians(yaw_deg))
+                for yaw_deg in [y for o, v, y in AGREEMENT_SAMPLE if (o, v) == (probe, variant)]:
+                    outcomes[(mode, probe, variant, yaw_deg)] = p.run(math.radians(yaw_deg))
     for probe, variant, yaw_deg in AGREEMENT_SAMPLE:
         weld, friction = outcomes[("weld", probe, variant, yaw_deg)], outcomes[("friction", probe, variant, yaw_deg)]
         assert weld.success == friction.success, (probe, variant, yaw_deg, weld.reason, friction.reason)
