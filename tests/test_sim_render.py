@@ -132,3 +132,33 @@ def test_a_renderer_handed_on_to_another_scene_draws_what_a_fresh_one_draws():
             fresh.close()
     for part in ("rgb", "depth", "segmentation"):
         assert getattr(reused, part).tobytes() == getattr(alone, part).tobytes(), part
+
+
+def test_video_previews_share_the_gl_context_and_leave_perception_frames_unchanged():
+    """A preview (the video stream's frame) is drawn in the perception renderer's GL context
+    (sufia/sim/preview.py): its pixels must be those of a renderer of its own without multisampling,
+    and a perception frame drawn after previews must be the frame drawn without them, bit for bit."""
+    import mujoco
+
+    task = get_task("needle_lift")
+    with task.build(task.sample_scenario(4)) as ws:
+        before = ws.render()
+        preview = ws.render_preview(128)
+        after = ws.render()
+        assert ws.camera._preview._own is None  # drawn in the shared context, not a second one
+        samples, ws.model.vis.quality.offsamples = ws.model.vis.quality.offsamples, 0
+        try:
+            alone = mujoco.Renderer(ws.model, 128, 128)
+        finally:
+            ws.model.vis.quality.offsamples = samples
+        try:
+            alone.update_scene(ws.data, camera=ws.camera.camera_id, scene_option=ws.camera._option)
+            expected = alone.render()
+        finally:
+            alone.close()
+        resized = ws.render_preview(96)  # a new size replaces the preview framebuffer
+    assert preview.shape == (128, 128, 3) and resized.shape == (96, 96, 3)
+    assert preview.tobytes() == expected.tobytes()
+    assert len(np.unique(preview.reshape(-1, 3), axis=0)) > 10  # a picture, not a cleared buffer
+    for part in ("rgb", "depth", "segmentation"):
+        assert getattr(before, part).tobytes() == getattr(after, part).tobytes(), part

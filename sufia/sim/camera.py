@@ -15,6 +15,7 @@ import numpy as np
 
 from sufia.records import CameraFrame, CameraIntrinsics, opencv_camera_pose
 from sufia.sim import renderers
+from sufia.sim.preview import PreviewPass
 from sufia.sim.scene import CAMERA_NAME, Scene, SceneObject
 
 # Geom group the hidden objects are moved to; the render option shows groups 0-2 only.
@@ -62,7 +63,7 @@ class Endoscope:
             self._assign(index, obj, hidden)
         self._renderer: mujoco.Renderer | None = None
         self._option = mujoco.MjvOption()
-        self._preview: mujoco.Renderer | None = None
+        self._preview: PreviewPass | None = None
 
     def _assign(self, index: int, obj: SceneObject, hidden: AbstractSet[str]) -> None:
         model = self.model
@@ -192,18 +193,13 @@ class Endoscope:
 
     def preview_rgb(self, data: mujoco.MjData, size: int) -> np.ndarray:
         """A small colour image (size x size, same camera and visibility), e.g. for a video stream:
-        its own renderer, so the full-size passes perception uses are untouched and the cost is size^2."""
-        if self._preview is None or self._preview.width != size:
+        its own framebuffer in the perception renderer's GL context (sufia/sim/preview.py), so the
+        full-size passes perception uses are untouched and no second GL context is made."""
+        if self._preview is None or self._preview.size != size:
             if self._preview is not None:
                 self._preview.close()
-            # no multisampling: on a CPU GL it is 60 % of a small frame's cost, and a preview need not be smooth
-            samples, self.model.vis.quality.offsamples = self.model.vis.quality.offsamples, 0
-            try:
-                self._preview = mujoco.Renderer(self.model, size, size)
-            finally:
-                self.model.vis.quality.offsamples = samples
-        self._preview.update_scene(data, camera=self.camera_id, scene_option=self._option)
-        return self._preview.render().copy()
+            self._preview = PreviewPass(self.renderer, size)
+        return self._preview.render(data, self.camera_id, self._option)
 
     def close(self) -> None:
         if self._preview is not None:

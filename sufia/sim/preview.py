@@ -1,0 +1,76 @@
+"""Small colour previews (the video stream's frames) drawn in the endoscope renderer's GL context.
+
+A second mujoco.Renderer would make a second GL context, and on a CPU GL (llvmpipe) a fresh
+context's first frame costs ~150-200 ms, more than all of a trial's video frames together. So the
+preview is its own MjrContext (a size x size framebuffer without multisampling: on a CPU GL the
+samples are most of a small frame's cost) inside the GL context the perception renderer already
+holds, drawn from that renderer's MjvScene. After each preview the renderer's own framebuffer is
+bound again, so its frames are the same pixels as without previews (tests/test_sim_render.py).
+This touches mujoco.Renderer's private fields as renderers.py does; where they are missing
+(another mujoco), the preview falls back to a renderer of its own.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+_FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
+_OFFSCREEN = mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value
+
+
+def _shares_context(renderer: mujoco.Renderer) -> bool:
+    return all(getattr(renderer, name, None) is not None for name in ("_gl_context", "_mjr_context"))
+
+
+class PreviewPass:
+    """RGB images of ``size`` x ``size`` from ``renderer``'s camera and scene options."""
+
+    def __init__(self, renderer: mujoco.Renderer, size: int):
+        self.renderer, self.size = renderer, size
+        model = renderer.model
+        self._context: mujoco.MjrContext | None = None
+        self._own: mujoco.Renderer | None = None
+        saved = (model.vis.global_.offwidth, model.vis.global_.offheight, model.vis.quality.offsamples)
+        model.vis.global_.offwidth = model.vis.global_.offheight = size
+        model.vis.quality.offsamples = 0
+        try:
+            if _shares_context(renderer):
+                renderer._gl_context.make_current()
+                try:
+                    self._context = mujoco.MjrContext(model, _FONT_SCALE)
+                finally:
+                    mujoco.mjr_setBuffer(_OFFSCREEN, renderer._mjr_context)
+            else:
+                self._own = mujoco.Renderer(model, size, size)
+        finally:
+            model.vis.global_.offwidth, model.vis.global_.offheight, model.vis.quality.offsamples = saved
+        self._rect = mujoco.MjrRect(0, 0, size, size)
+
+    def render(self, data: mujoco.MjData, camera_id: int, option: mujoco.MjvOption) -> np.ndarray:
+        if self._own is not None:
+            self._own.update_scene(data, camera=camera_id, scene_option=option)
+            return self._own.render().copy()
+        if self._context is None:
+            raise RuntimeError("preview pass used after close")
+        renderer = self.renderer
+        renderer.update_scene(data, camera=camera_id, scene_option=option)
+        renderer._gl_context.make_current()
+        pixels = np.empty((self.size, self.size, 3), dtype=np.uint8)
+        mujoco.mjr_setBuffer(_OFFSCREEN, self._context)
+        try:
+            mujoco.mjr_render(self._rect, renderer.scene, self._context)
+            mujoco.mjr_readPixels(pixels, None, self._rect, self._context)
+        finally:
+            mujoco.mjr_setBuffer(_OFFSCREEN, renderer._mjr_context)
+        return np.flipud(pixels).copy()  # GL rows run bottom-up (as in mujoco.Renderer.render)
+
+    def close(self) -> None:
+        """Free the framebuffer; call it before the renderer is closed or handed to another model."""
+        if self._context is not None:
+            self.renderer._gl_context.make_current()
+            self._context.free()
+            self._context = None
+        if self._own is not None:
+            self._own.close()
+            self._own = None
