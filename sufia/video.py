@@ -2,9 +2,10 @@
 
 It sits in front of the trial's sink: every record passes through unchanged, and after each
 ObjectPoses (the last record of a state emission) or checkpoint (the trial's first record, at
-t = 0) at or past the next frame time k / rate, it
-renders a small endoscope RGB image and hands the JPEG to the recorder. The frames never enter the record
-stream, so replay (which compares records) and the sinks behind the tee never see them.
+t = 0) at or past the next frame time k / rate, it renders a small endoscope RGB image (in the
+perception renderer's GL context: sufia/sim/preview.py) and hands the JPEG to the recorder. The
+frames never enter the record stream, so replay (which compares records) and the sinks behind the
+tee never see them.
 """
 
 from __future__ import annotations
@@ -25,6 +26,9 @@ class VideoTap:
         self.sink.emit(record)
         # half a state period of slack: frame k is the first state at or after k / rate
         if isinstance(record, (ObjectPoses, SimCheckpoint)) and record.sim_time_s + 1e-6 >= self.frames * self.period_s:
-            rgb = self.workspace.render_preview(VIDEO_SIZE)
-            self.recorder.write_video_frame(record.sim_time_s, self.workspace.camera.camera, "jpeg", encode_jpeg(rgb))
-            self.frames += 1
+            self.write_frame(record.sim_time_s)
+
+    def write_frame(self, sim_time_s: float) -> None:
+        rgb = self.workspace.render_preview(VIDEO_SIZE)
+        self.recorder.write_video_frame(sim_time_s, self.workspace.camera.camera, "jpeg", encode_jpeg(rgb))
+        self.frames += 1

@@ -140,17 +140,22 @@ def test_video_previews_share_the_gl_context_and_leave_perception_frames_unchang
     and a perception frame drawn after previews must be the frame drawn without them, bit for bit."""
     import mujoco
 
+    from sufia.sim.preview import PREVIEW_SLICES, PREVIEW_STACKS
+
     task = get_task("needle_lift")
     with task.build(task.sample_scenario(4)) as ws:
         before = ws.render()
         preview = ws.render_preview(128)
         after = ws.render()
+        assert ws.model.vis.quality.numslices == 28  # the preview's settings do not stay on the model
         assert ws.camera._preview._own is None  # drawn in the shared context, not a second one
-        samples, ws.model.vis.quality.offsamples = ws.model.vis.quality.offsamples, 0
+        quality = ws.model.vis.quality
+        saved = quality.offsamples, quality.numslices, quality.numstacks
+        quality.offsamples, quality.numslices, quality.numstacks = 0, PREVIEW_SLICES, PREVIEW_STACKS
         try:
             alone = mujoco.Renderer(ws.model, 128, 128)
         finally:
-            ws.model.vis.quality.offsamples = samples
+            quality.offsamples, quality.numslices, quality.numstacks = saved
         try:
             alone.update_scene(ws.data, camera=ws.camera.camera_id, scene_option=ws.camera._option)
             expected = alone.render()

@@ -4,7 +4,9 @@ A second mujoco.Renderer would make a second GL context, and on a CPU GL (llvmpi
 context's first frame costs ~150-200 ms, more than all of a trial's video frames together. So the
 preview is its own MjrContext (a size x size framebuffer without multisampling: on a CPU GL the
 samples are most of a small frame's cost) inside the GL context the perception renderer already
-holds, drawn from that renderer's MjvScene. After each preview the renderer's own framebuffer is
+holds, drawn from that renderer's MjvScene, with coarser spheres, capsules and cylinders (the
+framebuffer's own meshes: at 256 pixels 12 slices look the same as 28, and the vertices are most of
+a small frame's cost, 7 ms of CPU at 28 x 16 and 3.4 ms at 12 x 6). After each preview the renderer's own framebuffer is
 bound again, so its frames are the same pixels as without previews (tests/test_sim_render.py).
 This touches mujoco.Renderer's private fields as renderers.py does; where they are missing
 (another mujoco), the preview falls back to a renderer of its own.
@@ -17,6 +19,7 @@ import numpy as np
 
 _FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
 _OFFSCREEN = mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value
+PREVIEW_SLICES, PREVIEW_STACKS = 12, 6  # tessellation of the preview's built-in shapes (model default 28 x 16)
 
 
 def _shares_context(renderer: mujoco.Renderer) -> bool:
@@ -31,9 +34,11 @@ class PreviewPass:
         model = renderer.model
         self._context: mujoco.MjrContext | None = None
         self._own: mujoco.Renderer | None = None
-        saved = (model.vis.global_.offwidth, model.vis.global_.offheight, model.vis.quality.offsamples)
+        quality = model.vis.quality
+        saved = (model.vis.global_.offwidth, model.vis.global_.offheight, quality.offsamples, quality.numslices,
+                 quality.numstacks)
         model.vis.global_.offwidth = model.vis.global_.offheight = size
-        model.vis.quality.offsamples = 0
+        quality.offsamples, quality.numslices, quality.numstacks = 0, PREVIEW_SLICES, PREVIEW_STACKS
         try:
             if _shares_context(renderer):
                 renderer._gl_context.make_current()
@@ -44,7 +49,8 @@ class PreviewPass:
             else:
                 self._own = mujoco.Renderer(model, size, size)
         finally:
-            model.vis.global_.offwidth, model.vis.global_.offheight, model.vis.quality.offsamples = saved
+            (model.vis.global_.offwidth, model.vis.global_.offheight, quality.offsamples, quality.numslices,
+             quality.numstacks) = saved
         self._rect = mujoco.MjrRect(0, 0, size, size)
 
     def render(self, data: mujoco.MjData, camera_id: int, option: mujoco.MjvOption) -> np.ndarray:
