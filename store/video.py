@@ -3,28 +3,33 @@
 A viewer channel (the reader skips it; perception-query frames stay raw and exact on their own
 topics). Frames are the endoscope's RGB rendered at VIDEO_SIZE and JPEG-encoded by Pillow with
 fixed settings (no EXIF, no optimisation passes), so the same pixels give the same bytes.
+numpy and Pillow are imported by the encoder, so the CLI can read the defaults without them.
 """
 
 from __future__ import annotations
 
 import io
 import struct
+from typing import TYPE_CHECKING
 
-import numpy as np
-from PIL import Image
-
-from sufia.store.cdr_pack import CDR_LE_HEADER
+if TYPE_CHECKING:
+    import numpy as np
 
 VIDEO_TOPIC = "/camera/video/compressed"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-# Off by default: on a CPU GL a trial's first frame costs ~130 ms (a GL context) and each further one
-# ~10-20 ms, ~15 % of a needle-lift trial at 2 Hz, past bench/record.py's 1.10 budget. `--video-rate 2`.
-DEFAULT_VIDEO_RATE_HZ = 0.0
-VIDEO_SIZE = 256  # pixels a side; rendering on a CPU GL costs ~size^2
+# On by default at 2 frames per simulated second: a frame is drawn in the perception renderer's GL
+# context (sufia/sim/preview.py) for ~5 ms on a CPU GL and ~4.5 KB of JPEG, so a needle-lift trial
+# (4.6 s simulated) gets 10 frames, ~3-5 % of its wall time and +45 KB (bench/video.py).
+DEFAULT_VIDEO_RATE_HZ = 2.0
+VIDEO_SIZE = 256  # pixels a side
 JPEG_QUALITY = 80
+_CDR_LE_HEADER = b"\x00\x01\x00\x00"  # store/cdr_pack.py's, without importing numpy
 
 
 def encode_jpeg(rgb: np.ndarray) -> bytes:
+    import numpy as np
+    from PIL import Image
+
     out = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB").save(
         out, format="JPEG", quality=JPEG_QUALITY, optimize=False, progressive=False, subsampling=2)
@@ -33,7 +38,7 @@ def encode_jpeg(rgb: np.ndarray) -> bytes:
 
 def compressed_image(log_time_ns: int, frame_id: str, fmt: str, data: bytes) -> bytes:
     """CDR of sensor_msgs/CompressedImage (header, format, uint8[] data); byte-equal to rosbags (tested)."""
-    parts = [CDR_LE_HEADER, struct.pack("<iI", log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)]
+    parts = [_CDR_LE_HEADER, struct.pack("<iI", log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)]
     size = 8
     for text in (frame_id, fmt):
         encoded = text.encode() + b"\0"

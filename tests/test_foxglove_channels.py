@@ -21,6 +21,7 @@ from trial_helpers import open_store
 from sufia.records import ArmState, Event, LLMResponse, ObjectPoses
 from sufia.runner import TrialSpec, run_trial
 from sufia.store.ros_channels import epoch_ns
+from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 JS = Path(__file__).parent / "js"
 TASKS = ("needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion")
@@ -41,7 +42,7 @@ def _decoder_ready() -> str | None:
 @pytest.fixture(scope="module")
 def trials(tmp_path_factory):
     store = open_store(tmp_path_factory.mktemp("foxglove"))
-    out = {task: run_trial(TrialSpec(task=task, seed=1, video_rate_hz=2.0), store) for task in TASKS}
+    out = {task: run_trial(TrialSpec(task=task, seed=1), store) for task in TASKS}  # default recording: video on
     yield store, out
     store.close()
 
@@ -95,7 +96,9 @@ def test_every_ros_message_decodes_with_foxglove_libraries_and_rosbags(trials, t
     assert {i["frame_id"] for i in images.values()} == {"endoscope_optical_frame"}
     video = samples["compressed"]["/camera/video/compressed"]
     assert video["format"] == "jpeg" and video["frame_id"] == "endoscope_optical_frame"
-    assert video["count"] == int(summaries[task].sim_time_s * 2.0 + 1e-6) + 1  # 2 Hz of sim time from t = 0
+    assert DEFAULT_VIDEO_RATE_HZ > 0  # on by default: every default trial has its video
+    # one frame per 1 / rate of sim time from t = 0, each a whole JPEG
+    assert video["count"] == video["whole_jpegs"] == int(summaries[task].sim_time_s * DEFAULT_VIDEO_RATE_HZ + 1e-6) + 1
     # rosbags reads the same messages, and the same values
     counts, decoded = rosbags_decode(path)
     assert counts == Counter({t: e["count"] for t, e in cdr.items()})
@@ -173,12 +176,53 @@ def test_video_stream_is_steady_in_sim_time_and_decodes(trials):
     frames = decoded["/camera/video/compressed"]
     epoch = epoch_ns(trial.header)
     times = [(t - epoch) / 1e9 for t, _m in frames]
-    assert times == pytest.approx([k * 0.5 for k in range(len(frames))], abs=1e-9)  # state-rate aligned, 2 Hz
+    period = 1.0 / DEFAULT_VIDEO_RATE_HZ
+    assert times == pytest.approx([k * period for k in range(len(frames))], abs=1e-9)  # the default rate, state-aligned
     for _t, m in frames[:: max(1, len(frames) // 4)]:
         image = Image.open(io.BytesIO(bytes(m.data)))
         assert image.format == "JPEG" and image.size == (256, 256)
+        assert np.asarray(image).std() > 5  # a picture of the scene, not a blank buffer
     # the stream is viewer-only: the records read back hold no trace of it
     assert "/camera/video/compressed" not in {getattr(r, "topic", "") for r in trial.records}
+
+
+def test_video_frames_are_the_same_bytes_in_another_process(trials):
+    """The first frame (t = 0, before anything moves) drawn and encoded again in a fresh process, with
+    its own GL context: the same JPEG bytes, so the same trial gives the same video."""
+    import hashlib
+    import sys
+
+    store, summaries = trials
+    trial = store.read_trial(summaries["needle_lift"].id)
+    _counts, decoded = rosbags_decode(trial.path)
+    (_t, first), *_ = decoded["/camera/video/compressed"]
+    script = ("import hashlib; from sufia.tasks.base import get_task; from sufia.store.video import VIDEO_SIZE, encode_jpeg\n"
+              "task = get_task('needle_lift')\n"
+              "with task.build(task.sample_scenario(1)) as ws:\n"
+              "    print(hashlib.sha256(encode_jpeg(ws.render_preview(VIDEO_SIZE))).hexdigest())\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == hashlib.sha256(bytes(first.data)).hexdigest()
+
+
+def test_rosbag2_export_of_a_default_trial_carries_its_video(trials, tmp_path):
+    import io
+
+    from PIL import Image
+    from rosbags.highlevel import AnyReader
+
+    from sufia.store.bags import export_trial
+
+    store, summaries = trials
+    report = export_trial(store, summaries["needle_lift"].id, "rosbag2", tmp_path / "bag")
+    expected = int(summaries["needle_lift"].sim_time_s * DEFAULT_VIDEO_RATE_HZ + 1e-6) + 1
+    assert report.topics["/camera/video/compressed"] == expected
+    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        (connection,) = [c for c in reader.connections if c.topic == "/camera/video/compressed"]
+        assert connection.msgtype == "sensor_msgs/msg/CompressedImage"
+        images = [reader.deserialize(raw, connection.msgtype) for _c, _t, raw in reader.messages(connections=[connection])]
+    assert len(images) == expected and {m.format for m in images} == {"jpeg"}
+    assert Image.open(io.BytesIO(bytes(images[-1].data))).size == (256, 256)
 
 
 def test_compressed_image_packing_equals_rosbags():

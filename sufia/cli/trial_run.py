@@ -11,6 +11,7 @@ import typer
 from sufia.cli.common import FORMAT_OPTION, STORE_OPTION, OutputFormat, console, err_console, print_json, resolve_store
 from sufia.errors import UsageError
 from sufia.store.errors import StoreIOError
+from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 SUMMARY_FIELDS = (
     "id", "task", "seed", "variant", "model", "success", "outcome", "failure_mode",
@@ -118,9 +119,9 @@ def run(
     prompt: Path | None = typer.Option(None, exists=True, dir_okay=False, help="Prompt template or instruction file."),
     surgeon: str = typer.Option("scripted", help="scripted (hand-back ends the trial) or interactive."),
     perturb: list[str] = typer.Option([], help="Perturbation as JSON, repeatable (see docs)."),
-    video_rate: float = typer.Option(0.0, "--video-rate", min=0.0, max=50.0,
-                                     help="Endoscope video frames (JPEG, /camera/video/compressed) per simulated second, "
-                                          "e.g. 2; 0 (default) records none."),
+    video_rate: float = typer.Option(DEFAULT_VIDEO_RATE_HZ, "--video-rate", min=0.0, max=50.0,
+                                     help="Endoscope video frames (JPEG, /camera/video/compressed) per simulated second; "
+                                          "0 records none."),
     workers: int = typer.Option(1, min=1, help="Parallel worker processes."),
     cache: bool = typer.Option(False, help="Answer requests identical to stored ones from the store (no LLM call)."),
     grasp: str = typer.Option("weld", help="Grasp mode: weld (the antipodal rule, default) or friction (stiff contacts, slower)."),

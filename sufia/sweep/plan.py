@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from sufia.errors import UsageError
+from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 PLAN_VERSION = 1  # of the normalized plan; part of the hash, so bump it when a cell's meaning changes
 AXES = ("tasks", "variants", "seeds", "models", "prompts", "perception", "perturbations", "surgeon", "grasp")
@@ -179,7 +180,7 @@ def plan_from_table(document: dict[str, Any], source: Path, store=None) -> Sweep
     repeats = table.get("repeats", 1)
     if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
         raise UsageError(f"{source}: sweep.repeats must be a whole number ≥ 1, got {repeats!r}")
-    video_rate = table.get("video_rate", 0.0)
+    video_rate = table.get("video_rate", DEFAULT_VIDEO_RATE_HZ)
     if not isinstance(video_rate, int | float) or isinstance(video_rate, bool) or not 0 <= video_rate <= 50:
         raise UsageError(f"{source}: sweep.video_rate must be a number from 0 to 50, got {video_rate!r}")
     if "replay" in table:

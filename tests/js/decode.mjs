@@ -55,8 +55,10 @@ for await (const message of reader.readMessages()) {
   } else if (schema?.name === "sensor_msgs/msg/Image") {
     samples.images[channel.topic] = { encoding: decoded.encoding, width: decoded.width, height: decoded.height, step: decoded.step, bytes: decoded.data.length, frame_id: decoded.header.frame_id };
   } else if (schema?.name === "sensor_msgs/msg/CompressedImage") {
-    const s = (samples.compressed[channel.topic] ??= { format: decoded.format, frame_id: decoded.header.frame_id, count: 0, bytes: 0 });
-    s.count += 1; s.bytes += decoded.data.length;
+    const s = (samples.compressed[channel.topic] ??= { format: decoded.format, frame_id: decoded.header.frame_id, count: 0, bytes: 0, whole_jpegs: 0 });
+    const d = decoded.data, n = d.length;
+    s.count += 1; s.bytes += n;
+    if (n > 4 && d[0] === 0xff && d[1] === 0xd8 && d[n - 2] === 0xff && d[n - 1] === 0xd9) s.whole_jpegs += 1;  // SOI ... EOI
   } else if (schema?.name === "visualization_msgs/msg/MarkerArray") {
     const s = (samples.markers[channel.topic] ??= { namespaces: [], types: [], count: 0 });
     s.count += 1;
