@@ -27,13 +27,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from record import NullStore  # noqa: E402
+from record import NullStore
 
-import sufia  # noqa: E402,F401  (selects the EGL renderer)
-from sufia.runner import TrialSpec, run_trial  # noqa: E402
-from sufia.store.store import Store  # noqa: E402
-from sufia.store.video import DEFAULT_VIDEO_RATE_HZ, VIDEO_SIZE, encode_jpeg  # noqa: E402
-from sufia.tasks.base import get_task  # noqa: E402
+import sufia  # noqa: F401  (selects the EGL renderer)
+from sufia.runner import TrialSpec, run_trial
+from sufia.store.store import Store
+from sufia.store.video import DEFAULT_VIDEO_RATE_HZ, VIDEO_SIZE, encode_jpeg
+from sufia.tasks.base import get_task
 
 
 def median_ms(values: list[float]) -> float:
