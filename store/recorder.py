@@ -263,13 +263,19 @@ class TrialRecorder:
             self._flush()
 
     def write_video_frame(self, sim_time_s: float, camera_name: str, fmt: str, data: bytes) -> None:
-        """One frame of the endoscope video stream (a viewer channel: not a record, never compared)."""
-        if self._writer is None:
-            raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
+        """One frame of the endoscope video stream (a viewer channel: not a record, never compared).
+        A full disk fails it as it fails emit: the trial's StoreIOError, the file left incomplete."""
         with self._lock:
+            if self._io_error is not None:
+                raise self._io_error
+            if self._writer is None:
+                raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
             log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
-            self._write_viewer([(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"),
-                                 compressed_image(log_time, optical_frame(camera_name), fmt, data))], log_time)
+            try:
+                self._write_viewer([(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"),
+                                     compressed_image(log_time, optical_frame(camera_name), fmt, data))], log_time)
+            except OSError as exc:
+                raise self._disk_failed(exc) from exc
 
     def _channel_id(self, spec: ChannelSpec) -> int:
         channel_id = self._channels.get(spec)
