@@ -1,10 +1,16 @@
 """Benchmark of sweeps at scale: prints JSON (one run; the machine is shared, so quote ratios).
 
-    python bench/sweep.py [--quick] [--cells 8] [--rows 100000] [--skip-ray] [--skip-postgres]
+    python bench/sweep.py [--quick] [--cells 8] [--rows 100000] [--skip-ray] [--skip-postgres] [--skip-queries]
 
 1. Throughput: the same sweep (needle_lift, scripted reference, ``--cells`` seeds) run into a fresh
-   store with the local executor at 1 and 2 workers and with Ray at 2 CPUs (Ray's start-up is timed
-   apart; the target compares steady throughput). Trials per second = cells / wall time of run_sweep.
+   store with the local executor at 1 worker (in this process), at 2 workers spawned as fresh
+   interpreters (``local_2_spawn``, the pool before the fork server) and at 2 workers forked from the
+   preloaded fork server (``local_2``, sufia/cli/workers.py), and with Ray at 2 CPUs. Start-up is
+   timed apart, as Ray's is: this process imports the trial's modules (one warm-up cell) before
+   local_1, and the fork server's preload is timed before local_2 (``pool_start_s``); a spawned
+   worker's imports stay inside local_2_spawn. Trials per second = cells / wall time of run_sweep;
+   per CPU-second counts this process and every worker; ``*_split`` shows the trials' own wall time
+   against the rest.
 2. Queries at scale: an index filled with ``--rows`` synthetic trials (4 tasks × 5 models × 5
    variants × 2 perception modules, half of them replays of the other half under another model)
    through the real index code (Index.put_trials), on SQLite and on a PostgreSQL server started in a
@@ -18,6 +24,7 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -36,15 +43,76 @@ OUTCOMES = (("success", None, "checker passed"), ("failure", "planning", "wrong 
             ("failure", "execution", "needle dropped"), ("transferred", None, "handed back"))
 
 
+def _process_cpu_s(pid: int, children: bool = False) -> float:
+    """CPU seconds so far of a live process, or of its children that it has reaped."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    first = 13 if children else 11  # utime, stime; then cutime, cstime
+    return (int(fields[first]) + int(fields[first + 1])) / os.sysconf("SC_CLK_TCK")
+
+
+def _fork_server_pid() -> int | None:
+    from multiprocessing import forkserver
+
+    return forkserver._forkserver._forkserver_pid  # type: ignore[attr-defined]
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of every worker that has ended: spawned ones are this process's
+    children; forked ones are the fork server's, which reaps them (it is reaped only when we exit)."""
+    me, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = me.ru_utime + me.ru_stime + children.ru_utime + children.ru_stime
+    pid = _fork_server_pid()
+    return total + (_process_cpu_s(pid, children=True) if pid else 0.0)
+
+
+def start_worker_pool() -> dict:
+    """Start the local pool's fork server (it imports the trial's modules once) and time that apart,
+    as Ray's start-up is: the throughput below is then the sweep's, not the interpreter's."""
+    from multiprocessing import forkserver
+
+    from sufia.cli.workers import worker_context
+
+    if worker_context().get_start_method() != "forkserver":
+        return {"pool_start": "spawn (no fork server on this platform)"}
+    start = time.perf_counter()
+    forkserver.ensure_running()
+    # The fork server answers once its preload is done: a no-op process started through it waits for that.
+    probe = worker_context().Process(target=int)
+    probe.start()
+    probe.join()
+    wall = time.perf_counter() - start
+    pid = _fork_server_pid()
+    assert pid is not None
+    return {"pool_start_s": round(wall, 2), "fork_server_preload_cpu_s": round(_process_cpu_s(pid), 2)}
+
+
 def sweep_throughput(cells: int, skip_ray: bool) -> dict:
+    """Trials per second and per CPU-second of the same sweep at 1 and 2 local workers (and Ray),
+    with the split: the trials' own wall time (from their summaries) and what the run spent besides
+    (worker start-up: GL context, code sandbox, scene compile, and waiting for a core)."""
+    from multiprocessing import get_context
+
+    import sufia.cli.workers as workers_module
     from sufia.cli.workers import run_in_processes
-    from sufia.sweep.execute import run_sweep
+    from sufia.sweep.execute import run_cell, run_sweep
     from sufia.sweep.plan import plan_from_table
 
     plan = plan_from_table({"sweep": {"name": "bench", "tasks": ["needle_lift"], "seeds": list(range(cells))}}, Path("bench"))
     out: dict = {"cells": len(plan.cells)}
-    runs = [("local_1", "local", 1), ("local_2", "local", 2)] + ([] if skip_ray else [("ray_2", "ray", 2)])
+    preloaded = workers_module.worker_context
+    # Import the trial's modules in this process first (timed apart), so local_1 measures trials, as
+    # local_2 does after start_worker_pool: start-up is reported, not mixed into the ratio.
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        warm = plan_from_table({"sweep": {"name": "warm", "tasks": ["needle_lift"], "seeds": [999]}}, Path("bench"))
+        Store.open(Path(tmp) / "store", create=True).close()
+        run_cell(warm.cells[0], warm.id, str(Path(tmp) / "store"), None)
+    out["in_process_warm_up_s"] = round(time.perf_counter() - start, 2)
+    runs = [("local_1", "local", 1), ("local_2_spawn", "local", 2), ("local_2", "local", 2)]
+    runs += [] if skip_ray else [("ray_2", "ray", 2)]
     for name, executor, workers in runs:
+        # local_2_spawn: the pool as it was, every worker a fresh interpreter importing everything itself.
+        workers_module.worker_context = (lambda: get_context("spawn")) if name == "local_2_spawn" else preloaded
         with tempfile.TemporaryDirectory() as tmp:
             store = Store.open(Path(tmp) / "store", create=True)
             if executor == "ray":
@@ -53,15 +121,30 @@ def sweep_throughput(cells: int, skip_ray: bool) -> dict:
                 start = time.perf_counter()
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
                 out["ray_start_s"] = round(time.perf_counter() - start, 2)
+            elif name == "local_2":
+                out.update(start_worker_pool())
+            cpu_before = _cpu_s()
             start = time.perf_counter()
             run = run_sweep(plan, store, executor=executor, workers=workers, pool=run_in_processes)
             wall = time.perf_counter() - start
+            cpu = _cpu_s() - cpu_before
             if executor == "ray":
                 ray.shutdown()
             assert run.incomplete_cells() == 0, run.as_json()
+            trial_wall = sum(r["wall_time_s"] for r in run.results)
             out[f"{name}_trials_per_s"] = round(len(plan.cells) / wall, 3)
+            out[f"{name}_split"] = {
+                "wall_s": round(wall, 2), "cpu_s": round(cpu, 2) if executor == "local" else None,
+                "trials_wall_s": round(trial_wall, 2),
+                # Wall time not inside a trial, per worker: start-up, the pool, and idle ends.
+                "outside_trials_per_worker_s": round(wall - trial_wall / workers, 2),
+            }
+            if executor == "local":
+                out[f"{name}_trials_per_cpu_s"] = round(len(plan.cells) / cpu, 3)
             store.close()
+    workers_module.worker_context = preloaded
     out["local_2_over_local_1"] = round(out["local_2_trials_per_s"] / out["local_1_trials_per_s"], 3)
+    out["local_2_spawn_over_local_1"] = round(out["local_2_spawn_trials_per_s"] / out["local_1_trials_per_s"], 3)
     if not skip_ray:
         out["ray_2_over_local_2"] = round(out["ray_2_trials_per_s"] / out["local_2_trials_per_s"], 3)
     return out
@@ -127,11 +210,15 @@ def main() -> None:
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--skip-postgres", action="store_true")
     parser.add_argument("--skip-sweep", action="store_true")
+    parser.add_argument("--skip-queries", action="store_true")
     args = parser.parse_args()
     cells, rows = (4, 20_000) if args.quick else (args.cells, args.rows)
     results: dict = {"note": "one run on a shared machine: compare ratios, not absolute times"}
     if not args.skip_sweep:
         results["sweep"] = sweep_throughput(cells, args.skip_ray)
+    if args.skip_queries:
+        print(json.dumps(results, indent=2))
+        return
     results["queries"] = {"rows": rows, "sqlite": query_times(rows, None)}
     if not args.skip_postgres:
         from postgres_server import PostgresServer

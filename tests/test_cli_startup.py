@@ -1,12 +1,19 @@
 """The CLI starts without its heavy dependencies: a command imports the simulator, perception,
-plotting or LLM clients only when it runs, so `sufia --help` and `sufia trial ls` answer at once.
-Checked as behaviour (which modules a real process has loaded), not as a timing."""
+plotting or LLM clients only when it runs, so `sufia --help` and `sufia trial ls` answer at once;
+a trial loads none of the stacks it does not use; and workers of the pool start with the trial's
+modules already imported by the fork server. Checked as behaviour (which modules a real process
+has loaded), not as a timing."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+
+import pytest
+
+from sufia.cli.workers import WORKER_PRELOAD, run_in_processes, worker_context
 
 # Run the real entry point, then report the loaded modules on stderr's last line.
 WRAPPER = """
@@ -40,7 +47,8 @@ def heavy(modules: set[str], names=SIMULATION_AND_ANALYSIS) -> list[str]:
 def test_help_imports_neither_the_simulator_nor_the_store(tmp_path):
     code, stdout, modules = loaded_modules("--help", cwd=tmp_path)
     assert code == 0 and "trial" in stdout and "replay" in stdout
-    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "pydantic", "rich.markdown")) == []
+    # rich too: help is click's plain text, and the consoles are made on first use (cli/common.py).
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "pydantic", "rich")) == []
 
 
 def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
@@ -52,4 +60,32 @@ def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
     assert code == 0 and json.loads(stdout) == {"trials": []}
     assert "sufia.store.listing" in modules  # it did read the store's index
     # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy.
-    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index")) == []
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index", "rich")) == []
+
+
+# Stacks that a scripted reference trial with the default perception never uses.
+UNUSED_BY_A_REFERENCE_TRIAL = ("torch", "onnxruntime", "ray", "psycopg", "matplotlib", "openai", "anthropic", "httpx",
+                               "pandas", "sklearn", "rich.markdown", "pygments", "sufia.reports", "sufia.perception.train")
+
+
+def test_a_reference_trial_loads_no_stack_it_does_not_use(tmp_path):
+    code, stdout, modules = loaded_modules("trial", "run", "--task", "needle_lift", "--store", str(tmp_path / "store"),
+                                           "--format", "json", cwd=tmp_path)
+    assert code == 0 and json.loads(stdout)["summary"]["n"] == 1
+    assert "sufia.sim.workspace" in modules  # it did run a trial
+    assert heavy(modules, UNUSED_BY_A_REFERENCE_TRIAL) == []
+
+
+def _modules_at_job_start(name: str) -> dict:
+    """In a pool worker: which preloaded modules it has before the job imports anything, and $name."""
+    return {"loaded": sorted(m for m in WORKER_PRELOAD if m in sys.modules), "env": os.environ.get(name)}
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_pool_workers_start_with_the_trial_modules_and_the_current_environment(monkeypatch):
+    first = run_in_processes(_modules_at_job_start, [("SUFIA_POOL_PROBE",)], 1)
+    assert first == [{"loaded": sorted(WORKER_PRELOAD), "env": None}]  # imported by the fork server, not the worker
+    # The fork server outlives that pool; a later pool's workers see the environment as it is now.
+    monkeypatch.setenv("SUFIA_POOL_PROBE", "changed after the fork server started")
+    later = run_in_processes(_modules_at_job_start, [("SUFIA_POOL_PROBE",)] * 2, 2)
+    assert [r["env"] for r in later] == ["changed after the fork server started"] * 2

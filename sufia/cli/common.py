@@ -14,13 +14,33 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
 
 DEFAULT_STORE_DIR = "sufia-store"
 STORE_ENV = "SUFIA_STORE"
 
-console = Console()
-err_console = Console(stderr=True)
+
+class LazyConsole:
+    """A rich Console made on first use: importing rich costs ~0.1 s, which `sufia --help` never needs.
+    Attribute reads go to the real console; hand ``.real`` to rich itself (Progress(console=...))."""
+
+    def __init__(self, stderr: bool = False):
+        self._stderr = stderr
+        self._real: Any = None
+
+    @property
+    def real(self):
+        if self._real is None:
+            from rich.console import Console
+
+            self._real = Console(stderr=self._stderr)
+        return self._real
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.real, name)
+
+
+console = LazyConsole()
+err_console = LazyConsole(stderr=True)
 
 
 class OutputFormat(str, Enum):

@@ -67,7 +67,7 @@ def train(
 
     options = TrainOptions(steps=steps, batch=batch, crop=crop, width=width, seed=seed, validation_fraction=validation)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
-                  TimeElapsedColumn(), console=err_console, transient=True) as progress:
+                  TimeElapsedColumn(), console=err_console.real, transient=True) as progress:
         bar = progress.add_task("training", total=steps, loss="-")
 
         def advance(step: int, _total: int, loss: float) -> None:

@@ -61,7 +61,10 @@ def run_command(
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Run every cell of a sweep not yet recorded complete in the store."""
-    from sufia.cli.workers import run_in_processes
+    from sufia.cli.workers import run_in_processes, start_pool_early
+
+    if executor == Executor.local and workers > 1:
+        start_pool_early()
     from sufia.store.store import Store
     from sufia.sweep.execute import COMPLETE_OUTCOMES, run_sweep
     from sufia.sweep.plan import load_plan
@@ -77,7 +80,7 @@ def run_command(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[counts]}"),
-                  TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress:
+                  TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err_console.real) as progress:
         bar = progress.add_task(f"sweep {plan.name}", total=len(plan.cells), counts="")
 
         def started(to_run: int, skipped: int) -> None:

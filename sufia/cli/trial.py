@@ -7,9 +7,6 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.markup import escape
-from rich.panel import Panel
-from rich.table import Table
 
 from sufia.cli.common import (
     FORMAT_OPTION,
@@ -64,6 +61,8 @@ def ls(
         sys.stdout.flush()
         return
     columns = fit_columns(LS_COLUMNS, rows, console.width)
+    from rich.table import Table
+
     table = Table(title=f"{len(trials)} trial(s) in {store_path}")
     for column in columns:
         table.add_column(column, no_wrap=True, justify="right" if column in NUMERIC_COLUMNS else "left")
@@ -169,6 +168,9 @@ def show(
         print_json({"trial": summary.model_dump(mode="json"), "problem": problem, "timeline": entries})
         return
     fields = summary.model_dump(mode="json")
+    from rich.markup import escape
+    from rich.panel import Panel
+
     body = "\n".join(f"[bold]{k}[/]: {escape(neutralise_controls(str(v)))}" for k, v in fields.items() if v not in (None, {}, ""))
     console.print(Panel(body, title=f"trial {summary.id}", expand=False), highlight=False)
     if problem:

@@ -133,6 +133,10 @@ def run(
     format: OutputFormat = FORMAT_OPTION,
 ) -> None:
     """Run trials of a task and record each one to the store."""
+    if workers > 1 and trials > 1:
+        from sufia.cli.workers import start_pool_early
+
+        start_pool_early()
     from sufia.llm.registry import get_model_spec
     from sufia.perception.base import get_perception
     from sufia.runner import TrialSpec
@@ -207,7 +211,7 @@ def _run_batch(specs, opened, store_path, results: list[dict], surgeon: str, mod
     from sufia.cli.workers import run_in_processes
 
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=err_console, transient=True,
+                  console=err_console.real, transient=True,
                   disable=surgeon == "interactive") as progress:  # a live bar would hide the surgeon's prompt
         bar = progress.add_task(f"{task} x{trials} ({model})", total=trials)
         if workers == 1:

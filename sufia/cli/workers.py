@@ -1,11 +1,59 @@
-"""The one worker pool of the CLI: `trial run --workers` and `replay --where ... --workers`."""
+"""The one worker pool of the CLI: `trial run --workers`, `replay --where ... --workers` and local sweeps.
+
+Workers are forked from a multiprocessing fork server that has imported the trial's modules once
+(WORKER_PRELOAD), so a worker starts with the simulator, the store, the planner and scipy loaded
+instead of paying those imports again (~2-3 CPU-s a process). The fork server itself never opens a
+store, a GL context or a code sandbox, so a worker inherits none of them; each worker makes its own.
+Where there is no fork server (not POSIX), workers are spawned as fresh interpreters.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from multiprocessing import get_context
+from multiprocessing.context import BaseContext
 from typing import Any
+
+# What a trial, a replay or a sweep cell imports, loaded once in the fork server (an entry that fails
+# to import is skipped there and imported by the worker as usual). Only imports: nothing here may
+# open files, GL contexts or threads that a forked worker would share.
+WORKER_PRELOAD = (
+    "sufia.cli.trial_run", "sufia.sweep.execute", "sufia.runner", "sufia.replay.runner", "sufia.replay.cache",
+    "sufia.store.store", "sufia.store.recorder", "sufia.store.reader", "sufia.store.index",
+    "sufia.planner.loop", "sufia.planner.reference", "sufia.planner.sandbox_process",
+    "sufia.sim.workspace", "sufia.llm.registry",
+    "sufia.tasks.needle_lift", "sufia.tasks.needle_handover", "sufia.tasks.vessel_dilation", "sufia.tasks.shunt_insertion",
+    "sufia.perception.sim_segmentation", "sufia.perception.needle", "sufia.perception.occlusion", "sufia.perception.color",
+    "skimage.measure.fit",  # the needle fit's RANSAC: scipy.optimize and scipy.spatial, ~1 s of imports
+)
+
+
+def worker_context() -> BaseContext:
+    """A fork server preloaded with WORKER_PRELOAD where the platform has one; else spawn."""
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(list(WORKER_PRELOAD))
+        return context
+    return multiprocessing.get_context("spawn")
+
+
+def start_pool_early() -> None:
+    """Start the fork server now, without waiting: its preload (seconds) then runs while this process
+    checks options and opens the store, instead of after. A no-op where workers are spawned."""
+    context = worker_context()
+    if context.get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
+
+
+def _adopt_environment(environment: dict[str, str]) -> None:
+    """In a worker: the environment of the process that made the pool now, not of the one that
+    started the fork server (which may be older: the fork server lives as long as its parent)."""
+    os.environ.clear()
+    os.environ.update(environment)
 
 
 def run_in_processes(function: Callable[..., Any], jobs: Sequence[tuple], workers: int,
@@ -13,15 +61,17 @@ def run_in_processes(function: Callable[..., Any], jobs: Sequence[tuple], worker
                      stop_on: type[BaseException] | tuple[type[BaseException], ...] = ()) -> list[Any]:
     """``function(*job)`` for every job in ``workers`` processes; the results in the order they finish.
 
-    Processes are spawned, not forked: a child must not inherit the parent's MuJoCo and GL state or
-    its open store. ``on_done(job, result, finished_so_far)`` runs in this process as each finishes.
-    At most ``workers`` jobs are in flight, so after a job raises one of ``stop_on`` (a full disk) no
-    new job starts; those already running finish and are kept, then the first such error is raised."""
+    Processes are not forked from this one: a child must not inherit its MuJoCo and GL state or its
+    open store (see the module docstring). ``on_done(job, result, finished_so_far)`` runs in this
+    process as each finishes. At most ``workers`` jobs are in flight, so after a job raises one of
+    ``stop_on`` (a full disk) no new job starts; those already running finish and are kept, then
+    the first such error is raised."""
     results: list[Any] = []
     queue = list(jobs)
     running: dict[Future, tuple] = {}
     failure: BaseException | None = None
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(), initializer=_adopt_environment,
+                             initargs=(dict(os.environ),)) as pool:
         while queue or running:
             while queue and failure is None and len(running) < workers:
                 job = queue.pop(0)
