@@ -61,6 +61,9 @@ def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
     assert "sufia.store.listing" in modules  # it did read the store's index
     # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy.
     assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index", "rich")) == []
+    # Piped, the plain table is aligned text: rich is not imported to learn that stdout is no terminal.
+    code, stdout, modules = loaded_modules("trial", "ls", "--store", str(tmp_path / "store"), cwd=tmp_path)
+    assert code == 0 and "rich" not in modules
 
 
 # Stacks that a scripted reference trial with the default perception never uses.

@@ -43,6 +43,14 @@ console = LazyConsole()
 err_console = LazyConsole(stderr=True)
 
 
+def stdout_is_terminal() -> bool:
+    """rich's Console.is_terminal for stdout, without importing rich when stdout is a plain pipe or
+    file and no variable rich reads (TTY_COMPATIBLE, FORCE_COLOR) could say otherwise."""
+    if not sys.stdout.isatty() and "TTY_COMPATIBLE" not in os.environ and "FORCE_COLOR" not in os.environ:
+        return False
+    return bool(console.is_terminal)
+
+
 class OutputFormat(str, Enum):
     table = "table"
     json = "json"

@@ -23,6 +23,7 @@ from sufia.cli.common import (
     open_store,
     print_json,
     resolve_store,
+    stdout_is_terminal,
 )
 from sufia.text_safety import neutralise_controls
 
@@ -56,7 +57,7 @@ def ls(
         print_json({"trials": trials})  # at a terminal: indented
         return
     rows = [ls_row(t) for t in trials]
-    if not console.is_terminal:  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
+    if not stdout_is_terminal():  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
         sys.stdout.write(plain_columns(LS_COLUMNS, rows) + "\n")
         sys.stdout.flush()
         return

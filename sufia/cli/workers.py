@@ -2,7 +2,8 @@
 
 Workers are forked from a multiprocessing fork server that has imported the trial's modules once
 (WORKER_PRELOAD), so a worker starts with the simulator, the store, the planner and scipy loaded
-instead of paying those imports again (~2-3 CPU-s a process). The fork server itself never opens a
+instead of paying those imports again (~2-3 CPU-s a process), and with the first trial's one-time
+work done (sufia/cli/fork_server_preload.py, ~0.5 CPU-s). The fork server itself never opens a
 store, a GL context or a code sandbox, so a worker inherits none of them; each worker makes its own.
 Where there is no fork server (not POSIX), workers are spawned as fresh interpreters.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from multiprocessing.context import BaseContext
@@ -27,6 +29,7 @@ WORKER_PRELOAD = (
     "sufia.tasks.needle_lift", "sufia.tasks.needle_handover", "sufia.tasks.vessel_dilation", "sufia.tasks.shunt_insertion",
     "sufia.perception.sim_segmentation", "sufia.perception.needle", "sufia.perception.occlusion", "sufia.perception.color",
     "skimage.measure.fit",  # the needle fit's RANSAC: scipy.optimize and scipy.spatial, ~1 s of imports
+    "sufia.cli.fork_server_preload",  # last: die with the driver; a first trial's one-time work
 )
 
 
@@ -49,11 +52,21 @@ def start_pool_early() -> None:
         forkserver.ensure_running()
 
 
-def _adopt_environment(environment: dict[str, str]) -> None:
-    """In a worker: the environment of the process that made the pool now, not of the one that
-    started the fork server (which may be older: the fork server lives as long as its parent)."""
+def _start_worker(environment: dict[str, str], driver_pid: int) -> None:
+    """In a worker, first: the environment of the process that made the pool now, not of the one that
+    started the fork server (it may be older: the fork server lives as long as its parent); and, when
+    forked, die with the fork server, which dies with the driver (fork_server_preload.py)."""
     os.environ.clear()
     os.environ.update(environment)
+    if driver_pid == os.getppid() or not sys.platform.startswith("linux"):
+        return  # spawned: the driver is the parent, whose death sufia.sweep.execute already handles
+    from sufia.planner.sandbox_confine import die_with_parent
+
+    die_with_parent()
+    try:
+        os.kill(driver_pid, 0)
+    except ProcessLookupError:  # the driver (and so the fork server) died before the call above
+        os._exit(1)
 
 
 def run_in_processes(function: Callable[..., Any], jobs: Sequence[tuple], workers: int,
@@ -70,8 +83,8 @@ def run_in_processes(function: Callable[..., Any], jobs: Sequence[tuple], worker
     queue = list(jobs)
     running: dict[Future, tuple] = {}
     failure: BaseException | None = None
-    with ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(), initializer=_adopt_environment,
-                             initargs=(dict(os.environ),)) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(), initializer=_start_worker,
+                             initargs=(dict(os.environ), os.getpid())) as pool:
         while queue or running:
             while queue and failure is None and len(running) < workers:
                 job = queue.pop(0)
