@@ -41,6 +41,7 @@ renderer.update_scene(data)
 renderer.render()
 """
 SANDBOX_SERVER = """
+import resource
 from sufia.planner.sandbox_server import ForkServer
 server = ForkServer()
 server.ready()
@@ -108,8 +109,12 @@ def main() -> None:
         report["trial_run"] = {"task": args.task, "trials_1": runs[1], "trials_2": runs[2],
                                "one_trial_cpu_s": round(per_trial, 3),
                                "startup_cpu_s": round(runs[1]["cpu_s"] - per_trial, 3)}
-        sandbox = [float(measure([PYTHON, "-c", SANDBOX_SERVER], env, tmp)[2]) for _ in range(args.repeat)]
-        report["code_sandbox_cpu_s"] = round(statistics.median(sandbox), 3)
+        try:
+            sandbox = [float(measure([PYTHON, "-c", SANDBOX_SERVER], env, tmp)[2]) for _ in range(args.repeat)]
+            report["code_sandbox_cpu_s"] = round(statistics.median(sandbox), 3)
+        except SystemExit as failed:  # no seccomp here, or a tree whose sandbox differs
+            report["code_sandbox_cpu_s"] = None
+            report["code_sandbox_error"] = str(failed)
         report["imports"] = import_split([*SUFIA, "trial", "run", "--task", args.task, "--store", str(Path(tmp) / "imports"),
                                           "--format", "json"], env, tmp)
     report["load_average_1min"]["end"] = round(os.getloadavg()[0], 2)
