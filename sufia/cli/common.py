@@ -38,6 +38,13 @@ class LazyConsole:
     def __getattr__(self, name: str) -> Any:
         return getattr(self.real, name)
 
+    def __setattr__(self, name: str, value: Any) -> None:
+        # Settings (width, quiet, ...) belong to the real console, or a later print would not see them.
+        if name.startswith("_"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.real, name, value)
+
 
 console = LazyConsole()
 err_console = LazyConsole(stderr=True)
