@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+from typing import NoReturn
 
 import typer
 
@@ -36,14 +37,14 @@ def main() -> None:
         err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)  # one line, never wrapped
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+        _exit(exc.exit_code)
     except OSError as exc:  # the disk or the file system failed outside the store's own handling
         where = f" {exc.filename}" if exc.filename else ""
         err_console.print(f"[bold red]error:[/] I/O error{where}: {exc.strerror or exc}", highlight=False)
         sys.exit(1)
     except (typer.Abort, KeyboardInterrupt):  # Ctrl-C outside a trial; a trial records it itself
         err_console.print("interrupted")
-        sys.exit(130)
+        _exit(130)
     except Exception as exc:  # click usage errors arrive here in non-standalone mode
         # typer 0.29 vendors its own click (typer._click), so match the interface, not the class.
         show, exit_code = getattr(exc, "show", None), getattr(exc, "exit_code", None)
@@ -51,4 +52,21 @@ def main() -> None:
             show()
             sys.exit(exit_code)
         raise
-    sys.exit(returned if isinstance(returned, int) else 0)
+    _exit(returned if isinstance(returned, int) else 0)
+
+
+def _exit(code: int) -> NoReturn:
+    """Exit with ``code``, also after a Ctrl-C that the command handled.
+
+    In CPython 3.11 ``exec``/``eval`` of source text run through ``PyRun_StringFlags``, and a
+    KeyboardInterrupt raised inside one (libraries generate code so at run time: dataclasses,
+    namedtuples, rosbags' serializers) sets the interpreter's "unhandled KeyboardInterrupt" flag
+    even when our code then catches it; at exit the interpreter kills itself with SIGINT (a parent
+    sees -2, not the documented 130). Every such evaluation first clears the flag
+    (pythonrun.c, run_eval_code_obj), so evaluate a no-op before exiting.
+    """
+    if code == 130:
+        import ctypes
+
+        ctypes.pythonapi.PyRun_SimpleString(b"pass")
+    sys.exit(code)
