@@ -10,16 +10,16 @@ on them.
 
 from __future__ import annotations
 
-from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
 
+from sqlalchemy import func
+from sqlalchemy.sql.elements import ColumnElement
+
 from sufia.errors import UsageError
-from sufia.reports.configuration import scenario_of as _root
-from sufia.reports.failure import ClassifiedTrial
+from sufia.reports.queries import PairCounts, ReportQueries
 from sufia.reports.stats import mcnemar_exact, wilson_interval
 from sufia.reports.tables import SCRIPTED_LABEL, Column, Table
-from sufia.store.summary import TrialSummary
 
 SIDE_KINDS = ("model", "prompt", "perception")
 
@@ -38,84 +38,36 @@ class Side:
             raise UsageError(f"bad comparison side {text!r}; use model:NAME, prompt:SHA256-PREFIX or perception:NAME")
         return cls(kind, value)
 
-    def matches(self, trial: TrialSummary) -> bool:
+    def condition(self, trial: Any) -> ColumnElement:
+        """SQL: does a trial (its index columns) belong to this side."""
         if self.kind == "model":
             return trial.model == self.value
-        if self.kind == "prompt":
-            return trial.prompt_sha256.startswith(self.value)
+        if self.kind == "prompt":  # a prefix, compared exactly (LIKE would ignore case on SQLite)
+            return func.substr(trial.prompt_sha256, 1, len(self.value)) == self.value
         return trial.perception == self.value
 
     def __str__(self) -> str:
         return f"{self.kind}:{self.value}"
 
 
-@dataclass(frozen=True)
-class Pair:
-    a: ClassifiedTrial
-    b: ClassifiedTrial
-
-    def as_json(self) -> dict[str, Any]:
-        return {
-            "a_id": self.a.summary.id, "b_id": self.b.summary.id, "task": self.a.summary.task,
-            "seed": self.a.summary.seed, "variant": self.a.summary.variant,
-            "a_success": self.a.success, "b_success": self.b.success,
-        }
-
-
-def find_pairs(trials: list[ClassifiedTrial], a: Side, b: Side) -> tuple[list[Pair], list[str], dict[str, Any]]:
-    """Pairs of (A, B) on the same scenario, notes on what was left out and why, and those counts."""
-    by_id = {t.summary.id: t.summary for t in trials}
-    groups: dict[str, list[ClassifiedTrial]] = defaultdict(list)
-    for trial in trials:
-        if a.matches(trial.summary) and b.matches(trial.summary):
-            raise UsageError(f"trial {trial.summary.id} matches both sides {a} and {b}; name sides that differ")
-        groups[_root(trial.summary, by_id)].append(trial)
-    pairs, notes = [], []
-    unpaired = mismatched = 0
-    excluded: dict[str, int] = defaultdict(int)
-    only = {"A": 0, "B": 0}
-    for root in sorted(groups):
-        members = sorted(groups[root], key=lambda t: (t.summary.started_at, t.summary.id))
-        side_a = [t for t in members if a.matches(t.summary)]
-        side_b = [t for t in members if b.matches(t.summary)]
-        if not side_a or not side_b:
-            if side_a or side_b:
-                unpaired += 1
-                only["A" if side_a else "B"] += 1
-            continue
-        first_a, first_b = side_a[0], side_b[0]
-        if (first_a.summary.task, first_a.summary.seed, first_a.summary.variant) != (
-            first_b.summary.task, first_b.summary.seed, first_b.summary.variant
-        ):
-            mismatched += 1
-            continue
-        if not (first_a.counted and first_b.counted):
-            for side in (first_a, first_b):
-                if not side.counted:
-                    excluded[side.excluded_because or "excluded"] += 1
-                    break
-            continue
-        pairs.append(Pair(first_a, first_b))
+def pair_notes(found: PairCounts) -> list[str]:
+    """What was left out of the pairs, and why."""
+    notes = []
+    unpaired = found.only_a + found.only_b
     if unpaired:
         notes.append(f"{unpaired} scenario(s) have only one side and are not paired "
-                     f"(only A: {only['A']}, only B: {only['B']}).")
-    if excluded:
-        causes = ", ".join(f"{cause} {n}" for cause, n in sorted(excluded.items()))
-        notes.append(f"excluded: {sum(excluded.values())} ({causes}): pair(s) dropped because one side is not counted "
+                     f"(only A: {found.only_a}, only B: {found.only_b}).")
+    if found.excluded_causes:
+        causes = ", ".join(f"{cause} {n}" for cause, n in sorted(found.excluded_causes.items()))
+        notes.append(f"excluded: {sum(found.excluded_causes.values())} ({causes}): pair(s) dropped because one side is not counted "
                      "(an infrastructure error, interrupted, or excluded by a reviewer).")
-    if mismatched:
-        notes.append(f"{mismatched} pair(s) dropped because task, seed or variant differ.")
-    counts = {"only_a": only["A"], "only_b": only["B"], "excluded": sum(excluded.values()),
-              "excluded_causes": dict(sorted(excluded.items())), "mismatched": mismatched}
-    return pairs, notes, counts
+    if found.mismatched:
+        notes.append(f"{found.mismatched} pair(s) dropped because task, seed or variant differ.")
+    return notes
 
 
-def comparison_stats(pairs: list[Pair]) -> dict[str, Any]:
-    both = sum(1 for p in pairs if p.a.success and p.b.success)
-    neither = sum(1 for p in pairs if not p.a.success and not p.b.success)
-    a_only = sum(1 for p in pairs if p.a.success and not p.b.success)
-    b_only = sum(1 for p in pairs if p.b.success and not p.a.success)
-    n = len(pairs)
+def comparison_stats(both: int, neither: int, a_only: int, b_only: int) -> dict[str, Any]:
+    n = both + neither + a_only + b_only
     a_succ, b_succ = both + a_only, both + b_only
     a_low, a_high = wilson_interval(a_succ, n)
     b_low, b_high = wilson_interval(b_succ, n)
@@ -129,27 +81,31 @@ def comparison_stats(pairs: list[Pair]) -> dict[str, Any]:
     }
 
 
-def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
-    pairs, notes, counts = find_pairs(trials, a, b)
-    by_task: dict[str, list[Pair]] = defaultdict(list)
-    for pair in pairs:
-        by_task[pair.a.summary.task].append(pair)
-    rows = [{"task": task, **comparison_stats(members)} for task, members in sorted(by_task.items())]
-    rows.append({"task": "all", **comparison_stats(pairs)})
-    for row in rows:
-        if row["task"] == "all":
-            row["flips"] = [p.as_json() for p in pairs if p.a.success != p.b.success]
-            row["unpaired"] = counts
+def _stats(counts: dict[str, int]) -> dict[str, Any]:
+    return comparison_stats(counts["both_success"], counts["both_failure"], counts["a_success_b_failure"],
+                            counts["a_failure_b_success"])
+
+
+PAIR_FIELDS = ("a_id", "b_id", "task", "seed", "variant", "a_success", "b_success")
+
+
+def comparison_table(found: PairCounts, a: Side, b: Side) -> Table:
+    rows = [{"task": task, **_stats(counts)} for task, counts in sorted(found.by_task.items())]
+    total = {k: sum(counts[k] for counts in found.by_task.values())
+             for k in ("both_success", "both_failure", "a_success_b_failure", "a_failure_b_success")}
+    rows.append({"task": "all", **_stats(total)})
+    rows[-1]["flips"] = [{k: flip[k] for k in PAIR_FIELDS} for flip in found.flips]
+    rows[-1]["unpaired"] = {"only_a": found.only_a, "only_b": found.only_b, "excluded": sum(found.excluded_causes.values()),
+                            "excluded_causes": dict(sorted(found.excluded_causes.items())), "mismatched": found.mismatched}
 
     def rate(key: str, count: str):
         return lambda r: "–" if not r["pairs"] else f"{100 * r[key]:.0f} % ({r[count]}/{r['pairs']})"
 
-    def side_label(name: str, side: Side, trials_of_side: list[ClassifiedTrial]) -> str:
-        scripted = bool(trials_of_side) and all(t.summary.scripted for t in trials_of_side)
+    def side_label(name: str, side: Side, scripted: bool) -> str:
         return f"{name} {side}" + (f" ({SCRIPTED_LABEL})" if scripted else "")
 
-    a_label = side_label("A", a, [p.a for p in pairs])
-    b_label = side_label("B", b, [p.b for p in pairs])
+    a_label = side_label("A", a, found.a_scripted)
+    b_label = side_label("B", b, found.b_scripted)
     columns = [
         Column("task", "Task", align="left"),
         Column("pairs", "Pairs"),
@@ -161,20 +117,29 @@ def comparison_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
         Column("a_failure_b_success", "A ✗ → B ✓"),
         Column("mcnemar_exact_p", "McNemar exact p", lambda r: f"{r['mcnemar_exact_p']:.4g}"),
     ]
-    notes = [f"{a_label}, {b_label}; pairs share a scenario through parent_id (original and its replays).", *notes]
+    notes = [f"{a_label}, {b_label}; pairs share a scenario through parent_id (original and its replays).", *pair_notes(found)]
     return Table("compare", f"Paired comparison: {a} vs {b}", columns, rows, notes)
 
 
-def flips_table(trials: list[ClassifiedTrial], a: Side, b: Side) -> Table:
+def flips_table(found: PairCounts, a: Side, b: Side) -> Table:
     """Every scenario whose result differs between A and B, with both trial ids."""
-    pairs, _, _ = find_pairs(trials, a, b)
     rows = [
-        {**p.as_json(), "direction": "A ✓ → B ✗" if p.a.success else "A ✗ → B ✓",
-         "a_classification": p.a.final, "b_classification": p.b.final}
-        for p in pairs if p.a.success != p.b.success
+        {**{k: flip[k] for k in PAIR_FIELDS}, "direction": "A ✓ → B ✗" if flip["a_success"] else "A ✗ → B ✓",
+         "a_classification": flip["a_classification"], "b_classification": flip["b_classification"]}
+        for flip in found.flips
     ]
+    pairs = sum(sum(counts.values()) for counts in found.by_task.values())
     columns = [Column(k, label, align="left") for k, label in (
         ("direction", "Flip"), ("task", "Task"), ("seed", "Seed"), ("variant", "Variant"), ("a_id", f"A trial ({a})"),
         ("a_classification", "A result"), ("b_id", f"B trial ({b})"), ("b_classification", "B result"))]
     return Table("flips", f"Flipped scenarios: {a} vs {b}", columns, rows,
-                 [f"{len(rows)} of {len(pairs)} paired scenario(s) flipped."])
+                 [f"{len(rows)} of {pairs} paired scenario(s) flipped."])
+
+
+def comparison_tables(queries: ReportQueries, a: Side, b: Side) -> list[Table]:
+    """The paired comparison and its flips, from one pairing in the index's database."""
+    both = queries.trial_matching_both(a.condition, b.condition)
+    if both is not None:
+        raise UsageError(f"trial {both} matches both sides {a} and {b}; name sides that differ")
+    found = queries.pairs(a.condition, b.condition)
+    return [comparison_table(found, a, b), flips_table(found, a, b)]

@@ -25,25 +25,21 @@ The rule (applied in this order to the recorded outcome; the report renders this
    ``execution`` set the mode, ``excluded`` drops the trial from the statistics, ``confirmed``
    keeps the automatic classification. A checked success stays a success: a ``planning`` or
    ``execution`` verdict on it is shown in the audit but does not change the tables.
+
+(Rules 1-6 are applied when a trial is indexed, sufia/store/derived.py, so reports count in SQL.)
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
-from typing import Literal
 
+from sufia.store.derived import ERROR_LIMIT, EXECUTION_WORDS, Classification, classify_automatic, infrastructure_cause
 from sufia.store.summary import TrialSummary
 
-ERROR_LIMIT = 5
-# Whole words only: "reached" or "contacted the wrong object" say nothing about physics failing.
-EXECUTION_WORDS = re.compile(
-    r"\b(grasp (was )?lost|lost (the |its )?grasp|drop(s|ped)?|slip(s|ped|page)?|fell|fall(s|en)?|"
-    r"collision|collided|unreachable|out of reach|joint limit|released early|not held|physics)\b"
-)
-Classification = Literal["success", "planning", "execution", "handed_back", "excluded", "infrastructure"]
+__all__ = ["ERROR_LIMIT", "EXECUTION_WORDS", "NOT_COUNTED", "VERDICTS", "ClassifiedTrial", "classify", "classify_automatic",
+           "infrastructure_cause", "rule_text"]
+
 NOT_COUNTED = ("excluded", "infrastructure")
-_CAUSE = re.compile(r"^infrastructure error \(([^)]*)\)")
 VERDICTS = ("planning", "execution", "excluded", "confirmed")
 
 
@@ -75,32 +71,6 @@ class ClassifiedTrial:
     @property
     def success(self) -> bool:
         return self.final == "success"
-
-
-def classify_automatic(trial: TrialSummary) -> tuple[Classification, str]:
-    """(classification, rule) for a trial from its recorded outcome alone."""
-    if trial.outcome == "success" or trial.success:
-        return "success", "1: succeeded"
-    if trial.outcome == "transferred":
-        return "handed_back", "2: control handed back to the surgeon"
-    if trial.outcome in ("interrupted", "incomplete"):
-        return "excluded", f"3: trial {trial.outcome}"
-    if trial.outcome == "error":
-        return "infrastructure", f"3: infrastructure error ({infrastructure_cause(trial)})"
-    reason = trial.reason.lower()
-    if trial.errors >= ERROR_LIMIT or "error limit" in reason:
-        return "planning", "4: error limit reached"
-    if trial.failure_mode is not None:
-        return trial.failure_mode, f"5: recorded failure mode {trial.failure_mode}"
-    if EXECUTION_WORDS.search(reason):
-        return "execution", "6: reason describes a physical failure"
-    return "planning", "6: reason describes no physical failure"
-
-
-def infrastructure_cause(trial: TrialSummary) -> str:
-    """The cause the planner loop wrote at the start of an infrastructure error's reason."""
-    found = _CAUSE.match(trial.reason)
-    return found.group(1) if found else "infrastructure"
 
 
 def classify(trial: TrialSummary, annotation: dict | None = None) -> ClassifiedTrial:

@@ -83,7 +83,7 @@ def render_html(report: Report, store=None) -> str:
     thumbnails, thumbnail_notes = failed_thumbnails(report, store)
     template = template_environment().get_template("report.html.j2")
     return template.render(
-        css=stylesheet(), filters=report.filters, n_trials=len(report.trials), compare=report.compare,
+        css=stylesheet(), filters=report.filters, n_trials=report.n_trials, compare=report.compare,
         tables=report.tables, plots=plots, thumbnails=thumbnails, thumbnail_notes=thumbnail_notes,
         rule=report.rule.strip(), trials=trials_table(report.trials), ledger_line=report.ledger_line(),
     )

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 from sufia.errors import UnknownName
 from sufia.reports.annotations import Annotation, AnnotationLog
-from sufia.reports.compare import Side, comparison_table, flips_table
-from sufia.reports.failure import ClassifiedTrial, classify, rule_text
-from sufia.reports.tables import TABLE_BUILDERS, Table, model_label
+from sufia.reports.compare import Side, comparison_tables
+from sufia.reports.failure import ClassifiedTrial, rule_text
+from sufia.reports.queries import ReportQueries, Selection
+from sufia.reports.tables import TABLE_BUILDERS, Table
 from sufia.reports.taxonomy import rule_text as taxonomy_rule_text
 from sufia.store.summary import TrialSummary
 
@@ -22,12 +26,20 @@ FILTER_KEYS = ("task", "model", "outcome", "variant", "perception")
 class Report:
     by: str
     filters: dict[str, Any]
-    trials: list[ClassifiedTrial]
     tables: list[Table]
+    n_trials: int
+    """How many trials the report covers (the tables count each scenario once per row)."""
+    load_trials: Callable[[], list[ClassifiedTrial]] = field(default=list, repr=False)
+    load_trial_entries: Callable[[], list[dict[str, Any]]] = field(default=list, repr=False)
     rule: str = field(default_factory=rule_text)
     compare: tuple[str, str] | None = None
     ledger: dict[str, Any] | None = None
     """The store ledger's head when the report was made (head, entries, signature), to anchor the report."""
+
+    @cached_property
+    def trials(self) -> list[ClassifiedTrial]:
+        """Every covered trial, classified, oldest first: read when a format lists them (html), not for the tables."""
+        return self.load_trials()
 
     def ledger_line(self) -> str | None:
         if not self.ledger:
@@ -44,28 +56,36 @@ class Report:
             "filters": self.filters,
             "compare": list(self.compare) if self.compare else None,
             "tables": [t.as_json() for t in self.tables],
-            "trials": [
-                {
-                    "id": t.summary.id, "task": t.summary.task, "model": model_label(t.summary),
-                    "scripted": t.summary.scripted, "seed": t.summary.seed, "variant": t.summary.variant,
-                    "perception": t.summary.perception, "outcome": t.summary.outcome,
-                    "classification": t.final, "automatic_classification": t.automatic, "rule": t.rule,
-                    "annotation": t.annotation,
-                }
-                for t in self.trials
-            ],
+            "trials": self.load_trial_entries(),
             "classification_rule": self.rule,
             "ledger": self.ledger,
             "error_taxonomy_rule": taxonomy_rule_text(),
         }
 
 
-def classify_all(summaries: list[TrialSummary], annotations: dict[str, Annotation]) -> list[ClassifiedTrial]:
-    classified = []
-    for summary in summaries:
-        latest = annotations.get(summary.id)
-        classified.append(classify(summary, latest.model_dump() if latest else None))
-    return classified
+def report_from_index(
+    index,
+    annotations: dict[str, Annotation],
+    by: str = "task",
+    compare: tuple[str, str] | None = None,
+    filters: dict[str, Any] | None = None,
+    include_exact_replays: bool = False,
+) -> Report:
+    """The report over the index's trials that match ``filters`` (index columns), counted in its database,
+    with the latest reviewer annotation of each trial applied."""
+    if by not in TABLE_BUILDERS:
+        raise UnknownName("report grouping", by, sorted(TABLE_BUILDERS))
+    verdicts = {trial_id: annotation.verdict for trial_id, annotation in annotations.items()}
+    queries = ReportQueries(index, Selection(dict(filters or {}), include_exact_replays, verdicts))
+    if compare is not None:
+        tables = comparison_tables(queries, Side.parse(compare[0]), Side.parse(compare[1]))
+    else:
+        tables = [TABLE_BUILDERS[by](queries)]
+    n_trials = queries.trial_count()
+    if not n_trials:
+        tables[0].notes.insert(0, "No trials match the filters" + (f" {filters}." if filters else "."))
+    return Report(by, dict(filters or {}), tables, n_trials, load_trials=lambda: queries.trials(annotations),
+                  load_trial_entries=lambda: queries.trial_entries(annotations), compare=compare)
 
 
 def build_report(
@@ -74,20 +94,20 @@ def build_report(
     by: str = "task",
     compare: tuple[str, str] | None = None,
     filters: dict[str, Any] | None = None,
-    taxonomy: dict | None = None,
 ) -> Report:
-    """``taxonomy``: trial id -> error-category counts (reports/taxonomy.py), for ``by="model"``."""
+    """The report over the given trials (every one counted: ``filters`` only names them in the notes),
+    put into an in-memory index and counted by the same SQL as a store's report."""
+    from sufia.store.index import Index
+
     if by not in TABLE_BUILDERS:
         raise UnknownName("report grouping", by, sorted(TABLE_BUILDERS))
-    trials = classify_all(sorted(summaries, key=lambda s: (s.started_at, s.id)), annotations)
-    if compare is not None:
-        a, b = Side.parse(compare[0]), Side.parse(compare[1])
-        tables = [comparison_table(trials, a, b), flips_table(trials, a, b)]
-    else:
-        tables = [TABLE_BUILDERS[by](trials, taxonomy)]
-    if not trials:
-        tables[0].notes.insert(0, "No trials match the filters" + (f" {filters}." if filters else "."))
-    return Report(by, dict(filters or {}), trials, tables, compare=compare)
+    index = Index.in_memory()
+    index.put_trials((summary, {}) for summary in summaries)
+    report = report_from_index(index, annotations, by=by, compare=compare, include_exact_replays=True)
+    report.filters = dict(filters or {})
+    if not report.n_trials and filters:
+        report.tables[0].notes[0] = f"No trials match the filters {filters}."
+    return report
 
 
 def store_ledger_head(store) -> dict[str, Any]:
@@ -99,7 +119,7 @@ def store_ledger_head(store) -> dict[str, Any]:
 
 def report_from_store(store, by: str = "task", compare: tuple[str, str] | None = None,
                       include_exact_replays: bool = False, **filters: Any) -> Report:
-    """Report over ``store.trials(**filters)`` with the store's annotations applied.
+    """Report over the store's trials that match ``filters`` with the store's annotations applied.
 
     Exact replays (model 'recorded') are checks that a recording reproduces, not new trials of a
     model: they are left out unless asked for, so they never count twice in a success rate."""
@@ -108,16 +128,9 @@ def report_from_store(store, by: str = "task", compare: tuple[str, str] | None =
     if compare is not None and "model" in used:
         # Both sides of a pair must survive the filter; a model filter would remove one of them.
         ignored = used.pop("model")
-    summaries = store.trials(**used)
-    if not include_exact_replays:
-        summaries = [s for s in summaries if s.provider != "recorded"]
-    annotations = AnnotationLog(store.path).latest_by_trial()
-    taxonomy = None
-    if by == "model" and compare is None:
-        from sufia.reports.taxonomy import trial_taxonomy
-
-        taxonomy = trial_taxonomy(store.index)
-    report = build_report(summaries, annotations, by=by, compare=compare, filters=used, taxonomy=taxonomy)
+    annotations = AnnotationLog(Path(store.path)).latest_by_trial()
+    report = report_from_index(store.index, annotations, by=by, compare=compare, filters=used,
+                               include_exact_replays=include_exact_replays)
     report.ledger = store_ledger_head(store)
     if ignored is not None:
         report.tables[0].notes.append(f"--model {ignored} was ignored: the sides of --compare choose the models.")

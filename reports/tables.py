@@ -1,4 +1,5 @@
-"""The report's tables, computed from classified trials (see failure.py for the rule).
+"""The report's tables, assembled from the counts the index's database returns (queries.py;
+see failure.py for the classification rule and configuration.py for what a row is).
 
 Every table is a :class:`Table`: raw values per row (what ``--format json`` prints) and columns
 that know how to render a row as text (what the other formats print). The renderers never
@@ -7,14 +8,15 @@ compute anything.
 
 from __future__ import annotations
 
-from collections import Counter, defaultdict
-from collections.abc import Callable, Iterable, Sequence
+from collections import defaultdict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from sufia.reports.configuration import SCRIPTED_LABEL, Configuration, model_label, once_per_scenario, prompt_instructions
-from sufia.reports.failure import ERROR_LIMIT, ClassifiedTrial
-from sufia.reports.stats import median_or_none, wilson_interval
+from sufia.reports.configuration import SCRIPTED_LABEL, model_label
+from sufia.reports.failure import ClassifiedTrial
+from sufia.reports.queries import CONFIGURATION, DIMENSION_COLUMNS, ConfigurationCounts, GroupCounts, ReportQueries
+from sufia.reports.stats import wilson_interval
 from sufia.reports.taxonomy import CATEGORY_LABELS
 
 __all__ = ["SCRIPTED_LABEL", "TABLE_BUILDERS", "Column", "Table", "group_stats", "model_label"]
@@ -58,34 +60,28 @@ class Table:
 
 # ---- aggregate statistics of one group ---------------------------------------------------------
 
-def group_stats(trials: Iterable[ClassifiedTrial]) -> dict[str, Any]:
+def group_stats(group: GroupCounts) -> dict[str, Any]:
     """n, successes, Wilson 95 % interval, failure counts, planning steps and cost of a group."""
-    trials = list(trials)
-    counted = [t for t in trials if t.counted]
-    n = len(counted)
-    successes = sum(1 for t in counted if t.success)
+    n, successes = group.n, group.successes
     low, high = wilson_interval(successes, n)
-    steps = [t.summary.planning_steps for t in counted]
-    llm_calls = sum(t.summary.llm_calls for t in counted)
-    latency = sum(t.summary.llm_latency_s for t in counted)
     return {
         "n": n,
         "successes": successes,
         "success_rate": successes / n if n else None,
         "ci_low": low,
         "ci_high": high,
-        "planning_steps_min": min(steps) if steps else None,
-        "planning_steps_max": max(steps) if steps else None,
-        "planning_failures": sum(1 for t in counted if t.final == "planning"),
-        "execution_failures": sum(1 for t in counted if t.final == "execution"),
-        "handed_back": sum(1 for t in counted if t.final == "handed_back"),
-        "excluded": len(trials) - n,
-        "excluded_causes": dict(sorted(Counter(t.excluded_because for t in trials if not t.counted).items())),
-        "llm_calls": llm_calls,
-        "tokens": sum(t.summary.prompt_tokens + t.summary.completion_tokens for t in counted),
-        "llm_latency_per_call_s": latency / llm_calls if llm_calls else None,
-        "wall_time_median_s": median_or_none([t.summary.wall_time_s for t in counted]),
-        "reviewed": sum(1 for t in trials if t.annotation is not None),
+        "planning_steps_min": group.steps_min,
+        "planning_steps_max": group.steps_max,
+        "planning_failures": group.planning,
+        "execution_failures": group.execution,
+        "handed_back": group.handed_back,
+        "excluded": group.trials - n,
+        "excluded_causes": dict(sorted(group.excluded_causes.items())),
+        "llm_calls": group.llm_calls,
+        "tokens": group.tokens,
+        "llm_latency_per_call_s": group.latency_s / group.llm_calls if group.llm_calls else None,
+        "wall_time_median_s": group.wall_median_s,
+        "reviewed": group.reviewed,
     }
 
 
@@ -133,36 +129,16 @@ COST_COLUMNS = [
 
 # ---- the tables --------------------------------------------------------------------------------
 
-@dataclass
-class Grouping:
-    """Trials grouped by configuration key, each scenario once per group (configuration.py)."""
-
-    groups: dict[tuple, list[ClassifiedTrial]]
-    repeats_dropped: int
-
-    @classmethod
-    def of(cls, trials: list[ClassifiedTrial], key: Callable[[Configuration], tuple]) -> Grouping:
-        by_id = {t.summary.id: t.summary for t in trials}
-        raw: dict[tuple, list[ClassifiedTrial]] = defaultdict(list)
-        for trial in trials:
-            raw[key(Configuration.of(trial.summary))].append(trial)
-        groups, dropped = {}, 0
-        for group_key, members in raw.items():
-            groups[group_key], repeats = once_per_scenario(members, by_id)
-            dropped += repeats
-        return cls(groups, dropped)
-
-    def notes(self) -> list[str]:
-        if not self.repeats_dropped:
-            return []
-        return [f"{self.repeats_dropped} repeated trial(s) of a scenario already counted in the same row are left out "
-                "(a scenario counts once per row: its earliest trial)."]
+def _repeats_note(counts: ConfigurationCounts) -> list[str]:
+    if not counts.repeats_dropped:
+        return []
+    return [f"{counts.repeats_dropped} repeated trial(s) of a scenario already counted in the same row are left out "
+            "(a scenario counts once per row: its earliest trial)."]
 
 
-def _prompt_legend(trials: list[ClassifiedTrial]) -> list[str]:
-    legend = prompt_instructions(trials)
+def _prompt_legend(queries: ReportQueries) -> list[str]:
     return [f"Prompt {label}: template sha256 {v['template_sha256'][:12]}…, instruction {v['instruction']!r}"
-            for label, v in sorted(legend.items())]
+            for label, v in sorted(queries.prompt_legend().items())]
 
 
 CONFIG_COLUMNS = {
@@ -174,11 +150,11 @@ CONFIG_COLUMNS = {
 }
 
 
-def table_by_task(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
+def table_by_task(queries: ReportQueries) -> Table:
     """The paper's Table I: one row per configuration (task x model x prompt x perception x variant)."""
-    grouping = Grouping.of(trials, lambda c: (c.task, c.model, c.prompt, c.perception, c.variant))
-    rows = [{"task": k[0], "model": k[1], "prompt": k[2], "perception": k[3], "variant": k[4], **group_stats(members)}
-            for k, members in sorted(grouping.groups.items())]
+    counts = queries.configurations()
+    rows = [{"task": k[0], "model": k[1], "prompt": k[2], "perception": k[3], "variant": k[4], **group_stats(group)}
+            for k, group in sorted(counts.groups.items())]
     # Task and model always; prompt, perception and variant where they vary (else one note says them).
     shown = [d for d in CONFIG_COLUMNS if d in ("task", "model") or len({r[d] for r in rows}) > 1]
     constant = [d for d in CONFIG_COLUMNS if d not in shown and rows]
@@ -198,8 +174,8 @@ def table_by_task(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -
         "(P) planning and (E) execution failures, classified by the rule below; reviewer annotations override it.",
         "Excluded: interrupted or incomplete trials, trials a reviewer excluded, and trials ended by the "
         "infrastructure (the LLM endpoint failed; cause in brackets); not counted in n.",
-        *grouping.notes(),
-        *_prompt_legend(trials),
+        *_repeats_note(counts),
+        *_prompt_legend(queries),
     ]
     if constant:
         notes.insert(1, "Same in every row: " + ", ".join(f"{d} {rows[0][d]}" for d in constant) + ".")
@@ -222,13 +198,13 @@ ROW_LABELS = {"model": "Model", "perception": "Perception module", "prompt": "Pr
 
 
 def matrix_table(
-    trials: list[ClassifiedTrial],
+    queries: ReportQueries,
     name: str,
     title: str,
     lead: str,
     column: str,
     with_cost: bool = True,
-    extra: Callable[[list[ClassifiedTrial]], dict[str, Any]] | None = None,
+    extra: Callable[[GroupCounts], dict[str, Any]] | None = None,
     extra_columns: Sequence[Column] = (),
 ) -> Table:
     """Successes / n per (configuration without ``column``, value of ``column``), and totals per row.
@@ -239,30 +215,30 @@ def matrix_table(
     folded = {column} | ({"variant"} if column == "task" else set())
     others = [d for d in ("task", "model", "prompt", "perception", "variant") if d not in folded]
     order = [lead] + [d for d in others if d != lead]
-
-    def row_key(c: Configuration) -> tuple:
-        return tuple(getattr(c, d) for d in order)
+    counts = queries.configurations(row=tuple(DIMENSION_COLUMNS[d] for d in order), taxonomy=extra is not None)
+    position = {d: CONFIGURATION.index(DIMENSION_COLUMNS[d]) for d in DIMENSION_COLUMNS}
 
     variants_of: dict[str, set[str]] = defaultdict(set)
-    for trial in trials:
-        variants_of[trial.summary.task].add(trial.summary.variant or "–")
+    for key in counts.groups:
+        variants_of[key[position["task"]]].add(key[position["variant"]])
 
-    def col_value(c: Configuration) -> str:
-        if column == "task" and len(variants_of[c.task]) > 1:  # one variant only: the task names the column
-            return f"{c.task} {c.variant}"
-        return getattr(c, column)
+    def col_value(key: tuple[str, ...]) -> str:
+        task = key[position["task"]]
+        if column == "task" and len(variants_of[task]) > 1:  # one variant only: the task names the column
+            return f"{task} {key[position['variant']]}"
+        return key[position[column]]
 
-    grouping = Grouping.of(trials, lambda c: (*row_key(c), col_value(c)))
-    by_row: dict[tuple, dict[str, list[ClassifiedTrial]]] = defaultdict(dict)
-    for key, members in grouping.groups.items():
-        by_row[key[:-1]][key[-1]] = members
-    cols = sorted({key[-1] for key in grouping.groups})
+    by_row: dict[tuple, dict[str, GroupCounts]] = defaultdict(dict)
+    for key, group in counts.groups.items():
+        cells = by_row[tuple(key[position[d]] for d in order)]
+        cells.setdefault(col_value(key), GroupCounts()).add(group)
+    cols = sorted({col for cells in by_row.values() for col in cells})
     rows = []
     for key, cells in sorted(by_row.items()):
         row: dict[str, Any] = {"row": key[0], **dict(zip(order, key))}
-        members = [t for cell in cells.values() for t in cell]
+        members = GroupCounts.merged(cells.values())
         for col in cols:
-            stats = group_stats(cells.get(col, []))
+            stats = group_stats(cells.get(col, GroupCounts()))
             row[col] = {k: stats[k] for k in ("n", "successes", "success_rate", "ci_low", "ci_high")}
         row.update(group_stats(members))
         if extra is not None:
@@ -281,52 +257,42 @@ def matrix_table(
     constant = [d for d in order if d not in shown and rows]
     if constant:
         notes.append("Same in every row: " + ", ".join(f"{ROW_LABELS[d].lower()} {rows[0][d]}" for d in constant) + ".")
-    notes += grouping.notes()
+    notes += _repeats_note(counts)
     if "prompt" in shown:
-        notes += _prompt_legend(trials)
+        notes += _prompt_legend(queries)
     return Table(name, title, columns, rows, notes)
 
 
-def table_by_variant(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
+def table_by_variant(queries: ReportQueries) -> Table:
     """The paper's Table II: needle variant x perception module."""
-    with_variant = [t for t in trials if t.summary.variant is not None]
+    with_variant = queries.with_variants_only()
     table = matrix_table(
         with_variant, "by_variant", "Successes per needle variant and perception module (Table II)",
         "perception", "variant", with_cost=False,
     )
-    if len(with_variant) < len(trials):
-        table.notes.append(f"{len(trials) - len(with_variant)} trial(s) of tasks without variants are not shown.")
+    without = queries.trial_count() - with_variant.trial_count()
+    if without:
+        table.notes.append(f"{without} trial(s) of tasks without variants are not shown.")
     return table
 
 
-def llm_comparison(taxonomy: dict[str, Counter]) -> Callable[[list[ClassifiedTrial]], dict[str, Any]]:
+def llm_comparison(members: GroupCounts) -> dict[str, Any]:
     """The paper's comparison of LLMs: errors per trial, error-limit endings, the error taxonomy."""
-
-    def stats(members: list[ClassifiedTrial]) -> dict[str, Any]:
-        counted = [t for t in members if t.counted]
-        totals: Counter = Counter()
-        for t in counted:
-            totals.update(taxonomy.get(t.summary.id, Counter()))
-        errors = sum(t.summary.errors for t in counted)
-        limit = sum(1 for t in counted if t.summary.errors >= ERROR_LIMIT or "error limit of" in t.summary.reason)
-        return {
-            "errors": errors,
-            "errors_per_trial": errors / len(counted) if counted else None,
-            "error_limit_trials": limit,
-            "taxonomy": {key: totals[key] for key in CATEGORY_LABELS},
-            "verify_mismatches": totals["verify_mismatch"],
-            "replans": totals["replan"],
-        }
-
-    return stats
+    return {
+        "errors": members.errors,
+        "errors_per_trial": members.errors / members.n if members.n else None,
+        "error_limit_trials": members.error_limit,
+        "taxonomy": {key: members.taxonomy[key] for key in CATEGORY_LABELS},
+        "verify_mismatches": members.taxonomy["verify_mismatch"],
+        "replans": members.taxonomy["replan"],
+    }
 
 
 def _taxonomy_cell(key: str) -> Callable[[dict[str, Any]], str]:
     return lambda row: str(row["taxonomy"][key])
 
 
-def table_by_model(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
-    taxonomy = taxonomy or {}
+def table_by_model(queries: ReportQueries) -> Table:
     extra_columns = [
         Column("errors_per_trial", "Errors / trial", lambda r: "–" if r["errors_per_trial"] is None else f"{r['errors_per_trial']:.2f}"),
         Column("error_limit_trials", "Error limit"),
@@ -334,18 +300,18 @@ def table_by_model(trials: list[ClassifiedTrial], taxonomy: dict | None = None) 
         Column("verify_mismatches", "Verify mismatch"),
         Column("replans", "Replans"),
     ]
-    table = matrix_table(trials, "by_model", "Model comparison (models x tasks)", "model", "task",
-                         extra=llm_comparison(taxonomy), extra_columns=extra_columns)
+    table = matrix_table(queries, "by_model", "Model comparison (models x tasks)", "model", "task",
+                         extra=llm_comparison, extra_columns=extra_columns)
     table.notes.append("Errors are classified by the error taxonomy rule below (from the recorded error events).")
     return table
 
 
-def table_by_perception(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
-    return matrix_table(trials, "by_perception", "Perception modules x tasks", "perception", "task")
+def table_by_perception(queries: ReportQueries) -> Table:
+    return matrix_table(queries, "by_perception", "Perception modules x tasks", "perception", "task")
 
 
-def table_by_prompt(trials: list[ClassifiedTrial], taxonomy: dict | None = None) -> Table:
-    return matrix_table(trials, "by_prompt", "Prompts x tasks", "prompt", "task")
+def table_by_prompt(queries: ReportQueries) -> Table:
+    return matrix_table(queries, "by_prompt", "Prompts x tasks", "prompt", "task")
 
 
 def trials_table(trials: list[ClassifiedTrial]) -> Table:
@@ -366,7 +332,7 @@ def trials_table(trials: list[ClassifiedTrial]) -> Table:
     return Table("trials", "Trials", columns, rows)
 
 
-TABLE_BUILDERS: dict[str, Callable[..., Table]] = {
+TABLE_BUILDERS: dict[str, Callable[[ReportQueries], Table]] = {
     "task": table_by_task,
     "model": table_by_model,
     "variant": table_by_variant,

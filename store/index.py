@@ -45,6 +45,7 @@ from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.pool import StaticPool
 
+from sufia.store.derived import derived_columns
 from sufia.store.errors import StoreIOError, StoreReadOnly
 from sufia.store.layout import INDEX_SCHEMA_VERSION
 from sufia.store.summary import TrialSummary
@@ -106,6 +107,11 @@ class TrialRow(Base):
     sweep_id: Mapped[str | None] = mapped_column(String, index=True, default=None)
     """The sweep that ran this trial (header config 'sweep'), and the cell of its plan it fills."""
     cell_key: Mapped[str | None] = mapped_column(String, index=True, default=None)
+    # Derived from the summary when indexed (store/derived.py), so reports group and count in SQL.
+    classification: Mapped[str] = mapped_column(String, default="")
+    classification_rule: Mapped[str] = mapped_column(String, default="")
+    exclusion_cause: Mapped[str | None] = mapped_column(String, default=None)
+    instruction_sha256: Mapped[str] = mapped_column(String, default="")
 
 
 class SweepRow(Base):
@@ -319,6 +325,11 @@ class Index:
             if version != INDEX_SCHEMA_VERSION:
                 _set_schema_version(conn)
 
+    @classmethod
+    def in_memory(cls) -> Index:
+        """An empty index in memory (a read-only index whose file does not exist is built there)."""
+        return cls(Path("/nonexistent/sufia-in-memory/index.sqlite"), read_only=True)
+
     @property
     def where(self) -> str:
         """The index for messages: its file, or its URL without the password."""
@@ -351,6 +362,7 @@ class Index:
         """Replace one trial's rows in one short transaction."""
         row = summary.model_dump()
         row.update(extra, chain_head=chain_head, message_count=message_count)
+        row.update(derived_columns(summary))
         with self._write() as conn:
             self._delete(conn, summary.id)
             conn.execute(_table(TrialRow).insert(), [row])
@@ -366,6 +378,7 @@ class Index:
         for summary, kwargs in trials:
             row = summary.model_dump()
             row.update(kwargs.get("extra", {}), chain_head=kwargs.get("chain_head"), message_count=kwargs.get("message_count", 0))
+            row.update(derived_columns(summary))
             rows.append(row)
         with self._write() as conn:
             for start in range(0, len(rows), 5000):

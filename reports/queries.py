@@ -1,0 +1,429 @@
+"""The report's numbers, counted by the index's database.
+
+SQLAlchemy Core statements that run alike on SQLite and PostgreSQL: Python only folds, sorts and
+formats the few aggregated rows that come back (one per configuration and exclusion cause, one
+per comparison outcome), so a report over 100,000 trials costs what the database's GROUP BY costs.
+What they count is what configuration.py, tables.py, compare.py and failure.py document:
+
+* a trial's classification: the automatic one derived when it was indexed (store/derived.py),
+  overridden by the latest reviewer verdict (the annotation logs, joined as a JSON parameter);
+* its configuration: task x model label x prompt label x perception x variant;
+* its scenario: the root of its replay chain among the selected trials (a recursive CTE over
+  parent_id), so a scenario counts once per configuration (its earliest trial, a window
+  function) and a comparison pairs the earliest trial of each side in a scenario (GROUP BY).
+
+Trials are ordered oldest first, ties by id, in byte order on every database (as `trial ls`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import JSON, Integer, String, and_, case, cast, column, func, literal, literal_column, or_, select, values
+from sqlalchemy.sql.elements import ColumnElement
+
+from sufia.reports.configuration import SCRIPTED_LABEL, default_instruction
+from sufia.reports.failure import ERROR_LIMIT, NOT_COUNTED, ClassifiedTrial
+from sufia.reports.taxonomy import COUNTED_EVENTS, categorize
+from sufia.store.index import SUMMARY_FIELDS, EventRow, Index, TrialRow
+from sufia.store.summary import TrialSummary
+
+TRIALS = TrialRow.__table__
+EVENTS = EventRow.__table__
+MAX_CHAIN = 1000  # replays of replays followed this deep: far beyond any real chain, a guard against a cycle
+CONFIGURATION = ("task", "model_label", "prompt_label", "perception", "variant_label")
+"""The columns of a configuration (configuration.py's DIMENSIONS) in the classified trials."""
+DIMENSION_COLUMNS = dict(zip(("task", "model", "prompt", "perception", "variant"), CONFIGURATION))
+Side = Callable[[Any], ColumnElement]
+"""A comparison side as a condition on a trial's columns (compare.Side.condition)."""
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The trials a report covers, and the reviewer verdicts that override their classification."""
+
+    filters: dict[str, Any] = field(default_factory=dict)  # index column -> value
+    include_exact_replays: bool = False
+    verdicts: dict[str, str] = field(default_factory=dict)  # trial id -> latest verdict
+    variants_only: bool = False  # Table II: trials of tasks with needle variants only
+
+
+@dataclass
+class GroupCounts:
+    """What a table shows of a group of trials (each scenario once per configuration), summable."""
+
+    trials: int = 0  # kept trials, counted or not
+    n: int = 0
+    successes: int = 0
+    planning: int = 0
+    execution: int = 0
+    handed_back: int = 0
+    steps_min: int | None = None
+    steps_max: int | None = None
+    llm_calls: int = 0
+    tokens: int = 0
+    latency_s: float = 0.0
+    reviewed: int = 0
+    errors: int = 0
+    error_limit: int = 0
+    wall_low: float | None = None  # the middle wall time(s) of the row's counted trials
+    wall_high: float | None = None
+    excluded_causes: Counter = field(default_factory=Counter)
+    taxonomy: Counter = field(default_factory=Counter)
+
+    def add(self, other: GroupCounts) -> None:
+        for name in ("trials", "n", "successes", "planning", "execution", "handed_back", "llm_calls", "tokens",
+                     "latency_s", "reviewed", "errors", "error_limit"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        for name, pick in (("steps_min", min), ("steps_max", max), ("wall_low", min), ("wall_high", max)):
+            mine, theirs = getattr(self, name), getattr(other, name)
+            setattr(self, name, theirs if mine is None else mine if theirs is None else pick(mine, theirs))
+        self.excluded_causes.update(other.excluded_causes)
+        self.taxonomy.update(other.taxonomy)
+
+    @classmethod
+    def merged(cls, groups) -> GroupCounts:
+        total = cls()
+        for group in groups:
+            total.add(group)
+        return total
+
+    @property
+    def wall_median_s(self) -> float | None:
+        if self.wall_low is None or self.wall_high is None:
+            return None
+        return (self.wall_low + self.wall_high) / 2  # statistics.median of the one or two middle values
+
+
+@dataclass
+class ConfigurationCounts:
+    groups: dict[tuple[str, ...], GroupCounts]  # configuration -> its counts
+    repeats_dropped: int
+    trials: int  # every selected trial, repeats of a scenario included
+
+
+@dataclass
+class PairCounts:
+    """The outcome of pairing: counts per task of paired scenarios, what was not paired, the flips."""
+
+    by_task: dict[str, dict[str, int]]  # task -> both_success, both_failure, a_success_b_failure, a_failure_b_success
+    only_a: int
+    only_b: int
+    mismatched: int
+    excluded_causes: Counter
+    a_scripted: bool  # every paired A (B) trial is the scripted baseline
+    b_scripted: bool
+    flips: list[dict[str, Any]]  # each flipped pair: ids, task, seed, variant, successes, classifications
+
+
+def _count_if(condition: ColumnElement) -> ColumnElement:
+    return func.coalesce(func.sum(case((condition, 1), else_=0)), 0)
+
+
+def _sum_if(condition: ColumnElement, value: ColumnElement, zero: Any = 0) -> ColumnElement:
+    return func.coalesce(func.sum(case((condition, value), else_=zero)), zero)
+
+
+class ReportQueries:
+    """The statements of one report over ``index``; each method opens a connection and returns plain values."""
+
+    def __init__(self, index: Index, selection: Selection):
+        self.index = index
+        self.dialect = index.dialect
+        self.selection = selection
+        self._defaults: dict[str, str | None] | None = None
+
+    def with_variants_only(self) -> ReportQueries:
+        selection = Selection(self.selection.filters, self.selection.include_exact_replays, self.selection.verdicts, True)
+        return ReportQueries(self.index, selection)
+
+    # ---------------------------------------------------------------- building blocks
+    def _where(self, table: Any) -> list[ColumnElement]:
+        conditions = [table.c[name] == value for name, value in self.selection.filters.items()]
+        if not self.selection.include_exact_replays:
+            conditions.append(table.c.provider != "recorded")
+        if self.selection.variants_only:
+            conditions.append(table.c.variant.is_not(None))
+        return conditions
+
+    def _bytes(self, expression: Any) -> Any:
+        """Compared byte by byte, as SQLite and Python compare strings (PostgreSQL's default follows the locale)."""
+        return expression.collate("C") if self.dialect == "postgresql" else expression
+
+    def _oldest_first(self, columns: Any) -> list[Any]:
+        return [self._bytes(columns.started_at), self._bytes(columns.id)]
+
+    def _contains(self, expression: Any, text: str) -> ColumnElement:
+        """Case-sensitive substring test (SQLite's LIKE ignores ASCII case)."""
+        if self.dialect == "sqlite":
+            return func.instr(expression, text) > 0
+        if self.dialect == "postgresql":
+            return func.strpos(expression, text) > 0
+        return expression.contains(text, autoescape=True)
+
+    def _default_instructions(self, conn: Any) -> dict[str, str | None]:
+        if self._defaults is None:
+            tasks = conn.execute(select(TRIALS.c.task).distinct().where(*self._where(TRIALS))).scalars().all()
+            self._defaults = {task: default_instruction(task) for task in tasks}
+        return self._defaults
+
+    def _verdicts(self) -> Any | None:
+        """(trial_id, verdict) rows of the reviewer verdicts: one JSON parameter, however many there are."""
+        verdicts = self.selection.verdicts
+        if not verdicts:
+            return None
+        if self.dialect == "sqlite":
+            each = func.json_each(json.dumps(verdicts)).table_valued("key", "value")
+        elif self.dialect == "postgresql":
+            each = func.json_each_text(cast(literal(json.dumps(verdicts), String), JSON)).table_valued("key", "value")
+        else:
+            return values(column("trial_id", String), column("verdict", String), name="verdicts").data(list(verdicts.items()))
+        return select(each.c.key.label("trial_id"), each.c.value.label("verdict")).subquery("verdicts")
+
+    def _scenarios(self) -> Any:
+        """trial id -> scenario: configuration.scenario_of, as a recursive walk up parent_id among the selected trials."""
+        trial, parent, probe = TRIALS, TRIALS.alias("parent"), TRIALS.alias("probe")
+        walk = (select(trial.c.id.label("trial"), trial.c.id.label("node"), trial.c.parent_id.label("parent"),
+                       literal_column("0", Integer).label("depth"))
+                .where(*self._where(trial)).cte("walk", recursive=True))
+        walk = walk.union_all(
+            select(walk.c.trial, parent.c.id, parent.c.parent_id, walk.c.depth + 1)
+            .select_from(walk.join(parent, parent.c.id == walk.c.parent))
+            .where(walk.c.depth < MAX_CHAIN, *self._where(parent)))
+        parent_selected = select(probe.c.id).where(probe.c.id == walk.c.parent, *self._where(probe)).exists()
+        return (select(walk.c.trial, func.coalesce(walk.c.parent, walk.c.node).label("scenario"))
+                .where(or_(walk.c.parent.is_(None), ~parent_selected)).subquery("scenarios"))
+
+    def _classified(self, conn: Any, scenario: bool) -> Any:
+        """One row per selected trial: its configuration, classification and what the tables sum."""
+        t = TRIALS
+        defaults = self._default_instructions(conn)
+        short = func.substr(t.c.prompt_sha256, 1, 8)
+        default_instruction_used = or_(t.c.instruction == "", *(
+            and_(t.c.task == task, t.c.instruction == text) for task, text in sorted(defaults.items()) if text is not None))
+        prompt_label = case((default_instruction_used, short), else_=short + "+" + func.substr(t.c.instruction_sha256, 1, 6))
+        model_label = case((t.c.imported, t.c.model + " (imported recording)"),
+                           (t.c.scripted, t.c.model + f" ({SCRIPTED_LABEL})"), else_=t.c.model)
+        source: Any = t
+        verdict: Any = literal(None, String)
+        final: Any = t.c.classification
+        verdicts = self._verdicts()
+        if verdicts is not None:
+            source = source.outerjoin(verdicts, verdicts.c.trial_id == t.c.id)
+            verdict = verdicts.c.verdict
+            # failure.classify: a reviewer reclassifies a failure, never a checked success or an endpoint failure.
+            final = case((and_(verdict.in_(("planning", "execution")),
+                               t.c.classification.not_in(("success", "infrastructure"))), verdict),
+                         (verdict == "excluded", "excluded"), else_=t.c.classification)
+        columns = [
+            t.c.id, t.c.started_at, t.c.parent_id, t.c.task, t.c.seed, t.c.variant, t.c.model, t.c.perception,
+            t.c.prompt_sha256, t.c.instruction, t.c.scripted, t.c.outcome,
+            model_label.label("model_label"), prompt_label.label("prompt_label"),
+            func.coalesce(t.c.variant, "–").label("variant_label"),
+            t.c.classification.label("automatic"), t.c.classification_rule.label("rule"), final.label("final"),
+            verdict.label("verdict"),
+            # ClassifiedTrial.excluded_because: the derived cause unless a reviewer changed the classification.
+            case((final == t.c.classification, t.c.exclusion_cause), else_="reviewer").label("cause"),
+            t.c.planning_steps, t.c.llm_calls, (t.c.prompt_tokens + t.c.completion_tokens).label("tokens"),
+            t.c.llm_latency_s, t.c.wall_time_s, t.c.errors,
+            or_(t.c.errors >= ERROR_LIMIT, self._contains(t.c.reason, "error limit of")).label("error_limit"),
+        ]
+        if scenario:
+            scenarios = self._scenarios()
+            source = source.join(scenarios, scenarios.c.trial == t.c.id)
+            columns.append(scenarios.c.scenario)
+        return select(*columns).select_from(source).where(*self._where(t)).subquery("classified")
+
+    def _ranked(self, conn: Any) -> Any:
+        """The classified trials with rank 1 for the earliest trial of each scenario in each configuration."""
+        c = self._classified(conn, scenario=True).c
+        rank = func.row_number().over(partition_by=[*(c[name] for name in CONFIGURATION), c.scenario],
+                                      order_by=self._oldest_first(c))
+        return select(*c, rank.label("rank")).subquery("ranked")
+
+    # ---------------------------------------------------------------- the tables' counts
+    def trial_count(self) -> int:
+        with self.index.engine.connect() as conn:
+            return int(conn.execute(select(func.count()).select_from(TRIALS).where(*self._where(TRIALS))).scalar() or 0)
+
+    def configurations(self, row: tuple[str, ...] = CONFIGURATION, taxonomy: bool = False) -> ConfigurationCounts:
+        """Counts per configuration; ``row`` (columns of the classified trials) is the table row whose
+        median wall time the groups carry (wall_low/wall_high: merge a row's groups to get it)."""
+        with self.index.engine.connect() as conn:
+            ranked = self._ranked(conn)
+            r = ranked.c
+            kept_counted = and_(r.rank == 1, r.final.not_in(NOT_COUNTED))
+            partition = [*(r[name] for name in row), case((kept_counted, 1), else_=0)]
+            ordered = select(*r, func.row_number().over(partition_by=partition, order_by=r.wall_time_s).label("wall_rank"),
+                             func.count().over(partition_by=partition).label("wall_n")).subquery("ordered")
+            o = ordered.c
+            kept = o.rank == 1
+            counted = and_(kept, o.final.not_in(NOT_COUNTED))
+            middle = and_(counted, o.wall_rank * 2 >= o.wall_n, o.wall_rank * 2 <= o.wall_n + 2)
+            cause = case((and_(kept, o.final.in_(NOT_COUNTED)), o.cause)).label("excluded_cause")
+            configuration = [o[name] for name in CONFIGURATION]
+            statement = select(
+                *configuration, cause, func.count().label("all_trials"), _count_if(kept).label("trials"),
+                _count_if(counted).label("n"), _count_if(and_(counted, o.final == "success")).label("successes"),
+                _count_if(and_(counted, o.final == "planning")).label("planning"),
+                _count_if(and_(counted, o.final == "execution")).label("execution"),
+                _count_if(and_(counted, o.final == "handed_back")).label("handed_back"),
+                func.min(case((counted, o.planning_steps))).label("steps_min"),
+                func.max(case((counted, o.planning_steps))).label("steps_max"),
+                _sum_if(counted, o.llm_calls).label("llm_calls"), _sum_if(counted, o.tokens).label("tokens"),
+                _sum_if(counted, o.llm_latency_s, 0.0).label("latency_s"),
+                _count_if(and_(kept, o.verdict.is_not(None))).label("reviewed"),
+                _sum_if(counted, o.errors).label("errors"), _count_if(and_(counted, o.error_limit)).label("error_limit"),
+                func.min(case((middle, o.wall_time_s))).label("wall_low"),
+                func.max(case((middle, o.wall_time_s))).label("wall_high"),
+            ).group_by(*configuration, cause)
+            groups: dict[tuple[str, ...], GroupCounts] = {}
+            repeats = everything = 0
+            for found in conn.execute(statement).mappings():
+                key = tuple(found[name] for name in CONFIGURATION)
+                counts = GroupCounts(**{name: found[name] for name in (
+                    "trials", "n", "successes", "planning", "execution", "handed_back", "steps_min", "steps_max",
+                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit", "wall_low", "wall_high")})
+                if found["excluded_cause"] is not None:
+                    counts.excluded_causes[found["excluded_cause"]] = found["trials"]
+                groups.setdefault(key, GroupCounts()).add(counts)
+                repeats += found["all_trials"] - found["trials"]
+                everything += found["all_trials"]
+            if taxonomy:
+                for key, counter in self._taxonomy(conn, ranked).items():
+                    groups[key].taxonomy.update(counter)
+        return ConfigurationCounts(groups, repeats, everything)
+
+    def _taxonomy(self, conn: Any, ranked: Any) -> dict[tuple[str, ...], Counter]:
+        """Error categories, verify mismatches, replans and error-limit endings of the counted trials, per configuration.
+        The database groups the recorded events by message; taxonomy.categorize names each distinct one."""
+        r, e = ranked.c, EVENTS.c
+        configuration = [r[name] for name in CONFIGURATION]
+        statement = (select(*configuration, e.event, e.message, e.detail, func.count().label("events"))
+                     .select_from(ranked.join(EVENTS, e.trial_id == r.id))
+                     .where(r.rank == 1, r.final.not_in(NOT_COUNTED), e.event.in_(COUNTED_EVENTS))
+                     .group_by(*configuration, e.event, e.message, e.detail))
+        counts: dict[tuple[str, ...], Counter] = {}
+        for found in conn.execute(statement):
+            key, (event, message, detail, events) = tuple(found[:5]), found[5:]
+            name = categorize(message or "", json.loads(detail or "{}")) if event == "error" else event
+            counts.setdefault(key, Counter())[name] += events
+        return counts
+
+    def prompt_legend(self) -> dict[str, dict[str, str]]:
+        """prompt label -> template sha256 and instruction of the latest selected trial with that label."""
+        with self.index.engine.connect() as conn:
+            c = self._classified(conn, scenario=False).c
+            latest = func.row_number().over(partition_by=c.prompt_label, order_by=[
+                self._bytes(c.started_at).desc(), self._bytes(c.id).desc()])
+            ranked = select(c.prompt_label, c.prompt_sha256, c.instruction, latest.label("latest")).subquery("latest")
+            found = conn.execute(select(ranked.c.prompt_label, ranked.c.prompt_sha256, ranked.c.instruction)
+                                 .where(ranked.c.latest == 1)).all()
+        return {label: {"template_sha256": sha, "instruction": instruction} for label, sha, instruction in found}
+
+    # ---------------------------------------------------------------- paired comparison
+    def trial_matching_both(self, a: Side, b: Side) -> str | None:
+        """The oldest selected trial both sides match (a comparison of such sides means nothing)."""
+        with self.index.engine.connect() as conn:
+            return conn.execute(select(TRIALS.c.id).where(*self._where(TRIALS), a(TRIALS.c), b(TRIALS.c))
+                                .order_by(*self._oldest_first(TRIALS.c)).limit(1)).scalar()
+
+    def pairs(self, a: Side, b: Side) -> PairCounts:
+        """compare.py's pairing: in each scenario, the earliest trial of side A with the earliest of side B."""
+        with self.index.engine.connect() as conn:
+            c = self._classified(conn, scenario=True).c
+            side = case((a(c), "A"), (b(c), "B"))
+            rank = func.row_number().over(partition_by=[c.scenario, side], order_by=self._oldest_first(c))
+            ranked = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
+                            case((c.scripted, 1), else_=0).label("scripted"), rank.label("rank")
+                            ).where(or_(a(c), b(c))).subquery("sides")
+            r = ranked.c
+
+            def first(name: str, of: str) -> Any:
+                return func.max(case((r.side == of, r[name]))).label(f"{of.lower()}_{name}")
+
+            picked = [first(name, of) for of in ("A", "B") for name in ("id", "task", "seed", "variant", "final", "cause", "scripted")]
+            scenarios = select(r.scenario, *picked).where(r.rank == 1).group_by(r.scenario).subquery("scenario_sides")
+            s = scenarios.c
+            status = case(
+                (s.b_id.is_(None), "only_a"), (s.a_id.is_(None), "only_b"),
+                (or_(s.a_task != s.b_task, s.a_seed != s.b_seed, s.a_variant.is_distinct_from(s.b_variant)), "mismatched"),
+                (s.a_final.in_(NOT_COUNTED), "excluded_a"), (s.b_final.in_(NOT_COUNTED), "excluded_b"),
+                else_="pair")
+            paired = select(*s, status.label("status")).subquery("paired")
+            p = paired.c
+            a_won, b_won, is_pair = p.a_final == "success", p.b_final == "success", p.status == "pair"
+            cause = case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause")
+            task = case((is_pair, p.a_task)).label("task")
+            summary = select(
+                p.status, task, cause, func.count().label("scenarios"),
+                _count_if(and_(a_won, b_won)).label("both_success"),
+                _count_if(and_(~a_won, ~b_won)).label("both_failure"),
+                _count_if(and_(a_won, ~b_won)).label("a_success_b_failure"),
+                _count_if(and_(~a_won, b_won)).label("a_failure_b_success"),
+                func.min(p.a_scripted).label("a_scripted"), func.min(p.b_scripted).label("b_scripted"),
+            ).group_by(p.status, task, cause)
+            flips = (select(p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final)
+                     .where(is_pair, p.a_final != p.b_final, or_(a_won, b_won)).order_by(self._bytes(p.scenario)))
+            by_task: dict[str, dict[str, int]] = {}
+            only = Counter()
+            causes: Counter = Counter()
+            scripted = {"a": True, "b": True}
+            any_pair = False
+            for found in conn.execute(summary).mappings():
+                if found["status"] == "pair":
+                    any_pair = True
+                    by_task[found["task"]] = {k: found[k] for k in (
+                        "both_success", "both_failure", "a_success_b_failure", "a_failure_b_success")}
+                    for name in scripted:
+                        scripted[name] = scripted[name] and bool(found[f"{name}_scripted"])
+                elif found["status"].startswith("excluded"):
+                    causes[found["cause"] or "excluded"] += found["scenarios"]
+                else:
+                    only[found["status"]] += found["scenarios"]
+            flipped = [
+                {"a_id": a_id, "b_id": b_id, "task": task_name, "seed": seed, "variant": variant,
+                 "a_success": a_final == "success", "b_success": b_final == "success",
+                 "a_classification": a_final, "b_classification": b_final}
+                for a_id, b_id, task_name, seed, variant, a_final, b_final in conn.execute(flips)
+            ]
+        return PairCounts(by_task, only["only_a"], only["only_b"], only["mismatched"], causes,
+                          any_pair and scripted["a"], any_pair and scripted["b"], flipped)
+
+    # ---------------------------------------------------------------- the trials themselves
+    def trials(self, annotations: dict[str, Any]) -> list[ClassifiedTrial]:
+        """Every selected trial with its classification, oldest first (the html report's lists and plots)."""
+        with self.index.engine.connect() as conn:
+            classified = self._classified(conn, scenario=False)
+            c, t = classified.c, TRIALS.alias("summary")
+            statement = (select(*(t.c[name] for name in SUMMARY_FIELDS), c.automatic, c.rule, c.final)
+                         .select_from(classified.join(t, t.c.id == c.id)).order_by(*self._oldest_first(c)))
+            found = conn.execute(statement).all()
+        out = []
+        for row in found:
+            summary = TrialSummary.model_validate(dict(zip(SUMMARY_FIELDS, row)))
+            automatic, rule, final = row[len(SUMMARY_FIELDS):]
+            annotation = annotations.get(summary.id)
+            out.append(ClassifiedTrial(summary, automatic, rule, final, annotation.model_dump() if annotation else None))
+        return out
+
+    def trial_entries(self, annotations: dict[str, Any]) -> list[dict[str, Any]]:
+        """The report document's "trials": one object per selected trial, oldest first, built from driver rows."""
+        with self.index.engine.connect() as conn:
+            c = self._classified(conn, scenario=False).c
+            found = conn.execute(select(c.id, c.task, c.model_label, c.scripted, c.seed, c.variant, c.perception, c.outcome,
+                                        c.final, c.automatic, c.rule).order_by(*self._oldest_first(c))).all()
+        entries = []
+        for trial_id, task, model, scripted, seed, variant, perception, outcome, final, automatic, rule in found:
+            annotation = annotations.get(trial_id)
+            entries.append({
+                "id": trial_id, "task": task, "model": model, "scripted": bool(scripted), "seed": seed, "variant": variant,
+                "perception": perception, "outcome": outcome, "classification": final,
+                "automatic_classification": automatic, "rule": rule,
+                "annotation": annotation.model_dump() if annotation else None,
+            })
+        return entries
