@@ -19,15 +19,18 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import JSON, Integer, String, and_, case, cast, column, func, literal, literal_column, or_, select, values
+from sqlalchemy import JSON, Integer, String, Text, and_, case, cast, func, literal, literal_column, or_, select, union
+from sqlalchemy.dialects.postgresql import ARRAY, aggregate_order_by
 from sqlalchemy.sql.elements import ColumnElement
 
 from sufia.reports.configuration import SCRIPTED_LABEL, default_instruction
 from sufia.reports.failure import ERROR_LIMIT, NOT_COUNTED, ClassifiedTrial
+from sufia.reports.stats import median_or_none
 from sufia.reports.taxonomy import COUNTED_EVENTS, categorize
 from sufia.store.index import SUMMARY_FIELDS, EventRow, Index, TrialRow
 from sufia.store.summary import TrialSummary
@@ -70,8 +73,7 @@ class GroupCounts:
     reviewed: int = 0
     errors: int = 0
     error_limit: int = 0
-    wall_low: float | None = None  # the middle wall time(s) of the row's counted trials
-    wall_high: float | None = None
+    wall_median_s: float | None = None  # of the counted trials; unknown (None) once groups are merged
     excluded_causes: Counter = field(default_factory=Counter)
     taxonomy: Counter = field(default_factory=Counter)
 
@@ -79,11 +81,12 @@ class GroupCounts:
         for name in ("trials", "n", "successes", "planning", "execution", "handed_back", "llm_calls", "tokens",
                      "latency_s", "reviewed", "errors", "error_limit"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
-        for name, pick in (("steps_min", min), ("steps_max", max), ("wall_low", min), ("wall_high", max)):
+        for name, pick in (("steps_min", min), ("steps_max", max)):
             mine, theirs = getattr(self, name), getattr(other, name)
             setattr(self, name, theirs if mine is None else mine if theirs is None else pick(mine, theirs))
         self.excluded_causes.update(other.excluded_causes)
         self.taxonomy.update(other.taxonomy)
+        self.wall_median_s = None
 
     @classmethod
     def merged(cls, groups) -> GroupCounts:
@@ -92,18 +95,14 @@ class GroupCounts:
             total.add(group)
         return total
 
-    @property
-    def wall_median_s(self) -> float | None:
-        if self.wall_low is None or self.wall_high is None:
-            return None
-        return (self.wall_low + self.wall_high) / 2  # statistics.median of the one or two middle values
-
 
 @dataclass
 class ConfigurationCounts:
     groups: dict[tuple[str, ...], GroupCounts]  # configuration -> its counts
     repeats_dropped: int
     trials: int  # every selected trial, repeats of a scenario included
+    row_medians: dict[tuple[str, ...], float | None]  # table row -> median wall time of its counted trials
+    prompts: dict[str, dict[str, str]]  # prompt label -> template sha256 and instruction of its latest trial
 
 
 @dataclass
@@ -128,18 +127,56 @@ def _sum_if(condition: ColumnElement, value: ColumnElement, zero: Any = 0) -> Co
     return func.coalesce(func.sum(case((condition, value), else_=zero)), zero)
 
 
+class _Median:
+    """SQLite aggregate sufia_median(x): statistics.median of the non-NULL values (PostgreSQL: percentile_disc)."""
+
+    def __init__(self) -> None:
+        self.values: list[float] = []
+
+    def step(self, value: float | None) -> None:
+        if value is not None:
+            self.values.append(value)
+
+    def finalize(self) -> float | None:
+        return median_or_none(self.values)
+
+
+class _Latest:
+    """SQLite aggregate sufia_latest(started_at, id, a, b): JSON [started_at, id, a, b] of the row latest by (started_at, id)."""
+
+    def __init__(self) -> None:
+        self.best: tuple[str, str, Any, Any] | None = None
+
+    def step(self, started_at: str, trial_id: str, a: Any, b: Any) -> None:
+        if self.best is None or (started_at, trial_id) > self.best[:2]:
+            self.best = (started_at, trial_id, a, b)
+
+    def finalize(self) -> str | None:
+        return None if self.best is None else json.dumps(self.best)
+
+
 class ReportQueries:
-    """The statements of one report over ``index``; each method opens a connection and returns plain values."""
+    """The statements of one report over ``index`` (SQLite or PostgreSQL); each method returns plain values."""
 
     def __init__(self, index: Index, selection: Selection):
         self.index = index
         self.dialect = index.dialect
         self.selection = selection
         self._defaults: dict[str, str | None] | None = None
+        self._shallow: bool | None = None
 
     def with_variants_only(self) -> ReportQueries:
         selection = Selection(self.selection.filters, self.selection.include_exact_replays, self.selection.verdicts, True)
         return ReportQueries(self.index, selection)
+
+    @contextmanager
+    def _connect(self) -> Iterator[Any]:
+        with self.index.engine.connect() as conn:
+            if self.dialect == "sqlite":
+                raw = conn.connection.driver_connection
+                raw.create_aggregate("sufia_median", 1, _Median)
+                raw.create_aggregate("sufia_latest", 4, _Latest)
+            yield conn
 
     # ---------------------------------------------------------------- building blocks
     def _where(self, table: Any) -> list[ColumnElement]:
@@ -161,9 +198,28 @@ class ReportQueries:
         """Case-sensitive substring test (SQLite's LIKE ignores ASCII case)."""
         if self.dialect == "sqlite":
             return func.instr(expression, text) > 0
-        if self.dialect == "postgresql":
-            return func.strpos(expression, text) > 0
-        return expression.contains(text, autoescape=True)
+        return func.strpos(expression, text) > 0
+
+    def _median(self, value: Any) -> ColumnElement:
+        if self.dialect == "sqlite":
+            return func.sufia_median(value)
+        # percentile_disc gives the lower middle value ascending and the upper one descending: their mean is the median.
+        low = func.percentile_disc(0.5).within_group(value)
+        high = func.percentile_disc(0.5).within_group(value.desc())
+        return (low + high) / 2
+
+    def _latest(self, columns: Any, a: Any, b: Any) -> ColumnElement:
+        """JSON text [started_at, id, a, b] of the group's latest trial."""
+        if self.dialect == "sqlite":
+            return func.sufia_latest(columns.started_at, columns.id, a, b)
+        entry = cast(func.json_build_array(columns.started_at, columns.id, a, b), Text)
+        ordered = aggregate_order_by(entry, self._bytes(columns.started_at).desc(), self._bytes(columns.id).desc())
+        return func.array_agg(ordered, type_=ARRAY(Text))[1]
+
+    @staticmethod
+    def _model_label(t: Any) -> ColumnElement:
+        return case((t.imported, t.model + " (imported recording)"), (t.scripted, t.model + f" ({SCRIPTED_LABEL})"),
+                    else_=t.model)
 
     def _default_instructions(self, conn: Any) -> dict[str, str | None]:
         if self._defaults is None:
@@ -178,11 +234,19 @@ class ReportQueries:
             return None
         if self.dialect == "sqlite":
             each = func.json_each(json.dumps(verdicts)).table_valued("key", "value")
-        elif self.dialect == "postgresql":
-            each = func.json_each_text(cast(literal(json.dumps(verdicts), String), JSON)).table_valued("key", "value")
         else:
-            return values(column("trial_id", String), column("verdict", String), name="verdicts").data(list(verdicts.items()))
+            each = func.json_each_text(cast(literal(json.dumps(verdicts), String), JSON)).table_valued("key", "value")
         return select(each.c.key.label("trial_id"), each.c.value.label("verdict")).subquery("verdicts")
+
+    def _chains_are_shallow(self, conn: Any) -> bool:
+        """True when no selected trial's selected parent is itself a replay: then every trial's scenario
+        (configuration.scenario_of) is its parent_id, or its own id, with no walk up the chain."""
+        if self._shallow is None:
+            child, parent = TRIALS, TRIALS.alias("parent")
+            deep = (select(child.c.id).select_from(child.join(parent, parent.c.id == child.c.parent_id))
+                    .where(*self._where(child), *self._where(parent), parent.c.parent_id.is_not(None)).limit(1))
+            self._shallow = conn.execute(deep).first() is None
+        return self._shallow
 
     def _scenarios(self) -> Any:
         """trial id -> scenario: configuration.scenario_of, as a recursive walk up parent_id among the selected trials."""
@@ -198,16 +262,14 @@ class ReportQueries:
         return (select(walk.c.trial, func.coalesce(walk.c.parent, walk.c.node).label("scenario"))
                 .where(or_(walk.c.parent.is_(None), ~parent_selected)).subquery("scenarios"))
 
-    def _classified(self, conn: Any, scenario: bool) -> Any:
-        """One row per selected trial: its configuration, classification and what the tables sum."""
+    def _classified(self, conn: Any, name: str = "classified") -> Any:
+        """One row per selected trial: its configuration, scenario, classification and what the tables sum."""
         t = TRIALS
         defaults = self._default_instructions(conn)
         short = func.substr(t.c.prompt_sha256, 1, 8)
         default_instruction_used = or_(t.c.instruction == "", *(
             and_(t.c.task == task, t.c.instruction == text) for task, text in sorted(defaults.items()) if text is not None))
         prompt_label = case((default_instruction_used, short), else_=short + "+" + func.substr(t.c.instruction_sha256, 1, 6))
-        model_label = case((t.c.imported, t.c.model + " (imported recording)"),
-                           (t.c.scripted, t.c.model + f" ({SCRIPTED_LABEL})"), else_=t.c.model)
         source: Any = t
         verdict: Any = literal(None, String)
         final: Any = t.c.classification
@@ -219,10 +281,16 @@ class ReportQueries:
             final = case((and_(verdict.in_(("planning", "execution")),
                                t.c.classification.not_in(("success", "infrastructure"))), verdict),
                          (verdict == "excluded", "excluded"), else_=t.c.classification)
+        if self._chains_are_shallow(conn):
+            scenario: Any = func.coalesce(t.c.parent_id, t.c.id)
+        else:
+            scenarios = self._scenarios()
+            source = source.join(scenarios, scenarios.c.trial == t.c.id)
+            scenario = scenarios.c.scenario
         columns = [
             t.c.id, t.c.started_at, t.c.parent_id, t.c.task, t.c.seed, t.c.variant, t.c.model, t.c.perception,
             t.c.prompt_sha256, t.c.instruction, t.c.scripted, t.c.outcome,
-            model_label.label("model_label"), prompt_label.label("prompt_label"),
+            self._model_label(t.c).label("model_label"), prompt_label.label("prompt_label"),
             func.coalesce(t.c.variant, "–").label("variant_label"),
             t.c.classification.label("automatic"), t.c.classification_rule.label("rule"), final.label("final"),
             verdict.label("verdict"),
@@ -231,81 +299,114 @@ class ReportQueries:
             t.c.planning_steps, t.c.llm_calls, (t.c.prompt_tokens + t.c.completion_tokens).label("tokens"),
             t.c.llm_latency_s, t.c.wall_time_s, t.c.errors,
             or_(t.c.errors >= ERROR_LIMIT, self._contains(t.c.reason, "error limit of")).label("error_limit"),
+            scenario.label("scenario"),
         ]
-        if scenario:
-            scenarios = self._scenarios()
-            source = source.join(scenarios, scenarios.c.trial == t.c.id)
-            columns.append(scenarios.c.scenario)
-        return select(*columns).select_from(source).where(*self._where(t)).subquery("classified")
+        return select(*columns).select_from(source).where(*self._where(t)).subquery(name)
 
-    def _ranked(self, conn: Any) -> Any:
-        """The classified trials with rank 1 for the earliest trial of each scenario in each configuration."""
-        c = self._classified(conn, scenario=True).c
-        rank = func.row_number().over(partition_by=[*(c[name] for name in CONFIGURATION), c.scenario],
-                                      order_by=self._oldest_first(c))
-        return select(*c, rank.label("rank")).subquery("ranked")
+    def _later_in_scenario(self, conn: Any, partition: Callable[[Any], list[Any]], coarse: Callable[[Any], list[Any]]) -> Any:
+        """Ids of the selected trials that are not the earliest of their scenario among the trials with the
+        same ``partition`` values (a function of a trial's classified columns): a ROW_NUMBER window, run
+        only over the scenarios where two such trials meet. With shallow chains two trials share a
+        scenario only as parent and replay or as replays of one parent: a join and a GROUP BY on
+        parent_id find those with equal ``coarse`` values (of a trial's index columns; equal at least
+        when the partition values are). Otherwise every scenario is a candidate."""
+        classified = self._classified(conn, "candidate_trials")
+        c = classified.c
+        conditions = [c.scenario.is_not(None)]
+        if self._chains_are_shallow(conn):
+            one, other = TRIALS.alias("one"), TRIALS.alias("other")
+            with_parent = (select(one.c.parent_id).select_from(one.join(other, other.c.id == one.c.parent_id))
+                           .where(*self._where(one), *self._where(other),
+                                  *(x == y for x, y in zip(coarse(one.c), coarse(other.c)))))
+            key = coarse(one.c)
+            siblings = (select(one.c.parent_id).where(one.c.parent_id.is_not(None), *self._where(one),
+                                                      *(value.is_not(None) for value in key))
+                        .group_by(one.c.parent_id, *key).having(func.count() > 1))
+            conditions = [c.scenario.in_(union(with_parent, siblings))]
+        rank = func.row_number().over(partition_by=[*partition(c), c.scenario], order_by=self._oldest_first(c))
+        ranked = select(c.id, rank.label("rank")).where(*conditions).subquery("ranked")
+        return select(ranked.c.id).where(ranked.c.rank > 1)
+
+    def _kept(self, conn: Any) -> Any:
+        """The classified trials with ``kept``: false for a repeat of a scenario already counted in its configuration."""
+        classified = self._classified(conn)
+        c = classified.c
+        def coarse(t: Any) -> list[Any]:  # the configuration but the prompt label (which needs more work)
+            return [t.task, self._model_label(t), t.perception, func.coalesce(t.variant, "–")]
+
+        later = self._later_in_scenario(conn, lambda t: [t[name] for name in CONFIGURATION], coarse).subquery("later")
+        # A join, not IN: every aggregate that asks "kept?" reads one column instead of repeating the subquery.
+        return (select(*c, case((later.c.id.is_(None), 1), else_=0).label("kept"))
+                .select_from(classified.outerjoin(later, later.c.id == c.id)).subquery("kept"))
 
     # ---------------------------------------------------------------- the tables' counts
     def trial_count(self) -> int:
-        with self.index.engine.connect() as conn:
+        with self._connect() as conn:
             return int(conn.execute(select(func.count()).select_from(TRIALS).where(*self._where(TRIALS))).scalar() or 0)
 
     def configurations(self, row: tuple[str, ...] = CONFIGURATION, taxonomy: bool = False) -> ConfigurationCounts:
-        """Counts per configuration; ``row`` (columns of the classified trials) is the table row whose
-        median wall time the groups carry (wall_low/wall_high: merge a row's groups to get it)."""
-        with self.index.engine.connect() as conn:
-            ranked = self._ranked(conn)
-            r = ranked.c
-            kept_counted = and_(r.rank == 1, r.final.not_in(NOT_COUNTED))
-            partition = [*(r[name] for name in row), case((kept_counted, 1), else_=0)]
-            ordered = select(*r, func.row_number().over(partition_by=partition, order_by=r.wall_time_s).label("wall_rank"),
-                             func.count().over(partition_by=partition).label("wall_n")).subquery("ordered")
-            o = ordered.c
-            kept = o.rank == 1
-            counted = and_(kept, o.final.not_in(NOT_COUNTED))
-            middle = and_(counted, o.wall_rank * 2 >= o.wall_n, o.wall_rank * 2 <= o.wall_n + 2)
-            cause = case((and_(kept, o.final.in_(NOT_COUNTED)), o.cause)).label("excluded_cause")
-            configuration = [o[name] for name in CONFIGURATION]
+        """Counts per configuration, the median wall time per table ``row`` (columns of the classified
+        trials), and the latest trial of each prompt label (the prompt legend)."""
+        with self._connect() as conn:
+            kept_trials = self._kept(conn)
+            k = kept_trials.c
+            kept = k.kept == 1
+            counted = and_(kept, k.final.not_in(NOT_COUNTED))
+            configuration = [k[name] for name in CONFIGURATION]
             statement = select(
-                *configuration, cause, func.count().label("all_trials"), _count_if(kept).label("trials"),
-                _count_if(counted).label("n"), _count_if(and_(counted, o.final == "success")).label("successes"),
-                _count_if(and_(counted, o.final == "planning")).label("planning"),
-                _count_if(and_(counted, o.final == "execution")).label("execution"),
-                _count_if(and_(counted, o.final == "handed_back")).label("handed_back"),
-                func.min(case((counted, o.planning_steps))).label("steps_min"),
-                func.max(case((counted, o.planning_steps))).label("steps_max"),
-                _sum_if(counted, o.llm_calls).label("llm_calls"), _sum_if(counted, o.tokens).label("tokens"),
-                _sum_if(counted, o.llm_latency_s, 0.0).label("latency_s"),
-                _count_if(and_(kept, o.verdict.is_not(None))).label("reviewed"),
-                _sum_if(counted, o.errors).label("errors"), _count_if(and_(counted, o.error_limit)).label("error_limit"),
-                func.min(case((middle, o.wall_time_s))).label("wall_low"),
-                func.max(case((middle, o.wall_time_s))).label("wall_high"),
-            ).group_by(*configuration, cause)
+                *configuration, func.count().label("all_trials"), _count_if(kept).label("trials"),
+                _count_if(counted).label("n"), _count_if(and_(counted, k.final == "success")).label("successes"),
+                _count_if(and_(counted, k.final == "planning")).label("planning"),
+                _count_if(and_(counted, k.final == "execution")).label("execution"),
+                _count_if(and_(counted, k.final == "handed_back")).label("handed_back"),
+                func.min(case((counted, k.planning_steps))).label("steps_min"),
+                func.max(case((counted, k.planning_steps))).label("steps_max"),
+                _sum_if(counted, k.llm_calls).label("llm_calls"), _sum_if(counted, k.tokens).label("tokens"),
+                _sum_if(counted, k.llm_latency_s, 0.0).label("latency_s"),
+                _count_if(and_(kept, k.verdict.is_not(None))).label("reviewed"),
+                _sum_if(counted, k.errors).label("errors"), _count_if(and_(counted, k.error_limit)).label("error_limit"),
+                self._median(case((counted, k.wall_time_s))).label("wall_median_s"),
+                self._latest(k, k.prompt_sha256, k.instruction).label("latest_prompt"),
+            ).group_by(*configuration)
             groups: dict[tuple[str, ...], GroupCounts] = {}
+            latest: dict[str, list] = {}
             repeats = everything = 0
             for found in conn.execute(statement).mappings():
                 key = tuple(found[name] for name in CONFIGURATION)
-                counts = GroupCounts(**{name: found[name] for name in (
+                groups[key] = GroupCounts(**{name: found[name] for name in (
                     "trials", "n", "successes", "planning", "execution", "handed_back", "steps_min", "steps_max",
-                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit", "wall_low", "wall_high")})
-                if found["excluded_cause"] is not None:
-                    counts.excluded_causes[found["excluded_cause"]] = found["trials"]
-                groups.setdefault(key, GroupCounts()).add(counts)
+                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit", "wall_median_s")})
                 repeats += found["all_trials"] - found["trials"]
                 everything += found["all_trials"]
+                entry = json.loads(found["latest_prompt"])
+                label = key[CONFIGURATION.index("prompt_label")]
+                if label not in latest or entry[:2] > latest[label][:2]:
+                    latest[label] = entry
+            # Trials left out of the counts (few): why, per configuration.
+            causes = (select(*configuration, k.cause, func.count().label("trials"))
+                      .where(kept, k.final.in_(NOT_COUNTED)).group_by(*configuration, k.cause))
+            for found in conn.execute(causes):
+                groups[tuple(found[:5])].excluded_causes[found[5]] += found[6]
+            if tuple(row) == CONFIGURATION:
+                row_medians = {key: group.wall_median_s for key, group in groups.items()}
+            else:
+                by_row = select(*(k[name] for name in row), self._median(case((counted, k.wall_time_s)))).group_by(
+                    *(k[name] for name in row))
+                row_medians = {tuple(found[:-1]): found[-1] for found in conn.execute(by_row)}
             if taxonomy:
-                for key, counter in self._taxonomy(conn, ranked).items():
+                for key, counter in self._taxonomy(conn, kept_trials).items():
                     groups[key].taxonomy.update(counter)
-        return ConfigurationCounts(groups, repeats, everything)
+        prompts = {label: {"template_sha256": sha, "instruction": instruction} for label, (_, _, sha, instruction) in latest.items()}
+        return ConfigurationCounts(groups, repeats, everything, row_medians, prompts)
 
-    def _taxonomy(self, conn: Any, ranked: Any) -> dict[tuple[str, ...], Counter]:
+    def _taxonomy(self, conn: Any, kept_trials: Any) -> dict[tuple[str, ...], Counter]:
         """Error categories, verify mismatches, replans and error-limit endings of the counted trials, per configuration.
         The database groups the recorded events by message; taxonomy.categorize names each distinct one."""
-        r, e = ranked.c, EVENTS.c
-        configuration = [r[name] for name in CONFIGURATION]
+        k, e = kept_trials.c, EVENTS.c
+        configuration = [k[name] for name in CONFIGURATION]
         statement = (select(*configuration, e.event, e.message, e.detail, func.count().label("events"))
-                     .select_from(ranked.join(EVENTS, e.trial_id == r.id))
-                     .where(r.rank == 1, r.final.not_in(NOT_COUNTED), e.event.in_(COUNTED_EVENTS))
+                     .select_from(kept_trials.join(EVENTS, e.trial_id == k.id))
+                     .where(k.kept == 1, k.final.not_in(NOT_COUNTED), e.event.in_(COUNTED_EVENTS))
                      .group_by(*configuration, e.event, e.message, e.detail))
         counts: dict[tuple[str, ...], Counter] = {}
         for found in conn.execute(statement):
@@ -314,40 +415,30 @@ class ReportQueries:
             counts.setdefault(key, Counter())[name] += events
         return counts
 
-    def prompt_legend(self) -> dict[str, dict[str, str]]:
-        """prompt label -> template sha256 and instruction of the latest selected trial with that label."""
-        with self.index.engine.connect() as conn:
-            c = self._classified(conn, scenario=False).c
-            latest = func.row_number().over(partition_by=c.prompt_label, order_by=[
-                self._bytes(c.started_at).desc(), self._bytes(c.id).desc()])
-            ranked = select(c.prompt_label, c.prompt_sha256, c.instruction, latest.label("latest")).subquery("latest")
-            found = conn.execute(select(ranked.c.prompt_label, ranked.c.prompt_sha256, ranked.c.instruction)
-                                 .where(ranked.c.latest == 1)).all()
-        return {label: {"template_sha256": sha, "instruction": instruction} for label, sha, instruction in found}
-
     # ---------------------------------------------------------------- paired comparison
     def trial_matching_both(self, a: Side, b: Side) -> str | None:
         """The oldest selected trial both sides match (a comparison of such sides means nothing)."""
-        with self.index.engine.connect() as conn:
+        with self._connect() as conn:
             return conn.execute(select(TRIALS.c.id).where(*self._where(TRIALS), a(TRIALS.c), b(TRIALS.c))
                                 .order_by(*self._oldest_first(TRIALS.c)).limit(1)).scalar()
 
     def pairs(self, a: Side, b: Side) -> PairCounts:
         """compare.py's pairing: in each scenario, the earliest trial of side A with the earliest of side B."""
-        with self.index.engine.connect() as conn:
-            c = self._classified(conn, scenario=True).c
+        with self._connect() as conn:
+            c = self._classified(conn).c
             side = case((a(c), "A"), (b(c), "B"))
-            rank = func.row_number().over(partition_by=[c.scenario, side], order_by=self._oldest_first(c))
-            ranked = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
-                            case((c.scripted, 1), else_=0).label("scripted"), rank.label("rank")
-                            ).where(or_(a(c), b(c))).subquery("sides")
-            r = ranked.c
+            later = self._later_in_scenario(conn, lambda t: [case((a(t), "A"), (b(t), "B"))],
+                                            lambda t: [case((a(t), "A"), (b(t), "B"))])
+            sides = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
+                           case((c.scripted, 1), else_=0).label("scripted")
+                           ).where(or_(a(c), b(c)), c.id.not_in(later)).subquery("sides")
+            r = sides.c
 
             def first(name: str, of: str) -> Any:
                 return func.max(case((r.side == of, r[name]))).label(f"{of.lower()}_{name}")
 
             picked = [first(name, of) for of in ("A", "B") for name in ("id", "task", "seed", "variant", "final", "cause", "scripted")]
-            scenarios = select(r.scenario, *picked).where(r.rank == 1).group_by(r.scenario).subquery("scenario_sides")
+            scenarios = select(r.scenario, *picked).group_by(r.scenario).subquery("scenario_sides")
             s = scenarios.c
             status = case(
                 (s.b_id.is_(None), "only_a"), (s.a_id.is_(None), "only_b"),
@@ -370,7 +461,7 @@ class ReportQueries:
             flips = (select(p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final)
                      .where(is_pair, p.a_final != p.b_final, or_(a_won, b_won)).order_by(self._bytes(p.scenario)))
             by_task: dict[str, dict[str, int]] = {}
-            only = Counter()
+            only: Counter = Counter()
             causes: Counter = Counter()
             scripted = {"a": True, "b": True}
             any_pair = False
@@ -397,8 +488,8 @@ class ReportQueries:
     # ---------------------------------------------------------------- the trials themselves
     def trials(self, annotations: dict[str, Any]) -> list[ClassifiedTrial]:
         """Every selected trial with its classification, oldest first (the html report's lists and plots)."""
-        with self.index.engine.connect() as conn:
-            classified = self._classified(conn, scenario=False)
+        with self._connect() as conn:
+            classified = self._classified(conn)
             c, t = classified.c, TRIALS.alias("summary")
             statement = (select(*(t.c[name] for name in SUMMARY_FIELDS), c.automatic, c.rule, c.final)
                          .select_from(classified.join(t, t.c.id == c.id)).order_by(*self._oldest_first(c)))
@@ -413,8 +504,8 @@ class ReportQueries:
 
     def trial_entries(self, annotations: dict[str, Any]) -> list[dict[str, Any]]:
         """The report document's "trials": one object per selected trial, oldest first, built from driver rows."""
-        with self.index.engine.connect() as conn:
-            c = self._classified(conn, scenario=False).c
+        with self._connect() as conn:
+            c = self._classified(conn).c
             found = conn.execute(select(c.id, c.task, c.model_label, c.scripted, c.seed, c.variant, c.perception, c.outcome,
                                         c.final, c.automatic, c.rule).order_by(*self._oldest_first(c))).all()
         entries = []

@@ -136,9 +136,9 @@ def _repeats_note(counts: ConfigurationCounts) -> list[str]:
             "(a scenario counts once per row: its earliest trial)."]
 
 
-def _prompt_legend(queries: ReportQueries) -> list[str]:
+def _prompt_legend(counts: ConfigurationCounts) -> list[str]:
     return [f"Prompt {label}: template sha256 {v['template_sha256'][:12]}…, instruction {v['instruction']!r}"
-            for label, v in sorted(queries.prompt_legend().items())]
+            for label, v in sorted(counts.prompts.items())]
 
 
 CONFIG_COLUMNS = {
@@ -175,7 +175,7 @@ def table_by_task(queries: ReportQueries) -> Table:
         "Excluded: interrupted or incomplete trials, trials a reviewer excluded, and trials ended by the "
         "infrastructure (the LLM endpoint failed; cause in brackets); not counted in n.",
         *_repeats_note(counts),
-        *_prompt_legend(queries),
+        *_prompt_legend(counts),
     ]
     if constant:
         notes.insert(1, "Same in every row: " + ", ".join(f"{d} {rows[0][d]}" for d in constant) + ".")
@@ -237,6 +237,7 @@ def matrix_table(
     for key, cells in sorted(by_row.items()):
         row: dict[str, Any] = {"row": key[0], **dict(zip(order, key))}
         members = GroupCounts.merged(cells.values())
+        members.wall_median_s = counts.row_medians.get(key)
         for col in cols:
             stats = group_stats(cells.get(col, GroupCounts()))
             row[col] = {k: stats[k] for k in ("n", "successes", "success_rate", "ci_low", "ci_high")}
@@ -259,7 +260,7 @@ def matrix_table(
         notes.append("Same in every row: " + ", ".join(f"{ROW_LABELS[d].lower()} {rows[0][d]}" for d in constant) + ".")
     notes += _repeats_note(counts)
     if "prompt" in shown:
-        notes += _prompt_legend(queries)
+        notes += _prompt_legend(counts)
     return Table(name, title, columns, rows, notes)
 
 
