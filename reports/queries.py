@@ -164,6 +164,7 @@ class ReportQueries:
         self.selection = selection
         self._defaults: dict[str, str | None] | None = None
         self._shallow: bool | None = None
+        self._walk: Any = None
 
     def with_variants_only(self) -> ReportQueries:
         selection = Selection(self.selection.filters, self.selection.include_exact_replays, self.selection.verdicts, True)
@@ -249,7 +250,13 @@ class ReportQueries:
         return self._shallow
 
     def _scenarios(self) -> Any:
-        """trial id -> scenario: configuration.scenario_of, as a recursive walk up parent_id among the selected trials."""
+        """trial id -> scenario: configuration.scenario_of, as a recursive walk up parent_id among the selected trials
+        (one walk per report: the statements that use it twice share its CTE)."""
+        if self._walk is None:
+            self._walk = self._scenario_walk()
+        return self._walk
+
+    def _scenario_walk(self) -> Any:
         trial, parent, probe = TRIALS, TRIALS.alias("parent"), TRIALS.alias("probe")
         walk = (select(trial.c.id.label("trial"), trial.c.id.label("node"), trial.c.parent_id.label("parent"),
                        literal_column("0", Integer).label("depth"))

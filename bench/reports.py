@@ -1,0 +1,89 @@
+"""Benchmark of `trial ls`, `report` and `report --compare` over an index of synthetic trials: prints JSON.
+
+    python bench/reports.py [--quick] [--rows 100000] [--repeat 3] [--skip-postgres]
+
+The index is filled through the real index code (Index.put_trials, which derives the report columns
+as for a recorded trial) with bench/sweep.py's synthetic trials: 4 tasks x 5 models x 5 variants x
+2 perception modules, half of them replays of the other half under another model. Then, in this
+process, on SQLite and on a PostgreSQL server started in a temporary directory:
+``trial ls`` (Store.trials), Table I (report_from_store(...).tables, what the table, md, csv and
+latex formats print), the model comparison (--by model), the paired comparison (--compare gpt-4
+mixtral) and the JSON document (as_json, which lists every trial). Each figure is the median of
+``--repeat`` runs after one warm-up run (imports, the task registry); wall and CPU seconds of this
+process (on PostgreSQL the server's CPU is not in it). The machine is shared: quote medians and ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+
+from sweep import synthetic_trials  # noqa: E402
+
+from sufia.store.store import Store  # noqa: E402
+
+
+def timed(function, repeat: int) -> dict[str, float]:
+    function()  # warm-up: imports and first-use caches are start-up cost, not query cost
+    wall, cpu = [], []
+    for _ in range(repeat):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        function()
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return {"wall_s": round(statistics.median(wall), 3), "cpu_s": round(statistics.median(cpu), 3)}
+
+
+def query_times(rows: int, index_url: str | None, repeat: int) -> dict:
+    from sufia.reports.report import report_from_store
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store.open(Path(tmp) / "store", create=True, index_url=index_url)
+        start = time.perf_counter()
+        store.index.put_trials(synthetic_trials(rows))
+        fill = time.perf_counter() - start
+        out: dict = {"fill_s": round(fill, 2)}
+        cases = {
+            "trial_ls": lambda: store.trials(),
+            "report_table1": lambda: report_from_store(store).tables,
+            "report_by_model": lambda: report_from_store(store, by="model").tables,
+            "report_compare": lambda: report_from_store(store, compare=("gpt-4", "mixtral")).tables,
+            "report_json": lambda: report_from_store(store).as_json(),
+        }
+        for name, function in cases.items():
+            out[name] = timed(function, repeat)
+        table = report_from_store(store).tables[0]
+        compare = report_from_store(store, compare=("gpt-4", "mixtral")).tables[0]
+        out["table1_rows"], out["compare_pairs"] = len(table.rows), compare.rows[-1]["pairs"]
+        store.close()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true", help="10,000 rows, 1 repeat")
+    parser.add_argument("--rows", type=int, default=100_000)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--skip-postgres", action="store_true")
+    args = parser.parse_args()
+    rows, repeat = (10_000, 1) if args.quick else (args.rows, args.repeat)
+    results: dict = {"rows": rows, "repeat": repeat, "note": "medians on a shared machine: compare ratios, not absolutes",
+                     "sqlite": query_times(rows, None, repeat)}
+    if not args.skip_postgres:
+        from postgres_server import PostgresServer
+
+        with PostgresServer() as server:
+            results["postgresql"] = query_times(rows, server.new_database(), repeat)
+    print(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
