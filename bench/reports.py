@@ -26,9 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from sweep import synthetic_trials  # noqa: E402
+from sweep import synthetic_trials
 
-from sufia.store.store import Store  # noqa: E402
+from sufia.store.store import Store
 
 
 def timed(function, repeat: int) -> dict[str, float]:

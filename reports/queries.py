@@ -174,7 +174,7 @@ class ReportQueries:
     def _connect(self) -> Iterator[Any]:
         with self.index.engine.connect() as conn:
             if self.dialect == "sqlite":
-                raw = conn.connection.driver_connection
+                raw: Any = conn.connection.driver_connection
                 raw.create_aggregate("sufia_median", 1, _Median)
                 raw.create_aggregate("sufia_latest", 4, _Latest)
             yield conn

@@ -101,7 +101,7 @@ def build_report(
 
     if by not in TABLE_BUILDERS:
         raise UnknownName("report grouping", by, sorted(TABLE_BUILDERS))
-    index = Index.in_memory()
+    index = Index.new_in_memory()
     index.put_trials((summary, {}) for summary in summaries)
     report = report_from_index(index, annotations, by=by, compare=compare, include_exact_replays=True)
     report.filters = dict(filters or {})

@@ -18,17 +18,13 @@ matches its message and the exception or rejection text it carries:
 
 Besides the errors, per trial: **verify mismatches** (``verify_mismatch`` events), **replans**
 (``replan`` events), and whether the trial was **ended by the error limit** (an ``error_limit``
-event). Rows come from the index's events table in one SQL query per report.
+event). The index's database groups the events by message (reports/queries.py); categorize names each one.
 """
 
 from __future__ import annotations
 
-import json
 import re
-from collections import Counter, defaultdict
 from typing import Any
-
-from sqlalchemy import select
 
 ERROR_CATEGORIES = (
     ("none_used", "None from detect_object used", re.compile(r"NoneType")),
@@ -51,23 +47,6 @@ def categorize(message: str, detail: dict[str, Any]) -> str:
         if pattern.search(text):
             return key
     return OTHER[0]
-
-
-def trial_taxonomy(index) -> dict[str, Counter]:
-    """trial id -> counts of each error category, 'verify_mismatch', 'replan' and 'error_limit'."""
-    from sufia.store.index import EventRow
-
-    table = EventRow.__table__
-    statement = select(table.c.trial_id, table.c.event, table.c.message, table.c.detail).where(
-        table.c.event.in_(COUNTED_EVENTS))
-    counts: dict[str, Counter] = defaultdict(Counter)
-    with index.engine.connect() as conn:
-        for trial_id, event, message, detail in conn.execute(statement):
-            if event == "error":
-                counts[trial_id][categorize(message or "", json.loads(detail or "{}"))] += 1
-            else:
-                counts[trial_id][event] += 1
-    return counts
 
 
 def rule_text() -> str:

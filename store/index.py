@@ -326,7 +326,7 @@ class Index:
                 _set_schema_version(conn)
 
     @classmethod
-    def in_memory(cls) -> Index:
+    def new_in_memory(cls) -> Index:
         """An empty index in memory (a read-only index whose file does not exist is built there)."""
         return cls(Path("/nonexistent/sufia-in-memory/index.sqlite"), read_only=True)
 

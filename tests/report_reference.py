@@ -107,7 +107,7 @@ def prompt_instructions(trials: Iterable[ClassifiedTrial]) -> dict[str, dict[str
             for t in trials}
 
 # ---- taxonomy.py
-def trial_taxonomy(index) -> dict[str, Counter]:
+def trial_taxonomy(index) -> dict[str, Counter]:  # the former taxonomy.trial_taxonomy
     """trial id -> counts of each error category, 'verify_mismatch', 'replan' and 'error_limit'."""
     from sufia.store.index import EventRow
 
