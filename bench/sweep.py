@@ -8,8 +8,8 @@
 2. Queries at scale: an index filled with ``--rows`` synthetic trials (4 tasks × 5 models × 5
    variants × 2 perception modules, half of them replays of the other half under another model)
    through the real index code (Index.put_trials), on SQLite and on a PostgreSQL server started in a
-   temporary directory (tests/postgres_server.py); then the `trial ls` query (Store.trials), the
-   Table I report and the paired --compare report (report_from_store), each the median of 3 runs.
+   temporary directory (tests/postgres_server.py); then bench/reports_at_scale.py's query times (`trial ls`,
+   Table I, --by model, --compare, the JSON document), each the median of 3 runs after a warm-up.
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ import argparse
 import hashlib
 import json
 import os
-import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from sufia.store.store import Store
@@ -90,33 +90,11 @@ def synthetic_trials(rows: int):
                                   "checker": {}}}
 
 
-def median_time(function, repeat: int = 3) -> float:
-    samples = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return round(statistics.median(samples), 3)
-
-
 def query_times(rows: int, index_url: str | None) -> dict:
-    from sufia.reports.report import report_from_store
+    """The 100k-trial query times: bench/reports_at_scale.py's (trial ls, Table I, --by model, --compare, JSON)."""
+    from reports_at_scale import query_times as report_query_times
 
-    with tempfile.TemporaryDirectory() as tmp:
-        store = Store.open(Path(tmp) / "store", create=True, index_url=index_url)
-        start = time.perf_counter()
-        store.index.put_trials(synthetic_trials(rows))
-        fill = time.perf_counter() - start
-        assert len(store.trials()) == rows
-        out = {
-            "fill_s": round(fill, 2),
-            "trial_ls_query_s": median_time(store.trials),
-            "trial_ls_filtered_s": median_time(lambda: store.trials(task="needle_lift", model="gpt-4")),
-            "report_table1_s": median_time(lambda: report_from_store(store).as_json()),
-            "report_compare_s": median_time(lambda: report_from_store(store, compare=("gpt-4", "mixtral")).as_json()),
-        }
-        store.close()
-    return out
+    return report_query_times(rows, index_url, repeat=3)
 
 
 def main() -> None:

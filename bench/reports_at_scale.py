@@ -1,6 +1,6 @@
 """Benchmark of `trial ls`, `report` and `report --compare` over an index of synthetic trials: prints JSON.
 
-    python bench/reports.py [--quick] [--rows 100000] [--repeat 3] [--skip-postgres]
+    python bench/reports_at_scale.py [--quick] [--rows 100000] [--repeat 3] [--skip-postgres]
 
 The index is filled through the real index code (Index.put_trials, which derives the report columns
 as for a recorded trial) with bench/sweep.py's synthetic trials: 4 tasks x 5 models x 5 variants x
