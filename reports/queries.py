@@ -24,8 +24,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import JSON, Integer, String, Text, and_, case, cast, func, literal, literal_column, or_, select, union
-from sqlalchemy.dialects.postgresql import ARRAY, aggregate_order_by
+from sqlalchemy import JSON, Integer, String, and_, case, cast, func, literal, literal_column, or_, select, union
 from sqlalchemy.sql.elements import ColumnElement
 
 from sufia.reports.configuration import SCRIPTED_LABEL, default_instruction
@@ -141,20 +140,6 @@ class _Median:
         return median_or_none(self.values)
 
 
-class _Latest:
-    """SQLite aggregate sufia_latest(started_at, id, a, b): JSON [started_at, id, a, b] of the row latest by (started_at, id)."""
-
-    def __init__(self) -> None:
-        self.best: tuple[str, str, Any, Any] | None = None
-
-    def step(self, started_at: str, trial_id: str, a: Any, b: Any) -> None:
-        if self.best is None or (started_at, trial_id) > self.best[:2]:
-            self.best = (started_at, trial_id, a, b)
-
-    def finalize(self) -> str | None:
-        return None if self.best is None else json.dumps(self.best)
-
-
 class ReportQueries:
     """The statements of one report over ``index`` (SQLite or PostgreSQL); each method returns plain values."""
 
@@ -176,7 +161,6 @@ class ReportQueries:
             if self.dialect == "sqlite":
                 raw: Any = conn.connection.driver_connection
                 raw.create_aggregate("sufia_median", 1, _Median)
-                raw.create_aggregate("sufia_latest", 4, _Latest)
             yield conn
 
     # ---------------------------------------------------------------- building blocks
@@ -209,13 +193,10 @@ class ReportQueries:
         high = func.percentile_disc(0.5).within_group(value.desc())
         return (low + high) / 2
 
-    def _latest(self, columns: Any, a: Any, b: Any) -> ColumnElement:
-        """JSON text [started_at, id, a, b] of the group's latest trial."""
-        if self.dialect == "sqlite":
-            return func.sufia_latest(columns.started_at, columns.id, a, b)
-        entry = cast(func.json_build_array(columns.started_at, columns.id, a, b), Text)
-        ordered = aggregate_order_by(entry, self._bytes(columns.started_at).desc(), self._bytes(columns.id).desc())
-        return func.array_agg(ordered, type_=ARRAY(Text))[1]
+    def _latest_key(self, columns: Any) -> ColumnElement:
+        """The group's latest (started_at, id) as one string, ordered as the pair is: started_at holds no
+        character below \x01, so the separator sorts a shorter timestamp first, as a tuple does."""
+        return func.max(self._bytes(columns.started_at + "\x01" + columns.id))
 
     @staticmethod
     def _model_label(t: Any) -> ColumnElement:
@@ -224,7 +205,8 @@ class ReportQueries:
 
     def _default_instructions(self, conn: Any) -> dict[str, str | None]:
         if self._defaults is None:
-            tasks = conn.execute(select(TRIALS.c.task).distinct().where(*self._where(TRIALS))).scalars().all()
+            # Every indexed task (an index-only scan): a default for a task not selected changes no label.
+            tasks = conn.execute(select(TRIALS.c.task).distinct()).scalars().all()
             self._defaults = {task: default_instruction(task) for task in tasks}
         return self._defaults
 
@@ -245,7 +227,8 @@ class ReportQueries:
         if self._shallow is None:
             child, parent = TRIALS, TRIALS.alias("parent")
             deep = (select(child.c.id).select_from(child.join(parent, parent.c.id == child.c.parent_id))
-                    .where(*self._where(child), *self._where(parent), parent.c.parent_id.is_not(None)).limit(1))
+                    .where(child.c.parent_id.is_not(None), parent.c.parent_id.is_not(None), *self._where(child),
+                           *self._where(parent)).limit(1))
             self._shallow = conn.execute(deep).first() is None
         return self._shallow
 
@@ -373,10 +356,10 @@ class ReportQueries:
                 _count_if(and_(kept, k.verdict.is_not(None))).label("reviewed"),
                 _sum_if(counted, k.errors).label("errors"), _count_if(and_(counted, k.error_limit)).label("error_limit"),
                 self._median(case((counted, k.wall_time_s))).label("wall_median_s"),
-                self._latest(k, k.prompt_sha256, k.instruction).label("latest_prompt"),
+                self._latest_key(k).label("latest_prompt"),
             ).group_by(*configuration)
             groups: dict[tuple[str, ...], GroupCounts] = {}
-            latest: dict[str, list] = {}
+            latest: dict[str, str] = {}  # prompt label -> latest key
             repeats = everything = 0
             for found in conn.execute(statement).mappings():
                 key = tuple(found[name] for name in CONFIGURATION)
@@ -385,10 +368,9 @@ class ReportQueries:
                     "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit", "wall_median_s")})
                 repeats += found["all_trials"] - found["trials"]
                 everything += found["all_trials"]
-                entry = json.loads(found["latest_prompt"])
                 label = key[CONFIGURATION.index("prompt_label")]
-                if label not in latest or entry[:2] > latest[label][:2]:
-                    latest[label] = entry
+                if label not in latest or found["latest_prompt"] > latest[label]:
+                    latest[label] = found["latest_prompt"]
             # Trials left out of the counts (few): why, per configuration.
             causes = (select(*configuration, k.cause, func.count().label("trials"))
                       .where(kept, k.final.in_(NOT_COUNTED)).group_by(*configuration, k.cause))
@@ -403,7 +385,10 @@ class ReportQueries:
             if taxonomy:
                 for key, counter in self._taxonomy(conn, kept_trials).items():
                     groups[key].taxonomy.update(counter)
-        prompts = {label: {"template_sha256": sha, "instruction": instruction} for label, (_, _, sha, instruction) in latest.items()}
+            ids = {key.split("\x01", 1)[1]: label for label, key in latest.items()}
+            found_prompts = conn.execute(select(TRIALS.c.id, TRIALS.c.prompt_sha256, TRIALS.c.instruction)
+                                         .where(TRIALS.c.id.in_(sorted(ids)))).all() if ids else []
+        prompts = {ids[trial_id]: {"template_sha256": sha, "instruction": instruction} for trial_id, sha, instruction in found_prompts}
         return ConfigurationCounts(groups, repeats, everything, row_medians, prompts)
 
     def _taxonomy(self, conn: Any, kept_trials: Any) -> dict[tuple[str, ...], Counter]:
