@@ -1,6 +1,6 @@
 """Benchmark of `trial ls`, `report` and `report --compare` over an index of synthetic trials: prints JSON.
 
-    python bench/reports_at_scale.py [--quick] [--rows 100000] [--repeat 3] [--skip-postgres]
+    python bench/reports_at_scale.py [--quick] [--rows 100000] [--repeat 3] [--skip-postgres] [--skip-sqlite]
 
 The index is filled through the real index code (Index.put_trials, which derives the report columns
 as for a recorded trial) with bench/sweep.py's synthetic trials: 4 tasks x 5 models x 5 variants x
@@ -73,10 +73,12 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=100_000)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--skip-postgres", action="store_true")
+    parser.add_argument("--skip-sqlite", action="store_true")
     args = parser.parse_args()
     rows, repeat = (10_000, 1) if args.quick else (args.rows, args.repeat)
-    results: dict = {"rows": rows, "repeat": repeat, "note": "medians on a shared machine: compare ratios, not absolutes",
-                     "sqlite": query_times(rows, None, repeat)}
+    results: dict = {"rows": rows, "repeat": repeat, "note": "medians on a shared machine: compare ratios, not absolutes"}
+    if not args.skip_sqlite:
+        results["sqlite"] = query_times(rows, None, repeat)
     if not args.skip_postgres:
         from postgres_server import PostgresServer
 

@@ -161,6 +161,10 @@ class ReportQueries:
             if self.dialect == "sqlite":
                 raw: Any = conn.connection.driver_connection
                 raw.create_aggregate("sufia_median", 1, _Median)
+            elif self.dialect == "postgresql":
+                # The planner's row estimates for these nested aggregates are far off, which makes it JIT-compile
+                # them: measured 6 s of compiling for a 0.5 s query over 100,000 trials.
+                conn.exec_driver_sql("SET LOCAL jit = off")
             yield conn
 
     # ---------------------------------------------------------------- building blocks
