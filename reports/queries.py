@@ -1,0 +1,516 @@
+"""The report's numbers, counted by the index's database.
+
+SQLAlchemy Core statements that run alike on SQLite and PostgreSQL: Python only folds, sorts and
+formats the few aggregated rows that come back (one per configuration and exclusion cause, one
+per comparison outcome), so a report over 100,000 trials costs what the database's GROUP BY costs.
+What they count is what configuration.py, tables.py, compare.py and failure.py document:
+
+* a trial's classification: the automatic one derived when it was indexed (store/derived.py),
+  overridden by the latest reviewer verdict (the annotation logs, joined as a JSON parameter);
+* its configuration: task x model label x prompt label x perception x variant;
+* its scenario: the root of its replay chain among the selected trials (a recursive CTE over
+  parent_id), so a scenario counts once per configuration (its earliest trial, a window
+  function) and a comparison pairs the earliest trial of each side in a scenario (GROUP BY).
+
+Trials are ordered oldest first, ties by id, in byte order on every database (as `trial ls`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import JSON, Integer, String, and_, case, cast, func, literal, literal_column, or_, select, union
+from sqlalchemy.sql.elements import ColumnElement
+
+from sufia.reports.configuration import SCRIPTED_LABEL, default_instruction
+from sufia.reports.failure import ERROR_LIMIT, NOT_COUNTED, ClassifiedTrial
+from sufia.reports.stats import median_or_none
+from sufia.reports.taxonomy import COUNTED_EVENTS, categorize
+from sufia.store.index import SUMMARY_FIELDS, EventRow, Index, TrialRow
+from sufia.store.summary import TrialSummary
+
+TRIALS = TrialRow.__table__
+EVENTS = EventRow.__table__
+MAX_CHAIN = 1000  # replays of replays followed this deep: far beyond any real chain, a guard against a cycle
+CONFIGURATION = ("task", "model_label", "prompt_label", "perception", "variant_label")
+"""The columns of a configuration (configuration.py's DIMENSIONS) in the classified trials."""
+DIMENSION_COLUMNS = dict(zip(("task", "model", "prompt", "perception", "variant"), CONFIGURATION))
+Side = Callable[[Any], ColumnElement]
+"""A comparison side as a condition on a trial's columns (compare.Side.condition)."""
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The trials a report covers, and the reviewer verdicts that override their classification."""
+
+    filters: dict[str, Any] = field(default_factory=dict)  # index column -> value
+    include_exact_replays: bool = False
+    verdicts: dict[str, str] = field(default_factory=dict)  # trial id -> latest verdict
+    variants_only: bool = False  # Table II: trials of tasks with needle variants only
+
+
+@dataclass
+class GroupCounts:
+    """What a table shows of a group of trials (each scenario once per configuration), summable."""
+
+    trials: int = 0  # kept trials, counted or not
+    n: int = 0
+    successes: int = 0
+    planning: int = 0
+    execution: int = 0
+    handed_back: int = 0
+    steps_min: int | None = None
+    steps_max: int | None = None
+    llm_calls: int = 0
+    tokens: int = 0
+    latency_s: float = 0.0
+    reviewed: int = 0
+    errors: int = 0
+    error_limit: int = 0
+    wall_median_s: float | None = None  # of the counted trials; unknown (None) once groups are merged
+    excluded_causes: Counter = field(default_factory=Counter)
+    taxonomy: Counter = field(default_factory=Counter)
+
+    def add(self, other: GroupCounts) -> None:
+        for name in ("trials", "n", "successes", "planning", "execution", "handed_back", "llm_calls", "tokens",
+                     "latency_s", "reviewed", "errors", "error_limit"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        for name, pick in (("steps_min", min), ("steps_max", max)):
+            mine, theirs = getattr(self, name), getattr(other, name)
+            setattr(self, name, theirs if mine is None else mine if theirs is None else pick(mine, theirs))
+        self.excluded_causes.update(other.excluded_causes)
+        self.taxonomy.update(other.taxonomy)
+        self.wall_median_s = None
+
+    @classmethod
+    def merged(cls, groups) -> GroupCounts:
+        total = cls()
+        for group in groups:
+            total.add(group)
+        return total
+
+
+@dataclass
+class ConfigurationCounts:
+    groups: dict[tuple[str, ...], GroupCounts]  # configuration -> its counts
+    repeats_dropped: int
+    trials: int  # every selected trial, repeats of a scenario included
+    row_medians: dict[tuple[str, ...], float | None]  # table row -> median wall time of its counted trials
+    prompts: dict[str, dict[str, str]]  # prompt label -> template sha256 and instruction of its latest trial
+
+
+@dataclass
+class PairCounts:
+    """The outcome of pairing: counts per task of paired scenarios, what was not paired, the flips."""
+
+    by_task: dict[str, dict[str, int]]  # task -> both_success, both_failure, a_success_b_failure, a_failure_b_success
+    only_a: int
+    only_b: int
+    mismatched: int
+    excluded_causes: Counter
+    a_scripted: bool  # every paired A (B) trial is the scripted baseline
+    b_scripted: bool
+    flips: list[dict[str, Any]]  # each flipped pair: ids, task, seed, variant, successes, classifications
+
+
+def _count_if(condition: ColumnElement) -> ColumnElement:
+    return func.coalesce(func.sum(case((condition, 1), else_=0)), 0)
+
+
+def _sum_if(condition: ColumnElement, value: ColumnElement, zero: Any = 0) -> ColumnElement:
+    return func.coalesce(func.sum(case((condition, value), else_=zero)), zero)
+
+
+class _Median:
+    """SQLite aggregate sufia_median(x): statistics.median of the non-NULL values (PostgreSQL: percentile_disc)."""
+
+    def __init__(self) -> None:
+        self.values: list[float] = []
+
+    def step(self, value: float | None) -> None:
+        if value is not None:
+            self.values.append(value)
+
+    def finalize(self) -> float | None:
+        return median_or_none(self.values)
+
+
+class ReportQueries:
+    """The statements of one report over ``index`` (SQLite or PostgreSQL); each method returns plain values."""
+
+    def __init__(self, index: Index, selection: Selection):
+        self.index = index
+        self.dialect = index.dialect
+        self.selection = selection
+        self._defaults: dict[str, str | None] | None = None
+        self._shallow: bool | None = None
+        self._walk: Any = None
+
+    def with_variants_only(self) -> ReportQueries:
+        selection = Selection(self.selection.filters, self.selection.include_exact_replays, self.selection.verdicts, True)
+        return ReportQueries(self.index, selection)
+
+    @contextmanager
+    def _connect(self) -> Iterator[Any]:
+        with self.index.engine.connect() as conn:
+            if self.dialect == "sqlite":
+                raw: Any = conn.connection.driver_connection
+                raw.create_aggregate("sufia_median", 1, _Median)
+            elif self.dialect == "postgresql":
+                # The planner's row estimates for these nested aggregates are far off, which makes it JIT-compile
+                # them: measured 6 s of compiling for a 0.5 s query over 100,000 trials.
+                conn.exec_driver_sql("SET LOCAL jit = off")
+            yield conn
+
+    # ---------------------------------------------------------------- building blocks
+    def _where(self, table: Any) -> list[ColumnElement]:
+        conditions = [table.c[name] == value for name, value in self.selection.filters.items()]
+        if not self.selection.include_exact_replays:
+            conditions.append(table.c.provider != "recorded")
+        if self.selection.variants_only:
+            conditions.append(table.c.variant.is_not(None))
+        return conditions
+
+    def _bytes(self, expression: Any) -> Any:
+        """Compared byte by byte, as SQLite and Python compare strings (PostgreSQL's default follows the locale)."""
+        return expression.collate("C") if self.dialect == "postgresql" else expression
+
+    def _oldest_first(self, columns: Any) -> list[Any]:
+        return [self._bytes(columns.started_at), self._bytes(columns.id)]
+
+    def _contains(self, expression: Any, text: str) -> ColumnElement:
+        """Case-sensitive substring test (SQLite's LIKE ignores ASCII case)."""
+        if self.dialect == "sqlite":
+            return func.instr(expression, text) > 0
+        return func.strpos(expression, text) > 0
+
+    def _median(self, value: Any) -> ColumnElement:
+        if self.dialect == "sqlite":
+            return func.sufia_median(value)
+        # percentile_disc gives the lower middle value ascending and the upper one descending: their mean is the median.
+        low = func.percentile_disc(0.5).within_group(value)
+        high = func.percentile_disc(0.5).within_group(value.desc())
+        return (low + high) / 2
+
+    def _latest_key(self, columns: Any) -> ColumnElement:
+        """The group's latest (started_at, id) as one string, ordered as the pair is: started_at holds no
+        character below \x01, so the separator sorts a shorter timestamp first, as a tuple does."""
+        return func.max(self._bytes(columns.started_at + "\x01" + columns.id))
+
+    @staticmethod
+    def _model_label(t: Any) -> ColumnElement:
+        return case((t.imported, t.model + " (imported recording)"), (t.scripted, t.model + f" ({SCRIPTED_LABEL})"),
+                    else_=t.model)
+
+    def _default_instructions(self, conn: Any) -> dict[str, str | None]:
+        if self._defaults is None:
+            # Every indexed task (an index-only scan): a default for a task not selected changes no label.
+            tasks = conn.execute(select(TRIALS.c.task).distinct()).scalars().all()
+            self._defaults = {task: default_instruction(task) for task in tasks}
+        return self._defaults
+
+    def _verdicts(self) -> Any | None:
+        """(trial_id, verdict) rows of the reviewer verdicts: one JSON parameter, however many there are."""
+        verdicts = self.selection.verdicts
+        if not verdicts:
+            return None
+        if self.dialect == "sqlite":
+            each = func.json_each(json.dumps(verdicts)).table_valued("key", "value")
+        else:
+            each = func.json_each_text(cast(literal(json.dumps(verdicts), String), JSON)).table_valued("key", "value")
+        return select(each.c.key.label("trial_id"), each.c.value.label("verdict")).subquery("verdicts")
+
+    def _chains_are_shallow(self, conn: Any) -> bool:
+        """True when no selected trial's selected parent is itself a replay: then every trial's scenario
+        (configuration.scenario_of) is its parent_id, or its own id, with no walk up the chain."""
+        if self._shallow is None:
+            child, parent = TRIALS, TRIALS.alias("parent")
+            deep = (select(child.c.id).select_from(child.join(parent, parent.c.id == child.c.parent_id))
+                    .where(child.c.parent_id.is_not(None), parent.c.parent_id.is_not(None), *self._where(child),
+                           *self._where(parent)).limit(1))
+            self._shallow = conn.execute(deep).first() is None
+        return self._shallow
+
+    def _scenarios(self) -> Any:
+        """trial id -> scenario: configuration.scenario_of, as a recursive walk up parent_id among the selected trials
+        (one walk per report: the statements that use it twice share its CTE)."""
+        if self._walk is None:
+            self._walk = self._scenario_walk()
+        return self._walk
+
+    def _scenario_walk(self) -> Any:
+        trial, parent, probe = TRIALS, TRIALS.alias("parent"), TRIALS.alias("probe")
+        walk = (select(trial.c.id.label("trial"), trial.c.id.label("node"), trial.c.parent_id.label("parent"),
+                       literal_column("0", Integer).label("depth"))
+                .where(*self._where(trial)).cte("walk", recursive=True))
+        walk = walk.union_all(
+            select(walk.c.trial, parent.c.id, parent.c.parent_id, walk.c.depth + 1)
+            .select_from(walk.join(parent, parent.c.id == walk.c.parent))
+            .where(walk.c.depth < MAX_CHAIN, *self._where(parent)))
+        parent_selected = select(probe.c.id).where(probe.c.id == walk.c.parent, *self._where(probe)).exists()
+        return (select(walk.c.trial, func.coalesce(walk.c.parent, walk.c.node).label("scenario"))
+                .where(or_(walk.c.parent.is_(None), ~parent_selected)).subquery("scenarios"))
+
+    def _classified(self, conn: Any, name: str = "classified") -> Any:
+        """One row per selected trial: its configuration, scenario, classification and what the tables sum."""
+        t = TRIALS
+        defaults = self._default_instructions(conn)
+        short = func.substr(t.c.prompt_sha256, 1, 8)
+        default_instruction_used = or_(t.c.instruction == "", *(
+            and_(t.c.task == task, t.c.instruction == text) for task, text in sorted(defaults.items()) if text is not None))
+        prompt_label = case((default_instruction_used, short), else_=short + "+" + func.substr(t.c.instruction_sha256, 1, 6))
+        source: Any = t
+        verdict: Any = literal(None, String)
+        final: Any = t.c.classification
+        verdicts = self._verdicts()
+        if verdicts is not None:
+            source = source.outerjoin(verdicts, verdicts.c.trial_id == t.c.id)
+            verdict = verdicts.c.verdict
+            # failure.classify: a reviewer reclassifies a failure, never a checked success or an endpoint failure.
+            final = case((and_(verdict.in_(("planning", "execution")),
+                               t.c.classification.not_in(("success", "infrastructure"))), verdict),
+                         (verdict == "excluded", "excluded"), else_=t.c.classification)
+        if self._chains_are_shallow(conn):
+            scenario: Any = func.coalesce(t.c.parent_id, t.c.id)
+        else:
+            scenarios = self._scenarios()
+            source = source.join(scenarios, scenarios.c.trial == t.c.id)
+            scenario = scenarios.c.scenario
+        columns = [
+            t.c.id, t.c.started_at, t.c.parent_id, t.c.task, t.c.seed, t.c.variant, t.c.model, t.c.perception,
+            t.c.prompt_sha256, t.c.instruction, t.c.scripted, t.c.outcome,
+            self._model_label(t.c).label("model_label"), prompt_label.label("prompt_label"),
+            func.coalesce(t.c.variant, "–").label("variant_label"),
+            t.c.classification.label("automatic"), t.c.classification_rule.label("rule"), final.label("final"),
+            verdict.label("verdict"),
+            # ClassifiedTrial.excluded_because: the derived cause unless a reviewer changed the classification.
+            case((final == t.c.classification, t.c.exclusion_cause), else_="reviewer").label("cause"),
+            t.c.planning_steps, t.c.llm_calls, (t.c.prompt_tokens + t.c.completion_tokens).label("tokens"),
+            t.c.llm_latency_s, t.c.wall_time_s, t.c.errors,
+            or_(t.c.errors >= ERROR_LIMIT, self._contains(t.c.reason, "error limit of")).label("error_limit"),
+            scenario.label("scenario"),
+        ]
+        return select(*columns).select_from(source).where(*self._where(t)).subquery(name)
+
+    def _later_in_scenario(self, conn: Any, partition: Callable[[Any], list[Any]], coarse: Callable[[Any], list[Any]]) -> Any:
+        """Ids of the selected trials that are not the earliest of their scenario among the trials with the
+        same ``partition`` values (a function of a trial's classified columns): a ROW_NUMBER window, run
+        only over the scenarios where two such trials meet. With shallow chains two trials share a
+        scenario only as parent and replay or as replays of one parent: a join and a GROUP BY on
+        parent_id find those with equal ``coarse`` values (of a trial's index columns; equal at least
+        when the partition values are). Otherwise every scenario is a candidate."""
+        classified = self._classified(conn, "candidate_trials")
+        c = classified.c
+        conditions = [c.scenario.is_not(None)]
+        if self._chains_are_shallow(conn):
+            one, other = TRIALS.alias("one"), TRIALS.alias("other")
+            with_parent = (select(one.c.parent_id).select_from(one.join(other, other.c.id == one.c.parent_id))
+                           .where(*self._where(one), *self._where(other),
+                                  *(x == y for x, y in zip(coarse(one.c), coarse(other.c)))))
+            key = coarse(one.c)
+            siblings = (select(one.c.parent_id).where(one.c.parent_id.is_not(None), *self._where(one),
+                                                      *(value.is_not(None) for value in key))
+                        .group_by(one.c.parent_id, *key).having(func.count() > 1))
+            conditions = [c.scenario.in_(union(with_parent, siblings))]
+        rank = func.row_number().over(partition_by=[*partition(c), c.scenario], order_by=self._oldest_first(c))
+        ranked = select(c.id, rank.label("rank")).where(*conditions).subquery("ranked")
+        return select(ranked.c.id).where(ranked.c.rank > 1)
+
+    def _kept(self, conn: Any) -> Any:
+        """The classified trials with ``kept``: false for a repeat of a scenario already counted in its configuration."""
+        classified = self._classified(conn)
+        c = classified.c
+        def coarse(t: Any) -> list[Any]:  # the configuration but the prompt label (which needs more work)
+            return [t.task, self._model_label(t), t.perception, func.coalesce(t.variant, "–")]
+
+        later = self._later_in_scenario(conn, lambda t: [t[name] for name in CONFIGURATION], coarse).subquery("later")
+        # A join, not IN: every aggregate that asks "kept?" reads one column instead of repeating the subquery.
+        return (select(*c, case((later.c.id.is_(None), 1), else_=0).label("kept"))
+                .select_from(classified.outerjoin(later, later.c.id == c.id)).subquery("kept"))
+
+    # ---------------------------------------------------------------- the tables' counts
+    def trial_count(self) -> int:
+        with self._connect() as conn:
+            return int(conn.execute(select(func.count()).select_from(TRIALS).where(*self._where(TRIALS))).scalar() or 0)
+
+    def configurations(self, row: tuple[str, ...] = CONFIGURATION, taxonomy: bool = False) -> ConfigurationCounts:
+        """Counts per configuration, the median wall time per table ``row`` (columns of the classified
+        trials), and the latest trial of each prompt label (the prompt legend)."""
+        with self._connect() as conn:
+            kept_trials = self._kept(conn)
+            k = kept_trials.c
+            kept = k.kept == 1
+            counted = and_(kept, k.final.not_in(NOT_COUNTED))
+            configuration = [k[name] for name in CONFIGURATION]
+            statement = select(
+                *configuration, func.count().label("all_trials"), _count_if(kept).label("trials"),
+                _count_if(counted).label("n"), _count_if(and_(counted, k.final == "success")).label("successes"),
+                _count_if(and_(counted, k.final == "planning")).label("planning"),
+                _count_if(and_(counted, k.final == "execution")).label("execution"),
+                _count_if(and_(counted, k.final == "handed_back")).label("handed_back"),
+                func.min(case((counted, k.planning_steps))).label("steps_min"),
+                func.max(case((counted, k.planning_steps))).label("steps_max"),
+                _sum_if(counted, k.llm_calls).label("llm_calls"), _sum_if(counted, k.tokens).label("tokens"),
+                _sum_if(counted, k.llm_latency_s, 0.0).label("latency_s"),
+                _count_if(and_(kept, k.verdict.is_not(None))).label("reviewed"),
+                _sum_if(counted, k.errors).label("errors"), _count_if(and_(counted, k.error_limit)).label("error_limit"),
+                self._median(case((counted, k.wall_time_s))).label("wall_median_s"),
+                self._latest_key(k).label("latest_prompt"),
+            ).group_by(*configuration)
+            groups: dict[tuple[str, ...], GroupCounts] = {}
+            latest: dict[str, str] = {}  # prompt label -> latest key
+            repeats = everything = 0
+            for found in conn.execute(statement).mappings():
+                key = tuple(found[name] for name in CONFIGURATION)
+                groups[key] = GroupCounts(**{name: found[name] for name in (
+                    "trials", "n", "successes", "planning", "execution", "handed_back", "steps_min", "steps_max",
+                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit", "wall_median_s")})
+                repeats += found["all_trials"] - found["trials"]
+                everything += found["all_trials"]
+                label = key[CONFIGURATION.index("prompt_label")]
+                if label not in latest or found["latest_prompt"] > latest[label]:
+                    latest[label] = found["latest_prompt"]
+            # Trials left out of the counts (few): why, per configuration.
+            causes = (select(*configuration, k.cause, func.count().label("trials"))
+                      .where(kept, k.final.in_(NOT_COUNTED)).group_by(*configuration, k.cause))
+            for found in conn.execute(causes):
+                groups[tuple(found[:5])].excluded_causes[found[5]] += found[6]
+            if tuple(row) == CONFIGURATION:
+                row_medians = {key: group.wall_median_s for key, group in groups.items()}
+            else:
+                by_row = select(*(k[name] for name in row), self._median(case((counted, k.wall_time_s)))).group_by(
+                    *(k[name] for name in row))
+                row_medians = {tuple(found[:-1]): found[-1] for found in conn.execute(by_row)}
+            if taxonomy:
+                for key, counter in self._taxonomy(conn, kept_trials).items():
+                    groups[key].taxonomy.update(counter)
+            ids = {key.split("\x01", 1)[1]: label for label, key in latest.items()}
+            found_prompts = conn.execute(select(TRIALS.c.id, TRIALS.c.prompt_sha256, TRIALS.c.instruction)
+                                         .where(TRIALS.c.id.in_(sorted(ids)))).all() if ids else []
+        prompts = {ids[trial_id]: {"template_sha256": sha, "instruction": instruction} for trial_id, sha, instruction in found_prompts}
+        return ConfigurationCounts(groups, repeats, everything, row_medians, prompts)
+
+    def _taxonomy(self, conn: Any, kept_trials: Any) -> dict[tuple[str, ...], Counter]:
+        """Error categories, verify mismatches, replans and error-limit endings of the counted trials, per configuration.
+        The database groups the recorded events by message; taxonomy.categorize names each distinct one."""
+        k, e = kept_trials.c, EVENTS.c
+        configuration = [k[name] for name in CONFIGURATION]
+        statement = (select(*configuration, e.event, e.message, e.detail, func.count().label("events"))
+                     .select_from(kept_trials.join(EVENTS, e.trial_id == k.id))
+                     .where(k.kept == 1, k.final.not_in(NOT_COUNTED), e.event.in_(COUNTED_EVENTS))
+                     .group_by(*configuration, e.event, e.message, e.detail))
+        counts: dict[tuple[str, ...], Counter] = {}
+        for found in conn.execute(statement):
+            key, (event, message, detail, events) = tuple(found[:5]), found[5:]
+            name = categorize(message or "", json.loads(detail or "{}")) if event == "error" else event
+            counts.setdefault(key, Counter())[name] += events
+        return counts
+
+    # ---------------------------------------------------------------- paired comparison
+    def trial_matching_both(self, a: Side, b: Side) -> str | None:
+        """The oldest selected trial both sides match (a comparison of such sides means nothing)."""
+        with self._connect() as conn:
+            return conn.execute(select(TRIALS.c.id).where(*self._where(TRIALS), a(TRIALS.c), b(TRIALS.c))
+                                .order_by(*self._oldest_first(TRIALS.c)).limit(1)).scalar()
+
+    def pairs(self, a: Side, b: Side) -> PairCounts:
+        """compare.py's pairing: in each scenario, the earliest trial of side A with the earliest of side B."""
+        with self._connect() as conn:
+            c = self._classified(conn).c
+            side = case((a(c), "A"), (b(c), "B"))
+            later = self._later_in_scenario(conn, lambda t: [case((a(t), "A"), (b(t), "B"))],
+                                            lambda t: [case((a(t), "A"), (b(t), "B"))])
+            sides = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
+                           case((c.scripted, 1), else_=0).label("scripted")
+                           ).where(or_(a(c), b(c)), c.id.not_in(later)).subquery("sides")
+            r = sides.c
+
+            def first(name: str, of: str) -> Any:
+                return func.max(case((r.side == of, r[name]))).label(f"{of.lower()}_{name}")
+
+            picked = [first(name, of) for of in ("A", "B") for name in ("id", "task", "seed", "variant", "final", "cause", "scripted")]
+            scenarios = select(r.scenario, *picked).group_by(r.scenario).subquery("scenario_sides")
+            s = scenarios.c
+            status = case(
+                (s.b_id.is_(None), "only_a"), (s.a_id.is_(None), "only_b"),
+                (or_(s.a_task != s.b_task, s.a_seed != s.b_seed, s.a_variant.is_distinct_from(s.b_variant)), "mismatched"),
+                (s.a_final.in_(NOT_COUNTED), "excluded_a"), (s.b_final.in_(NOT_COUNTED), "excluded_b"),
+                else_="pair")
+            paired = select(*s, status.label("status")).subquery("paired")
+            p = paired.c
+            a_won, b_won, is_pair = p.a_final == "success", p.b_final == "success", p.status == "pair"
+            cause = case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause")
+            task = case((is_pair, p.a_task)).label("task")
+            summary = select(
+                p.status, task, cause, func.count().label("scenarios"),
+                _count_if(and_(a_won, b_won)).label("both_success"),
+                _count_if(and_(~a_won, ~b_won)).label("both_failure"),
+                _count_if(and_(a_won, ~b_won)).label("a_success_b_failure"),
+                _count_if(and_(~a_won, b_won)).label("a_failure_b_success"),
+                func.min(p.a_scripted).label("a_scripted"), func.min(p.b_scripted).label("b_scripted"),
+            ).group_by(p.status, task, cause)
+            flips = (select(p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final)
+                     .where(is_pair, p.a_final != p.b_final, or_(a_won, b_won)).order_by(self._bytes(p.scenario)))
+            by_task: dict[str, dict[str, int]] = {}
+            only: Counter = Counter()
+            causes: Counter = Counter()
+            scripted = {"a": True, "b": True}
+            any_pair = False
+            for found in conn.execute(summary).mappings():
+                if found["status"] == "pair":
+                    any_pair = True
+                    by_task[found["task"]] = {k: found[k] for k in (
+                        "both_success", "both_failure", "a_success_b_failure", "a_failure_b_success")}
+                    for name in scripted:
+                        scripted[name] = scripted[name] and bool(found[f"{name}_scripted"])
+                elif found["status"].startswith("excluded"):
+                    causes[found["cause"] or "excluded"] += found["scenarios"]
+                else:
+                    only[found["status"]] += found["scenarios"]
+            flipped = [
+                {"a_id": a_id, "b_id": b_id, "task": task_name, "seed": seed, "variant": variant,
+                 "a_success": a_final == "success", "b_success": b_final == "success",
+                 "a_classification": a_final, "b_classification": b_final}
+                for a_id, b_id, task_name, seed, variant, a_final, b_final in conn.execute(flips)
+            ]
+        return PairCounts(by_task, only["only_a"], only["only_b"], only["mismatched"], causes,
+                          any_pair and scripted["a"], any_pair and scripted["b"], flipped)
+
+    # ---------------------------------------------------------------- the trials themselves
+    def trials(self, annotations: dict[str, Any]) -> list[ClassifiedTrial]:
+        """Every selected trial with its classification, oldest first (the html report's lists and plots)."""
+        with self._connect() as conn:
+            classified = self._classified(conn)
+            c, t = classified.c, TRIALS.alias("summary")
+            statement = (select(*(t.c[name] for name in SUMMARY_FIELDS), c.automatic, c.rule, c.final)
+                         .select_from(classified.join(t, t.c.id == c.id)).order_by(*self._oldest_first(c)))
+            found = conn.execute(statement).all()
+        out = []
+        for row in found:
+            summary = TrialSummary.model_validate(dict(zip(SUMMARY_FIELDS, row)))
+            automatic, rule, final = row[len(SUMMARY_FIELDS):]
+            annotation = annotations.get(summary.id)
+            out.append(ClassifiedTrial(summary, automatic, rule, final, annotation.model_dump() if annotation else None))
+        return out
+
+    def trial_entries(self, annotations: dict[str, Any]) -> list[dict[str, Any]]:
+        """The report document's "trials": one object per selected trial, oldest first, built from driver rows."""
+        with self._connect() as conn:
+            c = self._classified(conn).c
+            found = conn.execute(select(c.id, c.task, c.model_label, c.scripted, c.seed, c.variant, c.perception, c.outcome,
+                                        c.final, c.automatic, c.rule).order_by(*self._oldest_first(c))).all()
+        entries = []
+        for trial_id, task, model, scripted, seed, variant, perception, outcome, final, automatic, rule in found:
+            annotation = annotations.get(trial_id)
+            entries.append({
+                "id": trial_id, "task": task, "model": model, "scripted": bool(scripted), "seed": seed, "variant": variant,
+                "perception": perception, "outcome": outcome, "classification": final,
+                "automatic_classification": automatic, "rule": rule,
+                "annotation": annotation.model_dump() if annotation else None,
+            })
+        return entries
