@@ -6,7 +6,7 @@ The index is filled through the real index code (Index.put_trials, which derives
 as for a recorded trial) with bench/sweep.py's synthetic trials: 4 tasks x 5 models x 5 variants x
 2 perception modules, half of them replays of the other half under another model. Then, in this
 process, on SQLite and on a PostgreSQL server started in a temporary directory:
-``trial ls`` (Store.trials), Table I (report_from_store(...).tables, what the table, md, csv and
+``trial ls`` (store/listing.py, as `trial ls --format json`), Table I (report_from_store(...).tables, what the table, md, csv and
 latex formats print), the model comparison (--by model), the paired comparison (--compare gpt-4
 mixtral) and the JSON document (as_json, which lists every trial). Each figure is the median of
 ``--repeat`` runs after one warm-up run (imports, the task registry); wall and CPU seconds of this
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -42,6 +43,22 @@ def timed(function, repeat: int) -> dict[str, float]:
     return {"wall_s": round(statistics.median(wall), 3), "cpu_s": round(statistics.median(cpu), 3)}
 
 
+def listing_json(store_path: Path, index_url: str | None) -> list[str]:
+    """The listing's JSON objects, reading the index the way the CLI does (``$SUFIA_INDEX_URL``)."""
+    from sufia.store.layout import INDEX_URL_ENV
+    from sufia.store.listing import json_objects
+
+    saved = os.environ.pop(INDEX_URL_ENV, None)
+    if index_url:
+        os.environ[INDEX_URL_ENV] = index_url
+    try:
+        return json_objects(store_path, {})
+    finally:
+        os.environ.pop(INDEX_URL_ENV, None)
+        if saved is not None:
+            os.environ[INDEX_URL_ENV] = saved
+
+
 def query_times(rows: int, index_url: str | None, repeat: int) -> dict:
     from sufia.reports.report import report_from_store
 
@@ -52,7 +69,8 @@ def query_times(rows: int, index_url: str | None, repeat: int) -> dict:
         fill = time.perf_counter() - start
         out: dict = {"fill_s": round(fill, 2)}
         cases = {
-            "trial_ls": lambda: store.trials(),
+            # What `sufia trial ls --format json` runs (store/listing.py); whole processes: bench/ls.py.
+            "trial_ls_json": lambda: listing_json(store.path, index_url),
             "report_table1": lambda: report_from_store(store).tables,
             "report_by_model": lambda: report_from_store(store, by="model").tables,
             "report_compare": lambda: report_from_store(store, compare=("gpt-4", "mixtral")).tables,
