@@ -65,7 +65,7 @@ def test_plan_lists_every_cell_of_the_grid(tmp_path):
 ])
 def test_bad_sweep_file_is_exit_2_naming_the_problem(tmp_path, text, expected):
     (tmp_path / "bad.toml").write_text(text)
-    for args in (("plan",), ("run", "--store", str(tmp_path / "store"))):
+    for args in (("plan",), ("status", "--store", str(tmp_path / "store")), ("run", "--store", str(tmp_path / "store"))):
         done = _sufia("sweep", args[0], "bad.toml", *args[1:], cwd=tmp_path)
         assert done.returncode == 2 and expected in done.stderr and "Traceback" not in done.stderr, done.stderr
     assert not (tmp_path / "store").exists()  # nothing recorded
@@ -77,6 +77,9 @@ def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
                                         .replace("seeds = [0, 1]", "seeds = [0, 1, 2]"))
     store_path = tmp_path / "store"
     plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
+    before = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert before.returncode == 1, before.stderr  # nothing run yet; status runs nothing and creates no store
+    assert json.loads(before.stdout)["states"] == {"not run": len(plan["cells"])} and not store_path.exists()
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
                                 "--format", "json", "--workers", "2"], cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
@@ -174,6 +177,9 @@ def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
     (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]'))
     store_path = tmp_path / "store"
     plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
+    before = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert before.returncode == 1, before.stderr  # nothing run yet; status runs nothing and creates no store
+    assert json.loads(before.stdout)["states"] == {"not run": len(plan["cells"])} and not store_path.exists()
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
                                 "--format", "json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
@@ -192,7 +198,18 @@ def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
     assert process.returncode == 130, stderr
     assert "Traceback" not in stderr, stderr
     assert sum(_complete_per_cell(store_path, plan["id"])[0].values()) < len(plan["cells"])
+    cut = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert cut.returncode == 1, cut.stderr
+    cut_states = json.loads(cut.stdout)["states"]
+    assert "complete" not in cut_states or cut_states["complete"] < len(plan["cells"])
+    assert set(cut_states) - {"complete", "not run"}, cut_states  # the cut trial shows, as interrupted or incomplete
 
     resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     assert _complete_per_cell(store_path, plan["id"])[0] == Counter({c["key"]: 1 for c in plan["cells"]})
+    after = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert after.returncode == 0, after.stderr
+    status = json.loads(after.stdout)
+    assert status["complete"] == status["count"] == len(plan["cells"]) and status["states"] == {"complete": len(plan["cells"])}
+    ran = {r["cell"]: r["trial_id"] for r in json.loads(resumed.stdout)["results"]}
+    assert {c["cell"]: c["trial_id"] for c in status["cells"]} == ran

@@ -3,6 +3,7 @@
 Exit codes of `sweep run`: 0 every planned cell has a complete trial; 1 some cell has none (its trial
 ended by the infrastructure, crashed, or its worker died; or the disk/index failed): run the same
 command again to run just those; 2 bad sweep file or options (nothing run); 130 interrupted.
+`sweep status` runs nothing: 0 every planned cell is complete, 1 some is not, 2 bad sweep file.
 """
 
 from __future__ import annotations
@@ -48,6 +49,33 @@ def plan_command(sweep_file: Path = SWEEP_FILE, index: str | None = INDEX_OPTION
         table.add_row(c.key, c.task, c.variant or "-", str(c.seed), c.model or "as recorded", c.perception or "as recorded",
                       (c.prompt_sha256 or "")[:12] or "task's", str(len(c.perturbations)), str(c.repeat))
     console.print(table)
+
+
+@sweep_app.command("status")
+def status_command(sweep_file: Path = SWEEP_FILE, index: str | None = INDEX_OPTION, store: Path | None = STORE_OPTION,
+                   format: OutputFormat = FORMAT_OPTION) -> None:
+    """Where each planned cell of a sweep stands in the store, running nothing; exit 1 while some cell is not complete."""
+    from sufia.sweep.execute import sweep_status
+    from sufia.sweep.plan import load_plan
+
+    opened = _existing_store(store, index)
+    plan = load_plan(sweep_file, opened)
+    status = sweep_status(plan, opened.index if opened is not None else None)
+    if format == OutputFormat.json:
+        print_json(status)
+    else:
+        from rich.table import Table
+
+        table = Table(title=f"sweep {plan.id}: {status['complete']}/{status['count']} cells complete")
+        for column in ("cell", "task", "variant", "seed", "model", "perception", "state", "attempts", "trial"):
+            table.add_column(column, no_wrap=column in ("cell", "trial"))
+        for c in status["cells"]:
+            table.add_row(c["cell"], c["task"], c["variant"] or "-", str(c["seed"]), c["model"] or "as recorded",
+                          c["perception"] or "as recorded", c["state"], str(c["attempts"]), c["trial_id"] or "-")
+        console.print(table)
+        console.print(", ".join(f"{state} {n}" for state, n in sorted(status["states"].items())), highlight=False)
+    if status["complete"] < status["count"]:
+        raise typer.Exit(1)
 
 
 @sweep_app.command("run")

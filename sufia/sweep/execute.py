@@ -38,6 +38,38 @@ def complete_cells(index, sweep_id: str) -> dict[str, str]:
     return done
 
 
+NOT_RUN = "not run"
+
+
+def sweep_status(plan: SweepPlan, index) -> dict[str, Any]:
+    """Where each planned cell stands, from the index alone (nothing is run): ``complete`` with the
+    trial that completed it, else the outcome of its latest attempt (error, interrupted, an
+    incomplete file's status), else ``not run``. ``index`` None: a store that does not exist yet."""
+    attempts: dict[str, list[dict[str, Any]]] = {}
+    for row in index.sweep_cells(plan.id) if index is not None else []:
+        attempts.setdefault(row["cell_key"], []).append(row)
+    cells = []
+    for cell in plan.cells:
+        rows = attempts.get(cell.key, [])
+        done = next((r for r in rows if r["status"] in COMPLETE_STATUSES and r["outcome"] in COMPLETE_OUTCOMES), None)
+        latest = done or (rows[-1] if rows else None)
+        if done is not None:
+            state = "complete"
+        elif latest is None:
+            state = NOT_RUN
+        else:
+            state = latest["outcome"] if latest["status"] in COMPLETE_STATUSES and latest["outcome"] else latest["status"]
+        cells.append({"cell": cell.key, "task": cell.task, "variant": cell.variant, "seed": cell.seed, "model": cell.model,
+                      "perception": cell.perception, "repeat": cell.repeat, "state": state,
+                      "outcome": latest["outcome"] if latest else None, "trial_id": latest["id"] if latest else None,
+                      "attempts": len(rows)})
+    counts: dict[str, int] = {}
+    for entry in cells:
+        counts[entry["state"]] = counts.get(entry["state"], 0) + 1
+    return {"sweep": {"id": plan.id, "name": plan.name}, "count": len(plan.cells), "complete": counts.get("complete", 0),
+            "states": counts, "cells": cells}
+
+
 def cell_result(cell: Cell, summary: Any = None, *, trial: dict[str, Any] | None = None, outcome: str | None = None,
                 reason: str | None = None, already: bool = False) -> dict[str, Any]:
     """One line of the sweep's results: the cell and what its trial came to."""
