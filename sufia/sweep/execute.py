@@ -48,24 +48,24 @@ def sweep_status(plan: SweepPlan, index) -> dict[str, Any]:
     attempts: dict[str, list[dict[str, Any]]] = {}
     for row in index.sweep_cells(plan.id) if index is not None else []:
         attempts.setdefault(row["cell_key"], []).append(row)
-    cells = []
+    cells: list[dict[str, Any]] = []
+    counts: dict[str, int] = {}
     for cell in plan.cells:
         rows = attempts.get(cell.key, [])
         done = next((r for r in rows if r["status"] in COMPLETE_STATUSES and r["outcome"] in COMPLETE_OUTCOMES), None)
         latest = done or (rows[-1] if rows else None)
+        state: str
         if done is not None:
             state = "complete"
         elif latest is None:
             state = NOT_RUN
         else:
             state = latest["outcome"] if latest["status"] in COMPLETE_STATUSES and latest["outcome"] else latest["status"]
+        counts[state] = counts.get(state, 0) + 1
         cells.append({"cell": cell.key, "task": cell.task, "variant": cell.variant, "seed": cell.seed, "model": cell.model,
                       "perception": cell.perception, "repeat": cell.repeat, "state": state,
                       "outcome": latest["outcome"] if latest else None, "trial_id": latest["id"] if latest else None,
                       "attempts": len(rows)})
-    counts: dict[str, int] = {}
-    for entry in cells:
-        counts[entry["state"]] = counts.get(entry["state"], 0) + 1
     return {"sweep": {"id": plan.id, "name": plan.name}, "count": len(plan.cells), "complete": counts.get("complete", 0),
             "states": counts, "cells": cells}
 
