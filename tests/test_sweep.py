@@ -200,9 +200,8 @@ def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
     assert sum(_complete_per_cell(store_path, plan["id"])[0].values()) < len(plan["cells"])
     cut = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
     assert cut.returncode == 1, cut.stderr
-    cut_states = json.loads(cut.stdout)["states"]
-    assert "complete" not in cut_states or cut_states["complete"] < len(plan["cells"])
-    assert set(cut_states) - {"complete", "not run"}, cut_states  # the cut trial shows, as interrupted or incomplete
+    cut_status = json.loads(cut.stdout)
+    assert cut_status["complete"] < cut_status["count"] == len(plan["cells"]), cut_status
 
     resumed = _sufia("sweep", "run", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
