@@ -37,6 +37,15 @@ def _complete_per_cell(store_path, sweep_id):
     return Counter(r["cell_key"] for r in rows if r["status"] == "complete" and r["outcome"] == "success"), rows
 
 
+def _plan_with_nothing_run(tmp_path, store_path):
+    """lift.toml's plan, after checking that `sweep status` sees no cell run and creates no store."""
+    plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
+    before = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
+    assert before.returncode == 1, before.stderr
+    assert json.loads(before.stdout)["states"] == {"not run": len(plan["cells"])} and not store_path.exists()
+    return plan
+
+
 def test_plan_lists_every_cell_of_the_grid(tmp_path):
     (tmp_path / "lift.toml").write_text(LIFT_GRID)
     done = _sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path)
@@ -76,10 +85,7 @@ def test_sweep_killed_with_sigkill_resumes_with_each_cell_once(tmp_path):
     (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]')
                                         .replace("seeds = [0, 1]", "seeds = [0, 1, 2]"))
     store_path = tmp_path / "store"
-    plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
-    before = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
-    assert before.returncode == 1, before.stderr  # nothing run yet; status runs nothing and creates no store
-    assert json.loads(before.stdout)["states"] == {"not run": len(plan["cells"])} and not store_path.exists()
+    plan = _plan_with_nothing_run(tmp_path, store_path)
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
                                 "--format", "json", "--workers", "2"], cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
@@ -176,10 +182,7 @@ def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
     # incomplete, and the same command run again completes every planned cell exactly once.
     (tmp_path / "lift.toml").write_text(LIFT_GRID.replace('variants = ["N1", "N2"]', 'variants = ["N1"]'))
     store_path = tmp_path / "store"
-    plan = json.loads(_sufia("sweep", "plan", "lift.toml", "--format", "json", cwd=tmp_path).stdout)
-    before = _sufia("sweep", "status", "lift.toml", "--store", str(store_path), "--format", "json", cwd=tmp_path)
-    assert before.returncode == 1, before.stderr  # nothing run yet; status runs nothing and creates no store
-    assert json.loads(before.stdout)["states"] == {"not run": len(plan["cells"])} and not store_path.exists()
+    plan = _plan_with_nothing_run(tmp_path, store_path)
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
                                 "--format", "json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
