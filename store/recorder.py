@@ -27,7 +27,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
 from sufia.records import sim_time_ns as records_sim_time_ns
@@ -37,6 +37,7 @@ from sufia.store.codecs import ChannelSpec, encode, record_sim_time, ros_channel
 from sufia.store.errors import RecorderError, StoreIOError, TrialExists
 from sufia.store.file_seal import CHAIN_V2, AttachmentDigest, attachment_digest, seal
 from sufia.store.ledger import trial_entry
+from sufia.store.mcap_writer import TrialWriter
 from sufia.store.reader import INTEGRITY_METADATA
 from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, clock_metadata, epoch_ns, optical_frame
 from sufia.store.summarize import SummaryBuilder
@@ -106,7 +107,7 @@ class TrialRecorder:
         self.flush_every_ns = sim_time_ns(flush_every_sim_s)
         self.bytes_written = 0
         self._file: BinaryIO | None = None
-        self._writer: Writer | None = None
+        self._writer: TrialWriter | None = None
         self._channels: dict[ChannelSpec, int] = {}
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._chain = HashChain(header.trial_id)
@@ -135,7 +136,7 @@ class TrialRecorder:
             raise StoreIOError(self.path, exc) from exc
         self._started = time.monotonic()
         try:
-            self._writer = Writer(file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+            self._writer = TrialWriter(file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
             self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
             for name, data in self.attachments.items():
                 media_type = MEDIA_TYPES.get(Path(name).suffix, "application/octet-stream")
@@ -305,7 +306,7 @@ class TrialRecorder:
         except Exception:  # noqa: BLE001 - the index may be on the same full disk; the file stays for reindex
             log.debug("could not index incomplete trial %s", self.trial_id, exc_info=True)
 
-    def _open_writer(self) -> Writer:
+    def _open_writer(self) -> TrialWriter:
         if self._writer is None:  # emit() says why to its caller; this guards the internal writes
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
         return self._writer

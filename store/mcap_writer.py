@@ -1,0 +1,117 @@
+"""TrialWriter: mcap's Writer with its two per-message costs made cheap, writing the same bytes.
+
+mcap's ``add_message`` builds a Message dataclass and writes it through five small ``struct.pack``
+calls, and each chunk is compressed by ``zstandard.compress``, which sets up a fresh compression
+context (most of the cost for the recorder's small chunks). Here a message is one ``struct.pack`` of
+its fixed fields into the chunk buffer, and one ZstdCompressor at mcap's level is reused. The file
+is byte for byte what ``mcap.writer.Writer`` writes (tests/test_store_mcap_writer.py compares them).
+
+It reaches into the Writer's private state (name-mangled ``_Writer__*``), so the mcap version is
+pinned to the 1.x line whose layout this mirrors; on any other layout it falls back to the base
+class's methods (``fast`` is False).
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from itertools import chain
+from typing import Any
+
+from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.writer import CompressionType, IndexType, Writer
+
+try:
+    import zstandard
+except ImportError:  # pragma: no cover - mcap itself then refuses ZSTD
+    zstandard = None  # type: ignore[assignment]
+
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_INDEX_OPCODE = 0x07
+_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, byte length of the entries
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log_time, publish_time
+_MESSAGE_FIXED = 2 + 4 + 8 + 8
+ZSTD_LEVEL = 3  # zstandard.compress's default, which mcap's Writer uses
+_PRIVATE = ("_Writer__statistics", "_Writer__chunk_builder", "_Writer__chunk_size", "_Writer__compression",
+            "_Writer__enable_crcs", "_Writer__index_types", "_Writer__record_builder", "_Writer__stream",
+            "_Writer__chunk_indices")
+
+
+class TrialWriter(Writer):
+    def __init__(self, output: Any, *, chunk_size: int, compression: CompressionType = CompressionType.ZSTD) -> None:
+        super().__init__(output, chunk_size=chunk_size, compression=compression)
+        builder = getattr(self, "_Writer__chunk_builder", None)
+        self.fast = (all(hasattr(self, name) for name in _PRIVATE) and builder is not None
+                     and hasattr(getattr(builder, "record_writer", None), "_buffer")
+                     and compression in (CompressionType.ZSTD, CompressionType.NONE)
+                     and (compression != CompressionType.ZSTD or zstandard is not None))
+        self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL) if zstandard is not None else None
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if not self.fast:
+            super().add_message(channel_id, log_time, data, publish_time, sequence)
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        buffer = chunk.record_writer._buffer
+        offset = buffer.tell()
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, offset))
+        chunk.num_messages += 1
+        buffer.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
+                                        publish_time))
+        buffer.write(data)
+        if buffer.tell() > self._Writer__chunk_size:  # type: ignore[attr-defined]
+            self._Writer__finalize_chunk()
+
+    def _Writer__finalize_chunk(self) -> None:
+        """mcap's __finalize_chunk (1.x), with the reused compressor."""
+        if not self.fast:
+            Writer._Writer__finalize_chunk(self)  # type: ignore[attr-defined]
+            return
+        builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        if not builder or builder.num_messages == 0:
+            return
+        self._Writer__statistics.chunk_count += 1  # type: ignore[attr-defined]
+        chunk_data = builder.end()
+        if self._Writer__compression == CompressionType.ZSTD:  # type: ignore[attr-defined]
+            compression, compressed = "zstd", self._compressor.compress(chunk_data)  # type: ignore[union-attr]
+        else:
+            compression, compressed = "", chunk_data
+        chunk_record = Chunk(compression=compression, data=compressed, message_start_time=builder.message_start_time,
+                      message_end_time=builder.message_end_time,
+                      uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,  # type: ignore[attr-defined]
+                      uncompressed_size=len(chunk_data))
+        records, stream = self._Writer__record_builder, self._Writer__stream  # type: ignore[attr-defined]
+        self._Writer__flush()  # type: ignore[attr-defined]
+        chunk_start_offset = stream.tell()
+        chunk_record.write(records)
+        chunk_index = ChunkIndex(message_start_time=chunk_record.message_start_time,
+                                 message_end_time=chunk_record.message_end_time,
+                                 chunk_start_offset=chunk_start_offset, chunk_length=records.count,
+                                 message_index_offsets={}, message_index_length=0, compression=chunk_record.compression,
+                                 compressed_size=len(compressed), uncompressed_size=chunk_record.uncompressed_size)
+        self._Writer__flush()  # type: ignore[attr-defined]
+        message_index_start_offset = stream.tell()
+        if self._Writer__index_types & IndexType.MESSAGE:  # type: ignore[attr-defined]
+            for channel_id, index in builder.message_indices.items():
+                chunk_index.message_index_offsets[channel_id] = message_index_start_offset + records.count
+                entries = index.records  # MessageIndex.write, in two writes
+                records.write(_INDEX_HEAD.pack(_MESSAGE_INDEX_OPCODE, 6 + 16 * len(entries), channel_id, 16 * len(entries)))
+                records.write(struct.pack(f"<{2 * len(entries)}Q", *chain.from_iterable(entries)))
+        chunk_index.message_index_length = records.count
+        self._Writer__flush()  # type: ignore[attr-defined]
+        self._Writer__chunk_indices.append(chunk_index)  # type: ignore[attr-defined]
+        builder.reset()
