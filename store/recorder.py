@@ -23,7 +23,6 @@ import logging
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
@@ -44,26 +43,12 @@ from sufia.store.summarize import SummaryBuilder
 from sufia.store.summary import TrialSummary
 from sufia.store.video import COMPRESSED_IMAGE, VIDEO_TOPIC, compressed_image
 from sufia.store.viewer import ViewerChannels
+from sufia.store.write_queue import WriteQueue
 
 if TYPE_CHECKING:
     from sufia.store.store import Store
 
 log = logging.getLogger(__name__)
-PARALLEL_HASH_BYTES = 256 * 1024
-_hasher: tuple[int, ThreadPoolExecutor] | None = None
-
-
-def _hashing_thread() -> ThreadPoolExecutor:
-    """One hashing thread per process (a forked child inherits the executor but not its thread)."""
-    global _hasher
-    if _hasher is None or _hasher[0] != os.getpid():
-        _hasher = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="sufia-chain-hash"))
-    return _hasher[1]
-
-
-def _sha256(data: bytes) -> bytes:
-    return hashlib.sha256(data).digest()
-
 DEFAULT_CHUNK_SIZE = 512 * 1024
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
@@ -89,7 +74,7 @@ def file_sha256(path: Path) -> str:
 
 class TrialRecorder:
     def __init__(self, store: Store, header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5):
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5, writer_thread: bool = True):
         if not isinstance(header, TrialHeader):
             raise RecorderError(f"recorder needs a TrialHeader, got {type(header).__name__}")
         attachments = dict(attachments or {})
@@ -122,6 +107,8 @@ class TrialRecorder:
         self._last_flush_ns = 0
         self._summary: TrialSummary | None = None
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
+        self.writer_thread = writer_thread
+        self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
 
     # ------------------------------------------------------------ life cycle
     def __enter__(self) -> TrialRecorder:
@@ -149,6 +136,8 @@ class TrialRecorder:
             self._flush()  # header and attachments reach the disk before anything else happens
             self.store.index.put_trial(self._builder.summary("incomplete", None),
                                        **self._builder.index_kwargs(None, 0, with_children=False))
+            if self.writer_thread:
+                self._queue = WriteQueue(f"sufia-record-{self.trial_id}")
         except OSError as exc:
             self._close_file()
             self._index_incomplete()
@@ -206,47 +195,81 @@ class TrialRecorder:
                 raise self._io_error
             try:
                 self._write(record)
-                if isinstance(record, FLUSH_AFTER) or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
+                flush = isinstance(record, FLUSH_AFTER)
+                if flush or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
                     self._flush()
+                    if flush:  # an LLM turn, code block or event is in the file when emit returns, as before
+                        self._sync()
             except OSError as exc:
                 raise self._disk_failed(exc) from exc
 
+    # The caller's thread encodes (so a record that cannot be written fails its own emit) and keeps the
+    # clock, the flush points and the summary; the writer thread (self._queue) runs the rest in order.
     def _write(self, record: Any) -> None:
         sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
         log_time = self.epoch_ns + sim_ns
         try:
             messages = list(encode(record, log_time))  # all parts first: a record is written whole or not at all
-            messages += self._viewer.messages(record, log_time)
         except RecorderError:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
-        # Large payloads (images) are hashed on a helper thread while mcap compresses: both release the GIL.
-        hasher = _hashing_thread() if any(len(data) >= PARALLEL_HASH_BYTES for _, data in messages) else None
-        digests = [hasher.submit(_sha256, data) if hasher is not None and len(data) >= PARALLEL_HASH_BYTES else None
-                   for _, data in messages]
-        writer = self._open_writer()
-        for (spec, data), digest in zip(messages, digests, strict=True):
-            writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time,
-                                     sequence=self._sequence)
-            if digest is None:
-                self._chain.update(spec.topic, log_time, data)
-            else:
-                self._chain.update_digest(spec.topic, log_time, digest.result())
-            self._sequence += 1
-            self.bytes_written += len(data)
+        self._submit(self._write_record, record, messages, log_time, nbytes=sum(len(data) for _, data in messages))
         self._last_log_time = sim_ns
         self._builder.add(record, sim_ns)
+
+    def _write_record(self, record: Any, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
+        """A record's messages, then the viewer messages derived from it (writer thread)."""
+        try:
+            viewer = list(self._viewer.messages(record, log_time))
+        except Exception:  # noqa: BLE001 - a viewer-only channel never stops a recording
+            log.exception("no viewer messages for %s of trial %s", type(record).__name__, self.trial_id)
+            viewer = []
+        self._write_messages(messages + viewer, log_time)
+
+    def _write_messages(self, messages: Any, log_time: int) -> None:
+        writer = self._open_writer()
+        chain, channel_id = self._chain, self._channel_id
+        for spec, data in messages:
+            writer.add_message(channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
+            chain.update(spec.topic, log_time, data)
+            self._sequence += 1
+            self.bytes_written += len(data)
 
     def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
         log_time = self.epoch_ns + self._last_log_time if log_time is None else log_time
         self._last_log_time = log_time - self.epoch_ns
-        writer = self._open_writer()
-        for spec, data in messages:
-            writer.add_message(self._channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
-            self._chain.update(spec.topic, log_time, data)
-            self._sequence += 1
-            self.bytes_written += len(data)
+        self._submit(self._write_messages, list(messages), log_time)
+
+    def _submit(self, task: Any, *args: Any, nbytes: int = 0) -> None:
+        """Run a write on the writer thread, or here when there is none (before it starts, after it stops)."""
+        if self._queue is None:
+            task(*args)
+            return
+        try:
+            self._queue.submit(task, *args, nbytes=nbytes)
+        except BaseException as exc:
+            raise self._writer_failed(exc) from exc
+
+    def _sync(self) -> None:
+        """Wait for the writer thread; an error it met is raised here, as it would have been inline."""
+        if self._queue is not None:
+            try:
+                self._queue.sync()
+            except BaseException as exc:
+                raise self._writer_failed(exc) from exc
+
+    def _writer_failed(self, exc: BaseException) -> BaseException:
+        if isinstance(exc, OSError):
+            return self._disk_failed(exc)
+        if isinstance(exc, RecorderError):
+            return exc
+        return RecorderError(f"writing trial {self.trial_id!r} failed: {type(exc).__name__}: {exc}")
+
+    def _stop_writer_thread(self) -> None:
+        queue, self._queue = self._queue, None
+        if queue is not None:
+            queue.close()
 
     def write_ros_message(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, msgdef: str) -> None:
         """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""
@@ -254,10 +277,7 @@ class TrialRecorder:
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
         log_time = max(int(log_time_ns), self._last_log_time)
         spec = ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", "")
-        self._writer.add_message(self._channel_id(spec), log_time, cdr, publish_time=log_time, sequence=self._sequence)
-        self._chain.update(topic, log_time, cdr)
-        self._sequence += 1
-        self.bytes_written += len(cdr)
+        self._submit(self._write_messages, [(spec, cdr)], log_time, nbytes=len(cdr))
         self._last_log_time = log_time
         self._builder.add(None, log_time)
         if self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
@@ -273,10 +293,14 @@ class TrialRecorder:
                 raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
             log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
             try:
-                self._write_viewer([(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"),
-                                     compressed_image(log_time, optical_frame(camera_name), fmt, data))], log_time)
+                self._last_log_time = log_time - self.epoch_ns
+                self._submit(self._write_video_frame, log_time, camera_name, fmt, data, nbytes=len(data))
             except OSError as exc:
                 raise self._disk_failed(exc) from exc
+
+    def _write_video_frame(self, log_time: int, camera_name: str, fmt: str, data: bytes) -> None:
+        self._write_messages([(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"),
+                               compressed_image(log_time, optical_frame(camera_name), fmt, data))], log_time)
 
     def _channel_id(self, spec: ChannelSpec) -> int:
         channel_id = self._channels.get(spec)
@@ -293,6 +317,7 @@ class TrialRecorder:
     def _disk_failed(self, exc: OSError) -> StoreIOError:
         """Remember the first I/O error: the trial stays 'incomplete' and every later write fails the same way."""
         self._io_error = StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete")
+        self._stop_writer_thread()
         self._writer = None
         self._close_file()
         self._index_incomplete()
@@ -312,8 +337,11 @@ class TrialRecorder:
         return self._writer
 
     def _flush(self) -> None:
-        self._open_writer().flush()
+        self._submit(self._flush_writer)
         self._last_flush_ns = self._last_log_time
+
+    def _flush_writer(self) -> None:
+        self._open_writer().flush()
 
     def _wall(self) -> float:
         return time.monotonic() - self._started
@@ -326,6 +354,8 @@ class TrialRecorder:
             if self._io_error is not None:
                 raise self._io_error
             try:
+                self._sync()
+                self._stop_writer_thread()  # the outcome, the seal and the summary are written here
                 return self._finish(outcome)
             except OSError as exc:
                 raise self._disk_failed(exc) from exc
@@ -361,6 +391,7 @@ class TrialRecorder:
         return summary
 
     def _close_file(self, raise_errors: bool = False) -> None:
+        self._stop_writer_thread()
         self._writer = None
         if self._file is None or self._file.closed:
             return
