@@ -153,42 +153,72 @@ class NullStore:
         return _NullRecorder()
 
 
-def measure_recording_overhead(run_one: Callable[[object], object], store: Store, repeats: int = 3) -> dict:
+def measure_recording_overhead(run_one: Callable[[object], object], store: Store, repeats: int = 3,
+                               inline_store: object | None = None) -> dict:
     """The same trial with recording off (NullStore) and on (the real store), as a ratio of median wall times.
 
     ``run_one(store_like)`` must run one complete, deterministic trial against ``store_like``
-    (anything with new_trial_id() and recorder(header, attachments)). Runs alternate off/on.
+    (anything with new_trial_id() and recorder(header, attachments)). Runs alternate off/on (and
+    on with the writer thread off, when ``inline_store`` is given: the same store, written inline).
     """
-    off, on, off_cpu, on_cpu = [], [], [], []
+    targets = {"off": NullStore(), "on": store}
+    if inline_store is not None:
+        targets["inline"] = inline_store
+    wall: dict[str, list[float]] = {name: [] for name in targets}
+    cpu: dict[str, list[float]] = {name: [] for name in targets}
     run_one(NullStore())  # warm-up: imports, scene compilation caches
     for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        run_one(NullStore())
-        off.append(time.perf_counter() - t0)
-        off_cpu.append(time.process_time() - c0)
-        t0, c0 = time.perf_counter(), time.process_time()
-        run_one(store)
-        on.append(time.perf_counter() - t0)
-        on_cpu.append(time.process_time() - c0)
-    return {"off_s_median": round(median(off), 3), "on_s_median": round(median(on), 3),
-            "ratio": round(median(on) / median(off), 3),
-            "cpu_ratio": round(median(on_cpu) / median(off_cpu), 3),  # process CPU: steadier on a shared machine
-            "ratio_of_fastest": round(min(on) / min(off), 3),  # less sensitive to other load on the machine
-            "target_ratio": 1.10, "repeats": repeats}
+        for name, target in targets.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            run_one(target)
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
+    off, on, off_cpu, on_cpu = wall["off"], wall["on"], cpu["off"], cpu["on"]
+    result = {"off_s_median": round(median(off), 3), "on_s_median": round(median(on), 3),
+              "ratio": round(median(on) / median(off), 3),
+              "cpu_ratio": round(median(on_cpu) / median(off_cpu), 3),  # process CPU: steadier on a shared machine
+              "ratio_of_fastest": round(min(on) / min(off), 3),  # less sensitive to other load on the machine
+              "target_ratio": 1.10, "repeats": repeats}
+    if inline_store is not None:
+        result.update(inline_s_median=round(median(wall["inline"]), 3),
+                      inline_ratio=round(median(wall["inline"]) / median(off), 3),
+                      inline_cpu_ratio=round(median(cpu["inline"]) / median(off_cpu), 3))
+    return result
+
+
+class InlineStore:
+    """The real store, its recorder writing on the caller's thread (no writer thread)."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self.new_trial_id = store.new_trial_id
+
+    def recorder(self, header, attachments=None, **options):
+        return self.store.recorder(header, attachments, writer_thread=False, **options)
+
+
+def _has_writer_thread_option() -> bool:
+    import inspect
+
+    from sufia.store.recorder import TrialRecorder
+
+    return "writer_thread" in inspect.signature(TrialRecorder).parameters
 
 
 def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0,
-                         video_rate_hz: float | None = None) -> dict | None:
+                         video_rate_hz: float | None = None, inline: bool = False) -> dict | None:
     """Recording overhead of a real reference trial (needs sufia.runner: the simulator and planner).
-    ``video_rate_hz`` None = the default endoscope video rate; 0 = no video stream."""
+    ``video_rate_hz`` None = the default endoscope video rate; 0 = no video stream. ``inline``: also
+    the recorder without its writer thread (where this checkout has the option)."""
     try:
         from sufia.runner import TrialSpec, run_trial
     except ImportError:
         return None
-    store = Store.open(root / f"overhead-{video_rate_hz}", create=True)
+    store = Store.open(root / f"overhead-{task}-{seed}-{video_rate_hz}", create=True)
     spec = TrialSpec(task=task, seed=seed) if video_rate_hz is None else TrialSpec(task=task, seed=seed,
                                                                                     video_rate_hz=video_rate_hz)
-    result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats)
+    inline_store = InlineStore(store) if inline and _has_writer_thread_option() else None
+    result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats, inline_store)
     recorded = store.trials()[-1]
     result.update(task=task, seed=seed, sim_time_s=recorded.sim_time_s, video_rate_hz=spec.video_rate_hz,
                   file_MB=round((store.path / recorded.file).stat().st_size / 1e6, 3))
@@ -196,13 +226,37 @@ def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", se
     return result
 
 
+def bench_overhead_over_seeds(root: Path, task: str, seeds: int, repeats: int, video_rate_hz: float | None) -> dict:
+    """bench_trial_overhead for seeds 0..seeds-1; the medians over seeds of each seed's ratios."""
+    runs = [bench_trial_overhead(root, repeats, task, seed, video_rate_hz, inline=True) for seed in range(seeds)]
+    found = [r for r in runs if r is not None]
+    keys = ("ratio", "cpu_ratio", "ratio_of_fastest", "inline_ratio", "inline_cpu_ratio")
+    medians = {f"{key}_median_over_seeds": round(median([r[key] for r in found]), 3)
+               for key in keys if found and all(key in r for r in found)}
+    return {"task": task, "seeds": seeds, "video_rate_hz": found[0]["video_rate_hz"] if found else video_rate_hz,
+            **medians, "per_seed": found}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and a 1,000-trial index")
+    parser.add_argument("--overhead-only", action="store_true",
+                        help="only the trial-level recording overhead, over --seeds seeds, with and without video")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds for --overhead-only")
+    parser.add_argument("--task", default="needle_lift", help="task for --overhead-only")
+    parser.add_argument("--repeats", type=int, default=3, help="off/on pairs per seed for --overhead-only")
     args = parser.parse_args()
     repeats = 2 if args.quick else 5
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
+        if args.overhead_only:
+            load = round(os.getloadavg()[0], 2)
+            overhead = {"machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": load},
+                        "without_video": bench_overhead_over_seeds(root, args.task, args.seeds, args.repeats, 0.0),
+                        "default_video": bench_overhead_over_seeds(root, args.task, args.seeds, args.repeats, None)}
+            overhead["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
+            print(json.dumps(overhead, indent=2))
+            return
         result = {
             "machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": round(os.getloadavg()[0], 2)},
             "write": bench_write(root, TYPICAL, repeats),
