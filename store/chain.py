@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 
 CHAIN_ALGORITHM = "sha256-chain-v1"
+_sha256 = hashlib.sha256
 
 
 class HashChain:
@@ -21,7 +22,11 @@ class HashChain:
         self._topics: dict[str, bytes] = {}  # topic -> its bytes and the 0 separator
 
     def update(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        self.update_digest(topic, log_time_ns, hashlib.sha256(data).digest())
+        prefix = self._topics.get(topic)
+        if prefix is None:
+            prefix = self._topics[topic] = topic.encode() + b"\0"
+        self._head = _sha256(b"".join((self._head, prefix, int(log_time_ns).to_bytes(8, "big"), _sha256(data).digest()))).digest()
+        self.count += 1
 
     def update_digest(self, topic: str, log_time_ns: int, data_sha256: bytes) -> None:
         """The same step as update(), given sha256(data) computed elsewhere (e.g. beside compression)."""

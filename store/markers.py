@@ -37,6 +37,7 @@ JAW_SIZE = (0.0016, 0.003)
 JAW_RGBA = (0.75, 0.75, 0.8, 1.0)
 _STAMP = struct.Struct("<iI")
 _POSE = struct.Struct("<7d")
+_F64 = struct.Struct("<d")
 _SENTINEL_SEC = 0x5EC0_0001
 
 
@@ -154,9 +155,8 @@ def serialize_markers(markers: list) -> bytes:
 class _Layout:
     """A whole MarkerArray whose markers keep their order and sizes: later messages patch stamps and poses."""
 
-    template: bytes
-    stamp_index: np.ndarray  # flat byte indices of every marker's (sec, nanosec)
-    pose_index: np.ndarray  # flat byte indices of every marker's 7 pose doubles
+    gaps: tuple[bytes, ...]  # the template's bytes between the patched fields, in order
+    fills: tuple[int, ...]  # what goes after each gap: -1 the stamp, else the byte offset of a pose in the pose rows
 
     @classmethod
     def of(cls, entries: list[tuple[MarkerKey, tuple]]) -> _Layout:
@@ -164,16 +164,25 @@ class _Layout:
         sentinels = [(tuple((8 * i + k + 1) * 1e-300 for k in range(7)), (_SENTINEL_SEC, i)) for i in range(len(entries))]
         template = serialize_markers([_marker(*key, pose, scale, stamp)
                                       for (key, scale), (pose, stamp) in zip(entries, sentinels)])
-        stamps = np.array([template.index(_STAMP.pack(*stamp)) for _pose, stamp in sentinels], dtype=np.intp)
-        poses = np.array([template.index(_POSE.pack(*pose)) for pose, _stamp in sentinels], dtype=np.intp)
-        return cls(template, (stamps[:, None] + np.arange(8)).ravel(), (poses[:, None] + np.arange(56)).ravel())
+        patches = sorted([(template.index(_STAMP.pack(*stamp)), _STAMP.size, -1) for _pose, stamp in sentinels]
+                         + [(template.index(_POSE.pack(*pose)), _POSE.size, _POSE.size * i)
+                            for i, (pose, _stamp) in enumerate(sentinels)])
+        gaps, start = [], 0
+        for offset, size, _fill in patches:
+            if offset < start:
+                raise ValueError("marker template fields overlap")
+            gaps.append(template[start:offset])
+            start = offset + size
+        gaps.append(template[start:])
+        return cls(tuple(gaps), tuple(fill for _offset, _size, fill in patches))
 
     def message(self, stamp: tuple[int, int], poses: np.ndarray) -> bytes:
-        out = np.frombuffer(bytearray(self.template), dtype=np.uint8)
-        n = len(self.stamp_index) // 8
-        out[self.stamp_index] = np.frombuffer(_STAMP.pack(*stamp) * n, dtype=np.uint8)  # the stamp, marker after marker
-        out[self.pose_index] = np.ascontiguousarray(poses, dtype="<f8").view(np.uint8).ravel()
-        return out.tobytes()
+        packed_stamp = _STAMP.pack(*stamp)
+        rows = np.ascontiguousarray(poses, dtype="<f8").tobytes()
+        parts: list[bytes] = [b""] * (2 * len(self.fills) + 1)
+        parts[0::2] = self.gaps
+        parts[1::2] = [packed_stamp if at < 0 else rows[at:at + 56] for at in self.fills]
+        return b"".join(parts)
 
 
 def _pose_of(world_from: np.ndarray) -> tuple:
@@ -224,6 +233,9 @@ class SceneMarkers:
                                      np.array([_quat_wxyz_of(g.offset[:3, :3]) for g in members]))
         self._tips: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
         self._layouts: dict[tuple[tuple[str, ...], tuple[str, ...]], _Layout] = {}
+        # The last rows computed per object and per arm, by their input's bytes: an object at rest (most of
+        # them, most of the time) is not computed again, and the same inputs give the same rows.
+        self._last_rows: dict[str, tuple[bytes, np.ndarray]] = {}
 
     @classmethod
     def from_scene(cls, model, attachments: dict[str, bytes]) -> SceneMarkers:
@@ -257,16 +269,30 @@ class SceneMarkers:
                             for side in (0, 1)]
             layout = self._layouts[(present, arms)] = _Layout.of(entries)
         rows = [self._static_rows]
+        last = self._last_rows
         for name in present:
-            _members, offset_p, offset_q = self._by_object[name]
             position, quat = poses[name]
-            q = _unit(quat)
-            world_p = offset_p @ _rotation(q).T + np.asarray(position)
-            world_q = offset_q @ _left_matrix(q).T  # q * offset, row by row
-            rows.append(np.concatenate([world_p, world_q[:, 1:], world_q[:, :1]], axis=1))
+            key = np.asarray(position, dtype=np.float64).tobytes() + np.asarray(quat, dtype=np.float64).tobytes()
+            kept = last.get(name)
+            if kept is None or kept[0] != key:
+                kept = last[name] = (key, self._object_rows(name, position, quat))
+            rows.append(kept[1])
         for arm in arms:
-            rows.append(self._jaw_rows(*self._tips[arm]))
+            tip, quat, jaw = self._tips[arm]
+            key = tip.tobytes() + quat.tobytes() + _F64.pack(jaw)
+            kept = last.get("\0" + arm)
+            if kept is None or kept[0] != key:
+                kept = last["\0" + arm] = (key, self._jaw_rows(tip, quat, jaw))
+            rows.append(kept[1])
         return layout.message(stamp, np.concatenate(rows))
+
+    def _object_rows(self, name: str, position: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        """Pose rows (x y z, qx qy qz qw) of an object's geoms, the object at ``position``, ``quat`` (wxyz)."""
+        _members, offset_p, offset_q = self._by_object[name]
+        q = _unit(quat)
+        world_p = offset_p @ _rotation(q).T + np.asarray(position)
+        world_q = offset_q @ _left_matrix(q).T  # q * offset, row by row
+        return np.concatenate([world_p, world_q[:, 1:], world_q[:, :1]], axis=1)
 
     @staticmethod
     def _jaw_rows(tip: np.ndarray, quat: np.ndarray, jaw: float) -> np.ndarray:

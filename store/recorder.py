@@ -94,6 +94,7 @@ class TrialRecorder:
         self._file: BinaryIO | None = None
         self._writer: TrialWriter | None = None
         self._channels: dict[ChannelSpec, int] = {}
+        self._channel_by_identity: dict[int, tuple[ChannelSpec, int]] = {}
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._chain = HashChain(header.trial_id)
         self._attachment_digests: list[AttachmentDigest] = []
@@ -183,6 +184,8 @@ class TrialRecorder:
     # ------------------------------------------------------------ writing
     def emit(self, record: Any) -> None:
         """Write one record (any type of sufia.records except TrialHeader and TrialOutcome)."""
+        if self._io_error is not None:  # every write after a failed one fails the same way
+            raise self._io_error
         if self._writer is None:
             state = "finished" if self._summary is not None else "not entered (use `with store.recorder(...) as rec`)"
             raise RecorderError(f"recorder of trial {self.trial_id!r} is {state}; cannot emit {type(record).__name__}")
@@ -229,9 +232,11 @@ class TrialRecorder:
 
     def _write_messages(self, messages: Any, log_time: int) -> None:
         writer = self._open_writer()
-        chain, channel_id = self._chain, self._channel_id
+        chain, by_identity = self._chain, self._channel_by_identity
         for spec, data in messages:
-            writer.add_message(channel_id(spec), log_time, data, publish_time=log_time, sequence=self._sequence)
+            known = by_identity.get(id(spec))  # specs are cached objects: skip hashing the dataclass (and its schema)
+            channel_id = known[1] if known is not None and known[0] is spec else self._channel_id(spec)
+            writer.add_message(channel_id, log_time, data, log_time, self._sequence)
             chain.update(spec.topic, log_time, data)
             self._sequence += 1
             self.bytes_written += len(data)
@@ -312,6 +317,7 @@ class TrialRecorder:
                 self._schemas[schema_key] = schema_id
             channel_id = self._open_writer().register_channel(spec.topic, spec.message_encoding, schema_id, spec.metadata)
             self._channels[spec] = channel_id
+        self._channel_by_identity[id(spec)] = (spec, channel_id)  # the spec is kept alive, so its id stays its own
         return channel_id
 
     def _disk_failed(self, exc: OSError) -> StoreIOError:

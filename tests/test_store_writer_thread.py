@@ -1,0 +1,159 @@
+"""The recorder's speed-ups write the same bytes: TrialWriter against mcap's Writer, the writer thread
+against writing inline, cached marker rows against fresh ones; and the writer thread keeps order,
+its bound, and the first error, which surfaces in the caller's thread."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+from mcap.writer import CompressionType, Writer
+
+from sufia.store.mcap_writer import TrialWriter
+from sufia.store.store import Store
+from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_outcome, record_stream
+from sufia.store.write_queue import WriteQueue
+
+
+def _write_mcap(writer_class, messages, chunk_size: int) -> bytes:
+    out = io.BytesIO()
+    writer = writer_class(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    writer.start(profile="sufia", library="test")
+    schema = writer.register_schema("s", "jsonschema", b"{}")
+    channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+    for n, (channel, log_time, data) in enumerate(messages):
+        writer.add_message(channels[channel], log_time, data, publish_time=log_time + 1, sequence=n)
+        if n % 37 == 36:
+            writer.flush()
+    writer.finish()
+    return out.getvalue()
+
+
+def test_trial_writer_writes_what_mcaps_writer_writes():
+    rng = np.random.default_rng(7)
+    # out-of-order times, empty and large payloads, chunks ended by size and by flush
+    messages = [(int(rng.integers(3)), int(rng.integers(10**9, 10**9 + 10**6)), rng.bytes(int(rng.integers(0, 3000))))
+                for _ in range(400)] + [(0, 5, b""), (2, 10**12, b"x" * 70_000)]
+    for chunk_size in (4096, 1 << 20):
+        reference = _write_mcap(Writer, messages, chunk_size)
+        assert _write_mcap(TrialWriter, messages, chunk_size) == reference
+    assert TrialWriter(io.BytesIO(), chunk_size=1024).fast  # the fast path is the one compared
+
+
+def _record(store: Store, trial_id: str, writer_thread: bool) -> bytes:
+    records = list(record_stream(StreamConfig(duration_s=1.5, resolution=64), seed=3))
+    with store.recorder(make_header(trial_id), {"scene.xml": SCENE_XML}, writer_thread=writer_thread) as rec:
+        for n, record in enumerate(records):
+            rec.emit(record)
+            if n % 25 == 0:
+                rec.write_video_frame(record.frame.sim_time_s if hasattr(record, "frame") else record.sim_time_s,
+                                      "endoscope", "jpeg", bytes([n % 256]) * 300)
+        rec.finish(make_outcome(records, 1.5))
+    return (store.path / store.get(trial_id).file).read_bytes()
+
+
+def test_the_writer_thread_writes_the_bytes_written_inline(tmp_path):
+    threaded = _record(Store.open(tmp_path / "a", create=True), "same", writer_thread=True)
+    inline = _record(Store.open(tmp_path / "b", create=True), "same", writer_thread=False)
+    assert hashlib.sha256(threaded).hexdigest() == hashlib.sha256(inline).hexdigest()
+
+
+def test_write_queue_runs_in_order_within_its_bound_and_keeps_the_first_error():
+    ran: list[int] = []
+    pending_seen: list[int] = []
+    queue = WriteQueue("test", max_items=4)
+
+    def slow(n: int) -> None:
+        time.sleep(0.002)
+        ran.append(n)
+
+    for n in range(30):
+        queue.submit(slow, n)
+        pending_seen.append(n + 1 - len(ran))
+    queue.sync()
+    assert ran == list(range(30)) and max(pending_seen) <= 5  # the producer waited instead of running ahead
+
+    def fail() -> None:
+        raise OSError(28, "No space left on device")
+
+    queue.submit(fail)
+    queue.submit(ran.append, 99)  # after the failure: skipped
+    with pytest.raises(OSError, match="No space left"):
+        queue.sync()
+    with pytest.raises(OSError, match="No space left"):
+        queue.submit(ran.append, 100)
+    queue.close()
+    assert 99 not in ran and 100 not in ran
+    assert not any(t.name == "test" for t in threading.enumerate())
+
+
+def test_an_io_error_on_the_writer_thread_fails_the_next_emit_and_keeps_the_trial_incomplete(tmp_path):
+    """A real write error (the file size limit, EFBIG) inside the writer thread: emit raises the trial's
+    StoreIOError naming the file, later emits raise the same, and the index lists the trial as incomplete."""
+    script = textwrap.dedent(f"""
+        import resource, signal
+        from pathlib import Path
+        from sufia.store.errors import StoreIOError
+        from sufia.store.store import Store
+        from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, record_stream
+        store = Store.open(Path({str(tmp_path / "s")!r}), create=True)
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
+        errors = []
+        try:
+            with store.recorder(make_header("big"), {{"scene.xml": SCENE_XML}}) as rec:
+                for record in record_stream(StreamConfig(duration_s=3.0, resolution=256), seed=1):
+                    try:
+                        rec.emit(record)
+                    except StoreIOError as exc:
+                        errors.append(str(exc))
+                        if len(errors) == 2:
+                            raise
+        except StoreIOError as exc:
+            print("raised:", exc)
+        print("same:", len(errors) == 2 and errors[0] == errors[1])
+        print("status:", store.get("big").status)
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = dict(line.split(": ", 1) for line in done.stdout.splitlines())
+    assert "big.mcap" in lines["raised"] and "File too large" in lines["raised"], done.stdout
+    assert lines["same"] == "True" and lines["status"] == "incomplete", done.stdout
+
+
+def test_marker_rows_kept_for_an_object_at_rest_are_the_rows_computed_afresh():
+    pytest.importorskip("mujoco")
+    import mujoco
+
+    from sufia.store.markers import SceneMarkers
+
+    xml = b"""<mujoco><worldbody><geom type='plane' size='1 1 0.1'/>
+      <body name='needle' pos='0 0 0.1'><freejoint/><geom type='capsule' size='0.001 0.01' pos='0.01 0 0'/>
+        <geom type='box' size='0.002 0.002 0.002' pos='0 0.01 0' euler='0 0 30'/></body></worldbody></mujoco>"""
+    attachments = {"scene.xml": xml, "scene_objects.json": b'{"needle": "needle"}'}
+    model = mujoco.MjModel.from_xml_string(xml.decode())
+    rng = np.random.default_rng(5)
+
+    def pose():
+        q = rng.normal(size=4)
+        return rng.normal(size=3) * 0.01, q / np.linalg.norm(q)
+
+    def tip(markers, arm_pose, jaw):
+        markers.arm_state("PSM1", arm_pose[0], arm_pose[1], jaw)
+
+    a, b, arm = pose(), pose(), pose()
+    kept = SceneMarkers.from_scene(model, attachments)
+    sequence = [(a, 0.3), (a, 0.3), (b, 0.3), (a, 0.5), (a, 0.5)]  # at rest, moved, back, jaw opened
+    for n, (object_pose, jaw) in enumerate(sequence):
+        tip(kept, arm, jaw)
+        fresh = SceneMarkers.from_scene(model, attachments)
+        tip(fresh, arm, jaw)
+        poses = {"needle": object_pose}
+        assert kept.message(10**18 + n, poses) == fresh.message(10**18 + n, poses), n
