@@ -11,6 +11,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -165,3 +166,150 @@ def image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) ->
     _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
     out[len(template):] = data
     return bytes(out)
+
+
+# ---------------------------------------------------------------- reading
+# The same three messages read back (replay reads every one of them): a direct little-endian CDR reader
+# that gives what rosbags' deserialize_cdr gives for the fields the record assembler reads, as
+# namedtuples of the same field names. Anything else (big-endian data, other types) goes to rosbags.
+
+class Time(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+class Header(NamedTuple):
+    stamp: Time
+    frame_id: str
+
+
+class JointState(NamedTuple):
+    header: Header
+    name: list[str]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class Vector3(NamedTuple):
+    x: float
+    y: float
+    z: float
+
+
+class Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class Pose(NamedTuple):
+    position: Vector3
+    orientation: Quaternion
+
+
+class PoseStamped(NamedTuple):
+    header: Header
+    pose: Pose
+
+
+class Transform(NamedTuple):
+    translation: Vector3
+    rotation: Quaternion
+
+
+class TransformStamped(NamedTuple):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+class TFMessage(NamedTuple):
+    transforms: list[TransformStamped]
+
+
+_I32U32 = struct.Struct("<iI")
+_U32_AT = _U32.unpack_from
+_BODY = len(CDR_LE_HEADER)
+
+
+def _read_string(data: bytes, at: int) -> tuple[str, int]:
+    at += -(at - _BODY) % 4
+    (size,) = _U32_AT(data, at)
+    at += 4
+    if size == 0 or data[at + size - 1] != 0:
+        raise ValueError("malformed CDR string")
+    return data[at: at + size - 1].decode(), at + size
+
+
+def _read_header(data: bytes, at: int) -> tuple[Header, int]:
+    at += -(at - _BODY) % 4
+    sec, nanosec = _I32U32.unpack_from(data, at)
+    frame_id, at = _read_string(data, at + 8)
+    return Header(Time(sec, nanosec), frame_id), at
+
+
+def _read_doubles(data: bytes, at: int) -> tuple[np.ndarray, int]:
+    at += -(at - _BODY) % 4
+    (count,) = _U32_AT(data, at)
+    at += 4
+    if count:
+        at += -(at - _BODY) % 8
+    end = at + 8 * count
+    if end > len(data):
+        raise ValueError("CDR array runs past the message")
+    return np.frombuffer(data, dtype="<f8", count=count, offset=at).astype(np.float64), end
+
+
+def read_joint_state(data: bytes) -> JointState:
+    header, at = _read_header(data, _BODY)
+    at += -(at - _BODY) % 4
+    (count,) = _U32_AT(data, at)
+    at += 4
+    names = []
+    for _ in range(count):
+        name, at = _read_string(data, at)
+        names.append(name)
+    position, at = _read_doubles(data, at)
+    velocity, at = _read_doubles(data, at)
+    effort, at = _read_doubles(data, at)
+    return JointState(header, names, position, velocity, effort)
+
+
+def _read_pose(data: bytes, at: int) -> tuple[tuple[float, ...], int]:
+    at += -(at - _BODY) % 8
+    return _F64x7.unpack_from(data, at), at + 56
+
+
+def read_pose_stamped(data: bytes) -> PoseStamped:
+    header, at = _read_header(data, _BODY)
+    (px, py, pz, qx, qy, qz, qw), _ = _read_pose(data, at)
+    return PoseStamped(header, Pose(Vector3(px, py, pz), Quaternion(qx, qy, qz, qw)))
+
+
+def read_tf_message(data: bytes) -> TFMessage:
+    (count,) = _U32_AT(data, _BODY)
+    at = _BODY + 4
+    transforms = []
+    for _ in range(count):
+        header, at = _read_header(data, at)
+        child, at = _read_string(data, at)
+        (tx, ty, tz, qx, qy, qz, qw), at = _read_pose(data, at)
+        transforms.append(TransformStamped(header, child, Transform(Vector3(tx, ty, tz), Quaternion(qx, qy, qz, qw))))
+    return TFMessage(transforms)
+
+
+READERS = {"sensor_msgs/msg/JointState": read_joint_state, "geometry_msgs/msg/PoseStamped": read_pose_stamped,
+           "tf2_msgs/msg/TFMessage": read_tf_message}
+
+
+def read(data: bytes, msgtype: str):
+    """The message if it is one of READERS' types in little-endian CDR, else None (use rosbags)."""
+    reader = READERS.get(msgtype)
+    if reader is None or bytes(data[:4]) != CDR_LE_HEADER:
+        return None
+    try:
+        return reader(bytes(data))
+    except (struct.error, ValueError, UnicodeDecodeError):
+        return None

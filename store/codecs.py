@@ -227,6 +227,13 @@ def _segmentation(message: Any) -> np.ndarray:
     return segmentation_ids(pixels) if message.encoding in ("16UC1", "mono16") else pixels.astype(np.int32)
 
 
+def _deserialize(data: bytes, msgtype: str) -> Any:
+    """The state-rate messages through cdr_pack's reader (the same values, several times faster), else rosbags
+    (which builds message classes at run time)."""
+    message = cdr_pack.read(data, msgtype)
+    return TYPESTORE.deserialize_cdr(data, msgtype) if message is None else message
+
+
 class RecordAssembler:
     """Turns messages read in file order back into records, in emission order."""
 
@@ -257,7 +264,7 @@ class RecordAssembler:
                 return self._finish_frame(record)
             return cast(Record, record)  # JSON_KINDS holds classes of Record only
         if kind == Kind.OBJECT_POSES:
-            tf: Any = TYPESTORE.deserialize_cdr(data, msgtype)  # rosbags builds message classes at run time
+            tf: Any = _deserialize(data, msgtype)
             poses = {
                 t.child_frame_id: (np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z]),
                                    _quat_wxyz(t.transform.rotation))
@@ -267,7 +274,7 @@ class RecordAssembler:
         if kind == Kind.ARM_STATE:
             _, part, arm = record_key.split(":", 2)
             parts = self._arm_parts.setdefault(arm, {})
-            parts[part] = TYPESTORE.deserialize_cdr(data, msgtype)
+            parts[part] = _deserialize(data, msgtype)
             if part != "jaw" or not {"js", "cp"} <= parts.keys():
                 return None
             self._arm_parts.pop(arm)

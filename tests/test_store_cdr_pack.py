@@ -72,3 +72,42 @@ def test_image_bytes_equal_rosbags(encoding, dtype, channels, frame):
         T["sensor_msgs/msg/Image"](header=header(t, frame), height=5, width=7, encoding=encoding, is_bigendian=0,
                                    step=raw.size // 5, data=raw), "sensor_msgs/msg/Image")
     assert cdr_pack.image(t, frame, pixels, encoding) == bytes(reference)
+
+
+def _same_fields(ours, theirs) -> None:
+    """Every field of our namedtuple equals rosbags' attribute of the same name, recursively, bit for bit."""
+    for name in ours._fields:
+        mine, reference = getattr(ours, name), getattr(theirs, name)
+        if hasattr(mine, "_fields"):
+            _same_fields(mine, reference)
+        elif isinstance(mine, np.ndarray):
+            assert mine.dtype == np.float64 and mine.tobytes() == np.asarray(reference, np.float64).tobytes(), name
+        elif isinstance(mine, list) and mine and hasattr(mine[0], "_fields"):
+            assert len(mine) == len(reference)
+            for a, b in zip(mine, reference):
+                _same_fields(a, b)
+        elif isinstance(mine, float):
+            assert np.float64(mine).tobytes() == np.float64(reference).tobytes(), name
+        else:
+            assert mine == reference and type(mine) is type(reference), name
+
+
+@pytest.mark.parametrize("size", [0, 1, 2, 5, 7])
+@pytest.mark.parametrize("frame", ["", "w", "PSM1", "ECM_long_frame"])
+def test_state_messages_read_back_as_rosbags_reads_them(size, frame):
+    rng = np.random.default_rng(size * 10 + len(frame))
+    t = int(rng.integers(0, 2**40))
+    names = [("j" + "x" * i) for i in range(size)]
+    js = cdr_pack.joint_state(t, frame, names, rng.standard_normal(size), rng.standard_normal(size),
+                              rng.standard_normal(size) if size % 2 else np.zeros(0))
+    cp = cdr_pack.pose_stamped(t, frame, rng.standard_normal(3), tuple(rng.standard_normal(4)))
+    tf = cdr_pack.tf_message(t, frame, [("o" * (i + 1), rng.standard_normal(3), tuple(rng.standard_normal(4)))
+                                        for i in range(size)])
+    for data, msgtype in ((js, "sensor_msgs/msg/JointState"), (cp, "geometry_msgs/msg/PoseStamped"),
+                          (tf, "tf2_msgs/msg/TFMessage")):
+        ours = cdr_pack.read(data, msgtype)
+        assert ours is not None
+        _same_fields(ours, TYPESTORE.deserialize_cdr(data, msgtype))
+        assert cdr_pack.read(data[:-1], msgtype) is None  # cut short: left to rosbags, which says why
+        assert cdr_pack.read(b"\x00\x00" + data[2:], msgtype) is None  # big-endian: left to rosbags
+    assert cdr_pack.read(js, "sensor_msgs/msg/Image") is None
