@@ -87,7 +87,7 @@ class TrialWriter(Writer):
         self._Writer__statistics.chunk_count += 1  # type: ignore[attr-defined]
         chunk_data = builder.end()
         if self._Writer__compression == CompressionType.ZSTD:  # type: ignore[attr-defined]
-            compression, compressed = "zstd", self._compressor.compress(chunk_data)  # type: ignore[union-attr]
+            compression, compressed = "zstd", self._compressor.compress(chunk_data)
         else:
             compression, compressed = "", chunk_data
         chunk_record = Chunk(compression=compression, data=compressed, message_start_time=builder.message_start_time,
