@@ -226,6 +226,68 @@ def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", se
     return result
 
 
+def recorder_cpu_split(task: str, seed: int, video_rate_hz: float | None, root: Path, repeats: int = 3) -> dict | None:
+    """Where recording's CPU goes in a real trial: the caller's (simulator's) thread inside the recorder's
+    methods, and the writer thread (where this checkout has one). Medians over ``repeats`` trials."""
+    try:
+        from sufia.runner import TrialSpec, run_trial
+    except ImportError:
+        return None
+    import sufia.store.recorder as recorder_module
+
+    try:
+        from sufia.store import write_queue
+    except ImportError:  # a checkout without the writer thread
+        write_queue = None  # type: ignore[assignment]
+    caller, writer = [0.0], [0.0]
+    cls = recorder_module.TrialRecorder
+    originals = {name: getattr(cls, name) for name in ("__enter__", "emit", "write_video_frame", "finish")}
+
+    def timed(original):
+        def method(*args, **kwargs):
+            c0 = time.thread_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                caller[0] += time.thread_time() - c0
+        return method
+
+    run_queue = write_queue.WriteQueue._run if write_queue is not None else None
+
+    def timed_run(queue) -> None:
+        c0 = time.thread_time()
+        try:
+            run_queue(queue)
+        finally:
+            writer[0] += time.thread_time() - c0
+
+    store = Store.open(root / f"split-{task}-{seed}-{video_rate_hz}", create=True)
+    spec = TrialSpec(task=task, seed=seed) if video_rate_hz is None else TrialSpec(task=task, seed=seed,
+                                                                                    video_rate_hz=video_rate_hz)
+    rows = []
+    try:
+        for name, original in originals.items():
+            setattr(cls, name, timed(original))
+        if write_queue is not None:
+            write_queue.WriteQueue._run = timed_run  # type: ignore[method-assign]
+        run_trial(spec, store)
+        for _ in range(repeats):
+            caller[0] = writer[0] = 0.0
+            c0 = time.process_time()
+            run_trial(spec, store)
+            rows.append((caller[0], writer[0], time.process_time() - c0))
+    finally:
+        for name, original in originals.items():
+            setattr(cls, name, original)
+        if write_queue is not None:
+            write_queue.WriteQueue._run = run_queue  # type: ignore[method-assign]
+        store.close()
+    return {"task": task, "seed": seed, "video_rate_hz": spec.video_rate_hz,
+            "caller_thread_recorder_cpu_s_median": round(median([r[0] for r in rows]), 4),
+            "writer_thread_cpu_s_median": round(median([r[1] for r in rows]), 4),
+            "trial_process_cpu_s_median": round(median([r[2] for r in rows]), 4)}
+
+
 def bench_overhead_over_seeds(root: Path, task: str, seeds: int, repeats: int, video_rate_hz: float | None) -> dict:
     """bench_trial_overhead for seeds 0..seeds-1; the medians over seeds of each seed's ratios."""
     runs = [bench_trial_overhead(root, repeats, task, seed, video_rate_hz, inline=True) for seed in range(seeds)]
@@ -253,7 +315,8 @@ def main() -> None:
             load = round(os.getloadavg()[0], 2)
             overhead = {"machine": {"cpus": os.cpu_count(), "load_average_1min_at_start": load},
                         "without_video": bench_overhead_over_seeds(root, args.task, args.seeds, args.repeats, 0.0),
-                        "default_video": bench_overhead_over_seeds(root, args.task, args.seeds, args.repeats, None)}
+                        "default_video": bench_overhead_over_seeds(root, args.task, args.seeds, args.repeats, None),
+                        "cpu_split": [recorder_cpu_split(args.task, 0, rate, root) for rate in (0.0, None)]}
             overhead["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
             print(json.dumps(overhead, indent=2))
             return
