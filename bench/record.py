@@ -154,16 +154,16 @@ class NullStore:
 
 
 def measure_recording_overhead(run_one: Callable[[object], object], store: Store, repeats: int = 3,
-                               inline_store: object | None = None) -> dict:
+                               threaded_store: object | None = None) -> dict:
     """The same trial with recording off (NullStore) and on (the real store), as a ratio of median wall times.
 
     ``run_one(store_like)`` must run one complete, deterministic trial against ``store_like``
     (anything with new_trial_id() and recorder(header, attachments)). Runs alternate off/on (and
-    on with the writer thread off, when ``inline_store`` is given: the same store, written inline).
+    on with the recorder's writer thread, when ``threaded_store`` is given: the same store).
     """
     targets = {"off": NullStore(), "on": store}
-    if inline_store is not None:
-        targets["inline"] = inline_store
+    if threaded_store is not None:
+        targets["thread"] = threaded_store
     wall: dict[str, list[float]] = {name: [] for name in targets}
     cpu: dict[str, list[float]] = {name: [] for name in targets}
     run_one(NullStore())  # warm-up: imports, scene compilation caches
@@ -179,22 +179,22 @@ def measure_recording_overhead(run_one: Callable[[object], object], store: Store
               "cpu_ratio": round(median(on_cpu) / median(off_cpu), 3),  # process CPU: steadier on a shared machine
               "ratio_of_fastest": round(min(on) / min(off), 3),  # less sensitive to other load on the machine
               "target_ratio": 1.10, "repeats": repeats}
-    if inline_store is not None:
-        result.update(inline_s_median=round(median(wall["inline"]), 3),
-                      inline_ratio=round(median(wall["inline"]) / median(off), 3),
-                      inline_cpu_ratio=round(median(cpu["inline"]) / median(off_cpu), 3))
+    if threaded_store is not None:
+        result.update(thread_s_median=round(median(wall["thread"]), 3),
+                      thread_ratio=round(median(wall["thread"]) / median(off), 3),
+                      thread_cpu_ratio=round(median(cpu["thread"]) / median(off_cpu), 3))
     return result
 
 
-class InlineStore:
-    """The real store, its recorder writing on the caller's thread (no writer thread)."""
+class ThreadedStore:
+    """The real store, its recorder with a writer thread (store/write_queue.py)."""
 
     def __init__(self, store: Store) -> None:
         self.store = store
         self.new_trial_id = store.new_trial_id
 
     def recorder(self, header, attachments=None, **options):
-        return self.store.recorder(header, attachments, writer_thread=False, **options)
+        return self.store.recorder(header, attachments, writer_thread=True, **options)
 
 
 def _has_writer_thread_option() -> bool:
@@ -206,10 +206,10 @@ def _has_writer_thread_option() -> bool:
 
 
 def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", seed: int = 0,
-                         video_rate_hz: float | None = None, inline: bool = False) -> dict | None:
+                         video_rate_hz: float | None = None, threaded: bool = False) -> dict | None:
     """Recording overhead of a real reference trial (needs sufia.runner: the simulator and planner).
-    ``video_rate_hz`` None = the default endoscope video rate; 0 = no video stream. ``inline``: also
-    the recorder without its writer thread (where this checkout has the option)."""
+    ``video_rate_hz`` None = the default endoscope video rate; 0 = no video stream. ``threaded``: also
+    the recorder with its writer thread (where this checkout has the option)."""
     try:
         from sufia.runner import TrialSpec, run_trial
     except ImportError:
@@ -217,8 +217,8 @@ def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", se
     store = Store.open(root / f"overhead-{task}-{seed}-{video_rate_hz}", create=True)
     spec = TrialSpec(task=task, seed=seed) if video_rate_hz is None else TrialSpec(task=task, seed=seed,
                                                                                     video_rate_hz=video_rate_hz)
-    inline_store = InlineStore(store) if inline and _has_writer_thread_option() else None
-    result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats, inline_store)
+    threaded_store = ThreadedStore(store) if threaded and _has_writer_thread_option() else None
+    result = measure_recording_overhead(lambda target: run_trial(spec, target), store, repeats, threaded_store)
     recorded = store.trials()[-1]
     result.update(task=task, seed=seed, sim_time_s=recorded.sim_time_s, video_rate_hz=spec.video_rate_hz,
                   file_MB=round((store.path / recorded.file).stat().st_size / 1e6, 3))
@@ -228,7 +228,7 @@ def bench_trial_overhead(root: Path, repeats: int, task: str = "needle_lift", se
 
 def recorder_cpu_split(task: str, seed: int, video_rate_hz: float | None, root: Path, repeats: int = 3) -> dict | None:
     """Where recording's CPU goes in a real trial: the caller's (simulator's) thread inside the recorder's
-    methods, and the writer thread (where this checkout has one). Medians over ``repeats`` trials."""
+    methods, and the writer thread (where this checkout has one: it is then used). Medians over ``repeats`` trials."""
     try:
         from sufia.runner import TrialSpec, run_trial
     except ImportError:
@@ -270,11 +270,12 @@ def recorder_cpu_split(task: str, seed: int, video_rate_hz: float | None, root: 
             setattr(cls, name, timed(original))
         if write_queue is not None:
             write_queue.WriteQueue._run = timed_run  # type: ignore[method-assign]
-        run_trial(spec, store)
+        target = ThreadedStore(store) if write_queue is not None and _has_writer_thread_option() else store
+        run_trial(spec, target)
         for _ in range(repeats):
             caller[0] = writer[0] = 0.0
             c0 = time.process_time()
-            run_trial(spec, store)
+            run_trial(spec, target)
             rows.append((caller[0], writer[0], time.process_time() - c0))
     finally:
         for name, original in originals.items():
@@ -290,9 +291,9 @@ def recorder_cpu_split(task: str, seed: int, video_rate_hz: float | None, root: 
 
 def bench_overhead_over_seeds(root: Path, task: str, seeds: int, repeats: int, video_rate_hz: float | None) -> dict:
     """bench_trial_overhead for seeds 0..seeds-1; the medians over seeds of each seed's ratios."""
-    runs = [bench_trial_overhead(root, repeats, task, seed, video_rate_hz, inline=True) for seed in range(seeds)]
+    runs = [bench_trial_overhead(root, repeats, task, seed, video_rate_hz, threaded=True) for seed in range(seeds)]
     found = [r for r in runs if r is not None]
-    keys = ("ratio", "cpu_ratio", "ratio_of_fastest", "inline_ratio", "inline_cpu_ratio")
+    keys = ("ratio", "cpu_ratio", "ratio_of_fastest", "thread_ratio", "thread_cpu_ratio")
     medians = {f"{key}_median_over_seeds": round(median([r[key] for r in found]), 3)
                for key in keys if found and all(key in r for r in found)}
     return {"task": task, "seeds": seeds, "video_rate_hz": found[0]["video_rate_hz"] if found else video_rate_hz,
@@ -303,7 +304,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and a 1,000-trial index")
     parser.add_argument("--overhead-only", action="store_true",
-                        help="only the trial-level recording overhead, over --seeds seeds, with and without video")
+                        help="only the trial-level recording overhead, over --seeds seeds, with and without video "
+                             "(and with the writer thread)")
     parser.add_argument("--seeds", type=int, default=5, help="seeds for --overhead-only")
     parser.add_argument("--task", default="needle_lift", help="task for --overhead-only")
     parser.add_argument("--repeats", type=int, default=3, help="off/on pairs per seed for --overhead-only")

@@ -52,6 +52,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 DEFAULT_CHUNK_SIZE = 512 * 1024
+WRITER_THREAD_ENV = "SUFIA_RECORDER_THREAD"
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
                ".toml": "application/toml", ".py": "text/x-python"}
@@ -76,7 +77,7 @@ def file_sha256(path: Path) -> str:
 
 class TrialRecorder:
     def __init__(self, store: Store, header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5, writer_thread: bool = True):
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5, writer_thread: bool | None = None):
         if not isinstance(header, TrialHeader):
             raise RecorderError(f"recorder needs a TrialHeader, got {type(header).__name__}")
         attachments = dict(attachments or {})
@@ -110,7 +111,11 @@ class TrialRecorder:
         self._last_flush_ns = 0
         self._summary: TrialSummary | None = None
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
-        self.writer_thread = writer_thread
+        # Off unless asked for (here or SUFIA_RECORDER_THREAD=1): it moves ~60 % of recording's CPU off the
+        # simulator's thread, which pays only where a core is idle; on a busy 2-core machine (and in batches
+        # with a worker per core) it measured no faster and costs a little more CPU (bench/record.py).
+        self.writer_thread = (os.environ.get(WRITER_THREAD_ENV, "") not in ("", "0")) if writer_thread is None \
+            else writer_thread
         self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
 
     # ------------------------------------------------------------ life cycle
@@ -253,17 +258,23 @@ class TrialRecorder:
         if self._queue is None:
             task(*args)
             return
+        queue = self._queue
         try:
-            self._queue.submit(task, *args, nbytes=nbytes)
+            queue.submit(task, *args, nbytes=nbytes)
         except BaseException as exc:
+            if exc is not queue.failure:  # this thread's own (a KeyboardInterrupt while waiting): as it is
+                raise
             raise self._writer_failed(exc) from exc
 
     def _sync(self) -> None:
         """Wait for the writer thread; an error it met is raised here, as it would have been inline."""
-        if self._queue is not None:
+        queue = self._queue
+        if queue is not None:
             try:
-                self._queue.sync()
+                queue.sync()
             except BaseException as exc:
+                if exc is not queue.failure:
+                    raise
                 raise self._writer_failed(exc) from exc
 
     def _writer_failed(self, exc: BaseException) -> BaseException:

@@ -108,7 +108,7 @@ def test_an_io_error_on_the_writer_thread_fails_the_next_emit_and_keeps_the_tria
         resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
         errors = []
         try:
-            with store.recorder(make_header("big"), {{"scene.xml": SCENE_XML}}) as rec:
+            with store.recorder(make_header("big"), {{"scene.xml": SCENE_XML}}, writer_thread=True) as rec:
                 for record in record_stream(StreamConfig(duration_s=3.0, resolution=256), seed=1):
                     try:
                         rec.emit(record)
