@@ -2,9 +2,9 @@
 
 Life cycle: ``with store.recorder(header, attachments) as rec: rec.emit(...); rec.finish(outcome)``.
 Leaving the block by an exception (or without finish) still finishes the file, with outcome
-"interrupted", so nothing emitted so far is lost. A SIGKILL loses at most the chunk in progress and
-what the writer thread has not written yet: chunks are modest, the writer thread's queue is bounded
-(store/write_queue.py), an LLM/code/event record is in the file when its emit returns, and the
+"interrupted", so nothing emitted so far is lost. A SIGKILL loses at most the chunk in progress (and
+with the opt-in writer thread, what it has not written yet): chunks are modest, the writer thread's
+queue is bounded (store/write_queue.py), an LLM/code/event record is in the file when its emit returns, and the
 recorder flushes after each and at least every ``flush_every_sim_s`` of simulated time. Flush points
 depend only on the records (never on wall time), and one thread writes in submission order, so the
 same records always give the same file, byte for byte (with or without the writer thread).
