@@ -24,22 +24,24 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import JSON, Integer, String, and_, case, cast, func, literal, literal_column, or_, select, union
+from sqlalchemy import JSON, Integer, String, and_, case, cast, func, literal, literal_column, or_, select
 from sqlalchemy.sql.elements import ColumnElement
 
 from sufia.reports.configuration import SCRIPTED_LABEL, default_instruction
 from sufia.reports.failure import ERROR_LIMIT, NOT_COUNTED, ClassifiedTrial
 from sufia.reports.stats import median_or_none
 from sufia.reports.taxonomy import COUNTED_EVENTS, categorize
-from sufia.store.index import SUMMARY_FIELDS, EventRow, Index, TrialRow
+from sufia.store.index import SUMMARY_FIELDS, ConfigurationRow, EventRow, Index, TrialRow
 from sufia.store.summary import TrialSummary
 
 TRIALS = TrialRow.__table__
 EVENTS = EventRow.__table__
+CONFIGURATIONS = ConfigurationRow.__table__
 MAX_CHAIN = 1000  # replays of replays followed this deep: far beyond any real chain, a guard against a cycle
 CONFIGURATION = ("task", "model_label", "prompt_label", "perception", "variant_label")
 """The columns of a configuration (configuration.py's DIMENSIONS) in the classified trials."""
 DIMENSION_COLUMNS = dict(zip(("task", "model", "prompt", "perception", "variant"), CONFIGURATION))
+PAIR_OUTCOMES = ("both_success", "both_failure", "a_success_b_failure", "a_failure_b_success")
 Side = Callable[[Any], ColumnElement]
 """A comparison side as a condition on a trial's columns (compare.Side.condition)."""
 
@@ -150,6 +152,9 @@ class ReportQueries:
         self._defaults: dict[str, str | None] | None = None
         self._shallow: bool | None = None
         self._walk: Any = None
+        self._keys: dict[int, tuple[str, ...]] | None = None  # configuration key -> labels (_configuration_labels)
+        self._canonical: dict[int, int] = {}  # key -> the key standing for the same labels, where another does
+        self._trial_count: int | None = None
 
     def with_variants_only(self) -> ReportQueries:
         selection = Selection(self.selection.filters, self.selection.include_exact_replays, self.selection.verdicts, True)
@@ -209,10 +214,42 @@ class ReportQueries:
 
     def _default_instructions(self, conn: Any) -> dict[str, str | None]:
         if self._defaults is None:
-            # Every indexed task (an index-only scan): a default for a task not selected changes no label.
-            tasks = conn.execute(select(TRIALS.c.task).distinct()).scalars().all()
+            # Every indexed configuration's task: a default for a task not selected changes no label.
+            tasks = conn.execute(select(CONFIGURATIONS.c.task).distinct()).scalars().all()
             self._defaults = {task: default_instruction(task) for task in tasks}
         return self._defaults
+
+    def _labels(self, conn: Any, t: Any) -> list[ColumnElement]:
+        """The configuration labels (CONFIGURATION) of the rows of ``t``: the trials or the configurations table."""
+        defaults = self._default_instructions(conn)
+        short = func.substr(t.prompt_sha256, 1, 8)
+        default_instruction_used = or_(t.instruction == "", *(
+            and_(t.task == task, t.instruction == text) for task, text in sorted(defaults.items()) if text is not None))
+        prompt_label = case((default_instruction_used, short), else_=short + "+" + func.substr(t.instruction_sha256, 1, 6))
+        return [t.task, self._model_label(t).label("model_label"), prompt_label.label("prompt_label"), t.perception,
+                func.coalesce(t.variant, "–").label("variant_label")]
+
+    def _configuration_labels(self, conn: Any) -> dict[int, tuple[str, ...]]:
+        """Each configuration key's labels, computed over the (few) rows of the configurations table. Where
+        several keys share their labels (an empty and a default instruction; template hashes alike in their
+        first 8 digits) the smallest stands for all (_group_key), as the labels are what a table row is."""
+        if self._keys is None:
+            keys: dict[tuple[str, ...], list[int]] = {}
+            labels = select(CONFIGURATIONS.c.configuration_key, *self._labels(conn, CONFIGURATIONS.c))
+            for key, *label in conn.execute(labels):
+                keys.setdefault(tuple(label), []).append(key)
+            self._keys, self._canonical = {}, {}
+            for label, alike in keys.items():
+                alike.sort()
+                self._keys[alike[0]] = label
+                self._canonical.update((other, alike[0]) for other in alike[1:])
+        return self._keys
+
+    def _group_key(self, t: Any) -> ColumnElement:
+        """A trial's configuration as an integer (``t``: its columns): its key, or the key standing for its labels."""
+        if not self._canonical:
+            return t.configuration_key
+        return case(self._canonical, value=t.configuration_key, else_=t.configuration_key)
 
     def _verdicts(self) -> Any | None:
         """(trial_id, verdict) rows of the reviewer verdicts: one JSON parameter, however many there are."""
@@ -259,11 +296,8 @@ class ReportQueries:
     def _classified(self, conn: Any, name: str = "classified") -> Any:
         """One row per selected trial: its configuration, scenario, classification and what the tables sum."""
         t = TRIALS
-        defaults = self._default_instructions(conn)
-        short = func.substr(t.c.prompt_sha256, 1, 8)
-        default_instruction_used = or_(t.c.instruction == "", *(
-            and_(t.c.task == task, t.c.instruction == text) for task, text in sorted(defaults.items()) if text is not None))
-        prompt_label = case((default_instruction_used, short), else_=short + "+" + func.substr(t.c.instruction_sha256, 1, 6))
+        _task, model_label, prompt_label, _perception, variant_label = self._labels(conn, t.c)
+        self._configuration_labels(conn)
         source: Any = t
         verdict: Any = literal(None, String)
         final: Any = t.c.classification
@@ -283,9 +317,8 @@ class ReportQueries:
             scenario = scenarios.c.scenario
         columns = [
             t.c.id, t.c.started_at, t.c.parent_id, t.c.task, t.c.seed, t.c.variant, t.c.model, t.c.perception,
-            t.c.prompt_sha256, t.c.instruction, t.c.scripted, t.c.outcome,
-            self._model_label(t.c).label("model_label"), prompt_label.label("prompt_label"),
-            func.coalesce(t.c.variant, "–").label("variant_label"),
+            t.c.prompt_sha256, t.c.instruction, t.c.scripted, t.c.outcome, model_label, prompt_label, variant_label,
+            t.c.configuration_key, self._group_key(t.c).label("configuration"),
             t.c.classification.label("automatic"), t.c.classification_rule.label("rule"), final.label("final"),
             verdict.label("verdict"),
             # ClassifiedTrial.excluded_because: the derived cause unless a reviewer changed the classification.
@@ -297,59 +330,69 @@ class ReportQueries:
         ]
         return select(*columns).select_from(source).where(*self._where(t)).subquery(name)
 
-    def _later_in_scenario(self, conn: Any, partition: Callable[[Any], list[Any]], coarse: Callable[[Any], list[Any]]) -> Any:
-        """Ids of the selected trials that are not the earliest of their scenario among the trials with the
-        same ``partition`` values (a function of a trial's classified columns): a ROW_NUMBER window, run
-        only over the scenarios where two such trials meet. With shallow chains two trials share a
-        scenario only as parent and replay or as replays of one parent: a join and a GROUP BY on
-        parent_id find those with equal ``coarse`` values (of a trial's index columns; equal at least
-        when the partition values are). Otherwise every scenario is a candidate."""
+    def _later_in_scenario(self, conn: Any, partition: Callable[[Any], list[Any]],
+                           among: Callable[[Any], list[Any]] = lambda t: []) -> Any | None:
+        """Ids of the selected trials (matching ``among``) that are not the earliest of their scenario among the
+        trials with the same ``partition`` values (a function of a trial's columns), or None when there are none:
+        a ROW_NUMBER window, run only over the scenarios where two such trials meet. With shallow chains a
+        trial's scenario is coalesce(parent_id, id), so a GROUP BY over the trials finds those scenarios, and
+        usually none. Otherwise every scenario is a candidate."""
         classified = self._classified(conn, "candidate_trials")
         c = classified.c
-        conditions = [c.scenario.is_not(None)]
+        conditions = [c.scenario.is_not(None), *among(c)]
         if self._chains_are_shallow(conn):
-            one, other = TRIALS.alias("one"), TRIALS.alias("other")
-            with_parent = (select(one.c.parent_id).select_from(one.join(other, other.c.id == one.c.parent_id))
-                           .where(*self._where(one), *self._where(other),
-                                  *(x == y for x, y in zip(coarse(one.c), coarse(other.c)))))
-            key = coarse(one.c)
-            siblings = (select(one.c.parent_id).where(one.c.parent_id.is_not(None), *self._where(one),
-                                                      *(value.is_not(None) for value in key))
-                        .group_by(one.c.parent_id, *key).having(func.count() > 1))
-            conditions = [c.scenario.in_(union(with_parent, siblings))]
+            t = TRIALS
+            scenario = func.coalesce(t.c.parent_id, t.c.id)
+            shared = (select(scenario).where(*self._where(t), *among(t.c)).group_by(scenario, *partition(t.c))
+                      .having(func.count() > 1))
+            if conn.execute(shared.limit(1)).first() is None:
+                return None
+            conditions = [c.scenario.in_(shared), *among(c)]
         rank = func.row_number().over(partition_by=[*partition(c), c.scenario], order_by=self._oldest_first(c))
         ranked = select(c.id, rank.label("rank")).where(*conditions).subquery("ranked")
         return select(ranked.c.id).where(ranked.c.rank > 1)
 
-    def _kept(self, conn: Any) -> Any:
-        """The classified trials with ``kept``: false for a repeat of a scenario already counted in its configuration."""
+    def _counting(self, conn: Any) -> Any:
+        """The classified trials with ``kept`` (0 for a repeat of a scenario already counted in its
+        configuration), ``counted`` (kept and counted in n) and ``excluded`` (kept, not counted)."""
         classified = self._classified(conn)
         c = classified.c
-        def coarse(t: Any) -> list[Any]:  # the configuration but the prompt label (which needs more work)
-            return [t.task, self._model_label(t), t.perception, func.coalesce(t.variant, "–")]
-
-        later = self._later_in_scenario(conn, lambda t: [t[name] for name in CONFIGURATION], coarse).subquery("later")
-        # A join, not IN: every aggregate that asks "kept?" reads one column instead of repeating the subquery.
-        return (select(*c, case((later.c.id.is_(None), 1), else_=0).label("kept"))
-                .select_from(classified.outerjoin(later, later.c.id == c.id)).subquery("kept"))
+        later = self._later_in_scenario(conn, lambda t: [self._group_key(t)])
+        source: Any = classified
+        kept: Any = literal_column("1", Integer)
+        if later is not None:
+            later = later.subquery("later")
+            # A join, not IN: every aggregate that asks "kept?" reads one column instead of repeating the subquery.
+            source = classified.outerjoin(later, later.c.id == c.id)
+            kept = case((later.c.id.is_(None), 1), else_=0)
+        is_kept = kept == 1
+        return select(*c, kept.label("kept"),
+                      case((and_(is_kept, c.final.not_in(NOT_COUNTED)), 1), else_=0).label("counted"),
+                      case((and_(is_kept, c.final.in_(NOT_COUNTED)), 1), else_=0).label("excluded"),
+                      case((and_(is_kept, c.final.in_(NOT_COUNTED)), c.cause)).label("excluded_cause"),
+                      ).select_from(source).subquery("kept")
 
     # ---------------------------------------------------------------- the tables' counts
     def trial_count(self) -> int:
-        with self._connect() as conn:
-            return int(conn.execute(select(func.count()).select_from(TRIALS).where(*self._where(TRIALS))).scalar() or 0)
+        if self._trial_count is None:
+            with self._connect() as conn:
+                found = conn.execute(select(func.count()).select_from(TRIALS).where(*self._where(TRIALS))).scalar()
+                self._trial_count = int(found or 0)
+        return self._trial_count
 
     def configurations(self, row: tuple[str, ...] = CONFIGURATION, taxonomy: bool = False) -> ConfigurationCounts:
         """Counts per configuration, the median wall time per table ``row`` (columns of the classified
-        trials), and the latest trial of each prompt label (the prompt legend)."""
+        trials), and the latest trial of each prompt label (the prompt legend). One GROUP BY over the
+        trials by integer configuration key (and exclusion cause); labels come from the configurations table."""
         with self._connect() as conn:
-            kept_trials = self._kept(conn)
+            kept_trials = self._counting(conn)
+            labels_of = self._configuration_labels(conn)
             k = kept_trials.c
-            kept = k.kept == 1
-            counted = and_(kept, k.final.not_in(NOT_COUNTED))
-            configuration = [k[name] for name in CONFIGURATION]
+            counted = k.counted == 1
             statement = select(
-                *configuration, func.count().label("all_trials"), _count_if(kept).label("trials"),
-                _count_if(counted).label("n"), _count_if(and_(counted, k.final == "success")).label("successes"),
+                k.configuration, k.excluded, k.excluded_cause, func.count().label("all_trials"),
+                func.sum(k.kept).label("trials"), func.sum(k.counted).label("n"),
+                _count_if(and_(counted, k.final == "success")).label("successes"),
                 _count_if(and_(counted, k.final == "planning")).label("planning"),
                 _count_if(and_(counted, k.final == "execution")).label("execution"),
                 _count_if(and_(counted, k.final == "handed_back")).label("handed_back"),
@@ -357,56 +400,60 @@ class ReportQueries:
                 func.max(case((counted, k.planning_steps))).label("steps_max"),
                 _sum_if(counted, k.llm_calls).label("llm_calls"), _sum_if(counted, k.tokens).label("tokens"),
                 _sum_if(counted, k.llm_latency_s, 0.0).label("latency_s"),
-                _count_if(and_(kept, k.verdict.is_not(None))).label("reviewed"),
+                _count_if(and_(k.kept == 1, k.verdict.is_not(None))).label("reviewed"),
                 _sum_if(counted, k.errors).label("errors"), _count_if(and_(counted, k.error_limit)).label("error_limit"),
                 self._median(case((counted, k.wall_time_s))).label("wall_median_s"),
                 self._latest_key(k).label("latest_prompt"),
-            ).group_by(*configuration)
+            ).group_by(k.configuration, k.excluded, k.excluded_cause)
             groups: dict[tuple[str, ...], GroupCounts] = {}
             latest: dict[str, str] = {}  # prompt label -> latest key
             repeats = everything = 0
             for found in conn.execute(statement).mappings():
-                key = tuple(found[name] for name in CONFIGURATION)
-                groups[key] = GroupCounts(**{name: found[name] for name in (
+                key = labels_of[found["configuration"]]
+                group = groups.setdefault(key, GroupCounts())
+                # A configuration's counted trials are all in its row with excluded = 0: the median is that row's.
+                median = group.wall_median_s if group.wall_median_s is not None else found["wall_median_s"]
+                group.add(GroupCounts(**{name: found[name] for name in (
                     "trials", "n", "successes", "planning", "execution", "handed_back", "steps_min", "steps_max",
-                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit", "wall_median_s")})
+                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit")}))
+                group.wall_median_s = median
+                if found["excluded"]:  # trials left out of the counts (few): why
+                    group.excluded_causes[found["excluded_cause"]] += found["all_trials"]
                 repeats += found["all_trials"] - found["trials"]
                 everything += found["all_trials"]
                 label = key[CONFIGURATION.index("prompt_label")]
                 if label not in latest or found["latest_prompt"] > latest[label]:
                     latest[label] = found["latest_prompt"]
-            # Trials left out of the counts (few): why, per configuration.
-            causes = (select(*configuration, k.cause, func.count().label("trials"))
-                      .where(kept, k.final.in_(NOT_COUNTED)).group_by(*configuration, k.cause))
-            for found in conn.execute(causes):
-                groups[tuple(found[:5])].excluded_causes[found[5]] += found[6]
+            self._trial_count = everything  # every selected trial is in one of those rows
             if tuple(row) == CONFIGURATION:
                 row_medians = {key: group.wall_median_s for key, group in groups.items()}
             else:
-                by_row = select(*(k[name] for name in row), self._median(case((counted, k.wall_time_s)))).group_by(
-                    *(k[name] for name in row))
-                row_medians = {tuple(found[:-1]): found[-1] for found in conn.execute(by_row)}
+                rows = sorted({tuple(labels[CONFIGURATION.index(name)] for name in row) for labels in labels_of.values()})
+                row_of = {key: rows.index(tuple(labels[CONFIGURATION.index(name)] for name in row))
+                          for key, labels in labels_of.items()}
+                row_key = select(case(row_of, value=k.configuration).label("row"), k.counted, k.wall_time_s).subquery("rows")
+                by_row = select(row_key.c.row, self._median(case((row_key.c.counted == 1, row_key.c.wall_time_s)))
+                                ).group_by(row_key.c.row)
+                row_medians = {rows[found[0]]: found[1] for found in conn.execute(by_row)}
             if taxonomy:
                 for key, counter in self._taxonomy(conn, kept_trials).items():
-                    groups[key].taxonomy.update(counter)
+                    groups[labels_of[key]].taxonomy.update(counter)
             ids = {key.split("\x01", 1)[1]: label for label, key in latest.items()}
             found_prompts = conn.execute(select(TRIALS.c.id, TRIALS.c.prompt_sha256, TRIALS.c.instruction)
                                          .where(TRIALS.c.id.in_(sorted(ids)))).all() if ids else []
         prompts = {ids[trial_id]: {"template_sha256": sha, "instruction": instruction} for trial_id, sha, instruction in found_prompts}
         return ConfigurationCounts(groups, repeats, everything, row_medians, prompts)
 
-    def _taxonomy(self, conn: Any, kept_trials: Any) -> dict[tuple[str, ...], Counter]:
-        """Error categories, verify mismatches, replans and error-limit endings of the counted trials, per configuration.
-        The database groups the recorded events by message; taxonomy.categorize names each distinct one."""
+    def _taxonomy(self, conn: Any, kept_trials: Any) -> dict[int, Counter]:
+        """Error categories, verify mismatches, replans and error-limit endings of the counted trials, per
+        configuration key. The database groups the recorded events by message; taxonomy.categorize names each distinct one."""
         k, e = kept_trials.c, EVENTS.c
-        configuration = [k[name] for name in CONFIGURATION]
-        statement = (select(*configuration, e.event, e.message, e.detail, func.count().label("events"))
+        statement = (select(k.configuration, e.event, e.message, e.detail, func.count().label("events"))
                      .select_from(kept_trials.join(EVENTS, e.trial_id == k.id))
-                     .where(k.kept == 1, k.final.not_in(NOT_COUNTED), e.event.in_(COUNTED_EVENTS))
-                     .group_by(*configuration, e.event, e.message, e.detail))
-        counts: dict[tuple[str, ...], Counter] = {}
-        for found in conn.execute(statement):
-            key, (event, message, detail, events) = tuple(found[:5]), found[5:]
+                     .where(k.counted == 1, e.event.in_(COUNTED_EVENTS))
+                     .group_by(k.configuration, e.event, e.message, e.detail))
+        counts: dict[int, Counter] = {}
+        for key, event, message, detail, events in conn.execute(statement):
             name = categorize(message or "", json.loads(detail or "{}")) if event == "error" else event
             counts.setdefault(key, Counter())[name] += events
         return counts
@@ -423,11 +470,11 @@ class ReportQueries:
         with self._connect() as conn:
             c = self._classified(conn).c
             side = case((a(c), "A"), (b(c), "B"))
-            later = self._later_in_scenario(conn, lambda t: [case((a(t), "A"), (b(t), "B"))],
-                                            lambda t: [case((a(t), "A"), (b(t), "B"))])
+            later = self._later_in_scenario(conn, lambda t: [case((a(t), "A"), (b(t), "B"))], lambda t: [or_(a(t), b(t))])
+            first_of_side = [] if later is None else [c.id.not_in(later)]
             sides = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
                            case((c.scripted, 1), else_=0).label("scripted")
-                           ).where(or_(a(c), b(c)), c.id.not_in(later)).subquery("sides")
+                           ).where(or_(a(c), b(c)), *first_of_side).subquery("sides")
             r = sides.c
 
             def first(name: str, of: str) -> Any:
@@ -444,40 +491,51 @@ class ReportQueries:
             paired = select(*s, status.label("status")).subquery("paired")
             p = paired.c
             a_won, b_won, is_pair = p.a_final == "success", p.b_final == "success", p.status == "pair"
-            cause = case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause")
-            task = case((is_pair, p.a_task)).label("task")
+            flip = and_(is_pair, p.a_final != p.b_final, or_(a_won, b_won))
+            # One pass: the counts per outcome, and each flipped pair as a group of its own (its columns set).
+            flip_columns = ("scenario", "a_id", "b_id", "a_task", "a_seed", "a_variant", "a_final", "b_final")
+            outcomes = select(
+                p.status, p.a_final, p.b_final, p.a_scripted, p.b_scripted,
+                case((is_pair, p.a_task)).label("task"),
+                case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause"),
+                *(case((flip, p[name])).label(f"flip_{name}") for name in flip_columns),
+            ).subquery("outcomes")
+            o = outcomes.c
+            a_won, b_won = o.a_final == "success", o.b_final == "success"
+            flip_keys = [o[f"flip_{name}"] for name in flip_columns]
             summary = select(
-                p.status, task, cause, func.count().label("scenarios"),
+                o.status, o.task, o.cause, *flip_keys, func.count().label("scenarios"),
                 _count_if(and_(a_won, b_won)).label("both_success"),
                 _count_if(and_(~a_won, ~b_won)).label("both_failure"),
                 _count_if(and_(a_won, ~b_won)).label("a_success_b_failure"),
                 _count_if(and_(~a_won, b_won)).label("a_failure_b_success"),
-                func.min(p.a_scripted).label("a_scripted"), func.min(p.b_scripted).label("b_scripted"),
-            ).group_by(p.status, task, cause)
-            flips = (select(p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final)
-                     .where(is_pair, p.a_final != p.b_final, or_(a_won, b_won)).order_by(self._bytes(p.scenario)))
+                func.min(o.a_scripted).label("a_scripted"), func.min(o.b_scripted).label("b_scripted"),
+            ).group_by(o.status, o.task, o.cause, *flip_keys).order_by(self._bytes(o.flip_scenario))
             by_task: dict[str, dict[str, int]] = {}
             only: Counter = Counter()
             causes: Counter = Counter()
             scripted = {"a": True, "b": True}
             any_pair = False
+            flipped = []
             for found in conn.execute(summary).mappings():
                 if found["status"] == "pair":
                     any_pair = True
-                    by_task[found["task"]] = {k: found[k] for k in (
-                        "both_success", "both_failure", "a_success_b_failure", "a_failure_b_success")}
+                    counts = by_task.setdefault(found["task"], dict.fromkeys(PAIR_OUTCOMES, 0))
+                    for name in PAIR_OUTCOMES:
+                        counts[name] += found[name]
                     for name in scripted:
                         scripted[name] = scripted[name] and bool(found[f"{name}_scripted"])
+                    if found["flip_a_id"] is not None:
+                        a_final, b_final = found["flip_a_final"], found["flip_b_final"]
+                        flipped.append({
+                            "a_id": found["flip_a_id"], "b_id": found["flip_b_id"], "task": found["flip_a_task"],
+                            "seed": found["flip_a_seed"], "variant": found["flip_a_variant"],
+                            "a_success": a_final == "success", "b_success": b_final == "success",
+                            "a_classification": a_final, "b_classification": b_final})
                 elif found["status"].startswith("excluded"):
                     causes[found["cause"] or "excluded"] += found["scenarios"]
                 else:
                     only[found["status"]] += found["scenarios"]
-            flipped = [
-                {"a_id": a_id, "b_id": b_id, "task": task_name, "seed": seed, "variant": variant,
-                 "a_success": a_final == "success", "b_success": b_final == "success",
-                 "a_classification": a_final, "b_classification": b_final}
-                for a_id, b_id, task_name, seed, variant, a_final, b_final in conn.execute(flips)
-            ]
         return PairCounts(by_task, only["only_a"], only["only_b"], only["mismatched"], causes,
                           any_pair and scripted["a"], any_pair and scripted["b"], flipped)
 

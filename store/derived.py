@@ -12,6 +12,7 @@ INDEX_SCHEMA_VERSION (store/layout.py) with it, so old indexes are rebuilt from 
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 from typing import Any, Literal
 
@@ -53,6 +54,23 @@ def infrastructure_cause(trial: TrialSummary) -> str:
     return found.group(1) if found else "infrastructure"
 
 
+CONFIGURATION_INPUTS = ("task", "model", "scripted", "imported", "perception", "variant", "prompt_sha256", "instruction")
+"""What a report's configuration labels are computed from (the configurations table holds them once per key)."""
+
+
+def configuration_key(trial: TrialSummary) -> int:
+    """A 63-bit integer naming the trial's CONFIGURATION_INPUTS (a sha256 prefix): reports group by it,
+    an integer sort instead of one over five text labels. Two inputs sharing a key would need a 2**-63 chance."""
+    inputs = json.dumps([getattr(trial, name) for name in CONFIGURATION_INPUTS], ensure_ascii=False)
+    return int.from_bytes(hashlib.sha256(inputs.encode("utf-8")).digest()[:8], "big") >> 1
+
+
+def configuration_row(trial: TrialSummary) -> dict[str, Any]:
+    """The configurations-table row of a trial: its key and the inputs of its labels."""
+    return {"configuration_key": configuration_key(trial), **{name: getattr(trial, name) for name in CONFIGURATION_INPUTS},
+            "instruction_sha256": hashlib.sha256(trial.instruction.encode("utf-8")).hexdigest()}
+
+
 def derived_columns(trial: TrialSummary) -> dict[str, Any]:
     """The trials-table columns computed from the summary (Index.put_trial and put_trials add them)."""
     classification, rule = classify_automatic(trial)
@@ -64,4 +82,5 @@ def derived_columns(trial: TrialSummary) -> dict[str, Any]:
         "exclusion_cause": cause,
         # The prompt label of a report shows this hash of a non-default instruction (SQL has no sha256).
         "instruction_sha256": hashlib.sha256(trial.instruction.encode("utf-8")).hexdigest(),
+        "configuration_key": configuration_key(trial),
     }

@@ -23,6 +23,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     Float,
     ForeignKey,
@@ -45,7 +46,7 @@ from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.pool import StaticPool
 
-from sufia.store.derived import derived_columns
+from sufia.store.derived import configuration_row, derived_columns
 from sufia.store.errors import StoreIOError, StoreReadOnly
 from sufia.store.layout import INDEX_SCHEMA_VERSION
 from sufia.store.summary import TrialSummary
@@ -112,6 +113,27 @@ class TrialRow(Base):
     classification_rule: Mapped[str] = mapped_column(String, default="")
     exclusion_cause: Mapped[str | None] = mapped_column(String, default=None)
     instruction_sha256: Mapped[str] = mapped_column(String, default="")
+    configuration_key: Mapped[int | None] = mapped_column(BigInteger, default=None)
+    """The trial's row in the configurations table (store/derived.py): what reports group by."""
+
+
+class ConfigurationRow(Base):
+    """Each distinct input of a report's configuration labels, once: a report computes the labels of these
+    few rows and groups the trials by their integer key. Written with the trials, never deleted (a key no
+    trial has any more labels nothing)."""
+
+    __tablename__ = "configurations"
+
+    configuration_key: Mapped[int] = mapped_column(BigInteger, primary_key=True, autoincrement=False)
+    task: Mapped[str] = mapped_column(String)
+    model: Mapped[str] = mapped_column(String)
+    scripted: Mapped[bool] = mapped_column(Boolean)
+    imported: Mapped[bool] = mapped_column(Boolean)
+    perception: Mapped[str] = mapped_column(String)
+    variant: Mapped[str | None] = mapped_column(String)
+    prompt_sha256: Mapped[str] = mapped_column(String)
+    instruction: Mapped[str] = mapped_column(Text)
+    instruction_sha256: Mapped[str] = mapped_column(String)
 
 
 class SweepRow(Base):
@@ -366,6 +388,7 @@ class Index:
         with self._write() as conn:
             self._delete(conn, summary.id)
             conn.execute(_table(TrialRow).insert(), [row])
+            _add_configurations(conn, [configuration_row(summary)])
             for table, rows in zip(CHILD_TABLES, (llm, api, events)):
                 rows = [dict(r, trial_id=summary.id) for r in rows]
                 if rows:
@@ -375,14 +398,18 @@ class Index:
         """Insert many trials without child rows in one transaction (a bulk load: the benchmark's 100,000
         rows); each item is (summary, put_trial's chain_head/message_count/extra keywords)."""
         rows = []
+        configurations: dict[int, dict[str, Any]] = {}
         for summary, kwargs in trials:
             row = summary.model_dump()
             row.update(kwargs.get("extra", {}), chain_head=kwargs.get("chain_head"), message_count=kwargs.get("message_count", 0))
             row.update(derived_columns(summary))
             rows.append(row)
+            if row["configuration_key"] not in configurations:
+                configurations[row["configuration_key"]] = configuration_row(summary)
         with self._write() as conn:
             for start in range(0, len(rows), 5000):
                 conn.execute(_table(TrialRow).insert(), rows[start:start + 5000])
+            _add_configurations(conn, list(configurations.values()))
 
     def set_status(self, trial_id: str, status: str) -> None:
         with self._write() as conn:
@@ -507,6 +534,26 @@ class Index:
                 keys = list(_table(table).primary_key.columns)
                 out[table.__tablename__] = [dict(r._mapping) for r in conn.execute(select(table.__table__).order_by(*keys))]
         return out
+
+
+def _add_configurations(conn: Connection, rows: list[dict[str, Any]]) -> None:
+    """Insert the configurations not yet in the table (concurrent writers may add the same one: the first wins,
+    and both wrote the same values)."""
+    table = _table(ConfigurationRow)
+    if not rows:
+        return
+    if conn.dialect.name in ("sqlite", "postgresql"):
+        if conn.dialect.name == "sqlite":
+            from sqlalchemy.dialects.sqlite import insert as dialect_insert
+        else:
+            from sqlalchemy.dialects.postgresql import insert as dialect_insert  # type: ignore[assignment]
+        conn.execute(dialect_insert(table).on_conflict_do_nothing(index_elements=["configuration_key"]), rows)
+        return
+    known = set(conn.execute(select(table.c.configuration_key).where(
+        table.c.configuration_key.in_([row["configuration_key"] for row in rows]))).scalars())
+    missing = [row for row in rows if row["configuration_key"] not in known]
+    if missing:
+        conn.execute(table.insert(), missing)
 
 
 def _listing_order(conn: Connection) -> tuple[Any, ...]:
