@@ -170,6 +170,9 @@ class ReportQueries:
                 # The planner's row estimates for these nested aggregates are far off, which makes it JIT-compile
                 # them: measured 6 s of compiling for a 0.5 s query over 100,000 trials.
                 conn.exec_driver_sql("SET LOCAL jit = off")
+                # The default 4 MB makes the GROUP BY sort of 100,000 trials spill to disk (EXPLAIN ANALYZE: an
+                # external merge of 13 MB); this transaction's sorts stay in memory.
+                conn.exec_driver_sql("SET LOCAL work_mem = '64MB'")
             yield conn
 
     # ---------------------------------------------------------------- building blocks

@@ -41,6 +41,7 @@ from sqlalchemy import (
     select,
     text,
 )
+from sqlalchemy import Index as SqlIndex
 from sqlalchemy.engine import Connection, Engine, make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -61,6 +62,8 @@ class Base(DeclarativeBase):
 
 class TrialRow(Base):
     __tablename__ = "trials"
+    # Oldest first, ties by id: `trial ls` on SQLite reads in this index's order instead of sorting every row.
+    __table_args__ = (SqlIndex("ix_trials_started_at_id", "started_at", "id"),)
 
     id: Mapped[str] = mapped_column(String, primary_key=True)
     task: Mapped[str] = mapped_column(String, index=True)
@@ -86,7 +89,7 @@ class TrialRow(Base):
     llm_latency_s: Mapped[float] = mapped_column(Float)
     sim_time_s: Mapped[float] = mapped_column(Float)
     wall_time_s: Mapped[float] = mapped_column(Float)
-    started_at: Mapped[str] = mapped_column(String, index=True)
+    started_at: Mapped[str] = mapped_column(String)  # indexed with id (__table_args__): the listing order
     host: Mapped[str] = mapped_column(String)
     operator: Mapped[str] = mapped_column(String)
     file: Mapped[str] = mapped_column(String)
@@ -410,6 +413,11 @@ class Index:
             for start in range(0, len(rows), 5000):
                 conn.execute(_table(TrialRow).insert(), rows[start:start + 5000])
             _add_configurations(conn, list(configurations.values()))
+        if self.dialect == "postgresql":
+            # Fresh planner statistics for what a bulk load added (autovacuum would get there within minutes): without
+            # them the report's estimates are off by half and its plans worse (EXPLAIN ANALYZE).
+            with self._write() as conn:
+                conn.exec_driver_sql("ANALYZE trials")
 
     def set_status(self, trial_id: str, status: str) -> None:
         with self._write() as conn:
