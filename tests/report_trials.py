@@ -52,6 +52,7 @@ class TrialSpec:
     frames: bool = True
     started_at: str = "2026-01-01T00:00:00+00:00"
     extra_events: tuple[str, ...] = field(default_factory=tuple)
+    instruction: str = "Pick up the needle and lift it."  # needle_lift's own; "" as in trials recorded before instructions
 
     @property
     def scripted(self) -> bool:
@@ -82,7 +83,7 @@ class TrialSpec:
             model=ModelInfo(name=self.model, provider="scripted" if self.scripted else "openai", model_id=self.model,
                             fingerprint=None if self.scripted else "fp_test123", scripted=self.scripted),
             prompt=PromptInfo(template_name="sufia_default.md", template_version="1", template_sha256=PROMPT_SHA,
-                              instruction="Pick up the needle and lift it.", rendered_system="You control a dVRK arm."),
+                              instruction=self.instruction, rendered_system="You control a dVRK arm."),
             perception=self.perception, scene_sha256=SCENE_SHA, versions={"sufia": "0.1.0", "mujoco": "4.0.1"},
             host="test-host", operator="tester", started_at=self.started_at, parent_trial_id=self.parent_id,
             changes={"model": self.model} if self.parent_id else {},

@@ -37,6 +37,16 @@ EDGE_SPECS = [
     TrialSpec("claude-00", "needle_lift", "claude", 101, variant="N1", parent_id="p-orig-01", outcome="success",
               started_at="2026-01-06T00:00:00+00:00", frames=False),
 ]
+# Trials without an instruction: the same prompt label as needle_lift's own instruction, another configuration key.
+NO_INSTRUCTION_SPECS = [
+    # A third mixtral trial of one scenario, the repeat found across the two keys.
+    TrialSpec("no-instr-00", "needle_lift", "mixtral", 100, variant="N1", parent_id="p-orig-00", outcome="success",
+              started_at="2026-01-08T00:00:00+00:00", frames=False, instruction=""),
+    TrialSpec("no-instr-01", "needle_lift", "gpt-4", 300, variant="N1", outcome="failure", reason="needle dropped",
+              started_at="2026-01-08T00:00:01+00:00", frames=False, instruction=""),
+    TrialSpec("no-instr-02", "needle_lift", "mixtral", 300, variant="N1", parent_id="no-instr-01", outcome="success",
+              started_at="2026-01-08T00:00:02+00:00", frames=False, instruction=""),
+]
 DEEP_SPEC = TrialSpec("deep-00", "needle_lift", "claude", 102, variant="N1", parent_id="p-rep-02", outcome="failure",
                       reason="grasp lost", started_at="2026-01-07T00:00:00+00:00", frames=False)
 
@@ -112,3 +122,31 @@ def test_sql_report_equals_the_python_path_on_postgres(report_stores, postgres):
             store.reindex()
             assert store.index.dialect == "postgresql"
             assert_same_reports(store)
+
+
+@pytest.fixture(scope="session")
+def no_instruction_store(report_stores, tmp_path_factory):
+    """The shallow store and trials without an instruction: configuration keys that share their labels."""
+    path = tmp_path_factory.mktemp("report-sql-labels") / "store"
+    shutil.copytree(report_stores[0], path)
+    with Store.open(path) as store:
+        for spec in NO_INSTRUCTION_SPECS:
+            record_trial(store, spec)
+    return path
+
+
+def test_configuration_keys_sharing_labels_count_as_one_row(report_stores, no_instruction_store, postgres):
+    from sufia.reports.queries import ReportQueries, Selection
+
+    with Store.open(report_stores[0]) as store:
+        before = ReportQueries(store.index, Selection()).configurations()
+    with Store.open(no_instruction_store) as store:
+        queries = ReportQueries(store.index, Selection())
+        after = queries.configurations()
+        assert queries._canonical, "the fixture has two keys with the same labels"
+        # no-instr-00 repeats p-orig-00's mixtral scenario under the other key: left out as a repeat, no new row.
+        assert after.repeats_dropped == before.repeats_dropped + 1 and set(after.groups) == set(before.groups)
+        assert_same_reports(store)
+    with Store.open(no_instruction_store, index_url=postgres.new_database()) as store:
+        store.reindex()
+        assert_same_reports(store)

@@ -246,3 +246,27 @@ def test_unversioned_index_of_an_older_layout_is_rebuilt_on_open(tmp_path):
         db.execute("ALTER TABLE trials DROP COLUMN checker")
     with Store.open(path) as store:
         assert store.index.rebuilt and store.index.dump() == live
+
+
+def test_index_of_schema_3_gets_its_configurations_by_a_rebuild(tmp_path):
+    """An index from before the configurations table (schema 3) is rebuilt once from the files, and reports count it."""
+    import sqlite3
+
+    from sufia.reports.report import report_from_store
+
+    path = tmp_path / "store"
+    with Store.open(path, create=True) as store:
+        record_trial(store, "old", SMALL)
+        live = store.index.dump()
+        table = report_from_store(store).tables[0]
+    with sqlite3.connect(path / INDEX_FILE) as db:  # what schema 3 had: no configuration key, no configurations table
+        db.execute("DROP TABLE configurations")
+        db.execute("ALTER TABLE trials DROP COLUMN configuration_key")
+        db.execute("PRAGMA user_version=3")
+    with Store.open(path) as store:
+        assert store.index.rebuilt and store.index.dump() == live
+        assert report_from_store(store).tables[0].rows == table.rows and len(table.rows) == 1
+    with Store.open(path) as store:
+        assert not store.index.rebuilt  # once
+    with sqlite3.connect(path / INDEX_FILE) as db:
+        assert db.execute("SELECT count(*) FROM configurations").fetchone()[0] == 1
