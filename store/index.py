@@ -448,16 +448,25 @@ class Index:
                     row[name] = bool(row[name])
         return rows
 
-    def listing_rows(self, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple]:
-        """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them)."""
+    def listing_rows(self, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[tuple]:
+        """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them);
+        ``newest``: only the newest that many."""
         table = TrialRow.__table__
         statement = select(*(table.c[name] for name in fields))
         for name, value in filters.items():
             statement = statement.where(table.c[name] == value)
         with self.engine.connect() as conn:
-            return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+            return _newest_rows(conn, statement, newest)
 
-    def listing_json_rows(self, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple] | None:
+    def count_trials(self, filters: dict[str, Any]) -> int:
+        table = TrialRow.__table__
+        statement = select(func.count()).select_from(table)
+        for name, value in filters.items():
+            statement = statement.where(table.c[name] == value)
+        with self.engine.connect() as conn:
+            return int(conn.execute(statement).scalar() or 0)
+
+    def listing_json_rows(self, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[tuple] | None:
         """On PostgreSQL, each matching trial as (JSON text of the fields before 'status', status, file,
         JSON text of the fields after), oldest first, built by the server (its float8 text is the shortest
         that round-trips); None on other databases."""
@@ -474,7 +483,7 @@ class Index:
         for name, value in filters.items():
             statement = statement.where(table.c[name] == value)
         with self.engine.connect() as conn:
-            return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+            return _newest_rows(conn, statement, newest)
 
     def summaries(self, filters: dict[str, Any] | None = None, existing_files: set[str] | None = None) -> list[TrialSummary]:
         """TrialSummary of every matching trial, oldest first: the `trial ls` path, kept lean for 10,000 rows
@@ -570,6 +579,15 @@ def _listing_order(conn: Connection) -> tuple[Any, ...]:
     if conn.dialect.name == "postgresql":
         return TrialRow.started_at.collate("C"), TrialRow.id.collate("C")
     return TrialRow.started_at, TrialRow.id
+
+
+def _newest_rows(conn: Connection, statement: Any, newest: int | None) -> list[Any]:
+    """The rows of ``statement`` oldest first; with ``newest``, the newest that many (read newest first, then turned)."""
+    if newest is None:
+        return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+    rows = _fetch_raw(conn, statement.order_by(*(c.desc() for c in _listing_order(conn))).limit(newest))[1]
+    rows.reverse()
+    return rows
 
 
 def _fetch_raw(conn: Connection, statement: Any) -> tuple[list[str], list[Any]]:

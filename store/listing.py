@@ -36,16 +36,17 @@ TABLE_FIELDS = ("id", "task", "model", "variant", "seed", "outcome", "failure_mo
 FILTER_FIELDS = frozenset(("task", "model", "outcome", "variant", "perception", "parent_id"))
 
 
-def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) -> list[dict[str, Any]]:
+def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[dict[str, Any]]:
     """``fields`` of every trial matching ``filters`` (column == value), oldest first, as the index holds
-    them, with bools as bools, JSON columns decoded and status 'missing' where the file is gone."""
+    them, with bools as bools, JSON columns decoded and status 'missing' where the file is gone;
+    ``newest``: only the newest that many (still oldest first)."""
     unknown = set(filters) - FILTER_FIELDS
     if unknown:
         raise ValueError(f"not a listing filter: {sorted(unknown)}")
     wanted = fields if "file" in fields else (*fields, "file")
-    values = _sqlite_rows(store_path, wanted, filters)
+    values = _sqlite_rows(store_path, wanted, filters, newest=newest)
     if values is None:
-        values = _store_rows(store_path, wanted, filters)
+        values = _store_rows(store_path, wanted, filters, newest)
     return _finish(values, wanted, fields, _existing_files(store_path))
 
 
@@ -75,7 +76,7 @@ def _finish(values: list[tuple], wanted: tuple[str, ...], fields: tuple[str, ...
     return out
 
 
-def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str]:
+def json_objects(store_path: Path, filters: dict[str, Any], newest: int | None = None) -> list[str]:
     """Each matching trial's JSON object (LISTING_FIELDS, in order), oldest first, built by SQLite itself
     on a store's own current SQLite index (a Python loop over 100,000 rows of 35 values costs seconds);
     PostgreSQL builds them too (Index.listing_json_rows); other databases get listing()'s rows written
@@ -89,9 +90,9 @@ def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str]:
     head, tail = LISTING_FIELDS[:first], LISTING_FIELDS[first + len(FLOAT_FIELDS):]
     existing = _existing_files(store_path) if (store_path / TRIALS_DIR).is_dir() else set()
     columns = (f"json_object({_json_pairs(head)})", *FLOAT_FIELDS, f"json_object({_json_pairs(tail)})")
-    rows = _sqlite_rows(store_path, columns, filters, {"sufia_present": existing.__contains__})
+    rows = _sqlite_rows(store_path, columns, filters, {"sufia_present": existing.__contains__}, newest)
     if rows is None:
-        return _server_json_objects(store_path, filters, existing)
+        return _server_json_objects(store_path, filters, existing, newest)
     a, b, c = FLOAT_FIELDS
     finite, number = math.isfinite, float.__repr__
     # One f-string per row (measured: a third of the loop it replaces, which joined a list of parts).
@@ -101,17 +102,17 @@ def json_objects(store_path: Path, filters: dict[str, Any]) -> list[str]:
             for head, x, y, z, tail in rows]
 
 
-def _server_json_objects(store_path: Path, filters: dict[str, Any], existing: set[str]) -> list[str]:
+def _server_json_objects(store_path: Path, filters: dict[str, Any], existing: set[str], newest: int | None) -> list[str]:
     """The objects built by PostgreSQL (Index.listing_json_rows), status spliced in; elsewhere (an index
     rebuilt in memory, another database) listing()'s rows written by orjson."""
     from sufia.store.store import Store
 
     with Store.open(store_path) as store:
-        rows = store.index.listing_json_rows(LISTING_FIELDS, filters)
+        rows = store.index.listing_json_rows(LISTING_FIELDS, filters, newest)
         if rows is None:
             import orjson
 
-            values = store.index.listing_rows(LISTING_FIELDS, filters)
+            values = store.index.listing_rows(LISTING_FIELDS, filters, newest)
             existing = _existing_files(store_path)
             return [orjson.dumps(item).decode() for item in _finish(values, LISTING_FIELDS, LISTING_FIELDS, existing)]
     status_text = {status: json.dumps(status) for status in ("complete", "incomplete", "repaired", "missing")}
@@ -139,15 +140,33 @@ def _json_pairs(fields: tuple[str, ...]) -> str:
     return ", ".join(pairs)
 
 
-def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, collate: str) -> tuple[str, list[Any]]:
+def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, collate: str,
+            newest: int | None = None) -> tuple[str, list[Any]]:
+    """The listing's SELECT; with ``newest``, newest first and limited (the caller turns the rows round)."""
     where = " AND ".join(f"{name} = {placeholder}" for name in filters)
+    order = "" if newest is None else " DESC"
     sql = (f"SELECT {', '.join(fields)} FROM trials" + (f" WHERE {where}" if where else "")
-           + f" ORDER BY started_at{collate}, id{collate}")
-    return sql, list(filters.values())
+           + f" ORDER BY started_at{collate}{order}, id{collate}{order}")
+    parameters = list(filters.values())
+    if newest is not None:
+        sql += f" LIMIT {placeholder}"
+        parameters.append(newest)
+    return sql, parameters
+
+
+def count(store_path: Path, filters: dict[str, Any]) -> int:
+    """How many trials match ``filters`` (what a listing of the newest few leaves out)."""
+    found = _sqlite_rows(store_path, ("count(*)",), filters, count=True)
+    if found is not None:
+        return int(found[0][0])
+    from sufia.store.store import Store
+
+    with Store.open(store_path) as store:
+        return store.index.count_trials(filters)
 
 
 def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any],
-                 functions: dict[str, Any] | None = None) -> list[tuple] | None:
+                 functions: dict[str, Any] | None = None, newest: int | None = None, count: bool = False) -> list[tuple] | None:
     """Rows through sqlite3 when the store's own index file is current; None where Store.open must decide."""
     if os.environ.get(INDEX_URL_ENV) or not _marker_accepted(store_path):
         return None
@@ -165,8 +184,14 @@ def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, A
             return None  # an older layout: Store.open rebuilds it from the files
         for name, function in (functions or {}).items():
             db.create_function(name, 1, function, deterministic=True)
-        sql, parameters = _select(fields, filters, "?", "")
-        return db.execute(sql, parameters).fetchall()
+        if count:
+            where = " AND ".join(f"{name} = ?" for name in filters)
+            return db.execute("SELECT count(*) FROM trials" + (f" WHERE {where}" if where else ""), list(filters.values())).fetchall()
+        sql, parameters = _select(fields, filters, "?", "", newest)
+        rows = db.execute(sql, parameters).fetchall()
+        if newest is not None:
+            rows.reverse()
+        return rows
     except sqlite3.Error:  # another layout under the same version, a locked or unreadable file
         return None
     finally:
@@ -182,11 +207,11 @@ def _marker_accepted(store_path: Path) -> bool:
             and int(info.get("version", 0)) <= STORE_VERSION and (store_path / TRIALS_DIR).is_dir())
 
 
-def _store_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple]:
+def _store_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[tuple]:
     from sufia.store.store import Store
 
     with Store.open(store_path) as store:
-        return store.index.listing_rows(fields, filters)
+        return store.index.listing_rows(fields, filters, newest)
 
 
 def _json_loader():

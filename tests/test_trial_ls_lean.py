@@ -74,3 +74,43 @@ def test_an_index_of_an_older_layout_is_rebuilt_then_listed(known_store, tmp_pat
     assert listed == rebuilt and [t["id"] for t in listed] == [t.id for t in reference(known_store) if t.id != "t1-003"]
     with sqlite3.connect(copy / INDEX_FILE) as db:
         assert db.execute("PRAGMA user_version").fetchone()[0] > 1
+
+
+@pytest.fixture(scope="module")
+def many_trials(tmp_path_factory):
+    """250 indexed trials (rows only: their files are missing), more than a terminal table shows."""
+    from report_trials import TrialSpec
+
+    path = tmp_path_factory.mktemp("ls-many") / "store"
+    specs = [TrialSpec(f"m-{i:03d}", "needle_lift", "gpt-4", i, started_at=f"2026-01-01T00:{i // 60:02d}:{i % 60:02d}+00:00")
+             for i in range(250)]
+    with Store.open(path, create=True) as store:
+        store.index.put_trials((spec.summary(), {}) for spec in reversed(specs))  # insertion order is not the order
+    return path, [spec.id for spec in specs]
+
+
+def test_ls_at_a_terminal_shows_the_newest_trials_and_says_how_many_are_left_out(many_trials):
+    from sufia.cli.trial import TERMINAL_ROWS
+
+    path, ids = many_trials
+    terminal = {"TTY_COMPATIBLE": "1", "COLUMNS": "200"}
+    shown = sufia("trial", "ls", "--store", path, env=terminal)
+    assert f"the newest {TERMINAL_ROWS} of 250 trial(s)" in shown.stdout
+    assert ids[-TERMINAL_ROWS] in shown.stdout and ids[-TERMINAL_ROWS - 1] not in shown.stdout
+    assert shown.stdout.index(ids[-TERMINAL_ROWS]) < shown.stdout.index(ids[-1])  # still oldest first
+    assert f"{250 - TERMINAL_ROWS} older trial(s) not shown: --limit 0 lists every one" in shown.stderr
+    every = sufia("trial", "ls", "--store", path, "--limit", "0", env=terminal)
+    assert "250 trial(s)" in every.stdout and ids[0] in every.stdout and "not shown" not in every.stderr
+    # Piped, the table and the JSON list every trial unless --limit says otherwise.
+    assert [json.loads(sufia("trial", "ls", "--store", path, "--format", "json").stdout)["trials"][i]["id"]
+            for i in (0, -1)] == [ids[0], ids[-1]]
+    assert len(sufia("trial", "ls", "--store", path).stdout.splitlines()) == 251
+    newest = json.loads(sufia("trial", "ls", "--store", path, "--format", "json", "--limit", "5").stdout)["trials"]
+    assert [t["id"] for t in newest] == ids[-5:]
+    assert sufia("trial", "ls", "--store", path, "--limit", "3").stdout.splitlines()[1].startswith(ids[-3])
+
+
+def test_ls_limit_below_zero_is_refused(many_trials):
+    done = subprocess.run([sys.executable, "-m", "sufia.cli", "trial", "ls", "--store", str(many_trials[0]), "--limit", "-1"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--limit" in done.stderr and not done.stdout

@@ -27,6 +27,7 @@ from sufia.cli.common import (
 )
 from sufia.text_safety import neutralise_controls
 
+TERMINAL_ROWS = 200  # what `trial ls` shows at a terminal without --limit: the newest trials
 trial_app = typer.Typer(rich_markup_mode=None, name="trial", help="Run, list and inspect trials.", no_args_is_help=True)
 
 
@@ -40,31 +41,39 @@ def ls(
     perception: str | None = PERCEPTION_FILTER,
     parent: str | None = typer.Option(None, "--parent", help="Only replays of this trial."),
     format: OutputFormat = FORMAT_OPTION,
+    limit: int | None = typer.Option(
+        None, "--limit", min=0, help=f"Only the newest N trials (0: all). At a terminal the table shows the newest {TERMINAL_ROWS} by default."),
 ) -> None:
-    """List trials: {"trials": [...]} with --format json."""
-    from sufia.store.listing import LISTING_FIELDS, TABLE_FIELDS, json_objects, listing
+    """List trials, oldest first: {"trials": [...]} with --format json."""
+    from sufia.store.listing import LISTING_FIELDS, TABLE_FIELDS, count, json_objects, listing
 
     filters = {k: v for k, v in dict(task=task, model=model, outcome=outcome.value if outcome else None, variant=variant,
                                      perception=perception, parent_id=parent).items() if v is not None}
     store_path = resolve_store(store)
+    newest = limit or None
     # Rows straight from the index (store/listing.py): no SQLAlchemy, pydantic or model per row on a SQLite store.
     if format == OutputFormat.json and not sys.stdout.isatty():  # piped: compact, each object built by the database
-        sys.stdout.write('{"trials":[' + ",".join(json_objects(store_path, filters)) + "]}\n")
+        sys.stdout.write('{"trials":[' + ",".join(json_objects(store_path, filters, newest)) + "]}\n")
         sys.stdout.flush()
         return
-    trials = listing(store_path, LISTING_FIELDS if format == OutputFormat.json else TABLE_FIELDS, filters)
+    rich_table = format != OutputFormat.json and stdout_is_terminal()
+    if rich_table and limit is None:
+        newest = TERMINAL_ROWS  # a terminal table of 100,000 rows takes rich minutes and shows nobody anything
+    trials = listing(store_path, LISTING_FIELDS if format == OutputFormat.json else TABLE_FIELDS, filters, newest)
     if format == OutputFormat.json:
         print_json({"trials": trials})  # at a terminal: indented
         return
     rows = [ls_row(t) for t in trials]
-    if not stdout_is_terminal():  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
+    if not rich_table:  # piped: every column whole, aligned plain text (grep, awk and cut work on it)
         sys.stdout.write(plain_columns(LS_COLUMNS, rows) + "\n")
         sys.stdout.flush()
         return
     columns = fit_columns(LS_COLUMNS, rows, console.width)
     from rich.table import Table
 
-    table = Table(title=f"{len(trials)} trial(s) in {store_path}")
+    total = count(store_path, filters) if newest is not None and len(trials) == newest else len(trials)
+    shown = f"the newest {len(trials)} of {total}" if total > len(trials) else f"{len(trials)}"
+    table = Table(title=f"{shown} trial(s) in {store_path}")
     for column in columns:
         table.add_column(column, no_wrap=True, justify="right" if column in NUMERIC_COLUMNS else "left")
     for row in rows:
@@ -73,6 +82,8 @@ def ls(
     if len(columns) < len(LS_COLUMNS):
         left_out = ", ".join(c for c in LS_COLUMNS if c not in columns)
         err_console.print(f"(narrow terminal: {left_out} left out; --format json has every field)", highlight=False)
+    if total > len(trials) and limit is None:
+        err_console.print(f"({total - len(trials)} older trial(s) not shown: --limit 0 lists every one)", highlight=False)
 
 
 def ls_row(t: Any) -> dict[str, str]:
