@@ -6,9 +6,10 @@
    store with the local executor at 1 worker (in this process), at 2 workers spawned as fresh
    interpreters (``local_2_spawn``, the pool before the fork server) and at 2 workers forked from the
    preloaded fork server (``local_2``, sufia/cli/workers.py), and with Ray at 2 CPUs. Start-up is
-   timed apart, as Ray's is: this process imports the trial's modules (one warm-up cell) before
-   local_1, and the fork server's preload is timed before local_2 (``pool_start_s``); a spawned
-   worker's imports stay inside local_2_spawn. Trials per second = cells / wall time of run_sweep;
+   timed apart: this process imports the trial's modules (one warm-up cell) before local_1, the
+   fork server's preload is timed before local_2 (``pool_start_s``), and Ray's start with its
+   workers warmed by their setup hook before ray_2 (``ray_start_s``); a spawned worker's imports
+   stay inside local_2_spawn. Trials per second = cells / wall time of run_sweep;
    per CPU-second counts this process and every worker; ``*_split`` shows the trials' own wall time
    against the rest.
 2. Queries at scale: an index filled with ``--rows`` synthetic trials (4 tasks × 5 models × 5
@@ -86,6 +87,23 @@ def start_worker_pool() -> dict:
     return {"pool_start_s": round(wall, 2), "fork_server_preload_cpu_s": round(_process_cpu_s(pid), 2)}
 
 
+def start_ray(workers: int) -> dict:
+    """Start a local Ray instance with the sweep's job environment and wait until ``workers`` of its
+    workers are warm (their setup hook has imported the trial's modules): timed apart, as the local
+    pool's fork server is, so that the throughput below is the sweep's."""
+    import ray
+
+    from sufia.sweep.ray_executor import CPUS_PER_TRIAL, job_runtime_env
+
+    start = time.perf_counter()
+    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=job_runtime_env())
+    init_s = time.perf_counter() - start
+    # As many concurrent tasks as workers, each holding its CPU a moment, land on distinct workers.
+    hold = ray.remote(num_cpus=CPUS_PER_TRIAL)(time.sleep)
+    ray.get([hold.remote(0.2) for _ in range(workers)])
+    return {"ray_init_s": round(init_s, 2), "ray_start_s": round(time.perf_counter() - start, 2)}
+
+
 def sweep_throughput(cells: int, skip_ray: bool) -> dict:
     """Trials per second and per CPU-second of the same sweep at 1 and 2 local workers (and Ray),
     with the split: the trials' own wall time (from their summaries) and what the run spent besides
@@ -118,9 +136,7 @@ def sweep_throughput(cells: int, skip_ray: bool) -> dict:
             if executor == "ray":
                 import ray
 
-                start = time.perf_counter()
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-                out["ray_start_s"] = round(time.perf_counter() - start, 2)
+                out.update(start_ray(workers))
             elif name == "local_2":
                 out.update(start_worker_pool())
             cpu_before = _cpu_s()

@@ -6,10 +6,18 @@ lost with its worker or node is retried once by Ray (``max_retries=1``); an exce
 trial itself is not retried but comes back as the cell's result. Recording is idempotent per cell
 (sufia/sweep/execute.run_cell), so a retry after the first attempt recorded the trial records
 nothing twice.
+
+Every worker of the job starts warm: the job's runtime environment names ``warm_worker`` as its
+worker_process_setup_hook, so a Ray worker imports the trial's modules (the local pool's
+WORKER_PRELOAD) and does a first trial's one-time work as it starts, before its first task, and
+Ray reuses it for the tasks after. The environment variables a trial needs travel in the same job
+runtime environment, not per task: a task whose runtime environment differs from the job's gets
+workers of its own, started when the task is scheduled, instead of the ones Ray prestarted.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 from collections.abc import Callable
@@ -27,6 +35,23 @@ TASK_RETRIES = 1
 FORWARDED_ENV_PREFIXES = ("SUFIA_", "MUJOCO_GL", "PYOPENGL_PLATFORM")
 
 
+def warm_worker() -> None:
+    """A Ray worker's setup hook: import what a trial imports and do its one-time work."""
+    from sufia.cli.fork_server_preload import warm_up
+    from sufia.cli.workers import WORKER_PRELOAD
+
+    for module in WORKER_PRELOAD:
+        if module != "sufia.cli.fork_server_preload":  # the fork server's; warm_up above is its work
+            importlib.import_module(module)
+    warm_up()
+
+
+def job_runtime_env() -> dict[str, Any]:
+    """The runtime environment of a sweep's Ray job: warm workers, with the trial's environment variables."""
+    env = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIXES)}
+    return {"env_vars": env, "worker_process_setup_hook": f"{__name__}.warm_worker"}
+
+
 def sweep_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) -> dict[str, Any]:
     """The Ray task (its process title while running is ``ray::sweep_cell``)."""
     return run_cell(cell, sweep_id, store_path, index_url)
@@ -40,9 +65,9 @@ def _connect(address: str | None, num_cpus: int) -> bool:
         return False
     try:
         if address:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, runtime_env=job_runtime_env())
             return False
-        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, runtime_env=job_runtime_env())
         return True
     except ConnectionError as exc:
         raise UsageError(f"--ray-address {address}: no Ray cluster there ({exc})") from None
@@ -68,9 +93,15 @@ def _run(ray, cells, sweep_id, store_path, index_url, finished, address, num_cpu
     from ray.exceptions import RayError, RayTaskError
 
     started_here = _connect(address, num_cpus)
-    env = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIXES)}
+    wanted = job_runtime_env()
+    # Connected by someone else (a test, a notebook) with another job environment: this sweep's tasks
+    # carry theirs, and get workers of their own.
+    job_env = ray.get_runtime_context().runtime_env
+    job_vars = job_env.get("env_vars") or {}
+    ours = (job_env.get("worker_process_setup_hook") == wanted["worker_process_setup_hook"]
+            and all(job_vars.get(name) == value for name, value in wanted["env_vars"].items()))
     task = ray.remote(num_cpus=CPUS_PER_TRIAL, max_retries=TASK_RETRIES, retry_exceptions=False,
-                      runtime_env={"env_vars": env} if env else None)(sweep_cell)
+                      runtime_env=None if ours else wanted)(sweep_cell)
     stopped = None
     try:
         pending = {task.remote(cell, sweep_id, store_path, index_url): cell for cell in cells}
