@@ -87,6 +87,10 @@ def start_worker_pool() -> dict:
     return {"pool_start_s": round(wall, 2), "fork_server_preload_cpu_s": round(_process_cpu_s(pid), 2)}
 
 
+def _hold_cpu(seconds: float) -> None:
+    time.sleep(seconds)
+
+
 def start_ray(workers: int) -> dict:
     """Start a local Ray instance with the sweep's job environment and wait until ``workers`` of its
     workers are warm (their setup hook has imported the trial's modules): timed apart, as the local
@@ -99,7 +103,7 @@ def start_ray(workers: int) -> dict:
     ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=job_runtime_env())
     init_s = time.perf_counter() - start
     # As many concurrent tasks as workers, each holding its CPU a moment, land on distinct workers.
-    hold = ray.remote(num_cpus=CPUS_PER_TRIAL)(time.sleep)
+    hold = ray.remote(num_cpus=CPUS_PER_TRIAL)(_hold_cpu)
     ray.get([hold.remote(0.2) for _ in range(workers)])
     return {"ray_init_s": round(init_s, 2), "ray_start_s": round(time.perf_counter() - start, 2)}
 
