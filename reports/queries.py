@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import JSON, Integer, String, and_, case, cast, func, literal, literal_column, or_, select
+from sqlalchemy import JSON, Integer, String, and_, case, cast, func, literal, literal_column, null, or_, select, union_all
 from sqlalchemy.sql.elements import ColumnElement
 
 from sufia.reports.configuration import SCRIPTED_LABEL, default_instruction
@@ -491,50 +491,49 @@ class ReportQueries:
                 (or_(s.a_task != s.b_task, s.a_seed != s.b_seed, s.a_variant.is_distinct_from(s.b_variant)), "mismatched"),
                 (s.a_final.in_(NOT_COUNTED), "excluded_a"), (s.b_final.in_(NOT_COUNTED), "excluded_b"),
                 else_="pair")
-            paired = select(*s, status.label("status")).subquery("paired")
+            # Computed once for both of its readers (a CTE read twice is materialized by SQLite and PostgreSQL alike;
+            # MATERIALIZED says so): the counts per outcome and the flipped pairs, one UNION ALL.
+            paired = select(*s, status.label("status")).cte("paired").prefix_with("MATERIALIZED")
             p = paired.c
             a_won, b_won, is_pair = p.a_final == "success", p.b_final == "success", p.status == "pair"
-            flip = and_(is_pair, p.a_final != p.b_final, or_(a_won, b_won))
-            # One pass: the counts per outcome, and each flipped pair as a group of its own (its columns set).
-            flip_columns = ("scenario", "a_id", "b_id", "a_task", "a_seed", "a_variant", "a_final", "b_final")
-            outcomes = select(
-                p.status, p.a_final, p.b_final, p.a_scripted, p.b_scripted,
-                case((is_pair, p.a_task)).label("task"),
-                case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause"),
-                *(case((flip, p[name])).label(f"flip_{name}") for name in flip_columns),
-            ).subquery("outcomes")
-            o = outcomes.c
-            a_won, b_won = o.a_final == "success", o.b_final == "success"
-            flip_keys = [o[f"flip_{name}"] for name in flip_columns]
-            summary = select(
-                o.status, o.task, o.cause, *flip_keys, func.count().label("scenarios"),
+            task = case((is_pair, p.a_task)).label("task")
+            cause = case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause")
+            flip_columns = [p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final]
+            counts = select(
+                literal_column("'counts'", String).label("kind"), p.status, task, cause, func.count().label("scenarios"),
                 _count_if(and_(a_won, b_won)).label("both_success"),
                 _count_if(and_(~a_won, ~b_won)).label("both_failure"),
                 _count_if(and_(a_won, ~b_won)).label("a_success_b_failure"),
                 _count_if(and_(~a_won, b_won)).label("a_failure_b_success"),
-                func.min(o.a_scripted).label("a_scripted"), func.min(o.b_scripted).label("b_scripted"),
-            ).group_by(o.status, o.task, o.cause, *flip_keys).order_by(self._bytes(o.flip_scenario))
+                func.min(p.a_scripted).label("a_scripted"), func.min(p.b_scripted).label("b_scripted"),
+                *(cast(null(), column.type).label(f"flip_{column.name}") for column in flip_columns),
+                cast(null(), String).label("flip_scenario"),
+            ).group_by(p.status, task, cause)
+            flips = select(
+                literal_column("'flip'", String), p.status, cast(null(), String), cast(null(), String),
+                *(cast(null(), Integer) for _ in range(5)), cast(null(), Integer), cast(null(), Integer),
+                *flip_columns, self._bytes(p.scenario),
+            ).where(is_pair, p.a_final != p.b_final, or_(a_won, b_won))
+            statement = union_all(counts, flips).order_by(literal_column("kind"), literal_column("flip_scenario"))
             by_task: dict[str, dict[str, int]] = {}
             only: Counter = Counter()
             causes: Counter = Counter()
             scripted = {"a": True, "b": True}
             any_pair = False
             flipped = []
-            for found in conn.execute(summary).mappings():
-                if found["status"] == "pair":
+            for found in conn.execute(statement).mappings():
+                if found["kind"] == "flip":
+                    a_final, b_final = found["flip_a_final"], found["flip_b_final"]
+                    flipped.append({
+                        "a_id": found["flip_a_id"], "b_id": found["flip_b_id"], "task": found["flip_a_task"],
+                        "seed": found["flip_a_seed"], "variant": found["flip_a_variant"],
+                        "a_success": a_final == "success", "b_success": b_final == "success",
+                        "a_classification": a_final, "b_classification": b_final})
+                elif found["status"] == "pair":
                     any_pair = True
-                    counts = by_task.setdefault(found["task"], dict.fromkeys(PAIR_OUTCOMES, 0))
-                    for name in PAIR_OUTCOMES:
-                        counts[name] += found[name]
+                    by_task[found["task"]] = {name: found[name] for name in PAIR_OUTCOMES}
                     for name in scripted:
                         scripted[name] = scripted[name] and bool(found[f"{name}_scripted"])
-                    if found["flip_a_id"] is not None:
-                        a_final, b_final = found["flip_a_final"], found["flip_b_final"]
-                        flipped.append({
-                            "a_id": found["flip_a_id"], "b_id": found["flip_b_id"], "task": found["flip_a_task"],
-                            "seed": found["flip_a_seed"], "variant": found["flip_a_variant"],
-                            "a_success": a_final == "success", "b_success": b_final == "success",
-                            "a_classification": a_final, "b_classification": b_final})
                 elif found["status"].startswith("excluded"):
                     causes[found["cause"] or "excluded"] += found["scenarios"]
                 else:
