@@ -439,8 +439,8 @@ class ReportQueries:
                                 ).group_by(row_key.c.row)
                 row_medians = {rows[found[0]]: found[1] for found in conn.execute(by_row)}
             if taxonomy:
-                for key, counter in self._taxonomy(conn, kept_trials).items():
-                    groups[labels_of[key]].taxonomy.update(counter)
+                for configuration, counter in self._taxonomy(conn, kept_trials).items():
+                    groups[labels_of[configuration]].taxonomy.update(counter)
             ids = {key.split("\x01", 1)[1]: label for label, key in latest.items()}
             found_prompts = conn.execute(select(TRIALS.c.id, TRIALS.c.prompt_sha256, TRIALS.c.instruction)
                                          .where(TRIALS.c.id.in_(sorted(ids)))).all() if ids else []
