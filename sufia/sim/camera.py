@@ -97,9 +97,11 @@ class Endoscope:
     def render(self, data: mujoco.MjData, sim_time: float) -> CameraFrame:
         self.update(data)
         rgb = self.rgb()
-        depth, raw = self._depth_and_raw_segmentation()
-        segmentation = self._instances(raw)
-        depth[raw[..., 0] < 0] = 0.0  # nothing drawn: no depth (the buffer holds the far plane)
+        depth, segment_ids, segid_table = self._depth_and_segment_ids()
+        # Per pixel, the instance of its segment id and whether an object was drawn: looked up in
+        # tables of the few segment ids (the same per-pixel functions, applied to the table's rows).
+        segmentation = self._instances(segid_table[None])[0][segment_ids]
+        depth[(segid_table[:, 0] < 0)[segment_ids]] = 0.0  # nothing drawn: no depth (the buffer holds the far plane)
         return CameraFrame(
             rgb=rgb,
             depth=depth,
@@ -142,6 +144,13 @@ class Endoscope:
         segment/id-colour flags, so one mjr_render read back into both buffers gives the same pixels
         for half the (CPU GL) cost. The conversions are mujoco.Renderer.render's, step for step;
         tests/test_sim_render.py checks the result against the two separate passes bit for bit."""
+        depth, segment_ids, segid_table = self._depth_and_segment_ids()
+        return depth, segid_table[segment_ids]
+
+    def _depth_and_segment_ids(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Metric depth, each pixel's segment id (0: background, else the scene geom's segid + 1) and
+        the table from segment id to (object id, object type) that mujoco.Renderer indexes with it:
+        table[ids] is its raw segmentation (a gather of 2 int32 per pixel, kept for the few ids)."""
         renderer = self.renderer
         scene, rect, context = renderer.scene, renderer._rect, renderer._mjr_context
         flags = scene.flags.copy()
@@ -173,11 +182,10 @@ class Endoscope:
             visible = [g for g in scene.geoms[:ngeoms] if g.segid != -1]
             segid2output[np.array([g.segid + 1 for g in visible], np.int32), 0] = np.array([g.objid for g in visible], np.int32)
             segid2output[np.array([g.segid + 1 for g in visible], np.int32), 1] = np.array([g.objtype for g in visible], np.int32)
-            raw = segid2output[segimage]
             if renderer._gl_context:  # EGL / OSMesa / GLFW images come out upside down (as in Renderer.render)
                 z[:] = np.flipud(z)
-                raw[:] = np.flipud(raw)
-            return z.copy(), raw
+                segimage = np.flipud(segimage)
+            return z.copy(), segimage, segid2output
         finally:
             np.copyto(scene.flags, flags)
 
