@@ -239,7 +239,8 @@ class ArmIK:
         jacp, jacr = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
         for _ in range(20):
             e_pos, e_rot = self._errors(q, target, rotation)
-            if np.linalg.norm(e_pos) < POSITION_TOLERANCE and np.linalg.norm(e_rot) < ORIENTATION_TOLERANCE:
+            # sqrt(x.dot(x)) is what np.linalg.norm computes for a vector, without its per-call checks.
+            if math.sqrt(e_pos.dot(e_pos)) < POSITION_TOLERANCE and math.sqrt(e_rot.dot(e_rot)) < ORIENTATION_TOLERANCE:
                 return q
             mujoco.mj_comPos(self.model, self.scratch)
             mujoco.mj_jacSite(self.model, self.scratch, jacp, jacr, self.site_id)
@@ -255,11 +256,12 @@ class ArmIK:
         return q
 
     def _check_limits(self, q: np.ndarray, label: str) -> None:
-        names = joint_names(self.arm)
+        values, limits = q.tolist(), self.limits.tolist()  # the same floats, compared without numpy scalars
         # Insertion first: a target too far away is "outside the workspace" whatever else it breaks.
         for index in (2, 0, 1, 3, 4, 5):
-            value, (lo, hi) = q[index], self.limits[index]
+            value, (lo, hi) = values[index], limits[index]
             if not lo <= value <= hi:
+                names = joint_names(self.arm)
                 kind = "outside the workspace" if index == 2 else "past a joint limit"
                 raise ReachError(
                     f"{self.arm} cannot reach target {label}: {kind} "

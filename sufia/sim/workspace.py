@@ -124,7 +124,8 @@ class Workspace:
         while left > 0:
             # Steps before which nothing runs (no perturbation armed, the grasp rule idle) and that reach
             # no record go to mujoco in one call: the same integration, without the Python between steps.
-            idle = 0 if self.perturbations.pending else self.grasp.idle_updates()
+            pending = self.perturbations.pending
+            idle = 0 if pending else self.grasp.idle_updates()
             if idle:
                 steps = min(left, idle, state_every - self._step_count % state_every,
                             checkpoint_every - self._step_count % checkpoint_every)
@@ -132,9 +133,9 @@ class Workspace:
                 mujoco.mj_step(m, d, steps)
             else:
                 steps = 1
-                if self.perturbations.pending:
+                if pending:
                     self._apply_perturbations()
-                for change in self.grasp.update(d, self.sim_time):
+                for change in self.grasp.update(d, float(d.time)):
                     self._emit_grasp_change(change)
                 mujoco.mj_step(m, d)
             left -= steps
