@@ -9,7 +9,8 @@ time against the floor comes from uninstrumented trials; the split from a second
 each seed (its own wall time is reported as instrumented_wall_s_median). cpu_over_cpu_floor is the
 same ratio in CPU seconds of the process (all GL threads), steadier when other work shares the cores.
 
-The split (exclusive seconds per trial, nested timers subtract their children): physics (mj_step,
+The split (exclusive seconds per trial, nested timers subtract their children; floor_parts_s_median
+gives the floor's physics and render parts for the same trials, split_over_floor_parts the ratios): physics (mj_step,
 also the nstep calls that take several steps at once),
 sim_loop (Workspace.step around it: grasp rule, perturbations, building state records), render
 (perception frames and video previews), ik_planning (straight-line move planning), perception
@@ -183,6 +184,10 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
         cpu_ratios.append(trial["cpu_s"] / (trial["steps"] / cpu_rate + trial["frames"] * frame_cpu_s))
     split = {c: round(statistics.median(t["split_s"][c] for t in timed), 4) for c in CATEGORIES}
     split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in timed), 4)
+    # The floor's two parts next to the split's physics and render of the same (timed) trials: what a
+    # trial spends on them beyond the floor (contacts slow mj_step; first frames of a scene, ...).
+    floor_parts = {"physics": statistics.median(t["steps"] / rate for t in timed),
+                   "render": statistics.median(t["frames"] * frame_s + t["previews"] * preview_s for t in timed)}
     return {
         "seeds": seeds,
         "outcomes": [t["outcome"] for t in trials],
@@ -198,6 +203,8 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
         "raw_mj_step_per_s": round(rate),
         "frame_ms": round(frame_s * 1e3, 2), "preview_ms": round(preview_s * 1e3, 2),
         "split_s_median": split,
+        "floor_parts_s_median": {k: round(v, 4) for k, v in floor_parts.items()},
+        "split_over_floor_parts": {k: round(split[k] / v, 3) if v else None for k, v in floor_parts.items()},
     }
 
 
