@@ -8,6 +8,9 @@ recording on, run in this one process after a warm-up; wall time covers all of `
 time against the floor comes from uninstrumented trials; the split from a second, timed run of
 each seed (its own wall time is reported as instrumented_wall_s_median). cpu_over_cpu_floor is the
 same ratio in CPU seconds of the process (all GL threads), steadier when other work shares the cores.
+The raw mj_step rate comes from the idle scene (arms still); *_trial_states gives the floor again with
+mj_step timed from each of the trial's own checkpoints to the next (its contacts and welds), which is
+the physics no implementation of that trial can skip.
 
 The split (exclusive seconds per trial, nested timers subtract their children; floor_parts_s_median
 gives the floor's physics and render parts for the same trials, split_over_floor_parts the ratios): physics (mj_step,
@@ -124,6 +127,38 @@ def raw_step_rate(task, seed: int, steps: int) -> tuple[float, float]:
         return steps / (time.perf_counter() - started), steps / (time.process_time() - cpu_started)
 
 
+class Checkpoints:
+    """An extra sink keeping the trial's checkpoint states (its simulated states at 5 Hz)."""
+
+    def __init__(self) -> None:
+        self.states: list = []
+
+    def emit(self, record) -> None:
+        from sufia.records import SimCheckpoint
+
+        if isinstance(record, SimCheckpoint):
+            self.states.append(record.state)
+
+
+def trial_state_step_rate(workspace, states: list) -> tuple[float, int]:
+    """Raw mj_step rate per wall second over the states the trial itself went through: from each
+    checkpoint (controls included), the steps to the next one, with nothing but mj_step. Contacts and
+    active welds make these steps dearer than those of the idle scene raw_step_rate times. After the
+    trial, so a weld's relative pose is the last one its grasp set (one grasp per arm and object here)."""
+    model, data = workspace.model, workspace.data
+    every = max(1, round(1.0 / (workspace.checkpoint_rate_hz * model.opt.timestep)))
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    steps, spent = 0, 0.0
+    for state in states:
+        mujoco.mj_setState(model, data, state, spec)
+        started = time.perf_counter()
+        for _ in range(every):
+            mujoco.mj_step(model, data)
+        spent += time.perf_counter() - started
+        steps += every
+    return (steps / spent if spent else 0.0), steps
+
+
 def frame_costs(task, seed: int, video_size: int | None, repeats: int = 5) -> tuple[float, float, float]:
     """Wall seconds of a frame and of a preview, and CPU seconds of a frame (all GL threads)."""
     with task.build(task.sample_scenario(seed)) as ws:
@@ -152,16 +187,20 @@ def one_trial(name: str, seed: int, store, video_rate_hz: float | None, instrume
     spec = TrialSpec(task=name, seed=seed) if video_rate_hz is None else TrialSpec(task=name, seed=seed,
                                                                                    video_rate_hz=video_rate_hz)
     split = Split()
+    checkpoints = Checkpoints() if instrumented else None
     started, cpu_started = time.perf_counter(), time.process_time()
     workspace = build_trial(spec, None, None)[2]  # the scene run_trial would build, so frames can be counted
     counts = counted(workspace)
     with ExitStack() as stack:
         if instrumented:
             instrument(split, stack)
-        summary = run_trial(spec, store, workspace=workspace)
+        summary = run_trial(spec, store, workspace=workspace, extra_sink=checkpoints)
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
-    return {"wall_s": wall, "cpu_s": cpu, "steps": workspace.step_count, "outcome": summary.outcome, **counts,
-            "split_s": split.totals, "video_rate_hz": spec.video_rate_hz}
+    trial = {"wall_s": wall, "cpu_s": cpu, "steps": workspace.step_count, "outcome": summary.outcome, **counts,
+             "split_s": split.totals, "video_rate_hz": spec.video_rate_hz}
+    if checkpoints is not None:
+        trial["trial_state_step_rate"] = trial_state_step_rate(workspace, checkpoints.states)[0]
+    return trial
 
 
 def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dict:
@@ -182,11 +221,15 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
         ratios.append(trial["wall_s"] / floor)
         # The same in CPU seconds (previews left out): steadier than wall time on a loaded machine.
         cpu_ratios.append(trial["cpu_s"] / (trial["steps"] / cpu_rate + trial["frames"] * frame_cpu_s))
+    # The same floor with mj_step timed on the trial's own states (per seed, from its timed run).
+    state_floors = [trial["steps"] / t["trial_state_step_rate"] + trial["frames"] * frame_s + trial["previews"] * preview_s
+                    for trial, t in zip(trials, timed, strict=True)]
     split = {c: round(statistics.median(t["split_s"][c] for t in timed), 4) for c in CATEGORIES}
     split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in timed), 4)
     # The floor's two parts next to the split's physics and render of the same (timed) trials: what a
     # trial spends on them beyond the floor (contacts slow mj_step; first frames of a scene, ...).
     floor_parts = {"physics": statistics.median(t["steps"] / rate for t in timed),
+                   "physics_trial_states": statistics.median(t["steps"] / t["trial_state_step_rate"] for t in timed),
                    "render": statistics.median(t["frames"] * frame_s + t["previews"] * preview_s for t in timed)}
     return {
         "seeds": seeds,
@@ -201,10 +244,14 @@ def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dic
         "steps_median": statistics.median(t["steps"] for t in trials),
         "frames": trials[0]["frames"], "video_previews": trials[0]["previews"],
         "raw_mj_step_per_s": round(rate),
+        "trial_states_mj_step_per_s_median": round(statistics.median(t["trial_state_step_rate"] for t in timed)),
+        "floor_trial_states_s_median": round(statistics.median(state_floors), 4),
+        "wall_over_floor_trial_states_median": round(statistics.median(
+            t["wall_s"] / f for t, f in zip(trials, state_floors, strict=True)), 3),
         "frame_ms": round(frame_s * 1e3, 2), "preview_ms": round(preview_s * 1e3, 2),
         "split_s_median": split,
         "floor_parts_s_median": {k: round(v, 4) for k, v in floor_parts.items()},
-        "split_over_floor_parts": {k: round(split[k] / v, 3) if v else None for k, v in floor_parts.items()},
+        "split_over_floor_parts": {k: round(split[k.split("_")[0]] / v, 3) if v else None for k, v in floor_parts.items()},
     }
 
 

@@ -30,6 +30,7 @@ table); the rest of the arm is ``visual``, as in SurRoL, so the instruments neve
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -106,10 +107,12 @@ def psm_spec(mount: ArmMount) -> mujoco.MjSpec:
     return spec
 
 
+@functools.cache  # every arm-state record names its joints (50 Hz per arm)
 def joint_names(arm: str) -> tuple[str, ...]:
     return tuple(f"{arm}_{name}" for name in ARM_JOINTS)
 
 
+@functools.cache
 def jaw_joint_names(arm: str) -> tuple[str, ...]:
     return tuple(f"{arm}_{name}" for name in JAW_JOINTS)
 
