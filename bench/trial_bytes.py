@@ -26,7 +26,7 @@ _FROZEN = _datetime.datetime(2026, 1, 1, tzinfo=_datetime.UTC)
 
 class _FrozenDatetime(_datetime.datetime):
     @classmethod
-    def now(cls, tz=None):  # noqa: ANN001, ANN206 - datetime's signature
+    def now(cls, tz=None):
         return _FROZEN if tz is not None else _FROZEN.replace(tzinfo=None)
 
 
