@@ -2,7 +2,8 @@
 
 Floor of a trial = its simulated steps / the raw ``mj_step`` rate on the same scene (arms holding
 still, nothing else running) + its camera frames x the cost of one RGB+depth+segmentation frame
-(+ video previews x the cost of one preview). The trial is a reference (scripted) trial with
+(+ video previews x the cost of one preview), each measured on the seed's own scene just before its
+trials. The trial is a reference (scripted) trial with
 recording on, run in this one process after a warm-up; wall time covers all of ``run_trial``
 (scene build, planning, physics, rendering, perception, recording). Median over seeds. The wall
 time against the floor comes from uninstrumented trials; the split from a second, timed run of
@@ -204,51 +205,59 @@ def one_trial(name: str, seed: int, store, video_rate_hz: float | None, instrume
 
 
 def bench_task(name: str, seeds: int, store, video_rate_hz: float | None) -> dict:
+    from sufia.runner import TrialSpec
     from sufia.store.video import VIDEO_SIZE
 
     task = get_task(name)
+    video = (TrialSpec(task=name, seed=0).video_rate_hz if video_rate_hz is None else video_rate_hz) > 0
     one_trial(name, 0, store, video_rate_hz, instrumented=False)  # warm-up: imports, GL, sandbox server
     trials, timed = [], []
-    for seed in range(seeds):  # alternating, so both see the same machine load
-        trials.append(one_trial(name, seed, store, video_rate_hz, instrumented=False))
-        timed.append(one_trial(name, seed, store, video_rate_hz, instrumented=True))
-    rate, cpu_rate = raw_step_rate(task, 0, 3000)
-    frame_s, preview_s, frame_cpu_s = frame_costs(task, 0, VIDEO_SIZE if trials[0]["video_rate_hz"] > 0 else None)
-    ratios, floors, cpu_ratios = [], [], []
-    for trial in trials:
-        floor = trial["steps"] / rate + trial["frames"] * frame_s + trial["previews"] * preview_s
-        floors.append(floor)
-        ratios.append(trial["wall_s"] / floor)
-        # The same in CPU seconds (previews left out): steadier than wall time on a loaded machine.
-        cpu_ratios.append(trial["cpu_s"] / (trial["steps"] / cpu_rate + trial["frames"] * frame_cpu_s))
+    for seed in range(seeds):
+        # Each seed's floor on its own scene, measured next to its trials (the load drifts over a run),
+        # then the trial and its timed run one after the other, so both see about the same load.
+        rate, cpu_rate = raw_step_rate(task, seed, 2000)
+        frame_s, preview_s, frame_cpu_s = frame_costs(task, seed, VIDEO_SIZE if video else None)
+        costs = {"rate": rate, "cpu_rate": cpu_rate, "frame_s": frame_s, "preview_s": preview_s, "frame_cpu_s": frame_cpu_s}
+        trials.append({**one_trial(name, seed, store, video_rate_hz, instrumented=False), **costs})
+        timed.append({**one_trial(name, seed, store, video_rate_hz, instrumented=True), **costs})
+
+    def render_floor(t: dict) -> float:
+        return t["frames"] * t["frame_s"] + t["previews"] * t["preview_s"]
+
+    def median(values) -> float:
+        return statistics.median(list(values))
+
+    floors = [t["steps"] / t["rate"] + render_floor(t) for t in trials]
+    # The same in CPU seconds (previews left out): steadier than wall time on a loaded machine.
+    cpu_floors = [t["steps"] / t["cpu_rate"] + t["frames"] * t["frame_cpu_s"] for t in trials]
     # The same floor with mj_step timed on the trial's own states (per seed, from its timed run).
-    state_floors = [trial["steps"] / t["trial_state_step_rate"] + trial["frames"] * frame_s + trial["previews"] * preview_s
-                    for trial, t in zip(trials, timed, strict=True)]
-    split = {c: round(statistics.median(t["split_s"][c] for t in timed), 4) for c in CATEGORIES}
-    split["other"] = round(statistics.median(t["wall_s"] - sum(t["split_s"].values()) for t in timed), 4)
+    state_floors = [t["steps"] / s["trial_state_step_rate"] + render_floor(t) for t, s in zip(trials, timed, strict=True)]
+    split = {c: round(median(t["split_s"][c] for t in timed), 4) for c in CATEGORIES}
+    split["other"] = round(median(t["wall_s"] - sum(t["split_s"].values()) for t in timed), 4)
     # The floor's two parts next to the split's physics and render of the same (timed) trials: what a
     # trial spends on them beyond the floor (contacts slow mj_step; first frames of a scene, ...).
-    floor_parts = {"physics": statistics.median(t["steps"] / rate for t in timed),
-                   "physics_trial_states": statistics.median(t["steps"] / t["trial_state_step_rate"] for t in timed),
-                   "render": statistics.median(t["frames"] * frame_s + t["previews"] * preview_s for t in timed)}
+    floor_parts = {"physics": median(t["steps"] / t["rate"] for t in timed),
+                   "physics_trial_states": median(t["steps"] / t["trial_state_step_rate"] for t in timed),
+                   "render": median(render_floor(t) for t in timed)}
     return {
         "seeds": seeds,
         "outcomes": [t["outcome"] for t in trials],
-        "wall_s_median": round(statistics.median(t["wall_s"] for t in trials), 4),
-        "cpu_s_median": round(statistics.median(t["cpu_s"] for t in trials), 4),  # all threads (llvmpipe renders on several)
-        "instrumented_wall_s_median": round(statistics.median(t["wall_s"] for t in timed), 4),
-        "floor_s_median": round(statistics.median(floors), 4),
-        "wall_over_floor_median": round(statistics.median(ratios), 3),
+        "wall_s_median": round(median(t["wall_s"] for t in trials), 4),
+        "cpu_s_median": round(median(t["cpu_s"] for t in trials), 4),  # all threads (llvmpipe renders on several)
+        "instrumented_wall_s_median": round(median(t["wall_s"] for t in timed), 4),
+        "floor_s_median": round(median(floors), 4),
+        "wall_over_floor_median": round(median(t["wall_s"] / f for t, f in zip(trials, floors, strict=True)), 3),
         "target_wall_over_floor": 1.3,
-        "cpu_over_cpu_floor_median": round(statistics.median(cpu_ratios), 3),
-        "steps_median": statistics.median(t["steps"] for t in trials),
+        "cpu_over_cpu_floor_median": round(median(t["cpu_s"] / f for t, f in zip(trials, cpu_floors, strict=True)), 3),
+        "steps_median": median(t["steps"] for t in trials),
         "frames": trials[0]["frames"], "video_previews": trials[0]["previews"],
-        "raw_mj_step_per_s": round(rate),
-        "trial_states_mj_step_per_s_median": round(statistics.median(t["trial_state_step_rate"] for t in timed)),
-        "floor_trial_states_s_median": round(statistics.median(state_floors), 4),
-        "wall_over_floor_trial_states_median": round(statistics.median(
+        "raw_mj_step_per_s_median": round(median(t["rate"] for t in trials)),
+        "trial_states_mj_step_per_s_median": round(median(t["trial_state_step_rate"] for t in timed)),
+        "floor_trial_states_s_median": round(median(state_floors), 4),
+        "wall_over_floor_trial_states_median": round(median(
             t["wall_s"] / f for t, f in zip(trials, state_floors, strict=True)), 3),
-        "frame_ms": round(frame_s * 1e3, 2), "preview_ms": round(preview_s * 1e3, 2),
+        "frame_ms_median": round(median(t["frame_s"] for t in trials) * 1e3, 2),
+        "preview_ms_median": round(median(t["preview_s"] for t in trials) * 1e3, 2),
         "split_s_median": split,
         "floor_parts_s_median": {k: round(v, 4) for k, v in floor_parts.items()},
         "split_over_floor_parts": {k: round(split[k.split("_")[0]] / v, 3) if v else None for k, v in floor_parts.items()},
