@@ -109,7 +109,7 @@ def test_trial_ls_piped_shows_every_id_and_column_whole(store_path):
 def test_trial_ls_in_a_narrow_terminal_drops_columns_but_keeps_ids_whole(store_path):
     import pty
 
-    from sufia.cli.trial import LS_COLUMNS, fit_columns
+    from sufia.cli.trial_ls import LS_COLUMNS, fit_columns
 
     rows = [{c: "x" * 5 for c in LS_COLUMNS} | {"id": "20261215T212113302353Z-8200b612"}]
     assert fit_columns(LS_COLUMNS, rows, 200) == list(LS_COLUMNS)

@@ -14,7 +14,7 @@ import sys
 import pytest
 from report_trials import pair_specs, record_trial, table1_specs
 
-from sufia.cli.trial import LS_COLUMNS, ls_row, plain_columns
+from sufia.cli.trial_ls import LS_COLUMNS, ls_row, plain_columns
 from sufia.store.listing import LISTING_FIELDS
 from sufia.store.store import INDEX_FILE, Store
 from sufia.store.summary import TrialSummary

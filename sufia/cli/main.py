@@ -1,51 +1,53 @@
-"""Entry point of the ``sufia`` command. Each noun lives in its own module with ``register(app)``."""
+"""Entry point of the ``sufia`` command. The commands are typer's (cli/app.py); the few that must answer
+at once (`sufia --help`, `sufia trial ls`) are answered by cli/fast_path.py before typer is imported."""
 
 from __future__ import annotations
 
-import importlib
 import sys
-from typing import NoReturn
+from typing import Any, NoReturn
 
-import typer
-
-from sufia.cli.common import err_console
+from sufia.cli.output import err_console
 from sufia.errors import SufiaError
 
-app = typer.Typer(
-    rich_markup_mode=None,  # plain click help: rich help formatting imports markdown and pygments (~250 ms)
-    name="sufia",
-    help="Record, replay, report and audit language-guided surgical robot trials (SuFIA on a simulated dVRK).",
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    add_completion=False,
-)
 
-# Modules that add commands; each exposes register(app: typer.Typer).
-COMMAND_MODULES = ("sim", "trial", "trial_run", "store_cmd", "replay_cmd", "report_cmd", "audit_cmd", "bags", "models_cmd",
-                   "plugins_cmd", "layout_cmd", "perception_cmd", "sweep_cmd")
+def __getattr__(name: str) -> Any:
+    if name == "app":  # sufia.cli.main.app, as before the typer application moved to cli/app.py
+        from sufia.cli.app import app
 
-for _name in COMMAND_MODULES:
-    importlib.import_module(f"sufia.cli.{_name}").register(app)
+        return app
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def main() -> None:
     """Run the CLI; SufiaError becomes a one-line message on stderr and its exit code."""
+    from sufia.cli.fast_path import fast_command
+
     try:
-        # Without standalone mode click *returns* the code of a typer.Exit instead of raising it.
-        returned = app(standalone_mode=False)
+        answer = fast_command(sys.argv[1:])
+        if answer is not None:
+            returned = answer()
+        else:
+            from sufia.cli.app import app
+
+            # Without standalone mode click *returns* the code of a typer.Exit instead of raising it.
+            returned = app(standalone_mode=False)
     except SufiaError as exc:
         err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)  # one line, never wrapped
         sys.exit(exc.exit_code)
-    except typer.Exit as exc:
-        _exit(exc.exit_code)
     except OSError as exc:  # the disk or the file system failed outside the store's own handling
         where = f" {exc.filename}" if exc.filename else ""
         err_console.print(f"[bold red]error:[/] I/O error{where}: {exc.strerror or exc}", highlight=False)
         sys.exit(1)
-    except (typer.Abort, KeyboardInterrupt):  # Ctrl-C outside a trial; a trial records it itself
-        err_console.print("interrupted")
-        _exit(130)
-    except Exception as exc:  # click usage errors arrive here in non-standalone mode
+    except KeyboardInterrupt:  # Ctrl-C outside a trial; a trial records it itself
+        _interrupted()
+    except Exception as exc:  # typer's Exit and Abort, and click usage errors in non-standalone mode
+        # Only raised once typer is loaded (a fast-path command never raises them).
+        import typer
+
+        if isinstance(exc, typer.Exit):
+            _exit(exc.exit_code)
+        if isinstance(exc, typer.Abort):
+            _interrupted()
         # typer 0.29 vendors its own click (typer._click), so match the interface, not the class.
         show, exit_code = getattr(exc, "show", None), getattr(exc, "exit_code", None)
         if callable(show) and isinstance(exit_code, int):
@@ -53,6 +55,11 @@ def main() -> None:
             sys.exit(exit_code)
         raise
     _exit(returned if isinstance(returned, int) else 0)
+
+
+def _interrupted() -> NoReturn:
+    err_console.print("interrupted")
+    _exit(130)
 
 
 def _exit(code: int) -> NoReturn:
