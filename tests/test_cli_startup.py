@@ -47,8 +47,13 @@ def heavy(modules: set[str], names=SIMULATION_AND_ANALYSIS) -> list[str]:
 def test_help_imports_neither_the_simulator_nor_the_store(tmp_path):
     code, stdout, modules = loaded_modules("--help", cwd=tmp_path)
     assert code == 0 and "trial" in stdout and "replay" in stdout
-    # rich too: help is click's plain text, and the consoles are made on first use (cli/common.py).
-    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "pydantic", "rich")) == []
+    # rich too: help is click's plain text, and the consoles are made on first use (cli/output.py); nor typer,
+    # whose help cli/fast_path.py writes from a snapshot (tests/test_cli_fast_path.py checks it is typer's).
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "pydantic", "rich", "typer", "click")) == []
+    # A sub-command's help is typer's, and still needs none of the stacks.
+    code, stdout, modules = loaded_modules("trial", "--help", cwd=tmp_path)
+    assert code == 0 and "ls" in stdout and "typer" in modules
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "rich")) == []
 
 
 def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
@@ -59,11 +64,13 @@ def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
                                            cwd=tmp_path)
     assert code == 0 and json.loads(stdout) == {"trials": []}
     assert "sufia.store.listing" in modules  # it did read the store's index
-    # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy.
-    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index", "rich")) == []
+    # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy; and the command
+    # line is parsed by cli/fast_path.py, so neither typer nor the pydantic it coerces parameters with.
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index", "rich", "typer", "click",
+                                                    "pydantic")) == []
     # Piped, the plain table is aligned text: rich is not imported to learn that stdout is no terminal.
     code, stdout, modules = loaded_modules("trial", "ls", "--store", str(tmp_path / "store"), cwd=tmp_path)
-    assert code == 0 and "rich" not in modules
+    assert code == 0 and heavy(modules, ("rich", "typer", "pydantic")) == []
 
 
 # Stacks that a scripted reference trial with the default perception never uses.
