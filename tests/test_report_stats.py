@@ -55,3 +55,49 @@ def test_wilson_edges_and_bad_input():
 )
 def test_mcnemar_exact_known_p_values(a_only, b_only, expected):
     assert mcnemar_exact(a_only, b_only) == pytest.approx(expected, rel=1e-12)
+
+
+# scipy.stats as the reference: reports/stats.py used norm.ppf and binomtest until it moved to the standard
+# library; the reports print the interval to the last bit (JSON) and the p-value to 4 significant digits.
+def test_normal_quantile_is_scipys():
+    from scipy.stats import norm
+
+    from sufia.reports.stats import normal_quantile
+
+    assert normal_quantile(0.95) == float(norm.ppf(0.975))  # bit for bit: every report's interval
+    confidences = [i / 1000 for i in range(1, 1000)]
+    references = norm.ppf([0.5 + confidence / 2 for confidence in confidences])
+    for confidence, reference in zip(confidences, references, strict=True):
+        assert normal_quantile(confidence) == pytest.approx(float(reference), rel=2e-15, abs=1e-15)
+
+
+def test_wilson_interval_is_bit_for_bit_the_scipy_one():
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + 0.95 / 2.0))
+    for n in range(1, 301):
+        for k in range(n + 1):
+            p = k / n
+            denominator = 1.0 + z * z / n
+            centre = (p + z * z / (2 * n)) / denominator
+            half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / denominator
+            expected = (0.0 if k == 0 else max(0.0, centre - half), 1.0 if k == n else min(1.0, centre + half))
+            assert wilson_interval(k, n) == expected, (k, n)
+
+
+def test_mcnemar_matches_scipys_binomtest():
+    from scipy.stats import binomtest
+
+    from sufia.reports.stats import EXACT_BINOMIAL_LIMIT
+
+    large = [(EXACT_BINOMIAL_LIMIT, d) for d in (0, 1, 70, 100, 150, 400)]
+    large += [(n, d) for n in (EXACT_BINOMIAL_LIMIT + 1, 25_000, 100_000) for d in (1, 70, 101, 200, 300, 600)]
+    cases = [(n, k) for n in [*range(1, 41), 57, 101, 150, 233, 300] for k in range(n + 1)]
+    cases += [(n, k) for n, d in large for k in (n // 2 - d, n // 2 + d + n % 2)]
+    for n, k in cases:
+        reference = float(binomtest(k, n, 0.5, alternative="two-sided").pvalue)
+        ours = mcnemar_exact(k, n - k)
+        # scipy's own float evaluation is off by up to ~3e-14 (ours is exact to one rounding up to the
+        # limit); beyond the limit ours is a float sum within 1e-9. The table's 4 digits never differ.
+        assert ours == pytest.approx(reference, rel=1e-13 if n <= EXACT_BINOMIAL_LIMIT else 1e-9), (k, n)
+        assert f"{ours:.4g}" == f"{reference:.4g}", (k, n)
