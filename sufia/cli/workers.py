@@ -28,6 +28,7 @@ WORKER_PRELOAD = (
     "sufia.sim.workspace", "sufia.llm.registry",
     "sufia.tasks.needle_lift", "sufia.tasks.needle_handover", "sufia.tasks.vessel_dilation", "sufia.tasks.shunt_insertion",
     "sufia.perception.sim_segmentation", "sufia.perception.needle", "sufia.perception.occlusion", "sufia.perception.color",
+    "scipy.spatial.transform",  # the planner's box rotations (tasks/plan_text.py imports it on first use)
     "skimage.measure.fit",  # the needle fit's RANSAC: scipy.optimize and scipy.spatial, ~1 s of imports
     "PIL.Image",  # the endoscope video's JPEG encoder (store/video.py imports it when a frame is encoded)
     "sufia.cli.fork_server_preload",  # last: die with the driver; a first trial's one-time work

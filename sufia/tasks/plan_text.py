@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from sufia.perception.detections_text import ParsedDetection
 
@@ -118,16 +117,26 @@ def pick_needle(needles: list[ParsedDetection]) -> ParsedDetection | None:
     return min(with_circle or needles, key=lambda n: float(np.prod(n.dimensions[:2])))
 
 
+def box_rotation(detection: ParsedDetection) -> np.ndarray:
+    """The rotation matrix of a detection's box (scipy's, whose bits are recorded in the plans).
+
+    Imported here, not with the module: scipy.spatial costs ~1 s of imports, and the tasks' modules are
+    also imported by commands that never plan (`sufia report` reads their default instructions)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("xyz", detection.rpy).as_matrix()
+
+
 def world_extent(detection: ParsedDetection) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned bounds (min corner, max corner) of a detection's oriented box."""
-    rotation = Rotation.from_euler("xyz", detection.rpy).as_matrix()
+    rotation = box_rotation(detection)
     half = np.abs(rotation) @ (detection.dimensions / 2)
     return detection.position - half, detection.position + half
 
 
 def box_axis_yaw(detection: ParsedDetection) -> float:
     """Yaw of the box's longest axis in the horizontal plane."""
-    axis = Rotation.from_euler("xyz", detection.rpy).as_matrix()[:, 0]
+    axis = box_rotation(detection)[:, 0]
     return math.atan2(axis[1], axis[0])
 
 
