@@ -99,3 +99,16 @@ def test_pool_workers_start_with_the_trial_modules_and_the_current_environment(m
     monkeypatch.setenv("SUFIA_POOL_PROBE", "changed after the fork server started")
     later = run_in_processes(_modules_at_job_start, [("SUFIA_POOL_PROBE",)] * 2, 2)
     assert [r["env"] for r in later] == ["changed after the fork server started"] * 2
+
+
+def test_a_report_loads_no_scipy(tmp_path):
+    from sufia.store.store import Store
+    from sufia.store.synthetic import StreamConfig, record_trial
+
+    with Store.open(tmp_path / "store", create=True) as store:
+        record_trial(store, "t-lift", StreamConfig(duration_s=0.6, frame_rate_hz=2.0, resolution=64), task="needle_lift")
+    code, stdout, modules = loaded_modules("report", "--store", str(tmp_path / "store"), "--format", "json", cwd=tmp_path)
+    assert code == 0 and json.loads(stdout)
+    # The intervals and p-values are the standard library's (reports/stats.py); the tasks imported for their
+    # default instructions take scipy's rotations only when they plan (tasks/plan_text.py).
+    assert "sufia.reports.stats" in modules and heavy(modules, ("scipy", "skimage")) == []
