@@ -70,11 +70,11 @@ def binomial_two_sided_half(k: int, n: int) -> float:
         return min(1.0, (2 * total) / (1 << n))  # int / int rounds once, correctly
     # log C(n, tail) / 2^n, then the smaller terms as ratios of the largest: C(n, i-1) / C(n, i) = i / (n - i + 1).
     log_largest = math.lgamma(n + 1) - math.lgamma(tail + 1) - math.lgamma(n - tail + 1) - n * math.log(2.0)
-    ratio_sum, term = 1.0, 1.0
+    ratio_sum, ratio = 1.0, 1.0
     for i in range(tail, 0, -1):
-        term *= i / (n - i + 1)
-        ratio_sum += term
-        if term < ratio_sum * 1e-17:
+        ratio *= i / (n - i + 1)
+        ratio_sum += ratio
+        if ratio < ratio_sum * 1e-17:
             break
     return min(1.0, 2.0 * math.exp(log_largest) * ratio_sum)
 
