@@ -1,13 +1,16 @@
 """Where a `sufia trial run` process's start-up goes, as whole processes: prints JSON (one run on a
 shared machine: quote medians and ratios, not absolute times).
 
-    python bench/startup.py [--repeat 3] [--task needle_lift]
+    python bench/startup.py [--repeat 3] [--task needle_lift] [--cli-only] [--baseline DIR]
 
 Each figure is the CPU (user+sys, the process and the children it waited for) and wall time of a
 real process, the median of --repeat runs:
 - ``floor``: a bare interpreter; python + numpy + mujoco; and those plus one EGL renderer frame
   (the GL context), which any trial process pays;
-- ``cli``: `sufia --help`;
+- ``cli``: `sufia --help` and `sufia trial ls --format json` over 10,000 trials (both answered before typer
+  is imported, cli/fast_path.py), `sufia trial --help` (typer's) and `sufia report` over 12 trials; with
+  ``--baseline DIR`` (another checkout's root, put first on PYTHONPATH) the same commands of that tree,
+  interleaved run by run with this one's, as ``cli_baseline``;
 - ``trial_run``: `sufia trial run --trials 1` and `--trials 2`; one trial's marginal CPU is their
   difference, and start-up is the first less that;
 - ``code_sandbox_cpu_s``: the code sandbox's fork server (its own interpreter, numpy and warm-up);
@@ -68,6 +71,41 @@ def median_of(repeat: int, command: list[str], env: dict[str, str], cwd: str) ->
     return {"cpu_s": round(statistics.median(r[0] for r in runs), 3), "wall_s": round(statistics.median(r[1] for r in runs), 3)}
 
 
+def cli_commands(tmp: str) -> dict[str, list[str]]:
+    """The CLI commands timed, on stores made here: 10,000 synthetic index rows, and 12 recorded trials."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ls import fill
+
+    from sufia.store.store import Store
+    from sufia.store.synthetic import StreamConfig, record_trial
+
+    listing, reported = Path(tmp) / "ls-10k", Path(tmp) / "report-12"
+    fill(listing, 10_000, None)
+    with Store.open(reported, create=True) as store:
+        for i in range(12):
+            record_trial(store, f"t{i:02d}", StreamConfig(duration_s=0.6, frame_rate_hz=2.0, resolution=64),
+                         task=("needle_lift", "needle_handover")[i % 2], success=i % 3 != 0)
+    return {"help": [*SUFIA, "--help"], "trial_help": [*SUFIA, "trial", "--help"],
+            "trial_ls_json_10k": [*SUFIA, "trial", "ls", "--store", str(listing), "--format", "json"],
+            "report_12": [*SUFIA, "report", "--store", str(reported)]}
+
+
+def cli_times(commands: dict[str, list[str]], repeat: int, env: dict[str, str], cwd: str,
+              baseline: str | None) -> dict:
+    """Median CPU and wall of each command; with a baseline tree, its runs alternate with this tree's."""
+    trees = {"cli": env}
+    if baseline:
+        trees["cli_baseline"] = {**env, "PYTHONPATH": os.pathsep.join(filter(None, [baseline, env.get("PYTHONPATH")]))}
+    samples: dict[str, dict[str, list]] = {tree: {name: [] for name in commands} for tree in trees}
+    for _ in range(repeat):
+        for name, command in commands.items():
+            for tree, tree_env in trees.items():
+                samples[tree][name].append(measure(command, tree_env, cwd))
+    return {tree: {name: {"cpu_s": round(statistics.median(r[0] for r in runs), 3),
+                          "wall_s": round(statistics.median(r[1] for r in runs), 3)} for name, runs in by_name.items()}
+            for tree, by_name in samples.items()}
+
+
 def import_split(command: list[str], env: dict[str, str], cwd: str, top: int = 16) -> dict:
     done = subprocess.run(command, capture_output=True, text=True, env={**env, "PYTHONPROFILEIMPORTTIME": "1"}, cwd=cwd)
     by_package: Counter[str] = Counter()
@@ -86,6 +124,8 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--task", default="needle_lift")
+    parser.add_argument("--cli-only", action="store_true", help="only the floor and the CLI commands, no trials")
+    parser.add_argument("--baseline", help="another checkout's root: its CLI commands, interleaved with this tree's")
     args = parser.parse_args()
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     report: dict = {"note": "one run on a shared machine: compare medians and ratios", "repeat": args.repeat,
@@ -96,7 +136,11 @@ def main() -> None:
             "python_numpy_mujoco": median_of(args.repeat, [PYTHON, "-c", "import numpy, mujoco"], env, tmp),
             "python_numpy_mujoco_egl_frame": median_of(args.repeat, [PYTHON, "-c", FIRST_FRAME], env, tmp),
         }
-        report["cli"] = {"help": median_of(args.repeat, [*SUFIA, "--help"], env, tmp)}
+        report.update(cli_times(cli_commands(tmp), args.repeat, env, tmp, args.baseline))
+        if args.cli_only:
+            report["load_average_1min"]["end"] = round(os.getloadavg()[0], 2)
+            print(json.dumps(report, indent=2))
+            return
         runs = {}
         for trials in (1, 2):
             command = [*SUFIA, "trial", "run", "--task", args.task, "--trials", str(trials), "--store",
