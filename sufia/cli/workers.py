@@ -18,21 +18,11 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from multiprocessing.context import BaseContext
 from typing import Any
 
-# What a trial, a replay or a sweep cell imports, loaded once in the fork server (an entry that fails
-# to import is skipped there and imported by the worker as usual). Only imports: nothing here may
-# open files, GL contexts or threads that a forked worker would share.
-WORKER_PRELOAD = (
-    "sufia.cli.trial_run", "sufia.sweep.execute", "sufia.runner", "sufia.replay.runner", "sufia.replay.cache",
-    "sufia.store.store", "sufia.store.recorder", "sufia.store.reader", "sufia.store.index",
-    "sufia.planner.loop", "sufia.planner.reference", "sufia.planner.sandbox_process",
-    "sufia.sim.workspace", "sufia.llm.registry",
-    "sufia.tasks.needle_lift", "sufia.tasks.needle_handover", "sufia.tasks.vessel_dilation", "sufia.tasks.shunt_insertion",
-    "sufia.perception.sim_segmentation", "sufia.perception.needle", "sufia.perception.occlusion", "sufia.perception.color",
-    "scipy.spatial.transform",  # the planner's box rotations (tasks/plan_text.py imports it on first use)
-    "skimage.measure.fit",  # the needle fit's RANSAC: scipy.optimize and scipy.spatial, ~1 s of imports
-    "PIL.Image",  # the endoscope video's JPEG encoder (store/video.py imports it when a frame is encoded)
-    "sufia.cli.fork_server_preload",  # last: die with the driver; a first trial's one-time work
-)
+from sufia.worker_preload import TRIAL_MODULES
+
+# Loaded once in the fork server: the trial's modules (sufia/worker_preload.py), then the fork
+# server's own module, last: die with the driver; a first trial's one-time work.
+WORKER_PRELOAD = (*TRIAL_MODULES, "sufia.cli.fork_server_preload")
 
 
 def worker_context() -> BaseContext:

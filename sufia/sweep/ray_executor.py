@@ -7,9 +7,10 @@ trial itself is not retried but comes back as the cell's result. Recording is id
 (sufia/sweep/execute.run_cell), so a retry after the first attempt recorded the trial records
 nothing twice.
 
-Every worker of the job starts warm: the job's runtime environment names ``warm_worker`` as its
-worker_process_setup_hook, so a Ray worker imports the trial's modules (the local pool's
-WORKER_PRELOAD) and does a first trial's one-time work as it starts, before its first task, and
+Every worker of the job starts warm: the job's runtime environment names
+sufia/worker_preload.warm_process as its worker_process_setup_hook, so a Ray worker imports the
+trial's modules (those the local pool's fork server preloads) and does a first trial's one-time
+work as it starts, before its first task, and
 Ray reuses it for the tasks after. The environment variables a trial needs travel in the same job
 runtime environment, not per task: a task whose runtime environment differs from the job's gets
 workers of its own, started when the task is scheduled, instead of the ones Ray prestarted.
@@ -17,7 +18,6 @@ workers of its own, started when the task is scheduled, instead of the ones Ray 
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
 from collections.abc import Callable
@@ -35,21 +35,10 @@ TASK_RETRIES = 1
 FORWARDED_ENV_PREFIXES = ("SUFIA_", "MUJOCO_GL", "PYOPENGL_PLATFORM")
 
 
-def warm_worker() -> None:
-    """A Ray worker's setup hook: import what a trial imports and do its one-time work."""
-    from sufia.cli.fork_server_preload import warm_up
-    from sufia.cli.workers import WORKER_PRELOAD
-
-    for module in WORKER_PRELOAD:
-        if module != "sufia.cli.fork_server_preload":  # the fork server's; warm_up above is its work
-            importlib.import_module(module)
-    warm_up()
-
-
 def job_runtime_env() -> dict[str, Any]:
     """The runtime environment of a sweep's Ray job: warm workers, with the trial's environment variables."""
     env = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIXES)}
-    return {"env_vars": env, "worker_process_setup_hook": f"{__name__}.warm_worker"}
+    return {"env_vars": env, "worker_process_setup_hook": "sufia.worker_preload.warm_process"}
 
 
 def sweep_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) -> dict[str, Any]:

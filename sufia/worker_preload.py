@@ -1,0 +1,60 @@
+"""What a process that runs trials loads before its first one: the local pool's fork server
+(sufia/cli/workers.py, sufia/cli/fork_server_preload.py) and each Ray worker of a sweep (its setup
+hook, sufia/sweep/ray_executor.py).
+
+``warm_up`` is a first trial's one-time work that workers can share: plugin discovery (the
+entry-point metadata scan of each kind), the JSON Schema of every JSON record channel and the CDR
+serializers that rosbags generates per message type, each kept by its module (~0.5 CPU-s).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+# What a trial, a replay or a sweep cell imports, loaded once before the first (an entry that fails
+# to import is skipped there and imported by the trial as usual). Only imports: nothing here may
+# open files, GL contexts or threads that a forked worker would share.
+TRIAL_MODULES = (
+    "sufia.cli.trial_run", "sufia.sweep.execute", "sufia.runner", "sufia.replay.runner", "sufia.replay.cache",
+    "sufia.store.store", "sufia.store.recorder", "sufia.store.reader", "sufia.store.index",
+    "sufia.planner.loop", "sufia.planner.reference", "sufia.planner.sandbox_process",
+    "sufia.sim.workspace", "sufia.llm.registry",
+    "sufia.tasks.needle_lift", "sufia.tasks.needle_handover", "sufia.tasks.vessel_dilation", "sufia.tasks.shunt_insertion",
+    "sufia.perception.sim_segmentation", "sufia.perception.needle", "sufia.perception.occlusion", "sufia.perception.color",
+    "scipy.spatial.transform",  # the planner's box rotations (tasks/plan_text.py imports it on first use)
+    "skimage.measure.fit",  # the needle fit's RANSAC: scipy.optimize and scipy.spatial, ~1 s of imports
+    "PIL.Image",  # the endoscope video's JPEG encoder (store/video.py imports it when a frame is encoded)
+)
+
+# The message types the recorder writes (store/codecs.py, store/markers.py); their fields' types
+# are generated with them.
+RECORDED_ROS_TYPES = (
+    "sensor_msgs/msg/JointState", "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo",
+    "sensor_msgs/msg/CompressedImage", "tf2_msgs/msg/TFMessage", "geometry_msgs/msg/PoseStamped",
+    "visualization_msgs/msg/MarkerArray",
+)
+
+
+def warm_up() -> None:
+    from sufia.llm.providers import PROVIDERS
+    from sufia.perception.base import PERCEPTION
+    from sufia.records import JSON_TOPICS
+    from sufia.store.codecs import TYPESTORE, json_channel
+    from sufia.tasks.base import TASKS
+
+    for registry in (TASKS, PERCEPTION, PROVIDERS):
+        registry.entries()
+    for record_class in JSON_TOPICS:
+        json_channel(record_class)
+    for typename in RECORDED_ROS_TYPES:
+        TYPESTORE.get_msgdef(typename)
+
+
+def warm_process() -> None:
+    """Import every trial module (one that fails to import is left to the trial) and do the one-time work."""
+    for module in TRIAL_MODULES:
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            continue
+    warm_up()
