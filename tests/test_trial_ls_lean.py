@@ -14,7 +14,7 @@ import sys
 import pytest
 from report_trials import pair_specs, record_trial, table1_specs
 
-from sufia.cli.trial import LS_COLUMNS, ls_row, plain_columns
+from sufia.cli.trial_ls import LS_COLUMNS, ls_row, plain_columns
 from sufia.store.listing import LISTING_FIELDS
 from sufia.store.store import INDEX_FILE, Store
 from sufia.store.summary import TrialSummary
@@ -90,7 +90,7 @@ def many_trials(tmp_path_factory):
 
 
 def test_ls_at_a_terminal_shows_the_newest_trials_and_says_how_many_are_left_out(many_trials):
-    from sufia.cli.trial import TERMINAL_ROWS
+    from sufia.cli.trial_ls import TERMINAL_ROWS
 
     path, ids = many_trials
     terminal = {"TTY_COMPATIBLE": "1", "COLUMNS": "200"}
