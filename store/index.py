@@ -23,6 +23,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     Float,
     ForeignKey,
@@ -40,12 +41,13 @@ from sqlalchemy import (
     select,
     text,
 )
+from sqlalchemy import Index as SqlIndex
 from sqlalchemy.engine import Connection, Engine, make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.pool import StaticPool
 
-from sufia.store.derived import derived_columns
+from sufia.store.derived import configuration_row, derived_columns
 from sufia.store.errors import StoreIOError, StoreReadOnly
 from sufia.store.layout import INDEX_SCHEMA_VERSION
 from sufia.store.summary import TrialSummary
@@ -60,6 +62,8 @@ class Base(DeclarativeBase):
 
 class TrialRow(Base):
     __tablename__ = "trials"
+    # Oldest first, ties by id: `trial ls` on SQLite reads in this index's order instead of sorting every row.
+    __table_args__ = (SqlIndex("ix_trials_started_at_id", "started_at", "id"),)
 
     id: Mapped[str] = mapped_column(String, primary_key=True)
     task: Mapped[str] = mapped_column(String, index=True)
@@ -85,7 +89,7 @@ class TrialRow(Base):
     llm_latency_s: Mapped[float] = mapped_column(Float)
     sim_time_s: Mapped[float] = mapped_column(Float)
     wall_time_s: Mapped[float] = mapped_column(Float)
-    started_at: Mapped[str] = mapped_column(String, index=True)
+    started_at: Mapped[str] = mapped_column(String)  # indexed with id (__table_args__): the listing order
     host: Mapped[str] = mapped_column(String)
     operator: Mapped[str] = mapped_column(String)
     file: Mapped[str] = mapped_column(String)
@@ -112,6 +116,27 @@ class TrialRow(Base):
     classification_rule: Mapped[str] = mapped_column(String, default="")
     exclusion_cause: Mapped[str | None] = mapped_column(String, default=None)
     instruction_sha256: Mapped[str] = mapped_column(String, default="")
+    configuration_key: Mapped[int | None] = mapped_column(BigInteger, default=None)
+    """The trial's row in the configurations table (store/derived.py): what reports group by."""
+
+
+class ConfigurationRow(Base):
+    """Each distinct input of a report's configuration labels, once: a report computes the labels of these
+    few rows and groups the trials by their integer key. Written with the trials, never deleted (a key no
+    trial has any more labels nothing)."""
+
+    __tablename__ = "configurations"
+
+    configuration_key: Mapped[int] = mapped_column(BigInteger, primary_key=True, autoincrement=False)
+    task: Mapped[str] = mapped_column(String)
+    model: Mapped[str] = mapped_column(String)
+    scripted: Mapped[bool] = mapped_column(Boolean)
+    imported: Mapped[bool] = mapped_column(Boolean)
+    perception: Mapped[str] = mapped_column(String)
+    variant: Mapped[str | None] = mapped_column(String)
+    prompt_sha256: Mapped[str] = mapped_column(String)
+    instruction: Mapped[str] = mapped_column(Text)
+    instruction_sha256: Mapped[str] = mapped_column(String)
 
 
 class SweepRow(Base):
@@ -366,6 +391,7 @@ class Index:
         with self._write() as conn:
             self._delete(conn, summary.id)
             conn.execute(_table(TrialRow).insert(), [row])
+            _add_configurations(conn, [configuration_row(summary)])
             for table, rows in zip(CHILD_TABLES, (llm, api, events)):
                 rows = [dict(r, trial_id=summary.id) for r in rows]
                 if rows:
@@ -375,14 +401,23 @@ class Index:
         """Insert many trials without child rows in one transaction (a bulk load: the benchmark's 100,000
         rows); each item is (summary, put_trial's chain_head/message_count/extra keywords)."""
         rows = []
+        configurations: dict[int, dict[str, Any]] = {}
         for summary, kwargs in trials:
             row = summary.model_dump()
             row.update(kwargs.get("extra", {}), chain_head=kwargs.get("chain_head"), message_count=kwargs.get("message_count", 0))
             row.update(derived_columns(summary))
             rows.append(row)
+            if row["configuration_key"] not in configurations:
+                configurations[row["configuration_key"]] = configuration_row(summary)
         with self._write() as conn:
             for start in range(0, len(rows), 5000):
                 conn.execute(_table(TrialRow).insert(), rows[start:start + 5000])
+            _add_configurations(conn, list(configurations.values()))
+        if self.dialect == "postgresql":
+            # Fresh planner statistics for what a bulk load added (autovacuum would get there within minutes): without
+            # them the report's estimates are off by half and its plans worse (EXPLAIN ANALYZE).
+            with self._write() as conn:
+                conn.exec_driver_sql("ANALYZE trials")
 
     def set_status(self, trial_id: str, status: str) -> None:
         with self._write() as conn:
@@ -413,16 +448,25 @@ class Index:
                     row[name] = bool(row[name])
         return rows
 
-    def listing_rows(self, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple]:
-        """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them)."""
+    def listing_rows(self, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[tuple]:
+        """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them);
+        ``newest``: only the newest that many."""
         table = TrialRow.__table__
         statement = select(*(table.c[name] for name in fields))
         for name, value in filters.items():
             statement = statement.where(table.c[name] == value)
         with self.engine.connect() as conn:
-            return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+            return _newest_rows(conn, statement, newest)
 
-    def listing_json_rows(self, fields: tuple[str, ...], filters: dict[str, Any]) -> list[tuple] | None:
+    def count_trials(self, filters: dict[str, Any]) -> int:
+        table = TrialRow.__table__
+        statement = select(func.count()).select_from(table)
+        for name, value in filters.items():
+            statement = statement.where(table.c[name] == value)
+        with self.engine.connect() as conn:
+            return int(conn.execute(statement).scalar() or 0)
+
+    def listing_json_rows(self, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[tuple] | None:
         """On PostgreSQL, each matching trial as (JSON text of the fields before 'status', status, file,
         JSON text of the fields after), oldest first, built by the server (its float8 text is the shortest
         that round-trips); None on other databases."""
@@ -439,7 +483,7 @@ class Index:
         for name, value in filters.items():
             statement = statement.where(table.c[name] == value)
         with self.engine.connect() as conn:
-            return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+            return _newest_rows(conn, statement, newest)
 
     def summaries(self, filters: dict[str, Any] | None = None, existing_files: set[str] | None = None) -> list[TrialSummary]:
         """TrialSummary of every matching trial, oldest first: the `trial ls` path, kept lean for 10,000 rows
@@ -509,12 +553,41 @@ class Index:
         return out
 
 
+def _add_configurations(conn: Connection, rows: list[dict[str, Any]]) -> None:
+    """Insert the configurations not yet in the table (concurrent writers may add the same one: the first wins,
+    and both wrote the same values)."""
+    table = _table(ConfigurationRow)
+    if not rows:
+        return
+    if conn.dialect.name in ("sqlite", "postgresql"):
+        if conn.dialect.name == "sqlite":
+            from sqlalchemy.dialects.sqlite import insert as dialect_insert
+        else:
+            from sqlalchemy.dialects.postgresql import insert as dialect_insert  # type: ignore[assignment]
+        conn.execute(dialect_insert(table).on_conflict_do_nothing(index_elements=["configuration_key"]), rows)
+        return
+    known = set(conn.execute(select(table.c.configuration_key).where(
+        table.c.configuration_key.in_([row["configuration_key"] for row in rows]))).scalars())
+    missing = [row for row in rows if row["configuration_key"] not in known]
+    if missing:
+        conn.execute(table.insert(), missing)
+
+
 def _listing_order(conn: Connection) -> tuple[Any, ...]:
     """Oldest first, ties by id, in byte order on every database (PostgreSQL's default collation
     follows the locale, which would order ids unlike SQLite)."""
     if conn.dialect.name == "postgresql":
         return TrialRow.started_at.collate("C"), TrialRow.id.collate("C")
     return TrialRow.started_at, TrialRow.id
+
+
+def _newest_rows(conn: Connection, statement: Any, newest: int | None) -> list[Any]:
+    """The rows of ``statement`` oldest first; with ``newest``, the newest that many (read newest first, then turned)."""
+    if newest is None:
+        return _fetch_raw(conn, statement.order_by(*_listing_order(conn)))[1]
+    rows = _fetch_raw(conn, statement.order_by(*(c.desc() for c in _listing_order(conn))).limit(newest))[1]
+    rows.reverse()
+    return rows
 
 
 def _fetch_raw(conn: Connection, statement: Any) -> tuple[list[str], list[Any]]:
