@@ -137,9 +137,11 @@ def test_rows_are_configurations_and_a_scenario_counts_once_per_row(tmp_path):
     originals = json.loads(sufia("trial", "run", "--trials", "2", "--seed", "0", "--format", "json", store=store).stdout)["trials"]
     instruction = tmp_path / "instruction.txt"
     instruction.write_text("Pick up the needle and lift it at least 3 cm above the table.")
-    for original in originals:
-        assert sufia("replay", original["id"], "--perception", "color", store=store).returncode == 0
-        assert sufia("replay", original["id"], "--prompt", str(instruction), store=store).returncode == 0
+    # One process replays both originals (--where takes originals only, never replays).
+    for change in (("--perception", "color"), ("--prompt", str(instruction))):
+        batch = sufia("replay", "--where", "task=needle_lift", *change, "--format", "json", store=store)
+        assert batch.returncode == 0, batch.stderr
+        assert sorted(r["original_id"] for r in json.loads(batch.stdout)["replays"]) == sorted(o["id"] for o in originals)
     # The same counterfactual twice: the repeat must not count the scenario twice.
     assert sufia("replay", originals[0]["id"], "--perception", "color", store=store).returncode == 0
 
