@@ -20,9 +20,10 @@ from sufia.store.store import Store
 ray = pytest.importorskip("ray", reason="ray is in the [test] extra")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def ray_address():
-    """One local Ray instance (2 CPUs) for the session; sweeps in subprocesses join it by its address."""
+    """One local Ray instance (2 CPUs) for this module, stopped after it (not left idling beside the rest of
+    a worker's tests); sweeps in subprocesses join it by its address."""
     context = ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         yield context.address_info["gcs_address"]
@@ -30,15 +31,30 @@ def ray_address():
         ray.shutdown()
 
 
+def _parent_pid(pid: int) -> int:
+    # /proc/PID/stat: "pid (comm) state ppid ..."; comm may hold spaces, so split after its ')'.
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def _is_descendant(pid: int, ancestor: int) -> bool:
+    while pid > 1:
+        if pid == ancestor:
+            return True
+        pid = _parent_pid(pid)
+    return False
+
+
 def _running_sweep_cell_pids() -> list[int]:
-    """Ray workers running a sweep cell now (their process title is ray::sweep_cell)."""
+    """Workers of this test's Ray instance running a sweep cell now (process title ray::sweep_cell). Ray's
+    processes descend from the process that called ray.init, so a Ray sweep of another test run on the same
+    machine (another xdist worker, another checkout) is never the one killed."""
     pids = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if (entry / "cmdline").read_bytes().startswith(b"ray::sweep_cell"):
+                if (entry / "cmdline").read_bytes().startswith(b"ray::sweep_cell") and _is_descendant(int(entry.name), os.getpid()):
                     pids.append(int(entry.name))
-            except OSError:
+            except (OSError, ValueError, IndexError):
                 continue
     return pids
 
