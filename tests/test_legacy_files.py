@@ -46,14 +46,16 @@ def test_legacy_files_are_listed_and_verified(legacy_store):
     assert sorted(t["id"] for t in trials) == LEGACY_IDS
     assert {t["task"] for t in trials} == {"needle_lift", "needle_handover", "vessel_dilation", "shunt_insertion"}
     assert all(t["outcome"] == "success" for t in trials)
-    for trial_id in LEGACY_IDS:
-        verified = sufia("audit", "verify", trial_id, store=legacy_store)
-        assert verified.returncode == 0, verified.stdout + verified.stderr
-        # Recorded before stores had ledgers: verified by their own v1 hash chain, never adopted into one.
-        assert f"{trial_id}: OK (legacy: not in a ledger)" in verified.stdout, verified.stdout
-    assert not (legacy_store / "ledger.jsonl").exists()  # reindex does not write the ledger
+    # Recorded before stores had ledgers: each is verified by its own v1 hash chain, never adopted into one.
+    # One file by its id, then every file in one --all process (the same check, one line per trial).
+    verified = sufia("audit", "verify", LEGACY_IDS[0], store=legacy_store)
+    assert verified.returncode == 0, verified.stdout + verified.stderr
+    assert f"{LEGACY_IDS[0]}: OK (legacy: not in a ledger)" in verified.stdout, verified.stdout
     everything = sufia("audit", "verify", "--all", store=legacy_store)
     assert everything.returncode == 0, everything.stdout + everything.stderr
+    for trial_id in LEGACY_IDS:
+        assert f"{trial_id}: OK (legacy: not in a ledger)" in everything.stdout, everything.stdout
+    assert not (legacy_store / "ledger.jsonl").exists()  # neither reindex nor verify writes the ledger
 
 
 def test_a_legacy_file_edited_after_the_fact_still_fails_its_own_chain(legacy_store, tmp_path):
