@@ -56,9 +56,10 @@ def test_table2_and_paired_comparison_from_real_store(known_store):
 
 
 def test_latex_markdown_csv_and_table_formats(known_store, monkeypatch):
-    from sufia.cli import common
-
-    monkeypatch.setattr(common.console, "width", 240)  # a wide terminal: cells are not folded
+    # A wide terminal: cells are not folded. By COLUMNS, which rich reads on each print, not by setting the
+    # console's width: undoing that would pin the width it had to the process's console, and a later test
+    # in the same process (another order under pytest-xdist) would print at that width whatever its COLUMNS.
+    monkeypatch.setenv("COLUMNS", "240")
     latex = cli("report", "--store", str(known_store), "--by", "model", "--format", "latex")
     assert latex.exit_code == 0
     assert r"\toprule" in latex.stdout and r"reference (scripted baseline)" in latex.stdout
