@@ -47,8 +47,13 @@ def heavy(modules: set[str], names=SIMULATION_AND_ANALYSIS) -> list[str]:
 def test_help_imports_neither_the_simulator_nor_the_store(tmp_path):
     code, stdout, modules = loaded_modules("--help", cwd=tmp_path)
     assert code == 0 and "trial" in stdout and "replay" in stdout
-    # rich too: help is click's plain text, and the consoles are made on first use (cli/common.py).
-    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "pydantic", "rich")) == []
+    # rich too: help is click's plain text, and the consoles are made on first use (cli/output.py); nor typer,
+    # whose help cli/fast_path.py writes from a snapshot (tests/test_cli_fast_path.py checks it is typer's).
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "pydantic", "rich", "typer", "click")) == []
+    # A sub-command's help is typer's, and still needs none of the stacks.
+    code, stdout, modules = loaded_modules("trial", "--help", cwd=tmp_path)
+    assert code == 0 and "ls" in stdout and "typer" in modules
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "rich")) == []
 
 
 def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
@@ -59,11 +64,13 @@ def test_trial_ls_reads_the_index_without_the_simulator(tmp_path):
                                            cwd=tmp_path)
     assert code == 0 and json.loads(stdout) == {"trials": []}
     assert "sufia.store.listing" in modules  # it did read the store's index
-    # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy.
-    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index", "rich")) == []
+    # A store's own SQLite index is read with sqlite3 alone (store/listing.py): no SQLAlchemy; and the command
+    # line is parsed by cli/fast_path.py, so neither typer nor the pydantic it coerces parameters with.
+    assert heavy(modules, SIMULATION_AND_ANALYSIS + ("sqlalchemy", "sufia.store.index", "rich", "typer", "click",
+                                                    "pydantic")) == []
     # Piped, the plain table is aligned text: rich is not imported to learn that stdout is no terminal.
     code, stdout, modules = loaded_modules("trial", "ls", "--store", str(tmp_path / "store"), cwd=tmp_path)
-    assert code == 0 and "rich" not in modules
+    assert code == 0 and heavy(modules, ("rich", "typer", "pydantic")) == []
 
 
 # Stacks that a scripted reference trial with the default perception never uses.
@@ -92,3 +99,16 @@ def test_pool_workers_start_with_the_trial_modules_and_the_current_environment(m
     monkeypatch.setenv("SUFIA_POOL_PROBE", "changed after the fork server started")
     later = run_in_processes(_modules_at_job_start, [("SUFIA_POOL_PROBE",)] * 2, 2)
     assert [r["env"] for r in later] == ["changed after the fork server started"] * 2
+
+
+def test_a_report_loads_no_scipy(tmp_path):
+    from sufia.store.store import Store
+    from sufia.store.synthetic import StreamConfig, record_trial
+
+    with Store.open(tmp_path / "store", create=True) as store:
+        record_trial(store, "t-lift", StreamConfig(duration_s=0.6, frame_rate_hz=2.0, resolution=64), task="needle_lift")
+    code, stdout, modules = loaded_modules("report", "--store", str(tmp_path / "store"), "--format", "json", cwd=tmp_path)
+    assert code == 0 and json.loads(stdout)
+    # The intervals and p-values are the standard library's (reports/stats.py); the tasks imported for their
+    # default instructions take scipy's rotations only when they plan (tasks/plan_text.py).
+    assert "sufia.reports.stats" in modules and heavy(modules, ("scipy", "skimage")) == []
