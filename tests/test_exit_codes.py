@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from terminal_signals import sigint_at_default
 from trial_helpers import edit_response, rewrite_trial
 
 from sufia.runner import TrialSpec, run_trial
@@ -92,7 +93,7 @@ def test_ctrl_c_in_a_batch_exits_130_and_keeps_what_was_recorded(tmp_path):
     store = tmp_path / "store"
     env = {**os.environ, "SUFIA_STORE": str(store), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "trial", "run", "--trials", "5", "--format", "json"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_at_default)
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline and not list((store / "trials").glob("*.mcap")):

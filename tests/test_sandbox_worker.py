@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from terminal_signals import sigint_raises
 
 from sufia.errors import SufiaError
 from sufia.planner.sandbox import new_namespace, run_code
@@ -130,7 +131,7 @@ def test_what_a_worker_sends_is_read_as_plain_data_only():
 
 
 def test_ctrl_c_while_the_worker_computes_is_the_blocks_signal_and_the_host_goes_on():
-    with CodeWorker(SandboxLimits(max_steps=10**12), require_seccomp=seccomp_status()[0]) as worker:
+    with sigint_raises(), CodeWorker(SandboxLimits(max_steps=10**12), require_seccomp=seccomp_status()[0]) as worker:
         assert worker.run("print('before')", {}).ok
         threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         result = worker.run("while True:\n    pass", {})

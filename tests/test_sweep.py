@@ -12,6 +12,7 @@ import time
 from collections import Counter
 
 import pytest
+from terminal_signals import sigint_at_default
 
 from sufia.store.store import Store
 
@@ -185,7 +186,8 @@ def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
     plan = _plan_with_nothing_run(tmp_path, store_path)
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "sweep", "run", "lift.toml", "--store", str(store_path),
                                 "--format", "json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)
+                               text=True, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True,
+                               preexec_fn=sigint_at_default)
     deadline = time.monotonic() + 300
     try:  # interrupt once the first trial is being recorded
         while time.monotonic() < deadline and process.poll() is None:

@@ -7,6 +7,7 @@ import signal
 
 import pytest
 from chat_server import ChatServer, Malformed, Reply, Respond
+from terminal_signals import sigint_raises
 from trial_helpers import FAST_RETRY, open_store, reference_answer
 
 from sufia.llm.registry import make_backend
@@ -135,7 +136,7 @@ def test_ctrl_c_during_a_trial_is_recorded_as_the_surgeon_taking_over(tmp_path, 
         signal.raise_signal(signal.SIGINT)  # delivered to the main thread, waiting on this reply
         return reference_answer(body)
 
-    with ChatServer([Respond(reference_answer), Respond(press_ctrl_c), Respond(reference_answer)]) as server:
+    with sigint_raises(), ChatServer([Respond(reference_answer), Respond(press_ctrl_c), Respond(reference_answer)]) as server:
         backend = make_backend("gpt-4-turbo", base_url=server.base_url, retry=FAST_RETRY)
         result = run_trial(TrialSpec(task="needle_lift", seed=0, model="gpt-4-turbo"), store, backend=backend)
     assert result.outcome == "interrupted" and result.status == "complete"
