@@ -21,3 +21,14 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             for definitions in fixture_defs.name2fixturedefs.values() for definition in definitions)
         if shared and not any(item.iter_markers("xdist_group")):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
+@pytest.fixture
+def fresh_cli_consoles(monkeypatch):
+    """The CLI's consoles (sufia/cli/output.py) made anew inside this test, and the old ones put back after:
+    rich fixes a console's width from COLUMNS when it is made, so one that an earlier in-process test on
+    this worker made would print this test's output at that test's width."""
+    from sufia.cli import output
+
+    for lazy in (output.console, output.err_console):
+        monkeypatch.setattr(lazy, "_real", None)

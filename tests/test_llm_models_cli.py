@@ -34,7 +34,7 @@ def test_models_json_reflects_user_file_and_key(tmp_path, monkeypatch):
     assert rows["gpt-4-turbo"]["parameters"] == {"temperature": 0.0, "seed": 0, "max_tokens": 2048}
 
 
-def test_models_table(monkeypatch, tmp_path):
+def test_models_table(monkeypatch, tmp_path, fresh_cli_consoles):
     monkeypatch.delenv("SUFIA_MODELS", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)

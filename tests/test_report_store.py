@@ -55,10 +55,9 @@ def test_table2_and_paired_comparison_from_real_store(known_store):
     assert total["mcnemar_exact_p"] == pytest.approx(PAIR_P_VALUE)
 
 
-def test_latex_markdown_csv_and_table_formats(known_store, monkeypatch):
-    # A wide terminal: cells are not folded. By COLUMNS, which rich reads on each print, not by setting the
-    # console's width: undoing that would pin the width it had to the process's console, and a later test
-    # in the same process (another order under pytest-xdist) would print at that width whatever its COLUMNS.
+def test_latex_markdown_csv_and_table_formats(known_store, monkeypatch, fresh_cli_consoles):
+    # A wide terminal: cells are not folded. By COLUMNS, read by the console made in this test, not by
+    # setting the console's width: undoing that would pin the width it had to the process's console.
     monkeypatch.setenv("COLUMNS", "240")
     latex = cli("report", "--store", str(known_store), "--by", "model", "--format", "latex")
     assert latex.exit_code == 0
