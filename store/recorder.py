@@ -258,24 +258,23 @@ class TrialRecorder:
         if self._queue is None:
             task(*args)
             return
+        self._on_writer_thread(lambda queue: queue.submit(task, *args, nbytes=nbytes))
+
+    def _sync(self) -> None:
+        """Wait for the writer thread; an error it met is raised here, as it would have been inline."""
+        if self._queue is not None:
+            self._on_writer_thread(lambda queue: queue.sync())
+
+    def _on_writer_thread(self, call: Any) -> None:
+        """``call(queue)``; an error the writer thread met comes back as the recorder's own."""
         queue = self._queue
+        assert queue is not None
         try:
-            queue.submit(task, *args, nbytes=nbytes)
+            call(queue)
         except BaseException as exc:
             if exc is not queue.failure:  # this thread's own (a KeyboardInterrupt while waiting): as it is
                 raise
             raise self._writer_failed(exc) from exc
-
-    def _sync(self) -> None:
-        """Wait for the writer thread; an error it met is raised here, as it would have been inline."""
-        queue = self._queue
-        if queue is not None:
-            try:
-                queue.sync()
-            except BaseException as exc:
-                if exc is not queue.failure:
-                    raise
-                raise self._writer_failed(exc) from exc
 
     def _writer_failed(self, exc: BaseException) -> BaseException:
         if isinstance(exc, OSError):

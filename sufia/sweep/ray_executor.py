@@ -10,10 +10,10 @@ nothing twice.
 Every worker of the job starts warm: the job's runtime environment names
 sufia/worker_preload.warm_process as its worker_process_setup_hook, so a Ray worker imports the
 trial's modules (those the local pool's fork server preloads) and does a first trial's one-time
-work as it starts, before its first task, and
-Ray reuses it for the tasks after. The environment variables a trial needs travel in the same job
-runtime environment, not per task: a task whose runtime environment differs from the job's gets
-workers of its own, started when the task is scheduled, instead of the ones Ray prestarted.
+work as it starts, before its first task, and Ray reuses it for the tasks after. The environment
+variables a trial needs travel in the same job runtime environment, not per task: a task whose
+runtime environment differs from the job's gets workers of its own, started when the task is
+scheduled, instead of the ones Ray prestarted.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def sweep_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None
     return run_cell(cell, sweep_id, store_path, index_url)
 
 
-def _connect(address: str | None, num_cpus: int) -> bool:
+def _connect(address: str | None, num_cpus: int, runtime_env: dict[str, Any]) -> bool:
     """Connect to the cluster at ``address``, or start a local Ray instance; True when started here."""
     import ray
 
@@ -54,9 +54,9 @@ def _connect(address: str | None, num_cpus: int) -> bool:
         return False
     try:
         if address:
-            ray.init(address=address, log_to_driver=False, runtime_env=job_runtime_env())
+            ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
             return False
-        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, runtime_env=job_runtime_env())
+        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
         return True
     except ConnectionError as exc:
         raise UsageError(f"--ray-address {address}: no Ray cluster there ({exc})") from None
@@ -81,10 +81,10 @@ def run_on_ray(cells: list[Cell], sweep_id: str, store_path: str, index_url: str
 def _run(ray, cells, sweep_id, store_path, index_url, finished, address, num_cpus) -> str | None:
     from ray.exceptions import RayError, RayTaskError
 
-    started_here = _connect(address, num_cpus)
     wanted = job_runtime_env()
-    # Connected by someone else (a test, a notebook) with another job environment: this sweep's tasks
-    # carry theirs, and get workers of their own.
+    started_here = _connect(address, num_cpus, wanted)
+    # Ray already started by someone else (a test, a notebook) with another job environment: this
+    # sweep's tasks carry the one they need, and get workers of their own.
     job_env = ray.get_runtime_context().runtime_env
     job_vars = job_env.get("env_vars") or {}
     ours = (job_env.get("worker_process_setup_hook") == wanted["worker_process_setup_hook"]
