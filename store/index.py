@@ -433,9 +433,7 @@ class Index:
         """Trial rows as plain dicts, oldest first. Runs the compiled statement on the driver directly:
         SQLAlchemy's per-row result processing would double the cost of listing 10,000 trials."""
         table = TrialRow.__table__
-        statement = select(*(table.c[name] for name in LISTED_COLUMNS))
-        for name, value in (filters or {}).items():
-            statement = statement.where(table.c[name] == value)
+        statement = _where_equal(select(*(table.c[name] for name in LISTED_COLUMNS)), filters or {})
         with self.engine.connect() as conn:
             keys, values = _fetch_raw(conn, statement.order_by(*_listing_order(conn)))
         rows = [dict(zip(keys, row)) for row in values]
@@ -452,17 +450,13 @@ class Index:
         """``fields`` of the matching trials as driver rows, oldest first (store/listing.py finishes them);
         ``newest``: only the newest that many."""
         table = TrialRow.__table__
-        statement = select(*(table.c[name] for name in fields))
-        for name, value in filters.items():
-            statement = statement.where(table.c[name] == value)
+        statement = _where_equal(select(*(table.c[name] for name in fields)), filters)
         with self.engine.connect() as conn:
             return _newest_rows(conn, statement, newest)
 
     def count_trials(self, filters: dict[str, Any]) -> int:
         table = TrialRow.__table__
-        statement = select(func.count()).select_from(table)
-        for name, value in filters.items():
-            statement = statement.where(table.c[name] == value)
+        statement = _where_equal(select(func.count()).select_from(table), filters)
         with self.engine.connect() as conn:
             return int(conn.execute(statement).scalar() or 0)
 
@@ -479,9 +473,8 @@ class Index:
             pairs = [part for name in names for part in (literal_column(f"'{name}'"), table.c[name])]
             return cast(func.json_build_object(*pairs), Text)
 
-        statement = select(json_text(fields[:at]), table.c.status, table.c.file, json_text(fields[at + 1:]))
-        for name, value in filters.items():
-            statement = statement.where(table.c[name] == value)
+        statement = _where_equal(select(json_text(fields[:at]), table.c.status, table.c.file, json_text(fields[at + 1:])),
+                                 filters)
         with self.engine.connect() as conn:
             return _newest_rows(conn, statement, newest)
 
@@ -489,9 +482,7 @@ class Index:
         """TrialSummary of every matching trial, oldest first: the `trial ls` path, kept lean for 10,000 rows
         (driver-level fetch of the summary columns only, one dict per row, pydantic's lax int->bool)."""
         table = TrialRow.__table__
-        statement = select(*(table.c[name] for name in SUMMARY_FIELDS))
-        for name, value in (filters or {}).items():
-            statement = statement.where(table.c[name] == value)
+        statement = _where_equal(select(*(table.c[name] for name in SUMMARY_FIELDS)), filters or {})
         with self.engine.connect() as conn:
             _keys, values = _fetch_raw(conn, statement.order_by(*_listing_order(conn)))
         loads = _json_loader()
@@ -579,6 +570,14 @@ def _listing_order(conn: Connection) -> tuple[Any, ...]:
     if conn.dialect.name == "postgresql":
         return TrialRow.started_at.collate("C"), TrialRow.id.collate("C")
     return TrialRow.started_at, TrialRow.id
+
+
+def _where_equal(statement: Any, filters: dict[str, Any]) -> Any:
+    """``statement`` limited to the trials whose columns equal ``filters``' values."""
+    table = TrialRow.__table__
+    for name, value in filters.items():
+        statement = statement.where(table.c[name] == value)
+    return statement
 
 
 def _newest_rows(conn: Connection, statement: Any, newest: int | None) -> list[Any]:

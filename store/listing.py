@@ -143,15 +143,19 @@ def _json_pairs(fields: tuple[str, ...]) -> str:
 def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, collate: str,
             newest: int | None = None) -> tuple[str, list[Any]]:
     """The listing's SELECT; with ``newest``, newest first and limited (the caller turns the rows round)."""
-    where = " AND ".join(f"{name} = {placeholder}" for name in filters)
     order = "" if newest is None else " DESC"
-    sql = (f"SELECT {', '.join(fields)} FROM trials" + (f" WHERE {where}" if where else "")
+    sql = (f"SELECT {', '.join(fields)} FROM trials{_where(filters, placeholder)}"
            + f" ORDER BY started_at{collate}{order}, id{collate}{order}")
     parameters = list(filters.values())
     if newest is not None:
         sql += f" LIMIT {placeholder}"
         parameters.append(newest)
     return sql, parameters
+
+
+def _where(filters: dict[str, Any], placeholder: str) -> str:
+    """The listing's WHERE clause: each filtered column equal to its parameter."""
+    return " WHERE " + " AND ".join(f"{name} = {placeholder}" for name in filters) if filters else ""
 
 
 def count(store_path: Path, filters: dict[str, Any]) -> int:
@@ -185,8 +189,7 @@ def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, A
         for name, function in (functions or {}).items():
             db.create_function(name, 1, function, deterministic=True)
         if count:
-            where = " AND ".join(f"{name} = ?" for name in filters)
-            return db.execute("SELECT count(*) FROM trials" + (f" WHERE {where}" if where else ""), list(filters.values())).fetchall()
+            return db.execute(f"SELECT count(*) FROM trials{_where(filters, '?')}", list(filters.values())).fetchall()
         sql, parameters = _select(fields, filters, "?", "", newest)
         rows = db.execute(sql, parameters).fetchall()
         if newest is not None:
