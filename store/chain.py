@@ -25,16 +25,8 @@ class HashChain:
         prefix = self._topics.get(topic)
         if prefix is None:
             prefix = self._topics[topic] = topic.encode() + b"\0"
+        # One sha256 over the concatenation: the same digest as feeding the parts one by one.
         self._head = _sha256(b"".join((self._head, prefix, int(log_time_ns).to_bytes(8, "big"), _sha256(data).digest()))).digest()
-        self.count += 1
-
-    def update_digest(self, topic: str, log_time_ns: int, data_sha256: bytes) -> None:
-        """The same step as update(), given sha256(data) computed elsewhere (e.g. beside compression)."""
-        prefix = self._topics.get(topic)
-        if prefix is None:
-            prefix = self._topics[topic] = topic.encode() + b"\0"
-        # one sha256 over the concatenation: the same digest as feeding the parts one by one
-        self._head = hashlib.sha256(b"".join((self._head, prefix, int(log_time_ns).to_bytes(8, "big"), data_sha256))).digest()
         self.count += 1
 
     @property
