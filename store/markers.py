@@ -24,6 +24,7 @@ import json
 import math
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -269,22 +270,22 @@ class SceneMarkers:
                             for side in (0, 1)]
             layout = self._layouts[(present, arms)] = _Layout.of(entries)
         rows = [self._static_rows]
-        last = self._last_rows
         for name in present:
             position, quat = poses[name]
             key = np.asarray(position, dtype=np.float64).tobytes() + np.asarray(quat, dtype=np.float64).tobytes()
-            kept = last.get(name)
-            if kept is None or kept[0] != key:
-                kept = last[name] = (key, self._object_rows(name, position, quat))
-            rows.append(kept[1])
+            rows.append(self._kept_rows(name, key, self._object_rows, name, position, quat))
         for arm in arms:
             tip, quat, jaw = self._tips[arm]
             key = tip.tobytes() + quat.tobytes() + _F64.pack(jaw)
-            kept = last.get("\0" + arm)
-            if kept is None or kept[0] != key:
-                kept = last["\0" + arm] = (key, self._jaw_rows(tip, quat, jaw))
-            rows.append(kept[1])
+            rows.append(self._kept_rows("\0" + arm, key, self._jaw_rows, tip, quat, jaw))
         return layout.message(stamp, np.concatenate(rows))
+
+    def _kept_rows(self, name: str, key: bytes, compute: Any, *args: Any) -> np.ndarray:
+        """The rows last computed for ``name`` if its input bytes ``key`` are unchanged, else ``compute(*args)``."""
+        kept = self._last_rows.get(name)
+        if kept is None or kept[0] != key:
+            kept = self._last_rows[name] = (key, compute(*args))
+        return kept[1]
 
     def _object_rows(self, name: str, position: np.ndarray, quat: np.ndarray) -> np.ndarray:
         """Pose rows (x y z, qx qy qz qw) of an object's geoms, the object at ``position``, ``quat`` (wxyz)."""

@@ -107,7 +107,8 @@ def test_one_pass_depth_and_segmentation_equal_mujocos_separate_passes(frame_and
     assert np.array_equal(camera.depth()[frame.segmentation >= 0], frame.depth[frame.segmentation >= 0])
     separate = camera._instances(camera._raw_segmentation())
     assert np.array_equal(separate, frame.segmentation)
-    depth, raw = camera._depth_and_raw_segmentation()
+    depth, segment_ids, segid_table = camera._depth_and_segment_ids()
+    raw = segid_table[segment_ids]
     assert depth.tobytes() == camera.depth().tobytes() and raw.tobytes() == camera._raw_segmentation().tobytes()
 
 

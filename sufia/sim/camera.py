@@ -139,18 +139,15 @@ class Endoscope:
         finally:
             renderer.disable_segmentation_rendering()
 
-    def _depth_and_raw_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
+    def _depth_and_segment_ids(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """depth() and _raw_segmentation() from one pass: mujoco.Renderer draws both with the same
         segment/id-colour flags, so one mjr_render read back into both buffers gives the same pixels
         for half the (CPU GL) cost. The conversions are mujoco.Renderer.render's, step for step;
-        tests/test_sim_render.py checks the result against the two separate passes bit for bit."""
-        depth, segment_ids, segid_table = self._depth_and_segment_ids()
-        return depth, segid_table[segment_ids]
+        tests/test_sim_render.py checks the result against the two separate passes bit for bit.
 
-    def _depth_and_segment_ids(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Metric depth, each pixel's segment id (0: background, else the scene geom's segid + 1) and
-        the table from segment id to (object id, object type) that mujoco.Renderer indexes with it:
-        table[ids] is its raw segmentation (a gather of 2 int32 per pixel, kept for the few ids)."""
+        Returns metric depth, each pixel's segment id (0: background, else the scene geom's segid + 1)
+        and the table from segment id to (object id, object type) that mujoco.Renderer indexes with it:
+        table[ids] is its raw segmentation (a gather of 2 int32 per pixel, left to whoever needs it)."""
         renderer = self.renderer
         scene, rect, context = renderer.scene, renderer._rect, renderer._mjr_context
         flags = scene.flags.copy()
