@@ -70,8 +70,8 @@ def trial_ls(args: list[str]) -> Callable[[], None] | None:
     values: dict[str, str] = {}
     rest = list(args)
     while rest:
-        option, _, value = rest.pop(0).partition("=")
-        if not _:
+        option, equals, value = rest.pop(0).partition("=")
+        if not equals:  # `--option value`, not `--option=value`
             if not rest:
                 return None
             value = rest.pop(0)
