@@ -111,6 +111,11 @@ class GraspManager:
                 self._geom_jaw[ids[-1]] = 2 * a + k
             self._jaw_geoms[arm] = (ids[0], ids[1])
         self._geom_object_list: list[int] = self._geom_object.tolist()  # for the per-contact loops
+        # per object, geom id -> whether it is in the object's subtree (the slip check, per contact and step)
+        self._geom_in_object = {
+            obj.name: [_in_subtree(model, int(model.geom_bodyid[gid]), self._object_body[obj.name]) for gid in range(model.ngeom)]
+            for obj in graspable
+        }
         self._geom_jaw_list: list[int] = self._geom_jaw.tolist()
         self._jaw_dofs = {
             arm: [int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in jaw_joint_names(arm)]
@@ -288,7 +293,7 @@ class GraspManager:
             if self._supported(data, index, set(contacts)):
                 continue  # resting on something else: the grasp carries no load
             load = grasp_slip.load(self.model, data, self._weld[(arm, obj)], frame, self._object_body[obj],
-                                   self._tool_body[arm], contacts, self._jaw_actuators[arm])
+                                   self._tool_body[arm], contacts, self._jaw_actuators[arm], self._geom_in_object[obj])
             why = load.slip_reason()
             if why is not None:
                 change = self.release(data, arm, f"grasp slipped: {why}", {"kind": "slip", **load.as_detail()})

@@ -99,8 +99,8 @@ def weld_force(data, eq_id: int) -> np.ndarray:
     return np.array(data.efc_force[rows[:3]])
 
 
-def jaw_forces(model, data, contact_indices, object_body: int) -> np.ndarray:
-    """The jaw contacts' summed force on the object (world)."""
+def jaw_forces(model, data, contact_indices, geom_in_object: list[bool]) -> np.ndarray:
+    """The jaw contacts' summed force on the object (world); ``geom_in_object[g]``: geom g is the object's."""
     wrench = np.zeros(6)
     on_object = np.zeros(3)
     contact = data.contact  # its field arrays, indexed by contact: data.contact[i] builds a struct view per call
@@ -108,8 +108,7 @@ def jaw_forces(model, data, contact_indices, object_body: int) -> np.ndarray:
     for i in contact_indices:
         mujoco.mj_contactForce(model, data, i, wrench)
         world = frames[i].reshape(3, 3).T @ wrench[:3]  # the force geom1 exerts on geom2
-        geom1_is_object = _in_subtree(model, int(model.geom_bodyid[geom1[i]]), object_body)
-        on_object += -world if geom1_is_object else world
+        on_object += -world if geom_in_object[geom1[i]] else world
     return on_object
 
 
@@ -123,9 +122,10 @@ def static_squeeze(model, data, actuator: int) -> float:
     return float(data.actuator_force[actuator]) - float(model.actuator_biasprm[actuator, 2]) * float(data.actuator_velocity[actuator])
 
 
-def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices, jaw_actuators) -> GraspLoad:
+def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices, jaw_actuators,
+         geom_in_object: list[bool]) -> GraspLoad:
     axis = data.xmat[tool_body].reshape(3, 3) @ frame.closing_axis_local
-    from_jaws = jaw_forces(model, data, contact_indices, object_body)
+    from_jaws = jaw_forces(model, data, contact_indices, geom_in_object)
     squeeze = sum(abs(static_squeeze(model, data, a)) for a in jaw_actuators) / frame.lever
     grip = squeeze if contact_indices else 0.0
     force = weld_force(data, eq_id) + from_jaws
@@ -139,10 +139,3 @@ def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body
     moment = float(np.linalg.det(np.array([axis, data.subtree_com[object_body] - point, weight])))
     return GraspLoad(grip, float(np.linalg.norm(tangential)), abs(moment), frame.friction)
 
-
-def _in_subtree(model, body: int, root: int) -> bool:
-    while body > 0:
-        if body == root:
-            return True
-        body = int(model.body_parentid[body])
-    return False
