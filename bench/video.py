@@ -8,7 +8,9 @@ machine's load drifts over all of them alike; each figure is the median over the
 one run, as a ratio to recording off (the overhead bench/record.py reports for the default rate).
 Because whole-trial ratios on a loaded machine move by more than the video costs, the seconds each
 trial spends on its video frames are also timed inside it (VideoTimer): video_share_of_off is
-that time over the recording-off trial, the video's own addition to the overhead ratio.
+that time over the recording-off trial, the video's own addition to the overhead ratio, and
+video_cpu_share_of_off the process CPU spent there (the CPU GL's rasterizer threads included) over
+the recording-off trial's CPU, which a loaded machine moves far less than wall time.
 The CPU-time ratio (this process, whose threads include the CPU GL's rasterizer) is given beside
 it: it moves far less with other jobs on the machine than wall time. It also gives each rate's file size and frame count, and the cost of one preview frame and its
 JPEG in a warm workspace. The machine is shared: quote figures from one run with its load.
@@ -45,51 +47,57 @@ def frame_cost(repeats: int = 15) -> dict:
     with task.build(task.sample_scenario(0)) as ws:
         ws.render()  # the perception renderer the previews share
         ws.render_preview(VIDEO_SIZE)
-        render, encode = [], []
+        render, render_cpu, encode = [], [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rgb = ws.render_preview(VIDEO_SIZE)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             jpeg = encode_jpeg(rgb)
             encode.append(time.perf_counter() - t1)
             render.append(t1 - t0)
-    return {"size": VIDEO_SIZE, "render_ms_median": median_ms(render), "jpeg_ms_median": median_ms(encode),
-            "jpeg_bytes": len(jpeg)}
+            render_cpu.append(c1 - c0)  # this process's CPU: the CPU GL's rasterizer threads included
+    return {"size": VIDEO_SIZE, "render_ms_median": median_ms(render), "render_cpu_ms_median": median_ms(render_cpu),
+            "jpeg_ms_median": median_ms(encode), "jpeg_bytes": len(jpeg)}
 
 
 class VideoTimer:
-    """Seconds a trial spends writing video frames (VideoTap.write_frame), less the perception
-    renderer's acquisition that the first frame makes early (perception would make it anyway)."""
+    """Seconds (wall, and this process's CPU) a trial spends writing video frames (VideoTap.write_frame),
+    less the perception renderer's acquisition that the first frame makes early (perception would make it anyway)."""
 
     def __init__(self) -> None:
         from sufia.sim import renderers
         from sufia.video import VideoTap
 
         self.seconds, self._acquired, self._inside = 0.0, 0.0, False
+        self.cpu_seconds, self._acquired_cpu = 0.0, 0.0
         write, acquire = VideoTap.write_frame, renderers.acquire
         timer = self
 
         def timed_write(tap, sim_time_s):
-            timer._inside, t0 = True, time.perf_counter()
+            timer._inside, t0, c0 = True, time.perf_counter(), time.process_time()
             try:
                 write(tap, sim_time_s)
             finally:
                 timer._inside = False
                 timer.seconds += time.perf_counter() - t0
+                timer.cpu_seconds += time.process_time() - c0
 
         def timed_acquire(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return acquire(*args, **kwargs)
             finally:
                 if timer._inside:
                     timer._acquired += time.perf_counter() - t0
+                    timer._acquired_cpu += time.process_time() - c0
 
         VideoTap.write_frame, renderers.acquire = timed_write, timed_acquire
 
-    def take(self) -> float:
-        seconds, self.seconds, self._acquired = self.seconds - self._acquired, 0.0, 0.0
-        return seconds
+    def take(self) -> tuple[float, float]:
+        """(wall seconds, CPU seconds) since the last take."""
+        seconds, cpu = self.seconds - self._acquired, self.cpu_seconds - self._acquired_cpu
+        self.seconds = self._acquired = self.cpu_seconds = self._acquired_cpu = 0.0
+        return seconds, cpu
 
 
 def overhead_by_rate(root: Path, rates: list[float], rounds: int, task: str = "needle_lift", seed: int = 0) -> dict:
@@ -101,6 +109,7 @@ def overhead_by_rate(root: Path, rates: list[float], rounds: int, task: str = "n
     off, on = [], {rate: [] for rate in rates}
     off_cpu, on_cpu = [], {rate: [] for rate in rates}
     video_s: dict[float, list[float]] = {rate: [] for rate in rates}
+    video_cpu_s: dict[float, list[float]] = {rate: [] for rate in rates}
     timer = VideoTimer()
 
     def timed(spec, store, walls, cpus):
@@ -114,7 +123,9 @@ def overhead_by_rate(root: Path, rates: list[float], rounds: int, task: str = "n
         for rate in rates:
             timer.take()
             timed(specs[rate], stores[rate], on[rate], on_cpu[rate])
-            video_s[rate].append(timer.take())
+            seconds, cpu = timer.take()
+            video_s[rate].append(seconds)
+            video_cpu_s[rate].append(cpu)
     out = {"off_s_median": round(statistics.median(off), 3), "off_cpu_s_median": round(statistics.median(off_cpu), 3),
            "rounds": rounds, "task": task, "seed": seed, "rates": {}}
     for rate in rates:
@@ -129,6 +140,8 @@ def overhead_by_rate(root: Path, rates: list[float], rounds: int, task: str = "n
             # the video's own share, timed inside the same trials: its overhead on top of recording without video
             "video_s_median": round(statistics.median(video_s[rate]), 4),
             "video_share_of_off": round(statistics.median(video_s[rate]) / statistics.median(off), 4),
+            "video_cpu_s_median": round(statistics.median(video_cpu_s[rate]), 4),
+            "video_cpu_share_of_off": round(statistics.median(video_cpu_s[rate]) / statistics.median(off_cpu), 4),
             "file_MB": round(path.stat().st_size / 1e6, 3), "sim_time_s": recorded.sim_time_s,
             "frames": video_frames(path)}
         stores[rate].close()

@@ -17,10 +17,12 @@ if TYPE_CHECKING:
 
 VIDEO_TOPIC = "/camera/video/compressed"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-# On by default at 2 frames per simulated second: a frame is drawn in the perception renderer's GL
-# context (sufia/sim/preview.py) for ~5 ms on a CPU GL and ~4.5 KB of JPEG, so a needle-lift trial
-# (4.6 s simulated) gets 10 frames, ~3-5 % of its wall time and +45 KB (bench/video.py).
-DEFAULT_VIDEO_RATE_HZ = 2.0
+# On by default at 1 frame per simulated second. A frame costs ~1.5-2 ms of CPU in a trial on a CPU
+# GL (llvmpipe; ~3 ms when the machine is loaded: sufia/sim/preview.py) and ~4.5 KB of JPEG, most of
+# it mjr_render's per-geom work, not pixels, so the rate is the cost: a needle-lift trial (4.6 s
+# simulated, ~0.43 s of wall time) gets 5-6 frames, ~2-3 % of its wall time and +25 KB, where 2 Hz
+# cost 4-6 % (bench/video.py). --video-rate / sweep video_rate asks for more.
+DEFAULT_VIDEO_RATE_HZ = 1.0
 VIDEO_SIZE = 256  # pixels a side
 JPEG_QUALITY = 80
 _CDR_LE_HEADER = b"\x00\x01\x00\x00"  # store/cdr_pack.py's, without importing numpy

@@ -1,15 +1,16 @@
 """Small colour previews (the video stream's frames) drawn in the endoscope renderer's GL context.
 
 A second mujoco.Renderer would make a second GL context, and on a CPU GL (llvmpipe) a fresh
-context's first frame costs ~150-200 ms, more than all of a trial's video frames together. So the
-preview is its own MjrContext (a size x size framebuffer without multisampling: on a CPU GL the
-samples are most of a small frame's cost) inside the GL context the perception renderer already
-holds, drawn from that renderer's MjvScene, with coarser spheres, capsules and cylinders (the
-framebuffer's own meshes: at 256 pixels 12 slices look the same as 28, and the vertices are most of
-a small frame's cost, 7 ms of CPU at 28 x 16 and 3.4 ms at 12 x 6). After each preview the renderer's own framebuffer is
-bound again, so its frames are the same pixels as without previews (tests/test_sim_render.py).
-This touches mujoco.Renderer's private fields as renderers.py does; where they are missing
-(another mujoco), the preview falls back to a renderer of its own.
+context's first frame costs ~45 ms at 256 pixels (~190 ms for the perception renderer's first), more
+than all of a trial's video frames together. So the preview is its own MjrContext (a size x size
+framebuffer without multisampling: on a CPU GL the samples are most of a small frame's cost) inside
+the GL context the perception renderer already holds, drawn from that renderer's MjvScene, with
+coarser spheres, capsules and cylinders (the framebuffer's own meshes: at 256 pixels 8 slices look
+the same as 28, and a frame's cost is mjr_render's per-geom work far more than its pixels:
+mjr_render's CPU is 0.63 ms at 12 x 6 and 0.48 ms at 8 x 4). After each preview the renderer's own
+framebuffer is bound again, so its frames are the same pixels as without previews
+(tests/test_sim_render.py). This touches mujoco.Renderer's private fields as renderers.py does;
+where they are missing (another mujoco), the preview falls back to a renderer of its own.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 _FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
 _OFFSCREEN = mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value
-PREVIEW_SLICES, PREVIEW_STACKS = 12, 6  # tessellation of the preview's built-in shapes (model default 28 x 16)
+PREVIEW_SLICES, PREVIEW_STACKS = 8, 4  # tessellation of the preview's built-in shapes (model default 28 x 16)
 
 
 def _shares_context(renderer: mujoco.Renderer) -> bool:
