@@ -13,16 +13,25 @@ object's name is taken as its body's name.
 
 Speed: rosbags' serializer costs ~60 us a marker, which at the state rate would be most of the
 recording cost. A CDR layout depends only on strings and array lengths, which stay the same for
-a trial, so rosbags serializes the array once with a distinct sentinel stamp and pose per marker,
-and each message only patches the stamps and poses found there (byte-equal to rosbags, tested),
-the poses computed for all of an object's geoms at once.
+a trial, so rosbags serializes the array once with a distinct sentinel stamp and pose per marker
+to find where they are; each message patches only the stamps and the changed poses in place, in
+a copy of that template, with numpy (byte-equal to rosbags, tested). Two per-process caches skip
+work that depends only on the scene: its geometry, per model content (the sha256 of its binary)
+and objects, and the layouts, per set of markers; they are immutable, each SceneMarkers patches
+its own copies. The poses are computed for all of an object's geoms at once, and not again while
+an object's (or an arm's) input is unchanged.
 """
 
 from __future__ import annotations
 
+import hashlib
+import itertools
 import json
 import math
 import struct
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +51,8 @@ _F64 = struct.Struct("<d")
 _SENTINEL_SEC = 0x5EC0_0001
 
 
+_ARM = "\0"  # prefix of an arm's name among the objects' names (kept rows, patch targets)
+Rows = tuple[np.ndarray, ...]  # float64 pose values of an object's or an arm's markers, one array per patch target
 MarkerKey = tuple[str, int, int, tuple]  # (ns, marker id, kind, rgba): what a marker is, apart from its pose
 
 
@@ -154,36 +165,74 @@ def serialize_markers(markers: list) -> bytes:
 
 @dataclass(frozen=True)
 class _Layout:
-    """A whole MarkerArray whose markers keep their order and sizes: later messages patch stamps and poses."""
+    """A whole MarkerArray whose markers keep their order and sizes: later messages patch stamps and poses.
 
-    gaps: tuple[bytes, ...]  # the template's bytes between the patched fields, in order
-    fills: tuple[int, ...]  # what goes after each gap: -1 the stamp, else the byte offset of a pose in the pose rows
+    Each marker's stamp and pose sit at fixed offsets of the template; CDR aligns them (relative to the
+    body after the 4-byte encapsulation header) to 4 and 8 bytes, which _Patch relies on."""
+
+    template: bytes
+    stamps: tuple[int, ...]  # byte offset of each marker's header stamp (int32 sec, uint32 nanosec)
+    poses: tuple[int, ...]  # byte offset of each marker's pose (7 float64), in marker order
 
     @classmethod
     def of(cls, entries: list[tuple[MarkerKey, tuple]]) -> _Layout:
+        """The layout of these markers: made once per distinct ``entries`` in this process (_LAYOUTS)."""
+        key = tuple((ns, marker_id, kind, _floats(rgba), _floats(scale)) for (ns, marker_id, kind, rgba), scale in entries)
+        return _LAYOUTS.get(key, lambda: cls._serialized(entries))
+
+    @classmethod
+    def _serialized(cls, entries: list[tuple[MarkerKey, tuple]]) -> _Layout:
         """Serialize the array once with a distinct sentinel stamp and pose per marker, and find them."""
         sentinels = [(tuple((8 * i + k + 1) * 1e-300 for k in range(7)), (_SENTINEL_SEC, i)) for i in range(len(entries))]
         template = serialize_markers([_marker(*key, pose, scale, stamp)
                                       for (key, scale), (pose, stamp) in zip(entries, sentinels)])
-        patches = sorted([(template.index(_STAMP.pack(*stamp)), _STAMP.size, -1) for _pose, stamp in sentinels]
-                         + [(template.index(_POSE.pack(*pose)), _POSE.size, _POSE.size * i)
-                            for i, (pose, _stamp) in enumerate(sentinels)])
-        gaps, start = [], 0
-        for offset, size, _fill in patches:
-            if offset < start:
-                raise ValueError("marker template fields overlap")
-            gaps.append(template[start:offset])
-            start = offset + size
-        gaps.append(template[start:])
-        return cls(tuple(gaps), tuple(fill for _offset, _size, fill in patches))
+        stamps = [template.index(_STAMP.pack(*stamp)) for _pose, stamp in sentinels]
+        poses = [template.index(_POSE.pack(*pose)) for pose, _stamp in sentinels]
+        fields = sorted([(at, _STAMP.size) for at in stamps] + [(at, _POSE.size) for at in poses])
+        if any(at < previous + size for (previous, size), (at, _size) in itertools.pairwise(fields)):
+            raise ValueError("marker template fields overlap")
+        if any(at % 4 for at in stamps) or any(at % 8 != 4 for at in poses):
+            raise ValueError("marker template fields are not CDR-aligned")
+        return cls(template, tuple(stamps), tuple(poses))
 
     def message(self, stamp: tuple[int, int], poses: np.ndarray) -> bytes:
-        packed_stamp = _STAMP.pack(*stamp)
-        rows = np.ascontiguousarray(poses, dtype="<f8").tobytes()
-        parts: list[bytes] = [b""] * (2 * len(self.fills) + 1)
-        parts[0::2] = self.gaps
-        parts[1::2] = [packed_stamp if at < 0 else rows[at:at + 56] for at in self.fills]
-        return b"".join(parts)
+        patch = _Patch(self)
+        patch.stamp(stamp)
+        patch.rows(slice(None), poses)
+        return patch.data()
+
+
+class _Patch:
+    """One writable copy of a layout's template, its stamps and pose rows patched in place by numpy.
+
+    The copy starts 4 bytes into an 8-aligned buffer, so the CDR body is 8-aligned: the poses are rows
+    of a float64 view and the stamps pairs of a uint32 view (the template's other bytes stay as they are).
+    Values are written with ``put`` at flat positions (a fancy-index assignment costs several times more)."""
+
+    def __init__(self, layout: _Layout) -> None:
+        size = len(layout.template)
+        self._buffer = np.zeros(4 + size + 8, np.uint8)  # 8 spare bytes: the views below never run past it
+        self._buffer[4:4 + size] = np.frombuffer(layout.template, np.uint8)
+        self._size = size
+        self._f64 = self._buffer[8:8 + 8 * (size // 8)].view("<f8")  # element i: template bytes 4 + 8 i
+        self._u32 = self._buffer[:4 * (size // 4 + 1)].view("<u4")  # element i: template bytes 4 i - 4
+        # marker i's pose row: float64 positions pose_index[i] (x y z qx qy qz qw)
+        self.pose_index = (np.array(layout.poses, dtype=np.intp)[:, None] - 4) // 8 + np.arange(7)
+        self._stamp_index = ((np.array(layout.stamps, dtype=np.intp)[:, None] + 4) // 4 + np.arange(2)).ravel()
+
+    def stamp(self, stamp: tuple[int, int]) -> None:
+        """Every marker's header stamp (put repeats the pair); struct checks the ranges."""
+        self._u32.put(self._stamp_index, np.frombuffer(_STAMP.pack(*stamp), "<u4"))
+
+    def rows(self, markers: slice, rows: Any) -> None:
+        """Pose rows (x y z qx qy qz qw) of the markers at ``markers``."""
+        positions, values = self.pose_index[markers].ravel(), np.asarray(rows, dtype=np.float64)
+        if values.size != positions.size:  # put would repeat or drop values
+            raise ValueError(f"{values.size} pose values for {positions.size // 7} markers")
+        self._f64.put(positions, values)
+
+    def data(self) -> bytes:
+        return self._buffer[4:4 + self._size].tobytes()
 
 
 def _pose_of(world_from: np.ndarray) -> tuple:
@@ -203,7 +252,7 @@ def _left_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
 
 
 def _unit(q) -> tuple[float, float, float, float]:
-    w, x, y, z = (float(v) for v in q)
+    w, x, y, z = np.asarray(q, dtype=np.float64).tolist()  # the floats float(v) gives, without a loop
     n = math.sqrt(w * w + x * x + y * y + z * z)
     return w / n, x / n, y / n, z / n
 
@@ -220,23 +269,88 @@ def _rotation_rows(q: tuple[float, float, float, float]) -> tuple[tuple[float, f
             (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
 
 
+@dataclass(frozen=True, eq=False)
+class SceneGeometry:
+    """What a scene's markers need of its geoms, derived once per distinct scene (arrays read-only)."""
+
+    static: tuple[MarkerGeom, ...]  # geoms static in world, first in every MarkerArray
+    static_rows: np.ndarray  # their pose rows (x y z, qx qy qz qw)
+    objects: dict[str, tuple[tuple[MarkerGeom, ...], np.ndarray, np.ndarray]]  # object: geoms, offsets p and q (wxyz)
+
+    @classmethod
+    def of(cls, geoms: list[MarkerGeom]) -> SceneGeometry:
+        """Static geoms, their pose rows, and each object's geoms with their offsets from the object."""
+        static = tuple(g for g in geoms if g.body is None)
+        objects = {}
+        for name in dict.fromkeys(g.body for g in geoms if g.body is not None):  # objects in order of appearance
+            members = tuple(g for g in geoms if g.body == name)
+            objects[name] = (members, _read_only(np.array([g.offset[:3, 3] for g in members])),
+                             _read_only(np.array([_quat_wxyz_of(g.offset[:3, :3]) for g in members])))
+        for g in geoms:
+            g.offset.flags.writeable = False
+        return cls(static, _read_only(np.array([_pose_of(g.offset) for g in static]).reshape(-1, 7)),
+                   objects)
+
+    @classmethod
+    def from_scene(cls, model, objects: dict[str, str]) -> SceneGeometry:
+        """The geometry of a compiled scene, made once per distinct model (its binary's sha256) and ``objects``."""
+        import mujoco
+
+        binary = np.empty(mujoco.mj_sizeModel(model), np.uint8)
+        mujoco.mj_saveModel(model, None, binary)
+        key = (hashlib.sha256(binary.data).digest(), tuple(objects.items()))
+        return _GEOMETRIES.get(key, lambda: cls.of(scene_geoms(model, objects)))
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+class _Cache:
+    """A small least-recently-used cache shared by the recorders of this process (writer threads too)."""
+
+    def __init__(self, size: int) -> None:
+        self._size = size
+        self._items: OrderedDict[Any, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Any, make: Callable[[], Any]) -> Any:
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+        value = make()  # outside the lock: two threads may both make it, and either copy is the same
+        with self._lock:
+            self._items[key] = value
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
+        return value
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+
+
+_GEOMETRIES = _Cache(64)
+_LAYOUTS = _Cache(256)
+
+
+def _floats(values: tuple) -> bytes:
+    """Float values as their exact bytes, for cache keys (0.0 and -0.0 are equal but serialize differently)."""
+    return struct.pack(f"<{len(values)}d", *values)
+
+
 class SceneMarkers:
     """MarkerArray messages for one trial's scene; ``message`` is called with every ObjectPoses."""
 
-    def __init__(self, geoms: list[MarkerGeom]) -> None:
-        self.geoms = geoms
-        self._static = [g for g in geoms if g.body is None]
-        self._static_rows = np.array([_pose_of(g.offset) for g in self._static]).reshape(-1, 7)
-        self._by_object: dict[str, tuple[list[MarkerGeom], np.ndarray, np.ndarray]] = {}
-        for name in dict.fromkeys(g.body for g in geoms if g.body is not None):  # objects in order of appearance
-            members = [g for g in geoms if g.body == name]
-            self._by_object[name] = (members, np.array([g.offset[:3, 3] for g in members]),
-                                     np.array([_quat_wxyz_of(g.offset[:3, :3]) for g in members]))
+    def __init__(self, geometry: SceneGeometry) -> None:
+        self.geometry = geometry
         self._tips: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
-        self._layouts: dict[tuple[tuple[str, ...], tuple[str, ...]], _Layout] = {}
+        self._patches: dict[tuple[tuple[str, ...], tuple[str, ...]], _ScenePatch] = {}
         # The last rows computed per object and per arm, by their input's bytes: an object at rest (most of
         # them, most of the time) is not computed again, and the same inputs give the same rows.
-        self._last_rows: dict[str, tuple[bytes, np.ndarray]] = {}
+        self._last_rows: dict[str, tuple[bytes, Rows]] = {}
 
     @classmethod
     def from_scene(cls, model, attachments: dict[str, bytes]) -> SceneMarkers:
@@ -249,7 +363,7 @@ class SceneMarkers:
             names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(model.nbody)]
             objects = {names[b]: names[b] for b in range(1, model.nbody)
                        if int(model.body_parentid[b]) == 0 and int(model.body_weldid[b]) != 0 and names[b]}
-        return cls(scene_geoms(model, objects))
+        return cls(SceneGeometry.from_scene(model, objects))
 
     def arm_state(self, arm: str, tip_position: np.ndarray, tip_quaternion: np.ndarray, jaw_angle: float) -> None:
         self._tips[arm] = (np.asarray(tip_position, dtype=np.float64), np.asarray(tip_quaternion, dtype=np.float64),
@@ -257,57 +371,86 @@ class SceneMarkers:
 
     def message(self, log_time_ns: int, poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> bytes:
         """Static geoms, each object's geoms at the object's pose, and each arm's two jaws."""
-        stamp = (log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
-        present = tuple(name for name in self._by_object if name in poses)
+        present = tuple(name for name in self.geometry.objects if name in poses)
         arms = tuple(sorted(self._tips))
-        layout = self._layouts.get((present, arms))
-        if layout is None:  # which markers there are changes rarely: the layout is built once for each set
-            entries = [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in self._static]
-            for name in present:
-                entries += [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in self._by_object[name][0]]
-            for arm in arms:
-                entries += [((f"{arm}_jaws", side, CUBE, JAW_RGBA), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH))
-                            for side in (0, 1)]
-            layout = self._layouts[(present, arms)] = _Layout.of(entries)
-        rows = [self._static_rows]
+        patch = self._patches.get((present, arms))
+        if patch is None:  # which markers there are changes rarely: laid out once for each set
+            patch = self._patches[(present, arms)] = _ScenePatch(self.geometry, present, arms)
+        patch.stamp((log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000))
         for name in present:
             position, quat = poses[name]
             key = np.asarray(position, dtype=np.float64).tobytes() + np.asarray(quat, dtype=np.float64).tobytes()
-            rows.append(self._kept_rows(name, key, self._object_rows, name, position, quat))
+            patch.write(name, self._kept_rows(name, key, self._object_rows, name, position, quat))
         for arm in arms:
             tip, quat, jaw = self._tips[arm]
             key = tip.tobytes() + quat.tobytes() + _F64.pack(jaw)
-            rows.append(self._kept_rows("\0" + arm, key, self._jaw_rows, tip, quat, jaw))
-        return layout.message(stamp, np.concatenate(rows))
+            patch.write(_ARM + arm, self._kept_rows(_ARM + arm, key, self._jaw_rows, tip, quat, jaw))
+        return patch.data()
 
-    def _kept_rows(self, name: str, key: bytes, compute: Any, *args: Any) -> np.ndarray:
+    def _kept_rows(self, name: str, key: bytes, compute: Callable[..., Rows], *args: Any) -> Rows:
         """The rows last computed for ``name`` if its input bytes ``key`` are unchanged, else ``compute(*args)``."""
         kept = self._last_rows.get(name)
         if kept is None or kept[0] != key:
             kept = self._last_rows[name] = (key, compute(*args))
         return kept[1]
 
-    def _object_rows(self, name: str, position: np.ndarray, quat: np.ndarray) -> np.ndarray:
-        """Pose rows (x y z, qx qy qz qw) of an object's geoms, the object at ``position``, ``quat`` (wxyz)."""
-        _members, offset_p, offset_q = self._by_object[name]
+    def _object_rows(self, name: str, position: np.ndarray, quat: np.ndarray) -> Rows:
+        """(positions, wxyz orientations) of an object's geoms, the object at ``position``, ``quat`` (wxyz)."""
+        _members, offset_p, offset_q = self.geometry.objects[name]
         q = _unit(quat)
-        world_p = offset_p @ _rotation(q).T + np.asarray(position)
-        world_q = offset_q @ _left_matrix(q).T  # q * offset, row by row
-        return np.concatenate([world_p, world_q[:, 1:], world_q[:, :1]], axis=1)
+        world_p = offset_p @ _rotation(q).T
+        world_p += np.asarray(position)  # in place: the same sums, one array fewer
+        return world_p, offset_q @ _left_matrix(q).T  # q * offset, row by row
 
     @staticmethod
-    def _jaw_rows(tip: np.ndarray, quat: np.ndarray, jaw: float) -> np.ndarray:
-        """Tip site: z out of the jaws, x the closing direction; each jaw pivots JAW_LENGTH behind the tip
-        and turns by half the opening about the tip's y axis (plain floats: two markers, numpy would cost more)."""
+    def _jaw_rows(tip: np.ndarray, quat: np.ndarray, jaw: float) -> Rows:
+        """The two jaws' pose rows (x y z qx qy qz qw). Tip site: z out of the jaws, x the closing direction;
+        each jaw pivots JAW_LENGTH behind the tip and turns by half the opening about the tip's y axis (plain
+        floats: two markers, numpy would cost more)."""
         w, x, y, z = _unit(quat)
         r = _rotation_rows((w, x, y, z))
+        tip_x, tip_y, tip_z = tip.tolist()
         half = max(jaw, 0.0) / 2
         c, s = math.cos(half / 2), math.sin(half / 2)
+        sin_half, cos_half = math.sin(half), math.cos(half)
         rows = []
         for sign in (1.0, -1.0):
-            local = (sign * math.sin(half) * JAW_LENGTH / 2, 0.0, -JAW_LENGTH + math.cos(half) * JAW_LENGTH / 2)
-            position = [float(tip[i]) + r[i][0] * local[0] + r[i][2] * local[2] for i in range(3)]
+            local_x, local_z = sign * sin_half * JAW_LENGTH / 2, -JAW_LENGTH + cos_half * JAW_LENGTH / 2
             by = sign * s  # q * (c, 0, by, 0)
-            qw, qx, qy, qz = w * c - y * by, x * c - z * by, y * c + w * by, z * c + x * by
-            rows.append(position + [qx, qy, qz, qw])
-        return np.array(rows)
+            rows.append([tip_x + r[0][0] * local_x + r[0][2] * local_z, tip_y + r[1][0] * local_x + r[1][2] * local_z,
+                         tip_z + r[2][0] * local_x + r[2][2] * local_z,
+                         x * c - z * by, y * c + w * by, z * c + x * by, w * c - y * by])
+        return (np.array(rows),)
+
+
+class _ScenePatch(_Patch):
+    """The MarkerArray of one set of present objects and arms: static rows written once, then per message
+    the stamps and the rows of objects and arms whose rows changed since they were last written here."""
+
+    def __init__(self, geometry: SceneGeometry, present: tuple[str, ...], arms: tuple[str, ...]) -> None:
+        entries = [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in geometry.static]
+        for name in present:
+            entries += [((g.ns, g.marker_id, g.kind, g.rgba), g.scale) for g in geometry.objects[name][0]]
+        for arm in arms:
+            entries += [((f"{arm}_jaws", side, CUBE, JAW_RGBA), (JAW_SIZE[0], JAW_SIZE[1], JAW_LENGTH)) for side in (0, 1)]
+        super().__init__(_Layout.of(entries))
+        start = len(geometry.static)
+        self.rows(slice(0, start), geometry.static_rows)
+        # float64 positions of each object's (positions, wxyz orientations) and of each arm's two jaw rows
+        self._targets: dict[str, tuple[np.ndarray, ...]] = {}
+        for name in present:
+            index = self.pose_index[start:start + len(geometry.objects[name][0])]
+            self._targets[name] = (index[:, :3].ravel(), index[:, [6, 3, 4, 5]].ravel())
+            start += len(index)
+        for arm in arms:
+            self._targets[_ARM + arm] = (self.pose_index[start:start + 2].ravel(),)
+            start += 2
+        self._written: dict[str, Rows] = {}
+
+    def write(self, name: str, rows: Rows) -> None:
+        """The rows of object or arm ``name`` (the same rows object as last time is already in place)."""
+        if self._written.get(name) is rows:
+            return
+        for positions, values in zip(self._targets[name], rows):
+            self._f64.put(positions, values)
+        self._written[name] = rows
