@@ -12,9 +12,11 @@ per-process caches of scene geometry and layouts emptied first (a scene new to t
 ``warm``: replayed again right after (the same scene recorded again, e.g. another model on the same
 seed). ``--against`` imports another checkout's markers.py beside this one and alternates the two in
 every repeat, so old and new are measured in the same run, and checks their messages are the same
-bytes. ``in_trial_markers_ms`` is the markers' CPU inside the recorded trial itself (the first trial
-of a process also pays rosbags' one-time serializer generation, ~40 ms). Figures are medians of this
-one run; the machine may be shared.
+bytes. ``in_trial_markers_ms``: the markers' CPU inside each recorded trial (``--trial-repeats`` per
+module, alternated; the first is a scene new to the process, and the process's first trial also pays
+rosbags' one-time serializer generation, ~40 ms): in a trial the caches of the CPU are cold between
+state records, so it is more than a replay's. Figures are medians of this one run; the machine may be
+shared.
 """
 
 from __future__ import annotations
@@ -30,56 +32,55 @@ import tempfile
 import time
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import sufia  # noqa: F401  (selects the EGL renderer)
 from sufia.runner import TrialSpec, run_trial
 from sufia.store import markers as markers_module
-from sufia.store.markers import SceneMarkers
+from sufia.store import viewer
 from sufia.store.store import Store
 
 _EPOCH_NS = 1_800_000_000 * 10**9
 
 
-def capture(task: str, seed: int, root: Path) -> tuple[tuple, list[tuple], float]:
-    """The from_scene arguments and the arm_state / message calls of one recorded trial, and the thread
-    CPU seconds those calls took in the trial (caches as the process left them: cold for a new scene)."""
+def capture(module: ModuleType, task: str, seed: int, root: Path) -> tuple[tuple, list[tuple], float]:
+    """One trial recorded with ``module``'s SceneMarkers drawing the markers: the from_scene arguments, the
+    arm_state / message calls, and the thread CPU seconds those calls took inside the trial (the module's
+    caches as this process left them: cold for a scene new to it)."""
     scenes: list[tuple] = []
     calls: list[tuple] = []
     spent = [0.0]
-    originals = (SceneMarkers.from_scene, SceneMarkers.arm_state, SceneMarkers.message)
-    from_scene, arm_state, message = originals
 
-    def timed(method, *args):
+    def timed(method: Any, *args: Any) -> Any:
         c0 = time.thread_time()
         try:
             return method(*args)
         finally:
             spent[0] += time.thread_time() - c0
 
-    def capture_scene(cls, model, attachments):
-        scenes.append((model, dict(attachments)))
-        return timed(from_scene.__func__, cls, model, attachments)
+    class Capturing(module.SceneMarkers):  # type: ignore[name-defined, misc]
+        @classmethod
+        def from_scene(cls, model, attachments):
+            scenes.append((model, dict(attachments)))
+            return timed(super().from_scene, model, attachments)
 
-    def capture_arm(self, *args):
-        calls.append(("arm", args))
-        return timed(arm_state, self, *args)
+        def arm_state(self, *args):
+            calls.append(("arm", args))
+            return timed(super().arm_state, *args)
 
-    def capture_message(self, log_time_ns, poses):
-        # log times are wall clock: replayed at a fixed 50 Hz from a fixed epoch, so digests compare across runs
-        calls.append(("message", (_EPOCH_NS + 20_000_000 * len(calls), poses)))
-        return timed(message, self, log_time_ns, poses)
+        def message(self, log_time_ns, poses):
+            # log times are wall clock: replayed at a fixed 50 Hz from a fixed epoch, so digests compare across runs
+            calls.append(("message", (_EPOCH_NS + 20_000_000 * len(calls), poses)))
+            return timed(super().message, log_time_ns, poses)
 
-    SceneMarkers.from_scene = classmethod(capture_scene)  # type: ignore[method-assign, assignment]
-    SceneMarkers.arm_state = capture_arm  # type: ignore[method-assign]
-    SceneMarkers.message = capture_message  # type: ignore[method-assign]
+    installed = viewer.SceneMarkers
+    viewer.SceneMarkers = Capturing  # type: ignore[misc]
     try:
-        store = Store.open(root / f"{task}-{seed}", create=True)
+        store = Store.open(root / f"{task}-{seed}-{len(list(root.iterdir()))}", create=True)
         run_trial(TrialSpec(task=task, seed=seed, video_rate_hz=0.0), store)
         store.close()
     finally:
-        SceneMarkers.from_scene = classmethod(from_scene.__func__)  # type: ignore[method-assign, assignment]
-        SceneMarkers.arm_state = arm_state  # type: ignore[method-assign]
-        SceneMarkers.message = message  # type: ignore[method-assign]
+        viewer.SceneMarkers = installed  # type: ignore[misc]
     if len(scenes) != 1:
         raise RuntimeError(f"{task} seed {seed}: {len(scenes)} scenes drawn, expected 1")
     return scenes[0], calls, spent[0]
@@ -136,6 +137,8 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="*", default=["needle_lift"])
     parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
     parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--trial-repeats", type=int, default=3,
+                        help="recorded trials per module per seed (the markers' CPU inside them is reported)")
     parser.add_argument("--against", default=None,
                         help="another checkout's store/markers.py, replayed alternately with this one in this run")
     args = parser.parse_args()
@@ -147,7 +150,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for task in args.tasks:
             for seed in args.seeds:
-                scene, calls, in_trial = capture(task, seed, Path(tmp))
+                in_trial: dict[str, list[float]] = {name: [] for name in modules}
+                for repeat in range(args.trial_repeats):  # recorded trials, each module in turn
+                    for name in list(modules) if repeat % 2 == 0 else list(modules)[::-1]:
+                        scene, calls, spent = capture(modules[name], task, seed, Path(tmp))
+                        in_trial[name].append(spent)
                 count = sum(kind == "message" for kind, _args in calls)
                 cold: dict[str, list] = {name: [] for name in modules}
                 warm: dict[str, list] = {name: [] for name in modules}
@@ -159,7 +166,9 @@ def main() -> None:
                         run, out[name] = replay(modules[name], scene, calls)
                         cold[name].append(run)
                         warm[name].append(replay(modules[name], scene, calls)[0])
-                row = {"task": task, "seed": seed, "messages": count, "in_trial_markers_ms": round(in_trial * 1e3, 3),
+                row = {"task": task, "seed": seed, "messages": count,
+                       "in_trial_markers_ms": {name: [round(spent * 1e3, 3) for spent in in_trial[name]]
+                                               for name in modules},
                        "messages_sha256": hashlib.sha256(b"".join(out["this"])).hexdigest()}
                 if "against" in modules:
                     row["messages_equal_to_against"] = out["this"] == out["against"]
