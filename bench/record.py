@@ -166,7 +166,11 @@ def measure_recording_overhead(run_one: Callable[[object], object], store: Store
         targets["thread"] = threaded_store
     wall: dict[str, list[float]] = {name: [] for name in targets}
     cpu: dict[str, list[float]] = {name: [] for name in targets}
-    run_one(NullStore())  # warm-up: imports, scene compilation caches
+    # Warm-up, both ways: imports, scene compilation caches, and the recorder's one-time work in a
+    # process (rosbags generates its serializers on the first recorded trial, ~40 ms), which is
+    # start-up, not the per-trial overhead measured here.
+    run_one(NullStore())
+    run_one(store)
     for _ in range(repeats):
         for name, target in targets.items():
             t0, c0 = time.perf_counter(), time.process_time()
