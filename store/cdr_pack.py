@@ -93,9 +93,40 @@ def joint_state(log_time_ns: int, frame_id: str, names: tuple[str, ...] | list[s
     return bytes(out)
 
 
+_F8 = np.dtype("<f8")
+
+
 def _floats(values) -> list[float]:
     """``[float(v) for v in values]``, the same numbers, without a numpy scalar per element."""
+    if type(values) is np.ndarray and values.dtype is _F8:
+        return values.tolist()
     return np.asarray(values, dtype=np.float64).tolist()
+
+
+def _f64_bytes(values) -> bytes:
+    """The values as little-endian float64, flattened (what joint_state writes for an array)."""
+    if type(values) is np.ndarray and values.dtype is _F8:
+        return values.tobytes()
+    return np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+
+# A message whose only varying parts are a few fixed-size fields (stamps, numbers) is one Struct: the
+# template's fixed pieces as "Ns" fields between the varying ones, packed in one call.
+
+
+def _filled(template: bytes, holes: Sequence[tuple[int, str]]) -> tuple[struct.Struct, tuple[bytes, ...]]:
+    """The Struct that packs ``template`` with its ``holes`` (offset, struct format) filled, and the fixed
+    pieces around the holes (len(holes) + 1 of them), in the order the Struct takes them."""
+    pieces, formats, at = [], ["<"], 0
+    for offset, fmt in holes:
+        pieces.append(template[at:offset])
+        formats.append(f"{offset - at}s{fmt}")
+        at = offset + struct.calcsize("<" + fmt)
+    pieces.append(template[at:])
+    formats.append(f"{len(template) - at}s")
+    packer = struct.Struct("".join(formats))
+    assert packer.size == len(template)
+    return packer, tuple(pieces)
 
 
 @lru_cache(maxsize=64)
@@ -105,42 +136,84 @@ def _pose_layout(frame_id: str):
     buf.align(8)
     offset = len(CDR_LE_HEADER) + buf.size
     buf.raw(bytes(8 * 7))
-    return buf.bytes(), offset
+    return _filled(buf.bytes(), [(len(CDR_LE_HEADER), "iI"), (offset, "7d")])
 
 
 def pose_stamped(log_time_ns: int, frame_id: str, position: np.ndarray, quaternion_xyzw: tuple[float, ...]) -> bytes:
-    template, offset = _pose_layout(frame_id)
-    out = bytearray(template)
-    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
-    _F64x7.pack_into(out, offset, *_floats(position), *quaternion_xyzw)
-    return bytes(out)
+    packer, (p0, p1, p2) = _pose_layout(frame_id)
+    sec, nanosec = divmod(log_time_ns, 1_000_000_000)
+    return packer.pack(p0, sec, nanosec, p1, *_floats(position), *quaternion_xyzw, p2)
 
 
 @lru_cache(maxsize=64)
 def _tf_layout(parent: str, children: tuple[str, ...]):
     buf = _Buffer()
     buf.u32(len(children))
-    offsets = []
+    holes: list[tuple[int, str]] = []
     for child in children:
         buf.align(4)
-        stamp = len(CDR_LE_HEADER) + buf.size
+        holes.append((len(CDR_LE_HEADER) + buf.size, "iI"))
         buf.header(0, parent)
         buf.string(child)
         buf.align(8)
-        offsets.append((stamp, len(CDR_LE_HEADER) + buf.size))
+        holes.append((len(CDR_LE_HEADER) + buf.size, "7d"))
         buf.raw(bytes(8 * 7))
-    return buf.bytes(), tuple(offsets)
+    return _filled(buf.bytes(), holes)
 
 
 def tf_message(log_time_ns: int, parent: str, transforms: Sequence[tuple[str, np.ndarray, tuple[float, ...]]]) -> bytes:
     """transforms: (child frame, translation (3,), rotation as x, y, z, w)."""
-    template, offsets = _tf_layout(parent, tuple(child for child, _, _ in transforms))
-    out = bytearray(template)
-    sec, nanosec = log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000
-    for (stamp, numbers), (_, translation, rotation_xyzw) in zip(offsets, transforms):
-        _STAMP.pack_into(out, stamp, sec, nanosec)
-        _F64x7.pack_into(out, numbers, *_floats(translation), *rotation_xyzw)
-    return bytes(out)
+    packer, pieces = _tf_layout(parent, tuple(child for child, _, _ in transforms))
+    sec, nanosec = divmod(log_time_ns, 1_000_000_000)
+    args: list = [pieces[0]]
+    for i, (_, translation, rotation_xyzw) in enumerate(transforms):
+        args += (sec, nanosec, pieces[2 * i + 1], *_floats(translation), *rotation_xyzw, pieces[2 * i + 2])
+    return packer.pack(*args)
+
+
+def tf_poses(log_time_ns: int, parent: str, poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> bytes:
+    """tf_message of ``{child: (translation (3,), rotation as w, x, y, z)}`` (ObjectPoses.poses), in one pass."""
+    packer, pieces = _tf_layout(parent, tuple(poses))
+    sec, nanosec = divmod(log_time_ns, 1_000_000_000)
+    args: list = [pieces[0]]
+    i = 1
+    for translation, rotation_wxyz in poses.values():
+        w, x, y, z = _floats(rotation_wxyz)
+        args += (sec, nanosec, pieces[i], *_floats(translation), x, y, z, w, pieces[i + 1])
+        i += 2
+    return packer.pack(*args)
+
+
+@lru_cache(maxsize=64)
+def _arm_layout(frame_id: str, world: str, names: tuple[str, ...], positions: int, velocities: int):
+    """The three messages of an arm's state: its JointState, tip PoseStamped and jaw JointState."""
+    template, (position_at, velocity_at, _) = _joint_state_layout(frame_id, names, (positions, velocities, 0))
+    holes = [(len(CDR_LE_HEADER), "iI")]
+    holes += [(position_at, f"{8 * positions}s")] if position_at is not None else []
+    holes += [(velocity_at, f"{8 * velocities}s")] if velocity_at is not None else []
+    jaw_template, (jaw_position_at, jaw_velocity_at, _) = _joint_state_layout(frame_id, ("jaw",), (1, 1, 0))
+    jaw = _filled(jaw_template, [(len(CDR_LE_HEADER), "iI"), (jaw_position_at, "d"), (jaw_velocity_at, "d")])
+    return _filled(template, holes), _pose_layout(world), jaw
+
+
+def arm_state(log_time_ns: int, frame_id: str, world: str, names: tuple[str, ...], positions: np.ndarray,
+              velocities: np.ndarray, tip_position: np.ndarray, tip_quaternion_wxyz: np.ndarray, jaw_angle: float,
+              jaw_velocity: float) -> tuple[bytes, bytes, bytes]:
+    """An ArmState's measured_js, measured_cp (in ``world``) and jaw/measured_js, each what joint_state
+    and pose_stamped write (no effort), in one pass."""
+    position_bytes, velocity_bytes = _f64_bytes(positions), _f64_bytes(velocities)
+    (js, js_pieces), (cp, cp_pieces), (jaw, jaw_pieces) = _arm_layout(
+        frame_id, world, names, len(position_bytes) // 8, len(velocity_bytes) // 8)
+    sec, nanosec = divmod(log_time_ns, 1_000_000_000)
+    arrays = [data for data in (position_bytes, velocity_bytes) if data]
+    js_args = [js_pieces[0], sec, nanosec]
+    for piece, data in zip(js_pieces[1:], arrays):
+        js_args += (piece, data)
+    js_args.append(js_pieces[-1])
+    w, x, y, z = _floats(tip_quaternion_wxyz)
+    return (js.pack(*js_args),
+            cp.pack(cp_pieces[0], sec, nanosec, cp_pieces[1], *_floats(tip_position), x, y, z, w, cp_pieces[2]),
+            jaw.pack(jaw_pieces[0], sec, nanosec, jaw_pieces[1], jaw_angle, jaw_pieces[2], jaw_velocity, jaw_pieces[3]))
 
 
 @lru_cache(maxsize=64)
@@ -153,19 +226,16 @@ def _image_layout(frame_id: str, height: int, width: int, encoding: str, step: i
     buf.raw(b"\0")  # is_bigendian
     buf.u32(step)
     buf.u32(size)
-    return buf.bytes()
+    return _filled(buf.bytes(), [(len(CDR_LE_HEADER), "iI")])
 
 
 def image(log_time_ns: int, frame_id: str, pixels: np.ndarray, encoding: str) -> bytes:
     """sensor_msgs/Image of a little-endian (H, W[, C]) array; one copy of the pixels."""
     height, width = pixels.shape[:2]
     data = np.ascontiguousarray(pixels).data.cast("B")
-    template = _image_layout(frame_id, height, width, encoding, data.nbytes // height, data.nbytes)
-    out = bytearray(len(template) + data.nbytes)
-    out[: len(template)] = template
-    _STAMP.pack_into(out, len(CDR_LE_HEADER), log_time_ns // 1_000_000_000, log_time_ns % 1_000_000_000)
-    out[len(template):] = data
-    return bytes(out)
+    packer, (p0, p1) = _image_layout(frame_id, height, width, encoding, data.nbytes // height, data.nbytes)
+    sec, nanosec = divmod(log_time_ns, 1_000_000_000)
+    return b"".join((packer.pack(p0, sec, nanosec, p1), data))
 
 
 # ---------------------------------------------------------------- reading

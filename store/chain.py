@@ -29,6 +29,18 @@ class HashChain:
         self._head = _sha256(b"".join((self._head, prefix, int(log_time_ns).to_bytes(8, "big"), _sha256(data).digest()))).digest()
         self.count += 1
 
+    def update_many(self, topics: list[str], log_time_ns: int, datas: list[bytes]) -> None:
+        """``update(topic, log_time_ns, data)`` for each topic and data in order (one record's messages)."""
+        prefixes, head, sha256 = self._topics, self._head, _sha256
+        time = int(log_time_ns).to_bytes(8, "big")
+        for topic, data in zip(topics, datas):
+            prefix = prefixes.get(topic)
+            if prefix is None:
+                prefix = prefixes[topic] = topic.encode() + b"\0"
+            head = sha256(b"".join((head, prefix, time, sha256(data).digest()))).digest()
+        self._head = head
+        self.count += len(datas)
+
     @property
     def head(self) -> str:
         return self._head.hex()

@@ -94,11 +94,16 @@ def _not_a_record(record: Any) -> RecorderError:
 
 
 def record_sim_time(record: Record) -> float:
+    if type(record) in _TIMED_TYPES:  # the exact record classes, without isinstance (ABC checks for pydantic's)
+        return float(record.sim_time_s)  # type: ignore[union-attr]  # FrameRecord is not one of them
     if not isinstance(record, RECORD_TYPES):
         raise _not_a_record(record)
     if isinstance(record, FrameRecord):
         return record.frame.sim_time_s
     return float(record.sim_time_s)
+
+
+_TIMED_TYPES = frozenset((*JSON_TOPICS, ArmState, ObjectPoses))
 
 
 def _msg(typename: str, **fields: Any) -> Any:
@@ -133,26 +138,38 @@ def _camera_info(log_time_ns: int, frame_id: str, k: CameraIntrinsics) -> bytes:
 
 def encode(record: Record, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     """The messages a record becomes, in the order they are written."""
+    yield from encode_messages(record, log_time_ns)
+
+
+def encode_messages(record: Record, log_time_ns: int) -> list[tuple[ChannelSpec, bytes]]:
+    """``list(encode(record, log_time_ns))``: all of a record's messages, built before any is written."""
+    encoder = _ENCODERS.get(type(record))
+    if encoder is not None:
+        return encoder(record, log_time_ns)
     if isinstance(record, JsonRecord):
-        yield json_channel(type(record)), record.model_dump_json(fallback=json_fallback).encode()
-    elif isinstance(record, ArmState):
-        yield from _encode_arm(record, log_time_ns)
-    elif isinstance(record, ObjectPoses):
-        transforms = [(name, pos, _xyzw(quat)) for name, (pos, quat) in record.poses.items()]
-        yield (ros_channel(Topic.TF, TF_MESSAGE, Kind.OBJECT_POSES),
-               cdr_pack.tf_message(log_time_ns, WORLD_FRAME, transforms))
-    elif isinstance(record, FrameRecord):
-        yield from _encode_frame(record, log_time_ns)
-    else:
-        raise _not_a_record(record)
+        return _encode_json(record, log_time_ns)
+    for cls, encoder in _ENCODERS.items():  # subclasses of the record types
+        if isinstance(record, cls):
+            return encoder(record, log_time_ns)
+    raise _not_a_record(record)
+
+
+def _encode_json(record: JsonRecord, _log_time_ns: int) -> list[tuple[ChannelSpec, bytes]]:
+    return [(json_channel(type(record)), record.model_dump_json(fallback=json_fallback).encode())]
+
+
+def _encode_poses(record: ObjectPoses, log_time_ns: int) -> list[tuple[ChannelSpec, bytes]]:
+    return [(_tf_channel(), cdr_pack.tf_poses(log_time_ns, WORLD_FRAME, record.poses))]
+
+
+@cache
+def _tf_channel() -> ChannelSpec:
+    return ros_channel(Topic.TF, TF_MESSAGE, Kind.OBJECT_POSES)
 
 
 def _xyzw(wxyz: np.ndarray) -> tuple[float, float, float, float]:
     w, x, y, z = np.asarray(wxyz, dtype=np.float64).tolist()  # the same floats as float(v) one by one, faster
     return x, y, z, w
-
-
-_NO_EFFORT = np.zeros(0)
 
 
 @cache
@@ -163,22 +180,24 @@ def _arm_channels(arm: str) -> tuple[ChannelSpec, ChannelSpec, ChannelSpec]:
             ros_channel(Topic.jaw_measured_js(arm), JOINT_STATE, f"{Kind.ARM_STATE}:jaw:{arm}"))
 
 
-def _encode_arm(state: ArmState, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+def _encode_arm(state: ArmState, log_time_ns: int) -> list[tuple[ChannelSpec, bytes]]:
+    """measured_js (no effort), measured_cp in the world frame, jaw/measured_js (cdr_pack.arm_state)."""
     arm = state.arm
     js_channel, cp_channel, jaw_channel = _arm_channels(arm)
-    js = cdr_pack.joint_state(log_time_ns, arm, state.joint_names, state.positions, state.velocities, _NO_EFFORT)
-    yield js_channel, js
-    cp = cdr_pack.pose_stamped(log_time_ns, WORLD_FRAME, state.tip_position, _xyzw(state.tip_quaternion))
-    yield cp_channel, cp
-    jaw = cdr_pack.joint_state(log_time_ns, arm, ("jaw",), np.array([state.jaw_angle]), np.array([state.jaw_velocity]),
-                               _NO_EFFORT)
-    yield jaw_channel, jaw
+    js, cp, jaw = cdr_pack.arm_state(log_time_ns, arm, WORLD_FRAME, tuple(state.joint_names), state.positions,
+                                     state.velocities, state.tip_position, state.tip_quaternion, state.jaw_angle,
+                                     state.jaw_velocity)
+    return [(js_channel, js), (cp_channel, cp), (jaw_channel, jaw)]
 
 
 _FRAME_PART = {part: f"{Kind.CAMERA_FRAME}:{part}" for part in ("color", "depth", "segmentation", "camera_info")}
 
 
-def _encode_frame(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
+def _encode_frame(record: FrameRecord, log_time_ns: int) -> list[tuple[ChannelSpec, bytes]]:
+    return list(_frame_messages(record, log_time_ns))
+
+
+def _frame_messages(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
     frame = record.frame
     name = optical_frame(frame.camera_name)  # images and CameraInfo live in the optical frame of /tf_static
     yield ros_channel(Topic.COLOR, IMAGE, _FRAME_PART["color"]), _image(log_time_ns, name, np.asarray(frame.rgb, np.uint8), "rgb8")
@@ -188,6 +207,9 @@ def _encode_frame(record: FrameRecord, log_time_ns: int) -> Iterator[tuple[Chann
            _image(log_time_ns, name, segmentation_pixels(frame.segmentation), "16UC1"))
     yield ros_channel(Topic.CAMERA_INFO, CAMERA_INFO, _FRAME_PART["camera_info"]), _camera_info(log_time_ns, name, frame.intrinsics)
     yield json_channel(CameraMeta), record.meta.model_dump_json().encode()
+
+
+_ENCODERS: dict[type, Any] = {ArmState: _encode_arm, ObjectPoses: _encode_poses, FrameRecord: _encode_frame}
 
 
 # ---------------------------------------------------------------- decoding

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Callable
 from itertools import chain
 from typing import Any
 
@@ -46,6 +47,9 @@ class TrialWriter(Writer):
                      and compression in (CompressionType.ZSTD, CompressionType.NONE)
                      and (compression != CompressionType.ZSTD or zstandard is not None))
         self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL) if zstandard is not None else None
+        # Set by the recorder while its writer thread runs: ``defer(task, *args)`` runs a finished chunk's
+        # compression and every write to the stream there, in order (the framing stays on the caller).
+        self.defer: Callable[..., None] | None = None
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
         if not self.fast:
@@ -76,8 +80,53 @@ class TrialWriter(Writer):
         if buffer.tell() > self._Writer__chunk_size:  # type: ignore[attr-defined]
             self._Writer__finalize_chunk()
 
+    def add_messages(self, messages: list[tuple[int, bytes]], log_time: int, first_sequence: int) -> None:
+        """``add_message(channel_id, log_time, data, log_time, first_sequence + i)`` for each (channel_id, data)
+        in order; the messages of one record, which share a log time. The same bytes: where the batch
+        would end the chunk in progress, each message goes through add_message, which ends it where
+        mcap's Writer would."""
+        if not self.fast:
+            for i, (channel_id, data) in enumerate(messages):
+                super().add_message(channel_id, log_time, data, log_time, first_sequence + i)
+            return
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        buffer = chunk.record_writer._buffer
+        offset = buffer.tell()
+        size = 0
+        for _, data in messages:
+            size += 9 + _MESSAGE_FIXED + len(data)
+        if offset + size > self._Writer__chunk_size:  # type: ignore[attr-defined]
+            for i, (channel_id, data) in enumerate(messages):
+                self.add_message(channel_id, log_time, data, log_time, first_sequence + i)
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.message_count += len(messages)
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        chunk.num_messages += len(messages)
+        counts, indices, pack = stats.channel_message_counts, chunk.message_indices, _MESSAGE_HEAD.pack
+        parts: list[bytes] = []
+        sequence = first_sequence
+        for channel_id, data in messages:
+            counts[channel_id] += 1
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, offset))
+            parts += (pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time, log_time), data)
+            offset += 9 + _MESSAGE_FIXED + len(data)
+            sequence += 1
+        buffer.write(b"".join(parts))
+
     def _Writer__finalize_chunk(self) -> None:
-        """mcap's __finalize_chunk (1.x), with the reused compressor."""
+        """mcap's __finalize_chunk (1.x), with the reused compressor; the chunk's compression and writes
+        run through ``defer`` when it is set (the recorder's writer thread), else here."""
         if not self.fast:
             Writer._Writer__finalize_chunk(self)  # type: ignore[attr-defined]
             return
@@ -85,15 +134,38 @@ class TrialWriter(Writer):
         if not builder or builder.num_messages == 0:
             return
         self._Writer__statistics.chunk_count += 1  # type: ignore[attr-defined]
-        chunk_data = builder.end()
+        chunk = (builder.end(), builder.message_start_time, builder.message_end_time, builder.message_indices)
+        # ChunkBuilder.reset, with a new index dict (the old one goes with the chunk) and end()'s new buffer kept
+        builder.message_indices = {}
+        builder.message_start_time = builder.message_end_time = builder.num_messages = 0
+        if self.defer is None:
+            self._write_chunk(*chunk)
+        else:
+            self.defer(self._write_chunk, *chunk)
+
+    def flush(self) -> None:
+        if self.defer is None or not self.fast:
+            super().flush()
+            return
+        self._Writer__finalize_chunk()
+        self.defer(self._flush_stream)
+
+    def _flush_stream(self) -> None:
+        self._Writer__flush()  # type: ignore[attr-defined]
+        self._Writer__stream.flush()  # type: ignore[attr-defined]
+
+    def _write_chunk(self, chunk_data: bytes, message_start_time: int, message_end_time: int,
+                     message_indices: dict[int, MessageIndex]) -> None:
+        """The second half of mcap's __finalize_chunk: compress, then the Chunk, its message indexes and
+        its ChunkIndex (the zstd, crc and file writes release the GIL)."""
         if self._Writer__compression == CompressionType.ZSTD:  # type: ignore[attr-defined]
             compression, compressed = "zstd", self._compressor.compress(chunk_data)
         else:
             compression, compressed = "", chunk_data
-        chunk_record = Chunk(compression=compression, data=compressed, message_start_time=builder.message_start_time,
-                      message_end_time=builder.message_end_time,
-                      uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,  # type: ignore[attr-defined]
-                      uncompressed_size=len(chunk_data))
+        chunk_record = Chunk(compression=compression, data=compressed, message_start_time=message_start_time,
+                             message_end_time=message_end_time,
+                             uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,  # type: ignore[attr-defined]
+                             uncompressed_size=len(chunk_data))
         records, stream = self._Writer__record_builder, self._Writer__stream  # type: ignore[attr-defined]
         self._Writer__flush()  # type: ignore[attr-defined]
         chunk_start_offset = stream.tell()
@@ -106,7 +178,7 @@ class TrialWriter(Writer):
         self._Writer__flush()  # type: ignore[attr-defined]
         message_index_start_offset = stream.tell()
         if self._Writer__index_types & IndexType.MESSAGE:  # type: ignore[attr-defined]
-            for channel_id, index in builder.message_indices.items():
+            for channel_id, index in message_indices.items():
                 chunk_index.message_index_offsets[channel_id] = message_index_start_offset + records.count
                 entries = index.records  # MessageIndex.write, in two writes
                 records.write(_INDEX_HEAD.pack(_MESSAGE_INDEX_OPCODE, 6 + 16 * len(entries), channel_id, 16 * len(entries)))
@@ -114,4 +186,3 @@ class TrialWriter(Writer):
         chunk_index.message_index_length = records.count
         self._Writer__flush()  # type: ignore[attr-defined]
         self._Writer__chunk_indices.append(chunk_index)  # type: ignore[attr-defined]
-        builder.reset()

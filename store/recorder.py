@@ -34,7 +34,7 @@ from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError
 from sufia.records import sim_time_ns as records_sim_time_ns
 from sufia.store import signing
 from sufia.store.chain import HashChain
-from sufia.store.codecs import ChannelSpec, encode, record_sim_time, ros_channel
+from sufia.store.codecs import ChannelSpec, encode_messages, record_sim_time, ros_channel
 from sufia.store.errors import RecorderError, StoreIOError, TrialExists
 from sufia.store.file_seal import CHAIN_V2, AttachmentDigest, attachment_digest, seal
 from sufia.store.ledger import trial_entry
@@ -65,6 +65,22 @@ def sim_time_ns(sim_time_s: float) -> int:
         return records_sim_time_ns(sim_time_s)
     except RecordError as exc:
         raise RecorderError(str(exc)) from None
+
+
+_FLUSHES_AFTER: dict[type, bool] = {}
+
+
+def _flushes_after(cls: type) -> bool:
+    """Whether emit flushes (and syncs) after a record of ``cls``, decided once a class: the isinstance
+    checks against pydantic models are ABC checks, slow at the state rate."""
+    known = _FLUSHES_AFTER.get(cls)
+    if known is None:
+        if issubclass(cls, TrialHeader):
+            raise RecorderError("the TrialHeader is given to Store.recorder(), not emitted")
+        if issubclass(cls, TrialOutcome):
+            raise RecorderError("the TrialOutcome is given to finish(), not emitted")
+        known = _FLUSHES_AFTER[cls] = issubclass(cls, FLUSH_AFTER)
+    return known
 
 
 def file_sha256(path: Path) -> str:
@@ -117,6 +133,7 @@ class TrialRecorder:
         self.writer_thread = (os.environ.get(WRITER_THREAD_ENV, "") not in ("", "0")) if writer_thread is None \
             else writer_thread
         self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
+        self._unchained: list[tuple[list[str], int, list[bytes]]] = []  # for the chain, with the next deferred chunk
 
     # ------------------------------------------------------------ life cycle
     def __enter__(self) -> TrialRecorder:
@@ -146,6 +163,7 @@ class TrialRecorder:
                                        **self._builder.index_kwargs(None, 0, with_children=False))
             if self.writer_thread:
                 self._queue = WriteQueue(f"sufia-record-{self.trial_id}")
+                self._writer.defer = self._defer
         except OSError as exc:
             self._close_file()
             self._index_incomplete()
@@ -196,16 +214,12 @@ class TrialRecorder:
         if self._writer is None:
             state = "finished" if self._summary is not None else "not entered (use `with store.recorder(...) as rec`)"
             raise RecorderError(f"recorder of trial {self.trial_id!r} is {state}; cannot emit {type(record).__name__}")
-        if isinstance(record, TrialHeader):
-            raise RecorderError("the TrialHeader is given to Store.recorder(), not emitted")
-        if isinstance(record, TrialOutcome):
-            raise RecorderError("the TrialOutcome is given to finish(), not emitted")
+        flush = _flushes_after(type(record))  # also refuses a TrialHeader and a TrialOutcome
         with self._lock:
             if self._io_error is not None:
                 raise self._io_error
             try:
                 self._write(record)
-                flush = isinstance(record, FLUSH_AFTER)
                 if flush or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
                     self._flush()
                     if flush:  # an LLM turn, code block or event is in the file when emit returns, as before
@@ -213,52 +227,88 @@ class TrialRecorder:
             except OSError as exc:
                 raise self._disk_failed(exc) from exc
 
-    # The caller's thread encodes (so a record that cannot be written fails its own emit) and keeps the
-    # clock, the flush points and the summary; the writer thread (self._queue) runs the rest in order.
+    # The caller's thread encodes (so a record that cannot be written fails its own emit), frames the messages
+    # into the chunk in progress and keeps the clock, the flush points and the summary; with a writer thread
+    # (self._queue), a finished chunk's compression, every write to the file and the chain's hashing run there,
+    # in order (TrialWriter.defer): the work that releases the GIL, so that it overlaps the simulator.
     def _write(self, record: Any) -> None:
         sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
         log_time = self.epoch_ns + sim_ns
         try:
-            messages = list(encode(record, log_time))  # all parts first: a record is written whole or not at all
+            messages = encode_messages(record, log_time)  # all parts first: a record is written whole or not at all
         except RecorderError:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
-        self._submit(self._write_record, record, messages, log_time, nbytes=sum(len(data) for _, data in messages))
+        self._write_record(record, messages, log_time)
         self._last_log_time = sim_ns
         self._builder.add(record, sim_ns)
 
     def _write_record(self, record: Any, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
-        """A record's messages, then the viewer messages derived from it (writer thread)."""
+        """A record's messages, then the viewer messages derived from it."""
         try:
             viewer = list(self._viewer.messages(record, log_time))
         except Exception:  # noqa: BLE001 - a viewer-only channel never stops a recording
             log.exception("no viewer messages for %s of trial %s", type(record).__name__, self.trial_id)
             viewer = []
-        self._write_messages(messages + viewer, log_time)
+        self._write_messages(messages + viewer if viewer else messages, log_time)
 
-    def _write_messages(self, messages: Any, log_time: int) -> None:
+    def _write_messages(self, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
+        """Frame and chain messages that share ``log_time``: in one batch once their channels are known (the
+        same bytes as one by one), else one by one, so that a new channel's record comes just before its
+        first message."""
         writer = self._open_writer()
-        chain, by_identity = self._chain, self._channel_by_identity
+        by_identity = self._channel_by_identity
+        framed, topics, datas = [], [], []
+        size = 0
         for spec, data in messages:
             known = by_identity.get(id(spec))  # specs are cached objects: skip hashing the dataclass (and its schema)
+            if known is None or known[0] is not spec:
+                self._write_one_by_one(messages, log_time)
+                return
+            framed.append((known[1], data))
+            topics.append(spec.topic)
+            datas.append(data)
+            size += len(data)
+        writer.add_messages(framed, log_time, self._sequence)
+        self._chain_messages(topics, log_time, datas)
+        self._sequence += len(framed)
+        self.bytes_written += size
+
+    def _write_one_by_one(self, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
+        writer = self._open_writer()
+        by_identity = self._channel_by_identity
+        for spec, data in messages:
+            known = by_identity.get(id(spec))
             channel_id = known[1] if known is not None and known[0] is spec else self._channel_id(spec)
             writer.add_message(channel_id, log_time, data, log_time, self._sequence)
-            chain.update(spec.topic, log_time, data)
             self._sequence += 1
             self.bytes_written += len(data)
+        self._chain_messages([spec.topic for spec, _ in messages], log_time, [data for _, data in messages])
+
+    def _chain_messages(self, topics: list[str], log_time: int, datas: list[bytes]) -> None:
+        """Feed written messages to the hash chain: here, or with the next chunk on the writer thread."""
+        if self._queue is None:
+            self._chain.update_many(topics, log_time, datas)
+        else:
+            self._unchained.append((topics, log_time, datas))
+
+    def _defer(self, task: Any, *args: Any) -> None:
+        """TrialWriter.defer: run ``task(*args)`` (a chunk's compression and writes) on the writer thread, after
+        hashing the messages written since the last one into the chain."""
+        unchained, self._unchained = self._unchained, []
+        nbytes = len(args[0]) if args and isinstance(args[0], bytes) else 0
+        self._on_writer_thread(lambda queue: queue.submit(self._run_deferred, unchained, task, args, nbytes=nbytes))
+
+    def _run_deferred(self, unchained: list[tuple[list[str], int, list[bytes]]], task: Any, args: tuple) -> None:
+        for topics, log_time, datas in unchained:
+            self._chain.update_many(topics, log_time, datas)
+        task(*args)
 
     def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
         log_time = self.epoch_ns + self._last_log_time if log_time is None else log_time
         self._last_log_time = log_time - self.epoch_ns
-        self._submit(self._write_messages, list(messages), log_time)
-
-    def _submit(self, task: Any, *args: Any, nbytes: int = 0) -> None:
-        """Run a write on the writer thread, or here when there is none (before it starts, after it stops)."""
-        if self._queue is None:
-            task(*args)
-            return
-        self._on_writer_thread(lambda queue: queue.submit(task, *args, nbytes=nbytes))
+        self._write_messages(list(messages), log_time)
 
     def _sync(self) -> None:
         """Wait for the writer thread; an error it met is raised here, as it would have been inline."""
@@ -287,6 +337,11 @@ class TrialRecorder:
         queue, self._queue = self._queue, None
         if queue is not None:
             queue.close()
+            if self._writer is not None:
+                self._writer.defer = None
+            unchained, self._unchained = self._unchained, []
+            for topics, log_time, datas in unchained:  # written since the last chunk went to the thread
+                self._chain.update_many(topics, log_time, datas)
 
     def write_ros_message(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, msgdef: str) -> None:
         """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""
@@ -294,7 +349,7 @@ class TrialRecorder:
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
         log_time = max(int(log_time_ns), self._last_log_time)
         spec = ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", "")
-        self._submit(self._write_messages, [(spec, cdr)], log_time, nbytes=len(cdr))
+        self._write_messages([(spec, cdr)], log_time)
         self._last_log_time = log_time
         self._builder.add(None, log_time)
         if self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
@@ -311,7 +366,7 @@ class TrialRecorder:
             log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
             try:
                 self._last_log_time = log_time - self.epoch_ns
-                self._submit(self._write_video_frame, log_time, camera_name, fmt, data, nbytes=len(data))
+                self._write_video_frame(log_time, camera_name, fmt, data)
             except OSError as exc:
                 raise self._disk_failed(exc) from exc
 
@@ -355,11 +410,8 @@ class TrialRecorder:
         return self._writer
 
     def _flush(self) -> None:
-        self._submit(self._flush_writer)
+        self._open_writer().flush()  # with a writer thread, the chunk is written there (TrialWriter.defer)
         self._last_flush_ns = self._last_log_time
-
-    def _flush_writer(self) -> None:
-        self._open_writer().flush()
 
     def _wall(self) -> float:
         return time.monotonic() - self._started

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from sufia.records import ApiCall, ApiResult, Event, LLMRequest, LLMResponse, TrialHeader, TrialOutcome
+from sufia.records import ApiCall, ApiResult, ArmState, Event, LLMRequest, LLMResponse, ObjectPoses, TrialHeader, TrialOutcome
 from sufia.records.canonical import canonical_json
 from sufia.store.summary import TrialSummary
 
+_STATE_TYPES = frozenset((ArmState, ObjectPoses))
 INCOMPLETE_REASON = "no outcome recorded: the trial was interrupted or is still running"
 
 
@@ -29,7 +30,10 @@ class SummaryBuilder:
         self.fingerprint: str | None = None  # the server's system_fingerprint, from its first answer
 
     def add(self, record: Any, log_time_ns: int) -> None:
-        self.last_log_time_ns = max(self.last_log_time_ns, log_time_ns)
+        if log_time_ns > self.last_log_time_ns:
+            self.last_log_time_ns = log_time_ns
+        if type(record) in _STATE_TYPES:  # most records: no wall time, no row
+            return
         wall = getattr(record, "wall_time_s", None)
         if isinstance(wall, float):
             self.max_wall_time_s = max(self.max_wall_time_s, wall)

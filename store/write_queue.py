@@ -1,9 +1,10 @@
 """WriteQueue: one background thread that runs a trial file's writes in the order they were submitted.
 
-The recorder encodes each record on the caller's thread and hands the writing (mcap framing, zstd
-chunk compression, the integrity chain's hashing, file writes) to this thread, so it overlaps the
-simulator: mj_step, rendering, compression, hashing and file I/O all release the GIL. One
-consumer, first in first out: the file is byte for byte what writing inline gives.
+The recorder encodes and frames each record on the caller's thread and hands each finished chunk
+(its zstd compression and crc, the integrity chain's hashing of its messages, the file writes) to
+this thread: work that releases the GIL, so it overlaps the simulator's Python. (Python work on a
+second thread would not: mj_step holds the GIL.) One consumer, first in first out: the file is
+byte for byte what writing inline gives.
 
 The queue is bounded (``max_items`` submitted and not yet run, ``max_bytes`` of their payload): a
 producer ahead by more waits for the thread to catch up. The first exception a task raises is

@@ -111,3 +111,33 @@ def test_state_messages_read_back_as_rosbags_reads_them(size, frame):
         assert cdr_pack.read(data[:-1], msgtype) is None  # cut short: left to rosbags, which says why
         assert cdr_pack.read(b"\x00\x00" + data[2:], msgtype) is None  # big-endian: left to rosbags
     assert cdr_pack.read(js, "sensor_msgs/msg/Image") is None
+
+
+@pytest.mark.parametrize("joints", [0, 1, 6])
+def test_arm_state_writes_what_joint_state_and_pose_stamped_write(joints):
+    rng = np.random.default_rng(joints + 20)
+    names = tuple(f"PSM1_joint_{'z' * i}" for i in range(joints))
+    t = int(rng.integers(0, 2**40))
+    cases = [  # float64 arrays (the recorder's), then other types the slower path converts
+        (rng.standard_normal(joints), rng.standard_normal(joints), rng.standard_normal(3), rng.standard_normal(4),
+         float(rng.standard_normal()), float(rng.standard_normal())),
+        (rng.standard_normal(joints).astype(np.float32), list(rng.standard_normal(joints)), [1, 2, 3], (1, 0, 0, 0),
+         np.float32(0.25), 1),
+        (rng.standard_normal(joints), rng.standard_normal(joints + 1), np.array([0.1, np.nan, -np.inf]),
+         np.array([0.5, -0.5, 0.5, -0.5]), np.float64(-0.0), np.nan),
+    ]
+    for q, v, p, quat, jaw, jaw_velocity in cases:
+        w, x, y, z = np.asarray(quat, np.float64).tolist()
+        expected = (cdr_pack.joint_state(t, "PSM1", names, q, v, np.zeros(0)),
+                    cdr_pack.pose_stamped(t, "world", p, (x, y, z, w)),
+                    cdr_pack.joint_state(t, "PSM1", ("jaw",), np.array([jaw]), np.array([jaw_velocity]), np.zeros(0)))
+        assert cdr_pack.arm_state(t, "PSM1", "world", names, q, v, p, quat, jaw, jaw_velocity) == expected
+
+
+@pytest.mark.parametrize("count", [0, 1, 3])
+def test_tf_poses_writes_what_tf_message_writes(count):
+    rng = np.random.default_rng(count + 30)
+    t = int(rng.integers(0, 2**40))
+    poses = {f"object_{'q' * i}": (rng.standard_normal(3), rng.standard_normal(4)) for i in range(count)}
+    items = [(name, p, (q[1], q[2], q[3], q[0])) for name, (p, q) in poses.items()]
+    assert cdr_pack.tf_poses(t, "world", poses) == cdr_pack.tf_message(t, "world", items)

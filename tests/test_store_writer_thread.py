@@ -47,6 +47,61 @@ def test_trial_writer_writes_what_mcaps_writer_writes():
     assert TrialWriter(io.BytesIO(), chunk_size=1024).fast  # the fast path is the one compared
 
 
+def _write_mcap_in_batches(messages, chunk_size: int) -> bytes:
+    """What _write_mcap writes, through add_messages: consecutive messages at one log time form a batch."""
+    out = io.BytesIO()
+    writer = TrialWriter(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    writer.start(profile="sufia", library="test")
+    schema = writer.register_schema("s", "jsonschema", b"{}")
+    channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+    n = 0
+    while n < len(messages):
+        end = n + 1
+        while end < len(messages) and messages[end][1] == messages[n][1]:
+            end += 1
+        writer.add_messages([(channels[channel], data) for channel, _, data in messages[n:end]], messages[n][1], n)
+        n = end
+        if n % 5 == 0:
+            writer.flush()
+    writer.finish()
+    return out.getvalue()
+
+
+def test_trial_writer_batches_write_what_mcaps_writer_writes_message_by_message():
+    rng = np.random.default_rng(8)
+    messages = []
+    for _ in range(150):  # batches of 1-5 messages at one time; times go back now and then
+        log_time = int(rng.integers(10**9, 10**9 + 10**6))
+        messages += [(int(rng.integers(3)), log_time, rng.bytes(int(rng.integers(0, 2500))))
+                     for _ in range(int(rng.integers(1, 6)))]
+    messages += [(0, 5, b""), (1, 5, b"x" * 70_000), (2, 5, b"y")]  # a batch that ends a chunk part-way
+    for chunk_size in (4096, 1 << 20):
+        reference = _write_mcap_batched_reference(messages, chunk_size)
+        assert _write_mcap_in_batches(messages, chunk_size) == reference
+
+
+def _write_mcap_batched_reference(messages, chunk_size: int) -> bytes:
+    """mcap's Writer, message by message, flushed where _write_mcap_in_batches flushes."""
+    out = io.BytesIO()
+    writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    writer.start(profile="sufia", library="test")
+    schema = writer.register_schema("s", "jsonschema", b"{}")
+    channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+    n = 0
+    while n < len(messages):
+        end = n + 1
+        while end < len(messages) and messages[end][1] == messages[n][1]:
+            end += 1
+        for k in range(n, end):
+            channel, log_time, data = messages[k]
+            writer.add_message(channels[channel], log_time, data, publish_time=log_time, sequence=k)
+        n = end
+        if n % 5 == 0:
+            writer.flush()
+    writer.finish()
+    return out.getvalue()
+
+
 def _record(store: Store, trial_id: str, writer_thread: bool) -> bytes:
     records = list(record_stream(StreamConfig(duration_s=1.5, resolution=64), seed=3))
     with store.recorder(make_header(trial_id), {"scene.xml": SCENE_XML}, writer_thread=writer_thread) as rec:
