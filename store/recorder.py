@@ -3,7 +3,7 @@
 Life cycle: ``with store.recorder(header, attachments) as rec: rec.emit(...); rec.finish(outcome)``.
 Leaving the block by an exception (or without finish) still finishes the file, with outcome
 "interrupted", so nothing emitted so far is lost. A SIGKILL loses at most the chunk in progress (and
-with the opt-in writer thread, what it has not written yet): chunks are modest, the writer thread's
+with the writer thread, what it has not written yet): chunks are modest, the writer thread's
 queue is bounded (store/write_queue.py), an LLM/code/event record is in the file when its emit returns, and the
 recorder flushes after each and at least every ``flush_every_sim_s`` of simulated time. Flush points
 depend only on the records (never on wall time), and one thread writes in submission order, so the
@@ -23,6 +23,7 @@ import hashlib
 import json
 import logging
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -65,6 +66,47 @@ def sim_time_ns(sim_time_s: float) -> int:
         return records_sim_time_ns(sim_time_s)
     except RecordError as exc:
         raise RecorderError(str(exc)) from None
+
+
+def writer_thread_default() -> bool:
+    """Whether a recorder not told otherwise runs a writer thread: SUFIA_RECORDER_THREAD=1 or 0 when set;
+    else where a core is free for it. The thread takes the chunks' compression and hashing (about a third
+    of recording's CPU) off the simulator's thread, which pays only where another core is idle: on the
+    shared 2-core machine, loaded by other jobs, it measured no faster (bench/record.py --overhead-only)."""
+    setting = os.environ.get(WRITER_THREAD_ENV, "")
+    if setting:
+        return setting != "0"
+    return _core_free()
+
+
+def _core_free() -> bool:
+    """Two or more CPUs for this process, the machine's load leaving one free, and not a batch worker (a
+    worker pool or Ray task runs a trial per CPU already)."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        cpus = os.cpu_count() or 1
+    if cpus < 2 or _batch_worker():
+        return False
+    try:
+        load = os.getloadavg()[0]  # this process's own trials count about 1
+    except (AttributeError, OSError):
+        return True
+    return load <= cpus - 0.5
+
+
+def _batch_worker() -> bool:
+    import multiprocessing
+
+    if multiprocessing.parent_process() is not None:  # sufia.cli.workers' pool (trial run, replay, sweep)
+        return True
+    ray = sys.modules.get("ray")
+    if ray is None:
+        return False
+    try:
+        return bool(ray.is_initialized()) and ray.get_runtime_context().get_task_id() is not None
+    except Exception:  # noqa: BLE001 - any Ray version or state that cannot say: count it as a worker
+        return True
 
 
 _FLUSHES_AFTER: dict[type, bool] = {}
@@ -127,11 +169,7 @@ class TrialRecorder:
         self._last_flush_ns = 0
         self._summary: TrialSummary | None = None
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
-        # Off unless asked for (here or SUFIA_RECORDER_THREAD=1): it moves ~60 % of recording's CPU off the
-        # simulator's thread, which pays only where a core is idle; on a busy 2-core machine (and in batches
-        # with a worker per core) it measured no faster and costs a little more CPU (bench/record.py).
-        self.writer_thread = (os.environ.get(WRITER_THREAD_ENV, "") not in ("", "0")) if writer_thread is None \
-            else writer_thread
+        self.writer_thread = writer_thread_default() if writer_thread is None else writer_thread
         self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
         self._unchained: list[tuple[list[str], int, list[bytes]]] = []  # for the chain, with the next deferred chunk
 

@@ -212,3 +212,24 @@ def test_marker_rows_kept_for_an_object_at_rest_are_the_rows_computed_afresh():
         tip(fresh, arm, jaw)
         poses = {"needle": object_pose}
         assert kept.message(10**18 + n, poses) == fresh.message(10**18 + n, poses), n
+
+
+def _default_in_a_pool_worker() -> bool:
+    from sufia.store.recorder import writer_thread_default
+
+    return writer_thread_default()
+
+
+def test_the_writer_thread_default_follows_the_environment_and_is_off_in_a_batch_worker(monkeypatch):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from sufia.store.recorder import WRITER_THREAD_ENV, writer_thread_default
+
+    monkeypatch.setenv(WRITER_THREAD_ENV, "1")
+    assert writer_thread_default()
+    monkeypatch.setenv(WRITER_THREAD_ENV, "0")
+    assert not writer_thread_default()
+    monkeypatch.delenv(WRITER_THREAD_ENV)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        assert pool.submit(_default_in_a_pool_worker).result(timeout=120) is False  # a worker per core already
