@@ -38,7 +38,7 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sufia.planner.sandbox_modules import (
     CHECK_HOOK,
@@ -51,8 +51,10 @@ from sufia.planner.sandbox_modules import (
     restricted_builtins,
 )
 from sufia.planner.sandbox_policy import SandboxRejected, check_code
-from sufia.records import CodeBlock
 from sufia.text_safety import escape_surrogates
+
+if TYPE_CHECKING:
+    from sufia.records import CodeBlock
 
 __all__ = [
     "DEFAULT_MAX_STEPS",
@@ -107,7 +109,10 @@ class ExecResult:
 
     def to_record(self, code: str, *, call_index: int, block_index: int, sim_time_s: float = 0.0,
                   wall_time_s: float = 0.0) -> CodeBlock:
-        """The /sufia/code record of this block."""
+        """The /sufia/code record of this block (made in the evaluator: the records' pydantic models stay out
+        of the code sandbox's server, which imports this module and starts once per evaluator process)."""
+        from sufia.records import CodeBlock
+
         return CodeBlock(
             call_index=call_index,
             block_index=block_index,
