@@ -15,7 +15,7 @@ A name declared twice, by two distributions or by a distribution and a ``registe
 error naming both declarations, the same for every kind.
 
 The metadata scan (about 20 ms over 150 installed distributions) is kept while ``sys.path`` stays
-the same; a package installed into a directory already on the path is seen by the next process.
+the same (its distinct entries, in order); a package installed into a directory already on the path is seen by the next process.
 """
 
 from __future__ import annotations
@@ -80,7 +80,9 @@ class PluginRegistry(Generic[T]):
         return found
 
     def _entry_points(self) -> list[PluginEntry]:
-        path = tuple(sys.path)
+        # A directory on the path twice finds nothing new the second time (a script that inserts its
+        # directory at import does it again in each spawned or forked worker that re-runs it).
+        path = tuple(dict.fromkeys(sys.path))
         if self._scanned is None or self._scanned[0] != path:
             entries = []
             for point in importlib.metadata.entry_points(group=self.group):

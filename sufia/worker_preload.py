@@ -4,7 +4,8 @@ hook, sufia/sweep/ray_executor.py).
 
 ``warm_up`` is a first trial's one-time work that workers can share: plugin discovery (the
 entry-point metadata scan of each kind), the JSON Schema of every JSON record channel and the CDR
-serializers that rosbags generates per message type, each kept by its module (~0.5 CPU-s).
+serializers that rosbags generates per message type, the installed versions a trial header
+records, and Pillow's image plugins, each kept by its module (~0.5 CPU-s).
 """
 
 from __future__ import annotations
@@ -24,6 +25,11 @@ TRIAL_MODULES = (
     "scipy.spatial.transform",  # the planner's box rotations (tasks/plan_text.py imports it on first use)
     "skimage.measure.fit",  # the needle fit's RANSAC: scipy.optimize and scipy.spatial, ~1 s of imports
     "PIL.Image",  # the endoscope video's JPEG encoder (store/video.py imports it when a frame is encoded)
+    # Imported by a first trial after the modules above (found in a forked worker's sys.modules):
+    "sufia.llm.prompt", "sufia.prompts",  # the prompt templates (jinja2), read when a trial's prompt is rendered
+    "sufia.store.signing_policy",  # the recorder's ledger entry at finish
+    "sqlalchemy.dialects.sqlite", "sqlite3",  # the store's own index (SQLAlchemy imports both at create_engine)
+    "pyseccomp",  # the code sandbox's seccomp check (sandbox_confine.seccomp_status)
 )
 
 # The message types the recorder writes (store/codecs.py, store/markers.py); their fields' types
@@ -40,6 +46,7 @@ def warm_up() -> None:
     from sufia.perception.base import PERCEPTION
     from sufia.records import JSON_TOPICS
     from sufia.store.codecs import TYPESTORE, json_channel
+    from sufia.store.provenance import software_versions
     from sufia.tasks.base import TASKS
 
     for registry in (TASKS, PERCEPTION, PROVIDERS):
@@ -48,6 +55,12 @@ def warm_up() -> None:
         json_channel(record_class)
     for typename in RECORDED_ROS_TYPES:
         TYPESTORE.get_msgdef(typename)
+    software_versions()
+    try:
+        from PIL import Image
+    except ImportError:
+        return
+    Image.preinit()  # the JPEG plugin, which the endoscope video's first frame would import
 
 
 def warm_process() -> None:

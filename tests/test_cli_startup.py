@@ -101,6 +101,40 @@ def test_pool_workers_start_with_the_trial_modules_and_the_current_environment(m
     assert [r["env"] for r in later] == ["changed after the fork server started"] * 2
 
 
+# A driver script that puts its own directory first on the path, as bench/ scripts do: a pool worker runs
+# it again (as __mp_main__), so its path has that directory twice.
+POOL_DRIVER = """
+import importlib.metadata, json, os, sys
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+def plugin_scans_in_a_worker():
+    from sufia.llm.providers import PROVIDERS
+    from sufia.perception.base import PERCEPTION
+    from sufia.tasks.base import TASKS
+
+    scans = []
+    real = importlib.metadata.entry_points
+    importlib.metadata.entry_points = lambda **kw: scans.append(kw["group"]) or real(**kw)
+    names = [sorted(registry.entries()) for registry in (TASKS, PERCEPTION, PROVIDERS)]
+    return {"scans": scans, "found": all(names)}
+
+if __name__ == "__main__":
+    from sufia.cli.workers import run_in_processes, worker_context
+    assert worker_context().get_start_method() == "forkserver"
+    print(json.dumps(run_in_processes(plugin_scans_in_a_worker, [()], 1)))
+"""
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_pool_workers_find_the_plugin_scan_done_by_the_fork_server(tmp_path):
+    # The fork server scans on the driver's path, which Python 3.11 does not give it (CPython gh-117378).
+    (tmp_path / "driver.py").write_text(POOL_DRIVER)
+    done = subprocess.run([sys.executable, str(tmp_path / "driver.py")], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == [{"scans": [], "found": True}]
+
+
 def test_a_report_loads_no_scipy(tmp_path):
     from sufia.store.store import Store
     from sufia.store.synthetic import StreamConfig, record_trial

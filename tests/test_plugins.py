@@ -148,3 +148,19 @@ def test_the_register_call_declares_a_plugin_loaded_when_chosen(monkeypatch):
     finally:
         TASKS.unregister("throwaway_block_lift")
     assert "throwaway_block_lift" not in task_names()
+
+
+def test_the_scan_is_kept_while_the_path_holds_the_same_directories_and_redone_when_one_is_added(tmp_path, monkeypatch):
+    import importlib.metadata
+
+    TASKS.entries()
+    scans = []
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda **kw: scans.append(kw) or real(**kw))
+    # A directory on the path again, after its first place (a script that puts its own directory first does
+    # it again in each pool worker that re-runs it): it finds nothing new, so no scan.
+    monkeypatch.setattr(sys, "path", [sys.path[0], *sys.path, sys.path[-1]])
+    assert "needle_lift" in TASKS.entries() and scans == []
+    write_distribution(tmp_path, "extra-tasks", {"sufia.tasks": {"extra_lift": "extra_tasks:ExtraLift"}})
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    assert "extra_lift" in TASKS.entries() and len(scans) == 1

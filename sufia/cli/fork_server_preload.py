@@ -7,15 +7,38 @@ it at once: a resumed sweep would otherwise run them again.
 Then the one-time work of a process's first trial that forked workers can share
 (sufia/worker_preload.warm_up), so a worker's first trial finds it done. Nothing here opens a
 file, a GL context or a thread.
+
+That work runs on the driver's ``sys.path``, the one every worker gets: the plugin scan is kept
+per path (sufia/plugins.py), and on the fork server's own path (``-c``'s ``''`` first, not the
+driver's script directory) each worker's first trial scanned again. The driver sends its path to
+the fork server, but before Python 3.12.8 / 3.13.1 the fork server ignores it (CPython gh-117378);
+it is taken here from the fork server's ``main`` call, as later versions apply it themselves.
 """
 
 from __future__ import annotations
 
 import sys
+from multiprocessing import forkserver
+from types import FrameType
 
 from sufia.planner.sandbox_confine import die_with_parent
 from sufia.worker_preload import warm_up
 
+
+def _driver_sys_path() -> list[str] | None:
+    """The ``sys_path`` argument of the multiprocessing.forkserver.main call importing this module."""
+    frame: FrameType | None = sys._getframe(1)
+    while frame is not None:
+        if frame.f_code is forkserver.main.__code__:
+            path = frame.f_locals.get("sys_path")
+            return list(path) if isinstance(path, list) else None
+        frame = frame.f_back
+    return None
+
+
 if sys.platform.startswith("linux"):
     die_with_parent()
+_path = _driver_sys_path()
+if _path is not None:
+    sys.path[:] = _path
 warm_up()
