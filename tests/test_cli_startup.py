@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from sufia.cli.workers import WORKER_PRELOAD, run_in_processes, worker_context
+from sufia.cli.workers import WORKER_PRELOAD, run_in_processes, worker_context, worker_environment
 
 # Run the real entry point, then report the loaded modules on stderr's last line.
 WRAPPER = """
@@ -133,6 +133,31 @@ def test_pool_workers_find_the_plugin_scan_done_by_the_fork_server(tmp_path):
                           cwd=tmp_path, timeout=120)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == [{"scans": [], "found": True}]
+
+
+def _rasterizer_threads() -> str | None:
+    return os.environ.get("LP_NUM_THREADS")
+
+
+def test_pool_workers_get_a_share_of_the_cpus_for_llvmpipe_unless_the_environment_says(monkeypatch):
+    cpus = len(os.sched_getaffinity(0))
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    share = cpus // 2
+    assert run_in_processes(_rasterizer_threads, [()] * 2, 2) == [str(share) if share > 1 else "0"] * 2
+    # A worker per CPU or more: the worker's own thread rasterizes (0), none handed to threads waiting for a core.
+    assert worker_environment(cpus, {})["LP_NUM_THREADS"] == worker_environment(cpus + 3, {})["LP_NUM_THREADS"] == "0"
+    assert worker_environment(1, {})["LP_NUM_THREADS"] == (str(cpus) if cpus > 1 else "0")
+    monkeypatch.setenv("LP_NUM_THREADS", "3")
+    assert run_in_processes(_rasterizer_threads, [()] * 2, 2) == ["3", "3"]
+
+
+def test_the_code_sandbox_server_loads_no_record_models():
+    # It starts once per process that runs trials (every pool worker): the pydantic records are the evaluator's.
+    script = ("import sys\nfrom sufia.planner import sandbox_server\nsandbox_server._warm_up()\n"
+              "print(sorted(m for m in sys.modules if m.split('.')[0] == 'pydantic' or m.startswith('sufia.records')))")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env={})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
 
 
 def test_a_report_loads_no_scipy(tmp_path):

@@ -6,6 +6,14 @@ instead of paying those imports again (~2-3 CPU-s a process), and with the first
 work done (sufia/cli/fork_server_preload.py, ~0.5 CPU-s). The fork server itself never opens a
 store, a GL context or a code sandbox, so a worker inherits none of them; each worker makes its own.
 Where there is no fork server (not POSIX), workers are spawned as fresh interpreters.
+
+Each worker gets its share of the CPUs for llvmpipe's rasterizer threads (LP_NUM_THREADS, one
+per CPU by default), as Ray does for OpenMP's with OMP_NUM_THREADS, unless the environment sets
+it. With a worker per CPU the share is the worker's own thread: LP_NUM_THREADS=0 rasterizes
+there instead of handing tiles to threads that wait for a core the other workers hold (measured:
+less CPU a trial than 1 or 2 rasterizer threads; the same pixels, bench/trial_bytes.py). The
+libraries that read OMP_NUM_THREADS are loaded in the fork server, or run single-threaded
+(perception/onnx_model.py), and the code sandbox's server sets its own.
 """
 
 from __future__ import annotations
@@ -13,7 +21,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from multiprocessing.context import BaseContext
 from typing import Any
@@ -44,9 +52,27 @@ def start_pool_early() -> None:
         forkserver.ensure_running()
 
 
+def _cpus() -> int:
+    """The CPUs this process may run on (its affinity mask, which containers narrow), else the machine's."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def worker_environment(workers: int, environment: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``environment`` (this process's by default) with each of ``workers`` processes' share of the CPUs
+    for llvmpipe's rasterizer threads, where it does not set them itself."""
+    env = dict(os.environ if environment is None else environment)
+    share = max(1, _cpus() // max(1, workers))
+    env.setdefault("LP_NUM_THREADS", str(share) if share > 1 else "0")  # 0: the rendering thread rasterizes
+    return env
+
+
 def _start_worker(environment: dict[str, str], driver_pid: int) -> None:
-    """In a worker, first: the environment of the process that made the pool now, not of the one that
-    started the fork server (it may be older: the fork server lives as long as its parent); and, when
+    """In a worker, first: the environment of the process that made the pool now (worker_environment), not
+    of the one that started the fork server (it may be older: the fork server lives as long as its parent),
+    set before the worker makes its GL context, whose rasterizer threads it sizes; and, when
     forked, die with the fork server, which dies with the driver (fork_server_preload.py)."""
     os.environ.clear()
     os.environ.update(environment)
@@ -76,7 +102,7 @@ def run_in_processes(function: Callable[..., Any], jobs: Sequence[tuple], worker
     running: dict[Future, tuple] = {}
     failure: BaseException | None = None
     with ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(), initializer=_start_worker,
-                             initargs=(dict(os.environ), os.getpid())) as pool:
+                             initargs=(worker_environment(workers), os.getpid())) as pool:
         while queue or running:
             while queue and failure is None and len(running) < workers:
                 job = queue.pop(0)
