@@ -41,6 +41,19 @@ RECORDED_ROS_TYPES = (
 )
 
 
+RASTERIZER_THREADS_ENV = "LP_NUM_THREADS"
+"""llvmpipe's rasterizer threads (Mesa's software GL, the offscreen renderer here); one per CPU by default."""
+
+
+def rasterizer_threads(cpus: int) -> str:
+    """LP_NUM_THREADS for a process that runs trials on ``cpus`` CPUs of its own (a pool worker, a Ray
+    task): 0 for one, so that the rendering thread rasterizes instead of handing tiles to a thread that
+    waits for the core it holds itself (measured in-process: 0.59 CPU-s a trial with 0, 0.64-0.67
+    with 2, 0.78-0.81 with 1 rasterizer thread); else one per CPU. The pixels are the same
+    (bench/trial_bytes.py)."""
+    return str(cpus) if cpus > 1 else "0"
+
+
 def warm_up() -> None:
     from sufia.llm.providers import PROVIDERS
     from sufia.perception.base import PERCEPTION

@@ -93,3 +93,13 @@ def test_worker_killed_mid_trial_is_retried_and_its_cell_recorded_once(tmp_path,
     assert complete == Counter({result["cell"]: 1})  # retried by Ray, recorded once
     # The attempt that died with its worker stays as an incomplete trial of the same cell.
     assert [(r["status"], r["cell_key"]) for r in rows if r["id"] != result["trial_id"]] == [("incomplete", result["cell"])]
+
+
+def test_ray_workers_rasterize_on_their_tasks_cpu_unless_the_environment_says(monkeypatch):
+    from sufia.sweep.ray_executor import CPUS_PER_TRIAL, job_runtime_env
+
+    # One CPU a trial, as a local pool worker with a CPU of its own: llvmpipe starts no rasterizer threads.
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    assert CPUS_PER_TRIAL == 1 and job_runtime_env()["env_vars"]["LP_NUM_THREADS"] == "0"
+    monkeypatch.setenv("LP_NUM_THREADS", "4")
+    assert job_runtime_env()["env_vars"]["LP_NUM_THREADS"] == "4"

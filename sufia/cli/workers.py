@@ -9,11 +9,10 @@ Where there is no fork server (not POSIX), workers are spawned as fresh interpre
 
 Each worker gets its share of the CPUs for llvmpipe's rasterizer threads (LP_NUM_THREADS, one
 per CPU by default), as Ray does for OpenMP's with OMP_NUM_THREADS, unless the environment sets
-it. With a worker per CPU the share is the worker's own thread: LP_NUM_THREADS=0 rasterizes
-there instead of handing tiles to threads that wait for a core the other workers hold (measured:
-less CPU a trial than 1 or 2 rasterizer threads; the same pixels, bench/trial_bytes.py). The
-libraries that read OMP_NUM_THREADS are loaded in the fork server, or run single-threaded
-(perception/onnx_model.py), and the code sandbox's server sets its own.
+it: with 2 workers on 2 cores, 2 x 2 rasterizer threads no longer compete for them
+(worker_preload.rasterizer_threads). The libraries that read OMP_NUM_THREADS are loaded in the
+fork server, or run single-threaded (perception/onnx_model.py), and the code sandbox's server
+sets its own.
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from multiprocessing.context import BaseContext
 from typing import Any
 
-from sufia.worker_preload import TRIAL_MODULES
+from sufia.worker_preload import RASTERIZER_THREADS_ENV, TRIAL_MODULES, rasterizer_threads
 
 # Loaded once in the fork server: the trial's modules (sufia/worker_preload.py), then the fork
 # server's own module, last: die with the driver; a first trial's one-time work.
@@ -64,8 +63,8 @@ def worker_environment(workers: int, environment: Mapping[str, str] | None = Non
     """``environment`` (this process's by default) with each of ``workers`` processes' share of the CPUs
     for llvmpipe's rasterizer threads, where it does not set them itself."""
     env = dict(os.environ if environment is None else environment)
-    share = max(1, _cpus() // max(1, workers))
-    env.setdefault("LP_NUM_THREADS", str(share) if share > 1 else "0")  # 0: the rendering thread rasterizes
+    share = max(1, _cpus() // max(1, workers))  # a worker per CPU or more: 1, its own thread
+    env.setdefault(RASTERIZER_THREADS_ENV, rasterizer_threads(share))
     return env
 
 

@@ -28,6 +28,7 @@ from sufia.errors import UsageError
 from sufia.store.errors import StoreIOError
 from sufia.sweep.execute import CRASHED, cell_result, run_cell
 from sufia.sweep.plan import Cell
+from sufia.worker_preload import RASTERIZER_THREADS_ENV, rasterizer_threads
 
 CPUS_PER_TRIAL = 1
 TASK_RETRIES = 1
@@ -36,8 +37,10 @@ FORWARDED_ENV_PREFIXES = ("SUFIA_", "MUJOCO_GL", "PYOPENGL_PLATFORM")
 
 
 def job_runtime_env() -> dict[str, Any]:
-    """The runtime environment of a sweep's Ray job: warm workers, with the trial's environment variables."""
+    """The runtime environment of a sweep's Ray job: warm workers, with the trial's environment variables
+    and llvmpipe's rasterizer threads sized to a task's CPUs, as the local pool's (unless set here)."""
     env = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIXES)}
+    env[RASTERIZER_THREADS_ENV] = os.environ.get(RASTERIZER_THREADS_ENV) or rasterizer_threads(CPUS_PER_TRIAL)
     return {"env_vars": env, "worker_process_setup_hook": "sufia.worker_preload.warm_process"}
 
 
