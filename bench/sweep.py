@@ -1,6 +1,6 @@
 """Benchmark of sweeps at scale: prints JSON (one run; the machine is shared, so quote ratios).
 
-    python bench/sweep.py [--quick] [--cells 8] [--rows 100000] [--skip-ray] [--skip-postgres] [--skip-queries]
+    python bench/sweep.py [--quick] [--cells 8] [--repeat 1] [--rows 100000] [--skip-ray] [--skip-postgres] [--skip-queries]
 
 1. Throughput: the same sweep (needle_lift, scripted reference, ``--cells`` seeds) run into a fresh
    store with the local executor at 1 worker (in this process), at 2 workers spawned as fresh
@@ -11,7 +11,12 @@
    workers warmed by their setup hook before ray_2 (``ray_start_s``); a spawned worker's imports
    stay inside local_2_spawn. Trials per second = cells / wall time of run_sweep;
    per CPU-second counts this process and every worker; ``*_split`` shows the trials' own wall time
-   against the rest.
+   against the rest, and where the cores went: each cell's CPU in the process that ran it and in its
+   code sandbox (median of the cells after a process's first), the extra of a worker's first cell
+   (its GL context, first frames and code sandbox start, paid inside the run), the driver's CPU, and
+   the core-seconds no cell used (another process held the core, the pool's start, an idle end).
+   The load average before and after is printed: at a load above 1 on 2 cores the ratio says
+   little. ``--repeat N`` runs local_1 and local_2 N times in turn and lists each pair's ratio.
 2. Queries at scale: an index filled with ``--rows`` synthetic trials (4 tasks × 5 models × 5
    variants × 2 perception modules, half of them replays of the other half under another model)
    through the real index code (Index.put_trials), on SQLite and on a PostgreSQL server started in a
@@ -22,10 +27,12 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
 import resource
+import statistics
 import sys
 import tempfile
 import time
@@ -108,19 +115,58 @@ def start_ray(workers: int) -> dict:
     return {"ray_init_s": round(init_s, 2), "ray_start_s": round(time.perf_counter() - start, 2)}
 
 
-def sweep_throughput(cells: int, skip_ray: bool) -> dict:
+def measured_cell(run_cell, *args) -> dict:
+    """``run_cell(*args)`` (sufia.sweep.execute's), with the CPU it took in the process that ran it (all its threads: llvmpipe's too) and in
+    that process's code sandbox (its server, started by a process's first trial, and the code workers it
+    forked and reaped): what the sweep's processes spent on this cell, wherever it ran."""
+    from sufia.planner import sandbox_server
+
+    def sandbox_cpu() -> float:
+        server = sandbox_server._server
+        return _process_cpu_s(server.process.pid) + _process_cpu_s(server.process.pid, children=True) if server else 0.0
+
+    cpu, sandbox = time.process_time(), sandbox_cpu()
+    result = run_cell(*args)
+    result["_cpu"] = {"pid": os.getpid(), "process_s": time.process_time() - cpu, "sandbox_s": sandbox_cpu() - sandbox}
+    return result
+
+
+def cpu_split(results: list[dict], workers: int, wall: float, driver_cpu: float | None, warm: bool) -> dict:
+    """Where the cores went, from each cell's CPU (measured_cell): a cell's CPU after its process's first
+    (median), the extra of a process's first cell (per worker: its GL context and first frames, its code
+    sandbox's start), and the core-seconds the run had (workers x wall) that no cell of ours used: waiting
+    for a core held by another process (the machine's load), the pool's start, and a worker idle at the end."""
+    seen: set[int] = set()
+    first, later = [], []
+    for result in results:
+        cpu = result.pop("_cpu")
+        total = cpu["process_s"] + cpu["sandbox_s"]
+        (later if warm or cpu["pid"] in seen else first).append(total)
+        seen.add(cpu["pid"])
+    steady = statistics.median(later) if later else statistics.median(first)
+    cells_cpu = sum(first) + sum(later)
+    extra = round(sum(first) / len(first) - steady, 3) if first else None
+    return {"cell_cpu_s_median": round(steady, 3), "first_cell_extra_cpu_s_per_worker": extra,
+            "cells_cpu_s": round(cells_cpu, 2), "driver_cpu_s": None if driver_cpu is None else round(driver_cpu, 2),
+            "core_s_not_in_cells": round(workers * wall - cells_cpu - (driver_cpu or 0.0), 2)}
+
+
+def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1) -> dict:
     """Trials per second and per CPU-second of the same sweep at 1 and 2 local workers (and Ray),
     with the split: the trials' own wall time (from their summaries) and what the run spent besides
-    (worker start-up: GL context, code sandbox, scene compile, and waiting for a core)."""
+    (worker start-up: GL context, code sandbox, scene compile, and waiting for a core), and each
+    cell's CPU (measured_cell). ``repeat``: local_1 and local_2 run again, one after the other, that
+    many times in all; the ratio of each pair is listed, and the first pair's figures are the ones shown."""
     from multiprocessing import get_context
 
     import sufia.cli.workers as workers_module
+    import sufia.sweep.execute as execute_module
     from sufia.cli.workers import run_in_processes
     from sufia.sweep.execute import run_cell, run_sweep
     from sufia.sweep.plan import plan_from_table
 
     plan = plan_from_table({"sweep": {"name": "bench", "tasks": ["needle_lift"], "seeds": list(range(cells))}}, Path("bench"))
-    out: dict = {"cells": len(plan.cells)}
+    out: dict = {"cells": len(plan.cells), "load_average_before": [round(x, 2) for x in os.getloadavg()]}
     preloaded = workers_module.worker_context
     # Import the trial's modules in this process first (timed apart), so local_1 measures trials, as
     # local_2 does after start_worker_pool: start-up is reported, not mixed into the ratio.
@@ -132,6 +178,12 @@ def sweep_throughput(cells: int, skip_ray: bool) -> dict:
     out["in_process_warm_up_s"] = round(time.perf_counter() - start, 2)
     runs = [("local_1", "local", 1), ("local_2_spawn", "local", 2), ("local_2", "local", 2)]
     runs += [] if skip_ray else [("ray_2", "ray", 2)]
+    runs += [(f"{name}_again{i}", "local", w) for i in range(1, repeat) for name, w in (("local_1", 1), ("local_2", 2))]
+    # Every local run's cells go through measured_cell: in this process (local_1: run_sweep calls run_cell
+    # itself) as in the workers (the pool is handed it).
+    def measured_pool(_function, jobs, *args, **kwargs):
+        return run_in_processes(functools.partial(measured_cell, run_cell), jobs, *args, **kwargs)
+
     for name, executor, workers in runs:
         # local_2_spawn: the pool as it was, every worker a fresh interpreter importing everything itself.
         workers_module.worker_context = (lambda: get_context("spawn")) if name == "local_2_spawn" else preloaded
@@ -143,11 +195,13 @@ def sweep_throughput(cells: int, skip_ray: bool) -> dict:
                 out.update(start_ray(workers))
             elif name == "local_2":
                 out.update(start_worker_pool())
-            cpu_before = _cpu_s()
+            execute_module.run_cell = functools.partial(measured_cell, run_cell) if workers == 1 else run_cell
+            cpu_before, driver_before = _cpu_s(), time.process_time()
             start = time.perf_counter()
-            run = run_sweep(plan, store, executor=executor, workers=workers, pool=run_in_processes)
+            run = run_sweep(plan, store, executor=executor, workers=workers, pool=measured_pool)
             wall = time.perf_counter() - start
-            cpu = _cpu_s() - cpu_before
+            cpu, driver_cpu = _cpu_s() - cpu_before, time.process_time() - driver_before
+            execute_module.run_cell = run_cell
             if executor == "ray":
                 ray.shutdown()
             assert run.incomplete_cells() == 0, run.as_json()
@@ -161,9 +215,18 @@ def sweep_throughput(cells: int, skip_ray: bool) -> dict:
             }
             if executor == "local":
                 out[f"{name}_trials_per_cpu_s"] = round(len(plan.cells) / cpu, 3)
+                # In local_1 this process ran the cells: its CPU is theirs, not a driver's.
+                out[f"{name}_split"].update(cpu_split(run.results, workers, wall, None if workers == 1 else driver_cpu,
+                                                      warm=workers == 1))
             store.close()
     workers_module.worker_context = preloaded
+    out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     out["local_2_over_local_1"] = round(out["local_2_trials_per_s"] / out["local_1_trials_per_s"], 3)
+    if repeat > 1:
+        pairs = [("", "")] + [(f"_again{i}", f"_again{i}") for i in range(1, repeat)]
+        ratios = [out[f"local_2{b}_trials_per_s"] / out[f"local_1{a}_trials_per_s"] for a, b in pairs]
+        out["local_2_over_local_1_runs"] = [round(r, 3) for r in ratios]
+        out["local_2_over_local_1_median"] = round(statistics.median(ratios), 3)
     out["local_2_spawn_over_local_1"] = round(out["local_2_spawn_trials_per_s"] / out["local_1_trials_per_s"], 3)
     if not skip_ray:
         out["ray_2_over_local_2"] = round(out["ray_2_trials_per_s"] / out["local_2_trials_per_s"], 3)
@@ -204,6 +267,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="4 cells and 20,000 rows")
     parser.add_argument("--cells", type=int, default=8)
+    parser.add_argument("--repeat", type=int, default=1, help="run local_1 and local_2 this many times, in turn")
     parser.add_argument("--rows", type=int, default=100_000)
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--skip-postgres", action="store_true")
@@ -213,7 +277,7 @@ def main() -> None:
     cells, rows = (4, 20_000) if args.quick else (args.cells, args.rows)
     results: dict = {"note": "one run on a shared machine: compare ratios, not absolute times"}
     if not args.skip_sweep:
-        results["sweep"] = sweep_throughput(cells, args.skip_ray)
+        results["sweep"] = sweep_throughput(cells, args.skip_ray, args.repeat)
     if args.skip_queries:
         print(json.dumps(results, indent=2))
         return
