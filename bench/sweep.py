@@ -117,13 +117,14 @@ def start_ray(workers: int) -> dict:
 
 def measured_cell(run_cell, *args) -> dict:
     """``run_cell(*args)`` (sufia.sweep.execute's), with the CPU it took in the process that ran it (all its threads: llvmpipe's too) and in
-    that process's code sandbox (its server, started by a process's first trial, and the code workers it
-    forked and reaped): what the sweep's processes spent on this cell, wherever it ran."""
+    that process's code sandbox (its server, started by a process's first trial or, in a pool worker,
+    cloned from the pool's template, and the code workers it forked and reaped): what the sweep's
+    processes spent on this cell, wherever it ran."""
     from sufia.planner import sandbox_server
 
     def sandbox_cpu() -> float:
         server = sandbox_server._server
-        return _process_cpu_s(server.process.pid) + _process_cpu_s(server.process.pid, children=True) if server else 0.0
+        return _process_cpu_s(server.pid) + _process_cpu_s(server.pid, children=True) if server else 0.0
 
     cpu, sandbox = time.process_time(), sandbox_cpu()
     result = run_cell(*args)

@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -158,6 +159,41 @@ def test_the_code_sandbox_server_loads_no_record_models():
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env={})
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def _parent_pid(pid: int) -> int:
+    return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+
+
+def _code_sandbox_of_a_worker() -> dict:
+    """In a pool worker: who its code sandbox's server is, and what a block run there prints."""
+    from sufia.planner.sandbox_confine import seccomp_status
+    from sufia.planner.sandbox_process import CodeWorker
+    from sufia.planner.sandbox_server import fork_server
+
+    server = fork_server()
+    with CodeWorker(require_seccomp=seccomp_status()[0]) as worker:
+        stdout = worker.run("import numpy as np\nprint(np.arange(3).sum())", {}).stdout
+    return {"worker": os.getpid(), "server": server.pid, "server_parent": _parent_pid(server.pid),
+            "template_parent": _parent_pid(_parent_pid(server.pid)), "fork_server": _parent_pid(os.getpid()),
+            "stdout": stdout}
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_pool_workers_code_sandboxes_are_clones_of_one_template_and_end_with_their_worker():
+    first, second = run_in_processes(_code_sandbox_of_a_worker, [()] * 2, 2)
+    assert first["stdout"] == second["stdout"] == "3\n"
+    # Each worker's server is its own, forked from the one template that the pool's fork server started.
+    assert first["server"] != second["server"] and first["server_parent"] == second["server_parent"]
+    assert first["template_parent"] == first["fork_server"] and first["server_parent"] != first["worker"]
+    # The pool is gone: each clone ends with its worker (its socket closed), the template lives on.
+    for server in (first["server"], second["server"]):
+        for _ in range(200):  # it sees the end of its socket and exits: a moment, not a measured time
+            if not os.path.exists(f"/proc/{server}"):
+                break
+            time.sleep(0.05)
+        assert not os.path.exists(f"/proc/{server}")
+    assert os.path.exists(f"/proc/{first['server_parent']}")
 
 
 def test_a_report_loads_no_scipy(tmp_path):

@@ -5,8 +5,10 @@ with the fork server (workers._start_worker), so a SIGKILLed driver takes its ru
 it at once: a resumed sweep would otherwise run them again.
 
 Then the one-time work of a process's first trial that forked workers can share
-(sufia/worker_preload.warm_up), so a worker's first trial finds it done. Nothing here opens a
-file, a GL context or a thread.
+(sufia/worker_preload.warm_up), so a worker's first trial finds it done, and the code sandbox's
+template server, whose warm clones the workers' trials use instead of each starting an interpreter
+(sufia/planner/sandbox_server.py). Nothing here opens a file, a GL context or a thread; the
+template is a process of its own, started with no environment.
 
 That work runs on the driver's ``sys.path``, the one every worker gets: the plugin scan is kept
 per path (sufia/plugins.py), and on the fork server's own path (``-c``'s ``''`` first, not the
@@ -22,6 +24,7 @@ from multiprocessing import forkserver
 from types import FrameType
 
 from sufia.planner.sandbox_confine import die_with_parent
+from sufia.planner.sandbox_server import start_template
 from sufia.worker_preload import warm_up
 
 
@@ -42,3 +45,4 @@ _path = _driver_sys_path()
 if _path is not None:
     sys.path[:] = _path
 warm_up()
+start_template()
