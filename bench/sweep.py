@@ -124,7 +124,10 @@ def measured_cell(run_cell, *args) -> dict:
 
     def sandbox_cpu() -> float:
         server = sandbox_server._server
-        return _process_cpu_s(server.pid) + _process_cpu_s(server.pid, children=True) if server else 0.0
+        if server is None:
+            return 0.0
+        pid = server.process.pid if server.process is not None else server.pid  # a clone has no process handle
+        return _process_cpu_s(pid) + _process_cpu_s(pid, children=True)
 
     cpu, sandbox = time.process_time(), sandbox_cpu()
     result = run_cell(*args)
