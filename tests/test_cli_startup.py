@@ -10,10 +10,11 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
-from sufia.cli.workers import WORKER_PRELOAD, run_in_processes, worker_context
+from sufia.cli.workers import WORKER_PRELOAD, run_in_processes, worker_context, worker_environment
 
 # Run the real entry point, then report the loaded modules on stderr's last line.
 WRAPPER = """
@@ -99,6 +100,100 @@ def test_pool_workers_start_with_the_trial_modules_and_the_current_environment(m
     monkeypatch.setenv("SUFIA_POOL_PROBE", "changed after the fork server started")
     later = run_in_processes(_modules_at_job_start, [("SUFIA_POOL_PROBE",)] * 2, 2)
     assert [r["env"] for r in later] == ["changed after the fork server started"] * 2
+
+
+# A driver script that puts its own directory first on the path, as bench/ scripts do: a pool worker runs
+# it again (as __mp_main__), so its path has that directory twice.
+POOL_DRIVER = """
+import importlib.metadata, json, os, sys
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+def plugin_scans_in_a_worker():
+    from sufia.llm.providers import PROVIDERS
+    from sufia.perception.base import PERCEPTION
+    from sufia.tasks.base import TASKS
+
+    scans = []
+    real = importlib.metadata.entry_points
+    importlib.metadata.entry_points = lambda **kw: scans.append(kw["group"]) or real(**kw)
+    names = [sorted(registry.entries()) for registry in (TASKS, PERCEPTION, PROVIDERS)]
+    return {"scans": scans, "found": all(names)}
+
+if __name__ == "__main__":
+    from sufia.cli.workers import run_in_processes, worker_context
+    assert worker_context().get_start_method() == "forkserver"
+    print(json.dumps(run_in_processes(plugin_scans_in_a_worker, [()], 1)))
+"""
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_pool_workers_find_the_plugin_scan_done_by_the_fork_server(tmp_path):
+    # The fork server scans on the driver's path, which Python 3.11 does not give it (CPython gh-117378).
+    (tmp_path / "driver.py").write_text(POOL_DRIVER)
+    done = subprocess.run([sys.executable, str(tmp_path / "driver.py")], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == [{"scans": [], "found": True}]
+
+
+def _rasterizer_threads() -> str | None:
+    return os.environ.get("LP_NUM_THREADS")
+
+
+def test_pool_workers_get_a_share_of_the_cpus_for_llvmpipe_unless_the_environment_says(monkeypatch):
+    cpus = len(os.sched_getaffinity(0))
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    share = cpus // 2
+    assert run_in_processes(_rasterizer_threads, [()] * 2, 2) == [str(share) if share > 1 else "0"] * 2
+    # A worker per CPU or more: the worker's own thread rasterizes (0), none handed to threads waiting for a core.
+    assert worker_environment(cpus, {})["LP_NUM_THREADS"] == worker_environment(cpus + 3, {})["LP_NUM_THREADS"] == "0"
+    assert worker_environment(1, {})["LP_NUM_THREADS"] == (str(cpus) if cpus > 1 else "0")
+    monkeypatch.setenv("LP_NUM_THREADS", "3")
+    assert run_in_processes(_rasterizer_threads, [()] * 2, 2) == ["3", "3"]
+
+
+def test_the_code_sandbox_server_loads_no_record_models():
+    # It starts once per process that runs trials (every pool worker): the pydantic records are the evaluator's.
+    script = ("import sys\nfrom sufia.planner import sandbox_server\nsandbox_server._warm_up()\n"
+              "print(sorted(m for m in sys.modules if m.split('.')[0] == 'pydantic' or m.startswith('sufia.records')))")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env={})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+def _parent_pid(pid: int) -> int:
+    return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+
+
+def _code_sandbox_of_a_worker() -> dict:
+    """In a pool worker: who its code sandbox's server is, and what a block run there prints."""
+    from sufia.planner.sandbox_confine import seccomp_status
+    from sufia.planner.sandbox_process import CodeWorker
+    from sufia.planner.sandbox_server import fork_server
+
+    server = fork_server()
+    with CodeWorker(require_seccomp=seccomp_status()[0]) as worker:
+        stdout = worker.run("import numpy as np\nprint(np.arange(3).sum())", {}).stdout
+    return {"worker": os.getpid(), "server": server.pid, "server_parent": _parent_pid(server.pid),
+            "template_parent": _parent_pid(_parent_pid(server.pid)), "fork_server": _parent_pid(os.getpid()),
+            "stdout": stdout}
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_pool_workers_code_sandboxes_are_clones_of_one_template_and_end_with_their_worker():
+    first, second = run_in_processes(_code_sandbox_of_a_worker, [()] * 2, 2)
+    assert first["stdout"] == second["stdout"] == "3\n"
+    # Each worker's server is its own, forked from the one template that the pool's fork server started.
+    assert first["server"] != second["server"] and first["server_parent"] == second["server_parent"]
+    assert first["template_parent"] == first["fork_server"] and first["server_parent"] != first["worker"]
+    # The pool is gone: each clone ends with its worker (its socket closed), the template lives on.
+    for server in (first["server"], second["server"]):
+        for _ in range(200):  # it sees the end of its socket and exits: a moment, not a measured time
+            if not os.path.exists(f"/proc/{server}"):
+                break
+            time.sleep(0.05)
+        assert not os.path.exists(f"/proc/{server}")
+    assert os.path.exists(f"/proc/{first['server_parent']}")
 
 
 def test_a_report_loads_no_scipy(tmp_path):
