@@ -4,6 +4,11 @@ Records are compared per stream (LLM requests, API calls, API results, code bloc
 outcome, each arm's state, object poses, checkpoints, camera frames) in emission order. Fields
 that measure the host rather than the trial (wall-clock times, latencies) are not compared.
 The first difference found is the divergence reported.
+
+A sensor record kept as its recorded messages (recording.LazyRecord) is first compared as bytes:
+the replayed record encoded as the recorder encodes it, on the recording's clock. Equal bytes hold
+equal values, so only records whose bytes differ are decoded and compared field by field, which
+finds the field that differs (or that only host-dependent bytes did).
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from sufia.records import ArmState, FrameRecord, ObjectPoses, sim_time_ns
+from sufia.replay.recording import LazyRecord, decoded
+from sufia.store.codecs import encode, record_sim_time
 
 # Host-dependent fields: never part of the trial's behaviour.
 IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint",
@@ -110,8 +117,12 @@ class ReplayComparator:
     """A RecordSink that checks each emitted record against the recording."""
 
     def __init__(self, recorded_records: list[Any]):
+        """``recorded_records``: in emission order, decoded or as recording.LazyRecord."""
         self._recorded: dict[str, list[Any]] = {}
         for record in recorded_records:
+            if isinstance(record, LazyRecord):
+                self._recorded.setdefault(record.stream, []).append(record)
+                continue
             if getattr(record, "kind", None) == "trial":
                 continue
             self._recorded.setdefault(stream_of(record), []).append(record)
@@ -138,7 +149,10 @@ class ReplayComparator:
         if index >= len(recorded_stream):
             self.divergence = Divergence(stream, index, "<record>", "<absent>", "present", sim_time)
             return
-        found = first_field_difference(comparable(recorded_stream[index]), comparable(record))
+        recorded = recorded_stream[index]
+        if isinstance(recorded, LazyRecord) and encodes_as(record, recorded):
+            return
+        found = first_field_difference(comparable(decoded(recorded)), comparable(record))
         if found:
             self.divergence = Divergence(stream, index, found[0], found[1], found[2], sim_time)
 
@@ -167,7 +181,32 @@ class ReplayComparator:
             for stream, records in sorted(self._recorded.items()):
                 seen = self._seen.get(stream, 0)
                 if seen < len(records):
-                    missing = records[seen]
+                    missing = decoded(records[seen])
                     self.divergence = Divergence(stream, seen, "<record>", "present", "<absent>", getattr(missing, "sim_time_s", None))
                     break
         return self.divergence
+
+
+def encodes_as(record: Any, recorded: LazyRecord) -> bool:
+    """Whether ``record``, encoded as the recorder encodes it at the recording's clock, is the recorded
+    messages byte for byte, log times included: then every value comparable() holds is the same."""
+    try:
+        log_time = recorded.epoch_ns + sim_time_ns(record_sim_time(record))
+        messages = list(encode(record, log_time))
+    except Exception:  # noqa: BLE001 - not encodable: the field comparison says what differs
+        return False
+    if len(messages) != len(recorded.messages):
+        return False
+    for (spec, data), message in zip(messages, recorded.messages):
+        if spec.record != message.record_kind or message.log_time_ns != log_time or data != message.data:
+            return False
+    return not isinstance(record, FrameRecord) or _meta_holds_frame(record)
+
+
+def _meta_holds_frame(record: FrameRecord) -> bool:
+    """A frame's labels and pose are written from its CameraMeta, and comparable() reads them from the
+    frame: the bytes speak for the frame only where the two agree."""
+    frame, meta = record.frame, record.meta
+    pose, written = np.asarray(frame.world_from_camera), np.array(meta.world_from_camera, dtype=np.float64)
+    return ({int(k): v for k, v in frame.labels.items()} == {int(k): v for k, v in meta.labels.items()}
+            and pose.dtype == written.dtype and pose.shape == written.shape and pose.tobytes() == written.tobytes())

@@ -11,6 +11,7 @@ from sufia.planner.api import LEGACY_VERIFY_METHOD
 from sufia.records import LLMRequest, LLMResponse, ModelInfo, SimCheckpoint
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
+from sufia.replay.recording import read_recording
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
 
@@ -145,7 +146,7 @@ def replay_trial(
     summary = store.get(trial_id)
     if summary.imported:
         raise UsageError(f"trial {trial_id} was imported from a bag for review; it has no scenario to replay")
-    trial = store.read_trial(trial_id)
+    trial = read_recording(store, trial_id)
     task = get_task(trial.header.task)
     scenario = Scenario.from_dict(trial.header.scenario)
     workspace = task.build(scenario)  # built once: checked here, then run

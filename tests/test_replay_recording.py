@@ -1,0 +1,145 @@
+"""Exact replay reads the recorded file once and compares sensor records as bytes, decoding only
+where they differ: it holds what the store's reader holds (new and 0.1.0 files alike), reports an
+edited arm state or object pose at that record and field, and leaves files it does not read as it
+expects (cut short, damaged) to the store's reader, as before."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import pytest
+from trial_helpers import open_store, rewrite_trial
+
+from sufia.records import ArmState, ObjectPoses
+from sufia.replay.compare import comparable, first_field_difference
+from sufia.replay.file_scan import scan
+from sufia.replay.recording import LazyRecord, decoded, read_complete_file, read_recording
+from sufia.replay.runner import replay_trial
+from sufia.runner import TrialSpec, run_trial
+from sufia.store.errors import CorruptTrialFile
+from sufia.store.reader import RawMessage, iter_raw, read_trial_file
+
+LEGACY_FILES = sorted((Path(__file__).resolve().parent.parent / "fixtures" / "trials").glob("*/trials/*.mcap"))
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A store with one reference needle handover (two arms, frames, object poses)."""
+    store = open_store(tmp_path_factory.mktemp("recording"))
+    return store, run_trial(TrialSpec(task="needle_handover", seed=3), store).id
+
+
+def _same(a, b) -> bool:
+    if type(a) is not type(b):
+        return False
+    if hasattr(a, "model_dump"):
+        return a == b
+    return first_field_difference(comparable(a), comparable(b)) is None
+
+
+def _as_tuple(item):
+    if isinstance(item, RawMessage):
+        return dataclasses.astuple(item)
+    return type(item).__name__, getattr(item, "name", None), bytes(getattr(item, "data", b"")), getattr(item, "metadata", None)
+
+
+def test_the_recording_holds_what_the_store_reader_reads(recorded):
+    store, trial_id = recorded
+    recording = read_recording(store, trial_id)
+    lazy = [r for r in recording.records if isinstance(r, LazyRecord)]
+    assert len(lazy) > 1000  # the sensor records were kept as bytes, not decoded
+    full = store.read_trial(trial_id)
+    assert recording.header == full.header and recording.attachments == full.attachments
+    assert len(recording.records) == len(full.records)
+    assert all(_same(decoded(a), b) for a, b in zip(recording.records, full.records))
+
+
+@pytest.mark.parametrize("path", LEGACY_FILES, ids=lambda p: p.stem)
+def test_files_of_0_1_0_read_as_the_store_reader_reads_them(path):
+    recording = read_complete_file(path)
+    full = read_trial_file(path)
+    assert recording is not None and recording.header == full.header
+    assert len(recording.records) == len(full.records)
+    assert all(_same(decoded(a), b) for a, b in zip(recording.records, full.records))
+
+
+@pytest.mark.parametrize("path", LEGACY_FILES[:2], ids=lambda p: p.stem)
+def test_the_scan_yields_what_iter_raw_yields(path, recorded):
+    store, trial_id = recorded
+    for file in (path, store.trial_file(trial_id)):
+        with open(file, "rb") as stream:
+            assert [_as_tuple(i) for i in scan(file)] == [_as_tuple(i) for i in iter_raw(stream)]
+
+
+def _edit_nth(cls, n: int, change):
+    seen = {"count": 0}
+
+    def edit(_index, record):
+        if isinstance(record, cls):
+            seen["count"] += 1
+            if seen["count"] == n + 1:
+                return change(record)
+        return record
+
+    return edit
+
+
+def test_an_edited_arm_state_is_reported_at_that_state_and_field(recorded):
+    store, trial_id = recorded
+    psm2 = _edit_nth(ArmState, 2 * 40 + 1, lambda r: dataclasses.replace(r, jaw_angle=r.jaw_angle + 1e-12))
+    report = replay_trial(store, rewrite_trial(store, trial_id, psm2))  # PSM1 and PSM2 alternate
+    d = report.divergence
+    assert (d.stream, d.index, d.field) == ("arm_state/PSM2", 40, "jaw_angle")
+    assert d.recorded == d.replayed + 1e-12
+
+
+def test_an_edited_object_pose_is_reported_at_that_pose(recorded):
+    store, trial_id = recorded
+
+    def move_needle(record):
+        position, quaternion = record.poses["needle"]
+        return dataclasses.replace(record, poses={**record.poses, "needle": (position + [0, 0, 1e-9], quaternion)})
+
+    report = replay_trial(store, rewrite_trial(store, trial_id, _edit_nth(ObjectPoses, 77, move_needle)))
+    d = report.divergence
+    assert (d.stream, d.index, d.field) == ("object_poses", 77, "poses.needle.position")
+
+
+def test_a_cut_short_file_is_read_by_the_store_reader_and_diverges_where_it_ends(recorded):
+    store, trial_id = recorded
+    copy = rewrite_trial(store, trial_id, lambda _i, record: record)
+    path = store.trial_file(copy)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 2 // 3])
+    full = store.read_trial(copy)
+    assert not full.complete
+    recording = read_recording(store, copy)
+    assert not any(isinstance(r, LazyRecord) for r in recording.records)
+    assert len(recording.records) == len(full.records)
+    assert all(_same(a, b) for a, b in zip(recording.records, full.records))
+    d = replay_trial(store, copy).divergence
+    assert d is not None and (d.field, d.recorded, d.replayed) == ("<record>", "<absent>", "present")
+
+
+def test_a_damaged_file_is_refused_as_the_store_reader_refuses_it(recorded):
+    store, trial_id = recorded
+    copy = rewrite_trial(store, trial_id, lambda _i, record: record)
+    path = store.trial_file(copy)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(CorruptTrialFile) as from_reader:
+        store.read_trial(copy)
+    with pytest.raises(CorruptTrialFile) as from_replay:
+        replay_trial(store, copy)
+    assert str(from_replay.value) == str(from_reader.value)
+
+
+def test_a_file_named_after_another_trial_is_refused(recorded):
+    store, trial_id = recorded
+    other = rewrite_trial(store, trial_id, lambda _i, record: record)
+    shutil.copyfile(store.trial_file(trial_id), store.trial_file(other))  # the file of trial_id under other's name
+    with pytest.raises(CorruptTrialFile, match="renamed or swapped"):
+        replay_trial(store, other)
