@@ -25,6 +25,7 @@ from mcap.stream_reader import CRCValidationError
 
 from sufia.records.names import RECORD_KEY, canonical_record_key
 from sufia.store.reader import RawMessage
+from sufia.store.ros_channels import VIEWER_PREFIX
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
@@ -38,9 +39,11 @@ class ScanError(ValueError):
 class _Channels:
     """What iter_raw knows of each channel: topic, schema name, message encoding, canonical record key."""
 
-    def __init__(self) -> None:
+    def __init__(self, viewer: bool) -> None:
+        self.viewer = viewer
         self.schemas: dict[int, str] = {}
         self.channels: dict[int, tuple[str, str, str, str | None]] = {}
+        self.left_out: set[int] = set()
 
     def add(self, opcode: int, body: memoryview) -> None:
         if opcode == Opcode.SCHEMA:
@@ -51,9 +54,13 @@ class _Channels:
             key = channel.metadata.get(RECORD_KEY)
             self.channels[channel.id] = (channel.topic, self.schemas.get(channel.schema_id, ""),
                                          channel.message_encoding, canonical_record_key(key) if key else None)
+            if not self.viewer and key and key.startswith(VIEWER_PREFIX):
+                self.left_out.add(channel.id)
 
-    def message(self, data: bytes, start: int, end: int) -> RawMessage:
+    def message(self, data: bytes, start: int, end: int) -> RawMessage | None:
         channel_id, _sequence, log_time, _publish = _MESSAGE_HEAD.unpack_from(data, start)
+        if channel_id in self.left_out:
+            return None
         topic, msgtype, encoding, key = self.channels[channel_id]
         return RawMessage(topic, msgtype, encoding, key, log_time, data[start + _MESSAGE_HEAD.size:end])
 
@@ -62,13 +69,14 @@ def _stream(body: memoryview) -> ReadDataStream:
     return ReadDataStream(BytesIO(body))
 
 
-def scan(path: Path) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
-    """Messages, attachments, metadata and the footer, in file order."""
+def scan(path: Path, viewer: bool = True) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
+    """Messages, attachments, metadata and the footer, in file order. ``viewer=False`` leaves out the
+    messages of the viewer channels (store/viewer.py: derived for viewers, never read back)."""
     data = Path(path).read_bytes()
     if data[:len(MAGIC)] != MAGIC:
         raise ScanError("no MCAP magic")
     view = memoryview(data)
-    known = _Channels()
+    known = _Channels(viewer)
     offset = len(MAGIC)
     while True:
         opcode, length = _RECORD_HEAD.unpack_from(data, offset)
@@ -79,7 +87,9 @@ def scan(path: Path) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
         if opcode == Opcode.CHUNK:
             yield from _chunk_messages(Chunk.read(_stream(body)), known)
         elif opcode == Opcode.MESSAGE:
-            yield known.message(data, start, end)
+            message = known.message(data, start, end)
+            if message is not None:
+                yield message
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             known.add(opcode, body)
         elif opcode == Opcode.ATTACHMENT:
@@ -88,7 +98,7 @@ def scan(path: Path) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
             yield Metadata.read(_stream(body))
         elif opcode == Opcode.DATA_END:
             data_end = DataEnd.read(_stream(body))
-            if data_end.data_section_crc not in (0, zlib.crc32(view[:offset])):
+            if data_end.data_section_crc != 0 and data_end.data_section_crc != zlib.crc32(view[:offset]):
                 raise CRCValidationError(data_end.data_section_crc, zlib.crc32(view[:offset]), data_end)
         elif opcode == Opcode.FOOTER:
             if data[end:end + len(MAGIC)] != MAGIC:
@@ -115,7 +125,9 @@ def _chunk_messages(chunk: Chunk, known: _Channels) -> Iterator[RawMessage]:
         if end > size:
             raise ScanError("chunk record runs past the chunk")
         if opcode == Opcode.MESSAGE:
-            yield known.message(records, start, end)
+            message = known.message(records, start, end)
+            if message is not None:
+                yield message
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             known.add(opcode, view[start:end])
         offset = end

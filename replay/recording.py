@@ -23,7 +23,7 @@ from sufia.records.names import record_key_kind
 from sufia.replay.file_scan import scan
 from sufia.store.codecs import RecordAssembler
 from sufia.store.reader import INTEGRITY_METADATA, RawMessage
-from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, read_epoch
+from sufia.store.ros_channels import CLOCK_METADATA, read_epoch
 
 R = TypeVar("R")
 _FRAME_PARTS = frozenset({"color", "depth", "segmentation", "camera_info"})
@@ -89,7 +89,7 @@ def read_complete_file(path: Path) -> Recording | None:
     arm_parts: dict[str, dict[str, RawMessage]] = {}
     frame_parts: dict[str, RawMessage] = {}
     sealed = footer = False
-    for item in scan(path):
+    for item in scan(path, viewer=False):
         if isinstance(item, Attachment):
             attachments[item.name] = bytes(item.data)
         elif isinstance(item, Metadata):
@@ -116,8 +116,6 @@ def _add(message: RawMessage, records: list[Any], json_decoder: RecordAssembler,
          arm_parts: dict[str, dict[str, RawMessage]], frame_parts: dict[str, RawMessage]) -> None:
     """One message into ``records``, grouped into records as RecordAssembler.feed groups them."""
     key = message.record_kind
-    if key and key.startswith(VIEWER_PREFIX):
-        return
     kind = record_key_kind(key) if key else None
     epoch = json_decoder.epoch_ns
     if kind == Kind.OBJECT_POSES:
