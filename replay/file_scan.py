@@ -1,5 +1,5 @@
-"""A trial file's records in file order, as store.reader.iter_raw yields them, read about three
-times faster (bench/replay.py's read figures).
+"""A trial file's records in file order, as store.reader.iter_raw yields them, in about half the
+time (a reference needle handover's file: 41 ms -> 23 ms of CPU, CRCs checked in both).
 
 mcap's StreamReader parses every record field by field through a Python stream object, and that is
 most of what reading a trial file costs. Here the file is read at once and the message records
