@@ -83,6 +83,12 @@ def provenance_warnings(header, attachments: dict[str, bytes], workspace) -> lis
     recorded_rule = header.versions.get("grasp_rule", LEGACY_GRASP_RULE)
     if recorded_rule != now["grasp_rule"]:
         warnings.append(f"software change: recorded with grasp rule {recorded_rule}, replaying with grasp rule {now['grasp_rule']}")
+    recorded_platform = header.versions.get("platform")  # recorded since 2026-12-22
+    if recorded_platform is not None and recorded_platform != now["platform"]:
+        warnings.append(
+            f"platform change: recorded on {recorded_platform}, replaying on {now['platform']}: their floating point "
+            "differs (numerical kernels are chosen by CPU), so the replay may diverge from its first record"
+        )
     for key in ("sufia", "mujoco"):
         if header.versions.get(key) != now.get(key):
             warnings.append(f"recorded with {key} {header.versions.get(key)}, replaying with {key} {now.get(key)}")

@@ -25,6 +25,22 @@ def _installed_versions(extra_distributions: tuple[str, ...]) -> dict[str, str]:
     return versions
 
 
+# The vector extensions that choose numerical kernels at run time (OpenBLAS's and numpy's: a small
+# matrix product on an AVX-512 machine is not the same code as on an AVX2 one, and its last bit can
+# differ), so a trial replays bit for bit only on a machine where these are the same.
+_KERNEL_FEATURES = ("AVX512F", "AVX2", "FMA3", "AVX", "ASIMD", "SVE")
+
+
+@cache
+def floating_point_platform() -> str:
+    """The CPU architecture and its kernel-choosing vector extensions, e.g. "x86_64 AVX2 FMA3 AVX"."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_features__ as features  # type: ignore[no-redef]
+    return " ".join([platform.machine() or "unknown", *(name for name in _KERNEL_FEATURES if features.get(name))])
+
+
 def current_host() -> str:
     return platform.node()
 

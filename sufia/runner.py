@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from sufia.records import Event
-from sufia.store.provenance import current_host, current_operator, software_versions, utc_now_iso
+from sufia.store.provenance import current_host, current_operator, floating_point_platform, software_versions, utc_now_iso
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 from sufia.video import VideoTap
 
@@ -54,10 +54,11 @@ class TrialSpec:
 
 
 def trial_versions(grasp: str = "weld") -> dict[str, str]:
-    """Versions recorded in a trial header; ``grasp_rule`` names the grasp rule of the trial's mode."""
+    """Versions recorded in a trial header; ``grasp_rule`` names the grasp rule of the trial's mode,
+    ``platform`` the machine's floating point (store.provenance.floating_point_platform)."""
     from sufia.sim.grasp import grasp_rule_name
 
-    return {**software_versions(), "grasp_rule": grasp_rule_name(grasp)}
+    return {**software_versions(), "grasp_rule": grasp_rule_name(grasp), "platform": floating_point_platform()}
 
 
 def build_trial(spec: TrialSpec, backend=None, workspace=None):

@@ -15,8 +15,24 @@ from pathlib import Path
 
 import pytest
 
+from sufia.store.provenance import floating_point_platform
+
 LEGACY = Path(__file__).resolve().parent.parent / "fixtures" / "trials" / "v0.1.0"
 LEGACY_IDS = sorted(p.stem for p in (LEGACY / "trials").glob("*.mcap"))
+
+# Bit-exact replay holds on the kind of machine a file was recorded on: numerical kernels are chosen by
+# CPU (OpenBLAS's and numpy's small matrix products), and their last bits differ. These files were
+# recorded, and replayed exactly by every session until 2026-12-22, on x86_64 machines with AVX-512.
+# On an AVX2-only one (AMD EPYC, 2026-12-22) every one diverges at its first record, the initial
+# state, by one ulp in one joint angle (and, with the recorded initial state restored, in the physics
+# by 0.32 s). Files recorded since then carry their platform (versions["platform"]) and a replay on
+# another one says so first; these predate it, so the exact-replay checks run only on AVX-512.
+RECORDING_PLATFORM_HERE = "AVX512F" in floating_point_platform().split()
+on_the_recording_platform = pytest.mark.skipif(
+    not RECORDING_PLATFORM_HERE,
+    reason=f"0.1.0 files were recorded on x86_64 with AVX-512; this machine is {floating_point_platform()}: "
+           "its floating point differs, so they cannot replay bit for bit here",
+)
 
 
 def sufia(*args: str, store: Path) -> subprocess.CompletedProcess:
@@ -78,6 +94,23 @@ RULE_CHANGE = "software change: recorded with grasp rule two-jaw-contact-weld/0,
 
 
 @pytest.mark.parametrize("trial_id", LEGACY_IDS)
+def test_legacy_files_replay_on_any_platform_and_report_what_they_find(legacy_store, trial_id):
+    """Whatever the machine: each file replays to its end, names the grasp-rule change first, and exits 0
+    exactly when it is identical, else 1 with the first divergence named."""
+    replayed = sufia("replay", trial_id, "--format", "json", store=legacy_store)
+    (report,) = json.loads(replayed.stdout)["replays"]
+    assert report["warnings"][0] == RULE_CHANGE
+    assert report["replay_outcome"] in {"success", "failure", "transferred"} and report["replay_id"]
+    if report["identical"]:
+        assert replayed.returncode == 0 and report["divergence"] is None, replayed.stdout + replayed.stderr
+    else:
+        assert replayed.returncode == 1, replayed.stdout + replayed.stderr
+        divergence = report["divergence"]
+        assert divergence["stream"] and divergence["field"] and divergence["description"].startswith("first divergence")
+
+
+@on_the_recording_platform
+@pytest.mark.parametrize("trial_id", LEGACY_IDS)
 def test_legacy_files_replay_exactly_or_diverge_at_the_grasp_after_naming_the_rule_change(legacy_store, trial_id):
     """0.1.0 welded on any two-jaw contact. Replay names that software change first; then each file
     is identical, or (the vessel trial) diverges exactly at its recorded grasp and still succeeds."""
@@ -102,6 +135,7 @@ TURNED = LEGACY.parent / "v0.1.0-turned-grasp"
 TURNED_ID = "20261215T213345146864Z-5bea2545"
 
 
+@on_the_recording_platform
 def test_a_legacy_grasp_the_new_rule_refuses_diverges_at_that_grasp_after_naming_the_rule_change(tmp_path):
     """Recorded by 0.1.0's code: a plan that turned the jaws 90 degrees (closing along the wire) and
     lifted the needle, which the two-jaw-contact weld held. The antipodal rule refuses that grasp,

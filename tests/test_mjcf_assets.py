@@ -10,7 +10,7 @@ from xml.etree import ElementTree
 
 import mujoco
 import pytest
-from test_legacy_files import LEGACY, LEGACY_IDS
+from test_legacy_files import LEGACY, LEGACY_IDS, RECORDING_PLATFORM_HERE
 from trial_helpers import open_store
 
 from sufia.sim.psm import ARM_JOINTS, JAW_JOINTS, PSM_XML
@@ -79,9 +79,12 @@ def test_a_legacy_file_replays_strictly_with_no_scene_warning(tmp_path):
     assert refused.returncode == 1 and "grasp rule two-jaw-contact-weld/0" in " ".join(refused.stderr.split())
     assert "scene differs" not in refused.stderr
     replayed = sufia("replay", handover, "--strict", "--force", "--format", "json", store=store)
-    assert replayed.returncode == 0, replayed.stdout + replayed.stderr
     (report,) = json.loads(replayed.stdout)["replays"]
-    assert report["identical"] is True
+    if RECORDING_PLATFORM_HERE:  # elsewhere its floating point differs: see test_legacy_files
+        assert replayed.returncode == 0, replayed.stdout + replayed.stderr
+        assert report["identical"] is True
+    else:
+        assert replayed.returncode == 1 and report["divergence"] is not None, replayed.stdout + replayed.stderr
     assert report["warnings"] == [
         "software change: recorded with grasp rule two-jaw-contact-weld/0, replaying with grasp rule antipodal-weld/2"
     ]

@@ -4,6 +4,7 @@ counterfactual replay starts from the recorded state and is linked to its origin
 from __future__ import annotations
 
 import json
+import platform
 import subprocess
 import sys
 
@@ -17,6 +18,7 @@ from sufia.records import CameraFrame, FrameRecord
 from sufia.replay.offline import offline_perception_replay
 from sufia.replay.runner import ReplayRefused, replay_trial
 from sufia.runner import TrialSpec, run_trial
+from sufia.store.provenance import floating_point_platform
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +99,20 @@ def test_strict_replay_refuses_a_trial_from_another_scene(recorded):
         replay_trial(store, other, strict=True)
     forced = replay_trial(store, other, strict=True, force=True)
     assert any("scene differs" in w for w in forced.warnings)
+
+
+def test_a_trial_records_its_platform_and_a_replay_on_another_says_so_first(recorded):
+    store, ids = recorded
+    here = floating_point_platform()
+    assert store.read_trial(ids["needle_lift"]).header.versions["platform"] == here
+    assert here.split()[0] == platform.machine()
+    assert not any("platform change" in w for w in replay_trial(store, ids["needle_lift"]).warnings)
+    elsewhere = rewrite_trial(store, ids["needle_lift"], lambda _i, r: r, versions={"platform": "riscv64"})
+    with pytest.raises(ReplayRefused, match="platform change: recorded on riscv64, replaying on " + here):
+        replay_trial(store, elsewhere, strict=True)
+    replayed = replay_trial(store, elsewhere, strict=True, force=True)
+    assert replayed.warnings[0].startswith(f"platform change: recorded on riscv64, replaying on {here}")
+    assert replayed.identical  # the same machine in fact: only the label differs
 
 
 def _cli(*args: str, store) -> subprocess.CompletedProcess:

@@ -22,15 +22,19 @@ def reference_answer(body: Any, task: str = "needle_lift") -> str:
     return ReferencePlanner(task=task).answer(messages)
 
 
-def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None, drop: tuple[str, ...] = ()) -> str:
+def rewrite_trial(store: Store, trial_id: str, edit: Callable[[int, Any], Any], scene_edit=None, drop: tuple[str, ...] = (),
+                  versions: dict[str, str] | None = None) -> str:
     """Copy a recorded trial into a new trial file, passing every record through ``edit(index,
     record)`` (return the record, a changed copy, or None to drop it) and the attached scene
-    through ``scene_edit(bytes) -> bytes``, leaving out the attachments named in ``drop``.
+    through ``scene_edit(bytes) -> bytes``, leaving out the attachments named in ``drop``, with the
+    header's ``versions`` updated from ``versions``.
     Returns the new id."""
     trial = store.read_trial(trial_id)
     new_id = store.new_trial_id()
     attachments = {name: data for name, data in trial.attachments.items() if name not in drop}
     header: TrialHeader = trial.header.model_copy(update={"trial_id": new_id})
+    if versions is not None:  # as if recorded with other software or on another machine
+        header = header.model_copy(update={"versions": {**header.versions, **versions}})
     if scene_edit is not None:
         attachments["scene.xml"] = scene_edit(attachments["scene.xml"])
         header = header.model_copy(update={"scene_sha256": hashlib.sha256(attachments["scene.xml"]).hexdigest()})
