@@ -56,17 +56,10 @@ class TrialWriter(Writer):
             super().add_message(channel_id, log_time, data, publish_time, sequence)
             return
         stats = self._Writer__statistics  # type: ignore[attr-defined]
-        if stats.message_count == 0 or log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        _widen_time_ranges(stats, chunk, log_time)
         stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
-        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
-        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
-            chunk.message_start_time = log_time
-        if log_time > chunk.message_end_time:
-            chunk.message_end_time = log_time
         buffer = chunk.record_writer._buffer
         offset = buffer.tell()
         index = chunk.message_indices.get(channel_id)
@@ -100,15 +93,8 @@ class TrialWriter(Writer):
                 self.add_message(channel_id, log_time, data, log_time, first_sequence + i)
             return
         stats = self._Writer__statistics  # type: ignore[attr-defined]
-        if stats.message_count == 0 or log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
+        _widen_time_ranges(stats, chunk, log_time)
         stats.message_count += len(messages)
-        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
-            chunk.message_start_time = log_time
-        if log_time > chunk.message_end_time:
-            chunk.message_end_time = log_time
         chunk.num_messages += len(messages)
         counts, indices, pack = stats.channel_message_counts, chunk.message_indices, _MESSAGE_HEAD.pack
         parts: list[bytes] = []
@@ -186,3 +172,16 @@ class TrialWriter(Writer):
         chunk_index.message_index_length = records.count
         self._Writer__flush()  # type: ignore[attr-defined]
         self._Writer__chunk_indices.append(chunk_index)  # type: ignore[attr-defined]
+
+
+def _widen_time_ranges(stats: Any, chunk: Any, log_time: int) -> None:
+    """The file's and the chunk's message time ranges, as mcap's Writer keeps them, with a message at
+    ``log_time`` added (before the message counts go up: a count of 0 means no range yet)."""
+    if stats.message_count == 0 or log_time < stats.message_start_time:
+        stats.message_start_time = log_time
+    if log_time > stats.message_end_time:
+        stats.message_end_time = log_time
+    if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+        chunk.message_start_time = log_time
+    if log_time > chunk.message_end_time:
+        chunk.message_end_time = log_time

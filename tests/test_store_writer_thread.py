@@ -47,6 +47,17 @@ def test_trial_writer_writes_what_mcaps_writer_writes():
     assert TrialWriter(io.BytesIO(), chunk_size=1024).fast  # the fast path is the one compared
 
 
+def _batches(messages):
+    """(start, end) of each run of consecutive messages at one log time."""
+    n = 0
+    while n < len(messages):
+        end = n + 1
+        while end < len(messages) and messages[end][1] == messages[n][1]:
+            end += 1
+        yield n, end
+        n = end
+
+
 def _write_mcap_in_batches(messages, chunk_size: int) -> bytes:
     """What _write_mcap writes, through add_messages: consecutive messages at one log time form a batch."""
     out = io.BytesIO()
@@ -54,14 +65,9 @@ def _write_mcap_in_batches(messages, chunk_size: int) -> bytes:
     writer.start(profile="sufia", library="test")
     schema = writer.register_schema("s", "jsonschema", b"{}")
     channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
-    n = 0
-    while n < len(messages):
-        end = n + 1
-        while end < len(messages) and messages[end][1] == messages[n][1]:
-            end += 1
+    for n, end in _batches(messages):
         writer.add_messages([(channels[channel], data) for channel, _, data in messages[n:end]], messages[n][1], n)
-        n = end
-        if n % 5 == 0:
+        if end % 5 == 0:
             writer.flush()
     writer.finish()
     return out.getvalue()
@@ -87,16 +93,11 @@ def _write_mcap_batched_reference(messages, chunk_size: int) -> bytes:
     writer.start(profile="sufia", library="test")
     schema = writer.register_schema("s", "jsonschema", b"{}")
     channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
-    n = 0
-    while n < len(messages):
-        end = n + 1
-        while end < len(messages) and messages[end][1] == messages[n][1]:
-            end += 1
+    for n, end in _batches(messages):
         for k in range(n, end):
             channel, log_time, data = messages[k]
             writer.add_message(channels[channel], log_time, data, publish_time=log_time, sequence=k)
-        n = end
-        if n % 5 == 0:
+        if end % 5 == 0:
             writer.flush()
     writer.finish()
     return out.getvalue()
