@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import getpass
+import importlib
 import platform
 from datetime import UTC, datetime
 from functools import cache
@@ -34,11 +35,18 @@ _KERNEL_FEATURES = ("AVX512F", "AVX2", "FMA3", "AVX", "ASIMD", "SVE")
 @cache
 def floating_point_platform() -> str:
     """The CPU architecture and its kernel-choosing vector extensions, e.g. "x86_64 AVX2 FMA3 AVX"."""
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as features
-    except ImportError:  # numpy 1.x
-        from numpy.core._multiarray_umath import __cpu_features__ as features  # type: ignore[no-redef]
+    features = _cpu_features()
     return " ".join([platform.machine() or "unknown", *(name for name in _KERNEL_FEATURES if features.get(name))])
+
+
+def _cpu_features() -> dict[str, bool]:
+    """numpy's run-time CPU feature flags (its kernels are chosen by them)."""
+    for module in ("numpy._core._multiarray_umath", "numpy.core._multiarray_umath"):  # numpy 2, numpy 1
+        try:
+            return dict(importlib.import_module(module).__cpu_features__)
+        except (ImportError, AttributeError):
+            continue
+    return {}
 
 
 def current_host() -> str:
