@@ -77,10 +77,15 @@ def warm_up() -> None:
 
 
 def warm_process() -> None:
-    """Import every trial module (one that fails to import is left to the trial) and do the one-time work."""
+    """Import every trial module (one that fails to import is left to the trial), do the one-time work,
+    and start this process's code sandbox server (a Ray worker's: it has no pool template to clone, and
+    started here, the server's ~0.16 CPU-s of start-up is part of Ray's warm start, not of a first cell)."""
     for module in TRIAL_MODULES:
         try:
             importlib.import_module(module)
         except ImportError:
             continue
     warm_up()
+    from sufia.planner.sandbox_server import fork_server
+
+    fork_server()  # started, not waited for
