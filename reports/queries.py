@@ -562,8 +562,11 @@ class ReportQueries:
         """The report document's "trials": one object per selected trial, oldest first, built from driver rows."""
         with self._connect() as conn:
             c = self._classified(conn).c
-            found = conn.execute(select(c.id, c.task, c.model_label, c.scripted, c.seed, c.variant, c.perception, c.outcome,
-                                        c.final, c.automatic, c.rule).order_by(*self._oldest_first(c))).all()
+            statement = select(c.id, c.task, c.model_label, c.scripted, c.seed, c.variant, c.perception, c.outcome,
+                               c.final, c.automatic, c.rule).order_by(*self._oldest_first(c))
+            # The driver's own tuples: plain strings and numbers that need no result processing, and SQLAlchemy's
+            # Row objects cost ~0.15 s more for 100,000 trials (bench/reports_at_scale.py's JSON report).
+            found = conn.execute(statement).cursor.fetchall()
         entries = []
         for trial_id, task, model, scripted, seed, variant, perception, outcome, final, automatic, rule in found:
             annotation = annotations.get(trial_id)
