@@ -20,7 +20,7 @@ import numpy as np
 
 from sufia.records import ArmState, FrameRecord, ObjectPoses, sim_time_ns
 from sufia.replay.recording import LazyRecord, decoded
-from sufia.store.codecs import encode, record_sim_time
+from sufia.store.codecs import encode_messages, record_sim_time
 
 # Host-dependent fields: never part of the trial's behaviour.
 IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts", "raw", "cache_hit", "fingerprint",
@@ -192,7 +192,7 @@ def encodes_as(record: Any, recorded: LazyRecord) -> bool:
     messages byte for byte, log times included: then every value comparable() holds is the same."""
     try:
         log_time = recorded.epoch_ns + sim_time_ns(record_sim_time(record))
-        messages = list(encode(record, log_time))
+        messages = encode_messages(record, log_time)
     except Exception:  # noqa: BLE001 - not encodable: the field comparison says what differs
         return False
     if len(messages) != len(recorded.messages):

@@ -43,7 +43,7 @@ class LazyRecord:
         assembler = RecordAssembler(self.epoch_ns)
         record = None
         for m in self.messages:
-            record = assembler.feed(m.record_kind, m.topic, m.msgtype, m.message_encoding, m.log_time_ns, m.data)
+            record = _decode(assembler, m)
         return record
 
 

@@ -163,25 +163,31 @@ def _tf_layout(parent: str, children: tuple[str, ...]):
 
 def tf_message(log_time_ns: int, parent: str, transforms: Sequence[tuple[str, np.ndarray, tuple[float, ...]]]) -> bytes:
     """transforms: (child frame, translation (3,), rotation as x, y, z, w)."""
-    packer, pieces = _tf_layout(parent, tuple(child for child, _, _ in transforms))
-    sec, nanosec = divmod(log_time_ns, 1_000_000_000)
-    args: list = [pieces[0]]
-    for i, (_, translation, rotation_xyzw) in enumerate(transforms):
-        args += (sec, nanosec, pieces[2 * i + 1], *_floats(translation), *rotation_xyzw, pieces[2 * i + 2])
-    return packer.pack(*args)
+    return _packed_tf(log_time_ns, parent, tuple(child for child, _, _ in transforms),
+                      [(translation, rotation_xyzw) for _, translation, rotation_xyzw in transforms])
 
 
 def tf_poses(log_time_ns: int, parent: str, poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> bytes:
     """tf_message of ``{child: (translation (3,), rotation as w, x, y, z)}`` (ObjectPoses.poses), in one pass."""
-    packer, pieces = _tf_layout(parent, tuple(poses))
+    return _packed_tf(log_time_ns, parent, tuple(poses),
+                      [(translation, _xyzw(rotation_wxyz)) for translation, rotation_wxyz in poses.values()])
+
+
+def _packed_tf(log_time_ns: int, parent: str, children: tuple[str, ...],
+               transforms: list[tuple[np.ndarray, tuple[float, ...]]]) -> bytes:
+    """A TFMessage from ``parent`` to each child: (translation (3,), rotation as x, y, z, w) in child order."""
+    packer, pieces = _tf_layout(parent, children)
     sec, nanosec = divmod(log_time_ns, 1_000_000_000)
     args: list = [pieces[0]]
-    i = 1
-    for translation, rotation_wxyz in poses.values():
-        w, x, y, z = _floats(rotation_wxyz)
-        args += (sec, nanosec, pieces[i], *_floats(translation), x, y, z, w, pieces[i + 1])
-        i += 2
+    for i, (translation, rotation_xyzw) in enumerate(transforms):
+        args += (sec, nanosec, pieces[2 * i + 1], *_floats(translation), *rotation_xyzw, pieces[2 * i + 2])
     return packer.pack(*args)
+
+
+def _xyzw(wxyz) -> tuple[float, float, float, float]:
+    """A w, x, y, z quaternion (the records' order) as x, y, z, w (ROS's), the floats _floats gives."""
+    w, x, y, z = _floats(wxyz)
+    return x, y, z, w
 
 
 @lru_cache(maxsize=64)
@@ -210,9 +216,9 @@ def arm_state(log_time_ns: int, frame_id: str, world: str, names: tuple[str, ...
     for piece, data in zip(js_pieces[1:], arrays):
         js_args += (piece, data)
     js_args.append(js_pieces[-1])
-    w, x, y, z = _floats(tip_quaternion_wxyz)
     return (js.pack(*js_args),
-            cp.pack(cp_pieces[0], sec, nanosec, cp_pieces[1], *_floats(tip_position), x, y, z, w, cp_pieces[2]),
+            cp.pack(cp_pieces[0], sec, nanosec, cp_pieces[1], *_floats(tip_position), *_xyzw(tip_quaternion_wxyz),
+                    cp_pieces[2]),
             jaw.pack(jaw_pieces[0], sec, nanosec, jaw_pieces[1], jaw_angle, jaw_pieces[2], jaw_velocity, jaw_pieces[3]))
 
 

@@ -136,13 +136,8 @@ def _camera_info(log_time_ns: int, frame_id: str, k: CameraIntrinsics) -> bytes:
     return _cdr(message, CAMERA_INFO)
 
 
-def encode(record: Record, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
-    """The messages a record becomes, in the order they are written."""
-    yield from encode_messages(record, log_time_ns)
-
-
 def encode_messages(record: Record, log_time_ns: int) -> list[tuple[ChannelSpec, bytes]]:
-    """``list(encode(record, log_time_ns))``: all of a record's messages, built before any is written."""
+    """The messages a record becomes, in the order they are written, all built before any is written."""
     encoder = _ENCODERS.get(type(record))
     if encoder is not None:
         return encoder(record, log_time_ns)
@@ -165,11 +160,6 @@ def _encode_poses(record: ObjectPoses, log_time_ns: int) -> list[tuple[ChannelSp
 @cache
 def _tf_channel() -> ChannelSpec:
     return ros_channel(Topic.TF, TF_MESSAGE, Kind.OBJECT_POSES)
-
-
-def _xyzw(wxyz: np.ndarray) -> tuple[float, float, float, float]:
-    w, x, y, z = np.asarray(wxyz, dtype=np.float64).tolist()  # the same floats as float(v) one by one, faster
-    return x, y, z, w
 
 
 @cache
