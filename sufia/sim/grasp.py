@@ -94,13 +94,15 @@ class GraspManager:
         self._steps = 0
         self._objects = [o.name for o in graspable]
         self._object_body = {o.name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, o.body) for o in graspable}
-        # geom id -> graspable object index (or -1); geom id -> 2 * arm index + jaw (or -1).
+        # per object, geom id -> whether it is in the object's subtree (also the slip check's, per contact and step)
+        self._geom_in_object = {
+            obj.name: [_in_subtree(model, int(model.geom_bodyid[gid]), self._object_body[obj.name]) for gid in range(model.ngeom)]
+            for obj in graspable
+        }
+        # geom id -> graspable object index (or -1; a later object's wins); geom id -> 2 * arm index + jaw (or -1).
         self._geom_object = np.full(max(model.ngeom, 1), -1, dtype=np.int64)
         for index, obj in enumerate(graspable):
-            root = self._object_body[obj.name]
-            for gid in range(model.ngeom):
-                if _in_subtree(model, int(model.geom_bodyid[gid]), root):
-                    self._geom_object[gid] = index
+            self._geom_object[np.flatnonzero(self._geom_in_object[obj.name])] = index
         self._geom_jaw = np.full(max(model.ngeom, 1), -1, dtype=np.int64)
         self._jaw_geoms: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for a, arm in enumerate(self.arms):
@@ -111,11 +113,6 @@ class GraspManager:
                 self._geom_jaw[ids[-1]] = 2 * a + k
             self._jaw_geoms[arm] = (ids[0], ids[1])
         self._geom_object_list: list[int] = self._geom_object.tolist()  # for the per-contact loops
-        # per object, geom id -> whether it is in the object's subtree (the slip check, per contact and step)
-        self._geom_in_object = {
-            obj.name: [_in_subtree(model, int(model.geom_bodyid[gid]), self._object_body[obj.name]) for gid in range(model.ngeom)]
-            for obj in graspable
-        }
         self._geom_jaw_list: list[int] = self._geom_jaw.tolist()
         self._jaw_dofs = {
             arm: [int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in jaw_joint_names(arm)]
