@@ -22,12 +22,17 @@ from sufia.store.synthetic import SCENE_XML, StreamConfig, make_header, make_out
 from sufia.store.write_queue import WriteQueue
 
 
-def _write_mcap(writer_class, messages, chunk_size: int) -> bytes:
+def _started_writer(writer_class, chunk_size: int):
+    """(output, writer, the ids of its three channels /topic0-2): a started file the tests write into."""
     out = io.BytesIO()
     writer = writer_class(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
     writer.start(profile="sufia", library="test")
     schema = writer.register_schema("s", "jsonschema", b"{}")
-    channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+    return out, writer, [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+
+
+def _write_mcap(writer_class, messages, chunk_size: int) -> bytes:
+    out, writer, channels = _started_writer(writer_class, chunk_size)
     for n, (channel, log_time, data) in enumerate(messages):
         writer.add_message(channels[channel], log_time, data, publish_time=log_time + 1, sequence=n)
         if n % 37 == 36:
@@ -60,11 +65,7 @@ def _batches(messages):
 
 def _write_mcap_in_batches(messages, chunk_size: int) -> bytes:
     """What _write_mcap writes, through add_messages: consecutive messages at one log time form a batch."""
-    out = io.BytesIO()
-    writer = TrialWriter(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-    writer.start(profile="sufia", library="test")
-    schema = writer.register_schema("s", "jsonschema", b"{}")
-    channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+    out, writer, channels = _started_writer(TrialWriter, chunk_size)
     for n, end in _batches(messages):
         writer.add_messages([(channels[channel], data) for channel, _, data in messages[n:end]], messages[n][1], n)
         if end % 5 == 0:
@@ -88,11 +89,7 @@ def test_trial_writer_batches_write_what_mcaps_writer_writes_message_by_message(
 
 def _write_mcap_batched_reference(messages, chunk_size: int) -> bytes:
     """mcap's Writer, message by message, flushed where _write_mcap_in_batches flushes."""
-    out = io.BytesIO()
-    writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-    writer.start(profile="sufia", library="test")
-    schema = writer.register_schema("s", "jsonschema", b"{}")
-    channels = [writer.register_channel(f"/topic{i}", "json", schema, {"k": str(i)}) for i in range(3)]
+    out, writer, channels = _started_writer(Writer, chunk_size)
     for n, end in _batches(messages):
         for k in range(n, end):
             channel, log_time, data = messages[k]
