@@ -196,6 +196,49 @@ def test_pool_workers_code_sandboxes_are_clones_of_one_template_and_end_with_the
     assert os.path.exists(f"/proc/{first['server_parent']}")
 
 
+def _attack_in_a_pool_worker(target: str) -> dict:
+    """In a pool worker, whose code sandbox's server is a clone of the pool's template: what its code
+    worker is confined to (as tests/test_sandbox_confinement.py reads it), and an attack run there."""
+    from pathlib import Path
+
+    from sufia.planner.sandbox_process import CodeWorker
+    from sufia.planner.sandbox_server import fork_server
+
+    with CodeWorker(require_seccomp=True) as worker:
+        first = worker.run("print(1 + 1)", {}).stdout  # the code worker starts with its first block
+        pid = worker._pid
+        facts = {"clone": fork_server().process is None,  # a clone of the template: no process of its own
+                 "first": first, "status": Path(f"/proc/{pid}/status").read_text(),
+                 "fds": len(os.listdir(f"/proc/{pid}/fd")),
+                 "environ": Path(f"/proc/{pid}/environ").read_bytes().decode(errors="replace"),
+                 "limits": Path(f"/proc/{pid}/limits").read_text()}
+        attack = worker.run(f"import numpy as np\nnp.test(extra_argv=['--basetemp={target}', '-p', 'no:cacheprovider'])", {})
+        facts["attack_ok"] = attack.ok
+        facts["after"] = worker.run("print(1 + 1)", {}).stdout
+    return facts
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_a_template_clones_code_workers_are_confined_as_any_and_an_attack_there_writes_nothing(tmp_path, monkeypatch):
+    from sufia.planner.sandbox_confine import seccomp_status
+
+    if not seccomp_status()[0]:
+        pytest.skip(f"no seccomp here: {seccomp_status()[1]}")
+    monkeypatch.setenv("SUFIA_CANARY_SECRET", "canary-in-env")  # in the pool workers' environment
+    target = tmp_path / "pwned"
+    for facts in run_in_processes(_attack_in_a_pool_worker, [(str(target),)] * 2, 2):
+        assert facts["clone"]
+        assert "\nSeccomp:\t2\n" in facts["status"] and facts["fds"] == 1  # filter mode, one descriptor
+        assert "canary-in-env" not in facts["environ"]
+        assert {item.split("=")[0] for item in facts["environ"].split("\0") if item} <= {
+            "PYTHONHASHSEED", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"}
+        limits = facts["limits"].splitlines()
+        assert any(line.startswith("Max processes") and line.split()[2] == "0" for line in limits)
+        assert any(line.startswith("Max file size") and line.split()[3] == "0" for line in limits)
+        assert facts["first"] == facts["after"] == "2\n" and not facts["attack_ok"]  # refused; it serves on
+    assert not target.exists()
+
+
 def test_a_report_loads_no_scipy(tmp_path):
     from sufia.store.store import Store
     from sufia.store.synthetic import StreamConfig, record_trial
