@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -89,6 +90,18 @@ def test_bad_input_exits_2_with_one_line(recorded):
         assert done.returncode == 2 and "Traceback" not in done.stderr, (args, done.stderr)
 
 
+def _trial_in_progress(store: Path) -> bool:
+    """Whether the store's index lists a trial whose recorder is open (read-only, beside the writer)."""
+    index = store / "index.sqlite"
+    if not index.exists():
+        return False
+    try:
+        with sqlite3.connect(f"file:{index}?mode=ro", uri=True) as db:
+            return db.execute("SELECT count(*) FROM trials WHERE outcome = 'incomplete'").fetchone()[0] > 0
+    except sqlite3.OperationalError:  # not made yet (no table), or locked for a moment
+        return False
+
+
 def test_ctrl_c_in_a_batch_exits_130_and_keeps_what_was_recorded(tmp_path):
     store = tmp_path / "store"
     env = {**os.environ, "SUFIA_STORE": str(store), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
@@ -96,9 +109,10 @@ def test_ctrl_c_in_a_batch_exits_130_and_keeps_what_was_recorded(tmp_path):
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_at_default)
     try:
         deadline = time.monotonic() + 240
-        while time.monotonic() < deadline and not list((store / "trials").glob("*.mcap")):
-            time.sleep(0.2)
-        time.sleep(1.0)  # inside the first trial
+        # Inside the first trial: its recorder has indexed it as in progress, and it runs on for some 0.4 s
+        # (a fixed second after its file appeared once let it finish, and the signal fell between trials).
+        while time.monotonic() < deadline and not _trial_in_progress(store):
+            time.sleep(0.02)
         process.send_signal(signal.SIGINT)
         _out, err = process.communicate(timeout=120)
     finally:
