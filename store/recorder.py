@@ -206,8 +206,9 @@ class TrialRecorder:
             self._close_file()
             self._index_incomplete()
             raise StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete") from exc
-        except BaseException:
-            self._close_file()  # __exit__ will not run; the file stays as an incomplete trial for reindex
+        except BaseException:  # a Ctrl-C while the trial starts: __exit__ will not run
+            self._close_file()
+            self._index_incomplete()  # the file stays, and is listed as an incomplete trial (reindex refines it)
             raise
         return self
 

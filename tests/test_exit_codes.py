@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -88,6 +89,29 @@ def test_bad_input_exits_2_with_one_line(recorded):
                  ("trial", "run", "--task", "suturing"), ("sim", "solve", "--task", "suturing")]:
         done = sufia(*args, store=store)
         assert done.returncode == 2 and "Traceback" not in done.stderr, (args, done.stderr)
+
+
+def test_ctrl_c_as_a_trial_starts_exits_130_and_lists_every_file_it_left(tmp_path):
+    """A Ctrl-C that falls while a trial's recorder opens (its file made, its index row not yet written)
+    once left a file that `trial ls` did not list; every file a batch leaves is listed."""
+    store = tmp_path / "store"
+    env = {**os.environ, "SUFIA_STORE": str(store), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "trial", "run", "--trials", "5", "--format", "json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_at_default)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and not list((store / "trials").glob("*.mcap")):
+            time.sleep(0.01)
+        process.send_signal(signal.SIGINT)  # as soon as the first file is there: mostly while its recorder opens
+        _out, err = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, err
+    files = {path.stem for path in (store / "trials").glob("*.mcap")}
+    listed = sufia("trial", "ls", "--format", "json", store=store)
+    assert listed.returncode == 0, listed.stderr
+    assert files and {trial["id"] for trial in json.loads(listed.stdout)["trials"]} == files
 
 
 def _trial_in_progress(store: Path) -> bool:
