@@ -134,3 +134,28 @@ def test_friction_mode_runs_the_expert_from_the_cli():
     bad = subprocess.run([sys.executable, "-m", "sufia.cli", "sim", "solve", "--task", "needle_lift", "--grasp", "glue"],
                          check=False, capture_output=True, text=True, env=env, timeout=300)
     assert bad.returncode == 2 and "unknown grasp mode 'glue'" in bad.stderr
+
+
+def test_the_quick_slip_check_clears_only_loads_the_slip_rule_holds(monkeypatch):
+    """grasp_slip.clearly_holds skips load() only where load() finds no slip: checked at every slip
+    check of grasps that hold, that slip at once and that slip marginally, against load() itself."""
+    from sufia.sim import grasp_slip
+
+    exact_load, quick = grasp_slip.load, grasp_slip.clearly_holds
+    verdicts: list[tuple[bool, str | None]] = []
+
+    def both(*where):
+        verdicts.append((quick(*where), exact_load(*where).slip_reason()))
+        return verdicts[-1][0]
+
+    monkeypatch.setattr(grasp_slip, "clearly_holds", both)
+    results = []
+    with GraspProbe("needle", seed=0, variant="N4") as p:
+        results += [p.run(0.0), p.run(math.pi / 2)]
+    with GraspProbe("vessel_rim", seed=0) as p:
+        results += [p.run(0.0), p.run(MARGINAL_RIM_YAW)]
+    assert any(r.slipped for r in results) and any(r.success for r in results)
+    cleared = [why for clear, why in verdicts if clear]
+    assert cleared and all(why is None for why in cleared)
+    # every slip the probes saw was found by load() after the quick check declined
+    assert sum(1 for clear, why in verdicts if not clear and why is not None) == sum(r.slipped for r in results)

@@ -289,8 +289,11 @@ class GraspManager:
             contacts = [i for k in (0, 1) for i, _ in touching.get((2 * a + k, index), [])]
             if self._supported(data, index, set(contacts)):
                 continue  # resting on something else: the grasp carries no load
-            load = grasp_slip.load(self.model, data, self._weld[(arm, obj)], frame, self._object_body[obj],
-                                   self._tool_body[arm], contacts, self._jaw_actuators[arm], self._geom_in_object[obj])
+            where = (self.model, data, self._weld[(arm, obj)], frame, self._object_body[obj], self._tool_body[arm],
+                     contacts, self._jaw_actuators[arm], self._geom_in_object[obj])
+            if grasp_slip.clearly_holds(*where):
+                continue  # load() would find no slip (the common case, at a third of its cost)
+            load = grasp_slip.load(*where)
             why = load.slip_reason()
             if why is not None:
                 change = self.release(data, arm, f"grasp slipped: {why}", {"kind": "slip", **load.as_detail()})

@@ -139,3 +139,74 @@ def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body
     moment = float(np.linalg.det(np.array([axis, data.subtree_com[object_body] - point, weight])))
     return GraspLoad(grip, float(np.linalg.norm(tangential)), abs(moment), frame.friction)
 
+
+
+def _weld_force_floats(data, eq_id: int) -> tuple[float, float, float]:
+    """weld_force's values as floats: the equality rows are the first ``data.ne`` of the constraint
+    arrays, so only those are searched (the same rows, in the same order)."""
+    ids = data.efc_id[: data.ne].tolist()
+    rows = [row for row, owner in enumerate(ids) if owner == eq_id][:3]
+    if len(rows) < 3:
+        return 0.0, 0.0, 0.0
+    force = data.efc_force
+    return float(force[rows[0]]), float(force[rows[1]]), float(force[rows[2]])
+
+
+# clearly_holds' margin: its floats differ from load()'s (numpy's matrix products and LAPACK's det
+# round differently) by a few ulps of the terms' magnitudes; a billion ulps is far beyond that.
+_MARGIN = 1e-9
+
+
+def clearly_holds(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body: int, contact_indices,
+                  jaw_actuators, geom_in_object: list[bool]) -> bool:
+    """True only where ``load(...)`` would give no slip_reason: the same quantities in plain floats (a
+    slip check is a few dozen 3-vector operations, which cost less as floats than as numpy calls),
+    compared with the grip's friction with a margin far beyond their rounding. False where the load
+    is within that margin of the limit or a figure is not finite: the caller then computes ``load``
+    itself, which decides (and gives the release its figures), so decisions are load()'s bit for bit."""
+    if not contact_indices:
+        return False
+    grip = sum(abs(static_squeeze(model, data, a)) for a in jaw_actuators) / frame.lever
+    capacity = frame.friction * grip
+    if not grip > 0.0:
+        return False
+    t = data.xmat[tool_body].tolist()
+    c0, c1, c2 = frame.closing_axis_local.tolist()
+    ax, ay, az = t[0] * c0 + t[1] * c1 + t[2] * c2, t[3] * c0 + t[4] * c1 + t[5] * c2, t[6] * c0 + t[7] * c1 + t[8] * c2
+    fx, fy, fz = _weld_force_floats(data, eq_id)
+    scale = abs(fx) + abs(fy) + abs(fz)
+    indices = list(contact_indices)
+    contact = data.contact
+    wrench = np.zeros(6)
+    normal_and_tangents = wrench[:3]
+    for i, f, geom1 in zip(indices, contact.frame[indices].tolist(), contact.geom[indices, 0].tolist(), strict=True):
+        mujoco.mj_contactForce(model, data, i, wrench)
+        n, s1, s2 = normal_and_tangents.tolist()
+        # f's rows: the contact normal and its two tangents (world); the force geom1 exerts on geom2
+        wx, wy, wz = f[0] * n + f[3] * s1 + f[6] * s2, f[1] * n + f[4] * s1 + f[7] * s2, f[2] * n + f[5] * s1 + f[8] * s2
+        if geom_in_object[geom1]:
+            fx, fy, fz = fx - wx, fy - wy, fz - wz
+        else:
+            fx, fy, fz = fx + wx, fy + wy, fz + wz
+        scale += abs(wx) + abs(wy) + abs(wz)
+    along = fx * ax + fy * ay + fz * az
+    tx, ty, tz = fx - along * ax, fy - along * ay, fz - along * az
+    force = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if not force + _MARGIN * (scale + 1e-3) < capacity:
+        return False
+    r = data.xmat[object_body].tolist()
+    g0, g1, g2 = frame.grasp_point_local.tolist()
+    ox, oy, oz = data.xpos[object_body].tolist()
+    cx, cy, cz = data.subtree_com[object_body].tolist()
+    px = ox + (r[0] * g0 + r[1] * g1 + r[2] * g2)
+    py = oy + (r[3] * g0 + r[4] * g1 + r[5] * g2)
+    pz = oz + (r[6] * g0 + r[7] * g1 + r[8] * g2)
+    rx, ry, rz = cx - px, cy - py, cz - pz
+    mass = float(model.body_subtreemass[object_body]) * (1.0 - float(model.body_gravcomp[object_body]))
+    wx, wy, wz = (mass * v for v in model.opt.gravity.tolist())
+    # axis . (r x w), the determinant load() takes
+    moment = abs(ax * (ry * wz - rz * wy) + ay * (rz * wx - rx * wz) + az * (rx * wy - ry * wx))
+    lengths = (abs(rx) + abs(ry) + abs(rz) + abs(cx) + abs(cy) + abs(cz) + abs(ox) + abs(oy) + abs(oz)
+               + abs(g0) + abs(g1) + abs(g2))
+    bound = _MARGIN * (abs(ax) + abs(ay) + abs(az)) * (abs(wx) + abs(wy) + abs(wz)) * lengths
+    return moment + bound + 1e-15 < capacity * PATCH_RADIUS
