@@ -97,3 +97,27 @@ def test_rendering_between_steps_does_not_change_the_trajectory():
                 joints.update(r.tip_position.tobytes())
         assert sink.frames > 10
         assert joints.hexdigest() == fresh["joints"]
+
+
+def test_the_jaw_sums_are_numpys_bit_for_bit():
+    """Workspace.numpy_sum (a jaw's two joints, summed in Python for the 50 Hz arm states) gives
+    float(np.sum(pair)) bit for bit: signed zeros, subnormals, infinities, NaN and random pairs."""
+    import itertools
+    import struct
+    import warnings
+
+    import numpy as np
+
+    from sufia.sim.workspace import numpy_sum
+
+    special = [0.0, -0.0, 1.0, -1.0, 5e-324, -5e-324, 1e-300, -1e-300, 0.1, 3.5, 1e308, -1e308,
+               float("inf"), float("-inf"), float("nan")]
+    rng = np.random.default_rng(0)
+    random_pairs = (rng.standard_normal((20000, 2)) * 10.0 ** rng.integers(-30, 30, (20000, 2))).tolist()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpy warns on inf - inf
+        for pair in [list(p) for p in itertools.product(special, repeat=2)] + random_pairs:
+            expected, got = float(np.sum(np.array(pair))), numpy_sum(pair)
+            assert struct.pack("<d", got) == struct.pack("<d", expected) or (got != got and expected != expected), pair
+        for values in ([], [1.5], [0.1, 0.2, 0.3], [1e-3] * 9):  # other lengths go to numpy
+            assert numpy_sum(values) == float(np.sum(np.array(values, dtype=float)))

@@ -94,12 +94,12 @@ class Workspace:
         def act(names):
             return np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{n}_act") for n in names])
 
-        self._arm_qpos = {a: qadr(joint_names(a)) for a in self.arms}
-        self._arm_dof = {a: dadr(joint_names(a)) for a in self.arms}
-        self._jaw_qpos = {a: qadr(jaw_joint_names(a)) for a in self.arms}
-        self._jaw_dof = {a: dadr(jaw_joint_names(a)) for a in self.arms}
-        self._arm_act = {a: act(joint_names(a)) for a in self.arms}
-        self._jaw_act = {a: act(jaw_joint_names(a)) for a in self.arms}
+        self._arm_qpos = {a: _contiguous(qadr(joint_names(a))) for a in self.arms}
+        self._arm_dof = {a: _contiguous(dadr(joint_names(a))) for a in self.arms}
+        self._jaw_qpos = {a: _contiguous(qadr(jaw_joint_names(a))) for a in self.arms}
+        self._jaw_dof = {a: _contiguous(dadr(jaw_joint_names(a))) for a in self.arms}
+        self._arm_act = {a: _contiguous(act(joint_names(a))) for a in self.arms}
+        self._jaw_act = {a: _contiguous(act(jaw_joint_names(a))) for a in self.arms}
         self._tip_site = {a: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tip_site(a)) for a in self.arms}
 
     # --- time -------------------------------------------------------------------------------
@@ -196,7 +196,7 @@ class Workspace:
         return self.data.site_xmat[self._tip_site[self.check_arm(arm)]].reshape(3, 3).copy()
 
     def jaw_angle(self, arm: str) -> float:
-        return float(self.data.qpos[self._jaw_qpos[self.check_arm(arm)]].sum())
+        return numpy_sum(self.data.qpos[self._jaw_qpos[self.check_arm(arm)]].tolist())
 
     def object_names(self) -> list[str]:
         return list(self._objects)
@@ -272,8 +272,8 @@ class Workspace:
                     velocities=d.qvel[self._arm_dof[arm]].copy(),
                     tip_position=position,
                     tip_quaternion=quat,
-                    jaw_angle=float(d.qpos[jaw_q].sum()),
-                    jaw_velocity=float(d.qvel[self._jaw_dof[arm]].sum()),
+                    jaw_angle=numpy_sum(d.qpos[jaw_q].tolist()),
+                    jaw_velocity=numpy_sum(d.qvel[self._jaw_dof[arm]].tolist()),
                 )
             )
             poses[f"{arm}_tip"] = (position, quat)
@@ -342,3 +342,20 @@ class Workspace:
         if arm not in self.arms:
             raise UnknownName("arm", arm, self.arms)
         return arm
+
+
+def _contiguous(addresses: np.ndarray) -> slice | np.ndarray:
+    """A run of consecutive addresses as a slice (a view, read and written without numpy's fancy
+    indexing: the same elements), others as they are."""
+    values = addresses.tolist()
+    if values and values == list(range(values[0], values[0] + len(values))):
+        return slice(values[0], values[0] + len(values))
+    return addresses
+
+
+def numpy_sum(values: list[float]) -> float:
+    """``float(np.sum(values))``, bit for bit; a pair (a jaw's two joints) without numpy's call overhead:
+    numpy adds to the first element the rest summed from 0.0, so -0.0 + -0.0 gives 0.0 as numpy's does."""
+    if len(values) == 2:
+        return values[0] + (0.0 + values[1])
+    return float(np.sum(values))
