@@ -56,7 +56,7 @@ def _rot_z(angle: float) -> np.ndarray:
 def _rot_x_many(angles: list[float]) -> np.ndarray:
     out = np.zeros((len(angles), 3, 3))
     out[:, 0, 0] = 1.0
-    c, s = [math.cos(a) for a in angles], [math.sin(a) for a in angles]
+    c, s = list(map(math.cos, angles)), list(map(math.sin, angles))
     out[:, 1, 1], out[:, 1, 2], out[:, 2, 1], out[:, 2, 2] = c, np.negative(s), s, c
     return out
 
@@ -64,7 +64,7 @@ def _rot_x_many(angles: list[float]) -> np.ndarray:
 def _rot_y_many(angles: list[float]) -> np.ndarray:
     out = np.zeros((len(angles), 3, 3))
     out[:, 1, 1] = 1.0
-    c, s = [math.cos(a) for a in angles], [math.sin(a) for a in angles]
+    c, s = list(map(math.cos, angles)), list(map(math.sin, angles))
     out[:, 0, 0], out[:, 0, 2], out[:, 2, 0], out[:, 2, 2] = c, s, np.negative(s), c
     return out
 
@@ -72,7 +72,7 @@ def _rot_y_many(angles: list[float]) -> np.ndarray:
 def _rot_z_many(angles: list[float]) -> np.ndarray:
     out = np.zeros((len(angles), 3, 3))
     out[:, 2, 2] = 1.0
-    c, s = [math.cos(a) for a in angles], [math.sin(a) for a in angles]
+    c, s = list(map(math.cos, angles)), list(map(math.sin, angles))
     out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, np.negative(s), s, c
     return out
 
@@ -90,6 +90,22 @@ def format_target(position, yaw: float | None = None) -> str:
     return text if yaw is None else f"{text} yaw {yaw:.3f} rad"
 
 
+class _TargetLabel:
+    """format_target(position, yaw), formatted only if an error message uses it (a planned path
+    labels every sample, and almost none of them fails)."""
+
+    __slots__ = ("position", "yaw")
+
+    def __init__(self, position, yaw: float | None) -> None:
+        self.position, self.yaw = position, yaw
+
+    def __str__(self) -> str:
+        return format_target(self.position, self.yaw)
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
 class ArmIK:
     """IK for one arm of a compiled scene."""
 
@@ -102,6 +118,8 @@ class ArmIK:
             raise ValueError(f"scene has no arm {arm!r}")
         self.qpos_adr = np.array([model.jnt_qposadr[j] for j in jids])
         self.dof_adr = np.array([model.jnt_dofadr[j] for j in jids])
+        first = int(self.qpos_adr[0])  # the arm's joints are consecutive in qpos: written through a slice
+        self._qpos = slice(first, first + 6) if self.qpos_adr.tolist() == list(range(first, first + 6)) else self.qpos_adr
         self.site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, tip_site(arm))
         base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{arm}_base")
         mujoco.mj_kinematics(model, self.scratch)
@@ -113,7 +131,7 @@ class ArmIK:
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip position and site rotation for arm joints ``q`` (other joints at qpos0)."""
         d = self.scratch
-        d.qpos[self.qpos_adr] = q
+        d.qpos[self._qpos] = q
         mujoco.mj_kinematics(self.model, d)
         return d.site_xpos[self.site_id].copy(), d.site_xmat[self.site_id].reshape(3, 3).copy()
 
@@ -122,7 +140,7 @@ class ArmIK:
         """Joint vector reaching tip ``position`` with site ``rotation``; ReachError if none.
         ``yaw`` only labels the target in error messages."""
         target = np.asarray(position, dtype=float)
-        label = format_target(target, yaw)
+        label = _TargetLabel(target, yaw)
         if target[2] < TABLE_SURFACE:
             raise ReachError(f"{self.arm} cannot reach target {label}: it is inside the table (z < {TABLE_SURFACE:g} m)")
         q = self._analytic(target, rotation, seed, label)
@@ -139,7 +157,7 @@ class ArmIK:
         ``DownPath.solve(i, seed)`` then finishes sample ``i`` exactly as ``solve_down`` would."""
         return DownPath(self, np.asarray(positions, dtype=float), np.asarray(yaws, dtype=float))
 
-    def _analytic(self, target: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None, label: str) -> np.ndarray:
+    def _analytic(self, target: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None, label: str | _TargetLabel) -> np.ndarray:
         tool = rotation @ _SITE_FROM_TOOL  # rotation of the wrist-yaw body
         approach = -tool[:, 2]  # tool bodies point along local -z
         yaw_point = target - WRIST_YAW_TO_TIP * approach
@@ -197,13 +215,15 @@ class ArmIK:
                 if active.size == 0:
                     break
             d_base = (base_t @ (offset / distance[:, None])[:, :, None])[:, :, 0]
-            pitch = [math.asin(max(-1.0, min(1.0, -v))) for v in d_base[:, 0].tolist()]  # tolist: the same floats, without numpy scalars
-            yaw = [math.atan2(a, -b) for a, b in zip(d_base[:, 1].tolist(), d_base[:, 2].tolist())]
+            # math's functions over tolist()'s floats (numpy's own may round differently); fmax/fmin clamp
+            # as the scalar max(-1.0, min(1.0, v)) does, NaN included (it clamps NaN to 1.0); negation is exact.
+            pitch = list(map(math.asin, np.fmax(-1.0, np.fmin(1.0, -d_base[:, 0])).tolist()))
+            yaw = list(map(math.atan2, d_base[:, 1].tolist(), (-d_base[:, 2]).tolist()))
             shaft = self.base_rotation @ _rot_x_many(yaw) @ _rot_y_many(pitch)
             m = shaft.transpose(0, 2, 1) @ tool[active]
-            wrist_pitch = [math.asin(max(-1.0, min(1.0, v))) for v in m[:, 2, 1].tolist()]
-            wrist_yaw = [math.atan2(-a, b) for a, b in zip(m[:, 2, 0].tolist(), m[:, 2, 2].tolist())]
-            roll = [math.atan2(-a, b) for a, b in zip(m[:, 0, 1].tolist(), m[:, 1, 1].tolist())]
+            wrist_pitch = list(map(math.asin, np.fmax(-1.0, np.fmin(1.0, m[:, 2, 1])).tolist()))
+            wrist_yaw = list(map(math.atan2, (-m[:, 2, 0]).tolist(), m[:, 2, 2].tolist()))
+            roll = list(map(math.atan2, (-m[:, 0, 1]).tolist(), m[:, 1, 1].tolist()))
             new_link = shaft @ _rot_z_many(roll) @ _rot_x_many(wrist_pitch) @ e3
             step = new_link - link[active]
             converged = np.sqrt((step[:, None, :] @ step[:, :, None])[:, 0, 0]) < 1e-12
@@ -235,7 +255,7 @@ class ArmIK:
         e_rot = np.array([0.5 * x, 0.5 * y, 0.5 * z])
         return e_pos, e_rot
 
-    def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray, label: str) -> np.ndarray:
+    def _polish(self, q: np.ndarray, target: np.ndarray, rotation: np.ndarray, label: str | _TargetLabel) -> np.ndarray:
         jacp, jacr = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
         for _ in range(20):
             e_pos, e_rot = self._errors(q, target, rotation)
@@ -255,7 +275,7 @@ class ArmIK:
             )
         return q
 
-    def _check_limits(self, q: np.ndarray, label: str) -> None:
+    def _check_limits(self, q: np.ndarray, label: str | _TargetLabel) -> None:
         values, limits = q.tolist(), self.limits.tolist()  # the same floats, compared without numpy scalars
         # Insertion first: a target too far away is "outside the workspace" whatever else it breaks.
         for index in (2, 0, 1, 3, 4, 5):
@@ -288,7 +308,7 @@ class DownPath:
 
     def solve(self, index: int, seed: np.ndarray | None) -> np.ndarray:
         ik, target, rotation = self.ik, self.positions[index], self.rotations[index]
-        label = format_target(target, float(self.yaws[index]))
+        label = _TargetLabel(target, float(self.yaws[index]))
         if target[2] < TABLE_SURFACE:
             raise ReachError(f"{ik.arm} cannot reach target {label}: it is inside the table (z < {TABLE_SURFACE:g} m)")
         if self.on_rcm[index]:
