@@ -170,3 +170,39 @@ def test_video_previews_share_the_gl_context_and_leave_perception_frames_unchang
     assert len(np.unique(preview.reshape(-1, 3), axis=0)) > 10  # a picture, not a cleared buffer
     for part in ("rgb", "depth", "segmentation"):
         assert getattr(before, part).tobytes() == getattr(after, part).tobytes(), part
+
+
+def test_a_context_kept_for_another_scene_draws_what_a_fresh_renderer_draws():
+    """A handed-on renderer keeps its MjrContext when the next model gives the same one (primitive
+    geoms only, the same visual settings: sufia.sim.renderers._context_key), here from a needle scene
+    to a vessel scene; a model with other visual settings gets a context of its own. Either way the
+    frames are those of a renderer made for the scene alone."""
+    import mujoco
+
+    from sufia.sim import renderers
+
+    with get_task("needle_lift").build(get_task("needle_lift").sample_scenario(3)) as first:
+        first.render()
+        handed_on = first.camera._renderer
+        context = handed_on._mjr_context
+    vessel = get_task("vessel_dilation")
+    frames = []
+    for samples in (None, 2):  # the scene as built, then with other multisampling: a new context
+        with vessel.build(vessel.sample_scenario(0)) as ws:
+            if samples is not None:
+                ws.model.vis.quality.offsamples = samples
+            reused = ws.render()
+            assert ws.camera._renderer is handed_on
+            assert (ws.camera._renderer._mjr_context is context) == (samples is None)
+            assert renderers._context_key(ws.model) is not None
+            fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
+            try:
+                ws.camera._renderer, pooled = fresh, ws.camera._renderer
+                alone = ws.render()
+            finally:
+                ws.camera._renderer = pooled
+                fresh.close()
+            frames.append((reused, alone))
+    for reused, alone in frames:
+        for part in ("rgb", "depth", "segmentation"):
+            assert getattr(reused, part).tobytes() == getattr(alone, part).tobytes(), part

@@ -15,6 +15,7 @@ import atexit
 import threading
 
 import mujoco
+import numpy as np
 
 MAX_IDLE = 2  # idle renderers kept per process (a batch needs one; tests hold a few workspaces open)
 _FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
@@ -64,19 +65,45 @@ def _rebind(renderer: mujoco.Renderer, model: mujoco.MjModel) -> None:
 
     The MjvScene is kept when neither model has skins or flexes: mjv_makeScene then allocates only
     the geom buffers (model independent, refilled by every update_scene), and a new one costs
-    ~50 ms (10,000 geoms) on this machine, as much as a frame."""
+    ~50 ms (10,000 geoms) on this machine, as much as a frame. The MjrContext is kept when both
+    models give the same one (_context_key): ~4 ms of CPU a trial here."""
     renderer._gl_context.make_current()
-    renderer._mjr_context.free()
     previous, renderer._model = renderer._model, model
     if not (_scene_free_of_model_buffers(previous) and _scene_free_of_model_buffers(model)):
         renderer._scene = mujoco.MjvScene(model=model, maxgeom=_MAX_GEOM)
-    renderer._mjr_context = mujoco.MjrContext(model, _FONT_SCALE)
+    key, previous_key = _context_key(model), getattr(renderer, "_sufia_context_key", None) or _context_key(previous)
+    if key is None or key != previous_key:
+        renderer._mjr_context.free()
+        renderer._mjr_context = mujoco.MjrContext(model, _FONT_SCALE)
+    renderer._sufia_context_key = key
     mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, renderer._mjr_context)
     renderer._mjr_context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
 
 
 def _scene_free_of_model_buffers(model: mujoco.MjModel) -> bool:
     return model.nskin == 0 and model.nflex == 0
+
+
+_VISUAL_PARTS = ("global_", "quality", "headlight", "map", "scale", "rgba")
+_visual_fields: dict[str, list[str]] = {}  # each part's setting names, listed once
+
+
+def _context_key(model: mujoco.MjModel) -> tuple | None:
+    """What mjr_makeContext makes of a model without textures, meshes, height fields, skins or planes
+    (the sufia scenes: primitive geoms only): its framebuffers, shadow map, fog and built-in shapes
+    come from the model's visual settings and extent alone, so two such models with the same key get
+    the same context. None for any other model: its context holds that model's own assets."""
+    if model.ntex or model.nmesh or model.nhfield or model.nskin or (model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE).any():
+        return None
+    values: list = [model.stat.extent]
+    for part in _VISUAL_PARTS:
+        settings = getattr(model.vis, part)
+        if part not in _visual_fields:
+            _visual_fields[part] = sorted(a for a in dir(settings) if not a.startswith("_"))
+        for name in _visual_fields[part]:
+            value = getattr(settings, name)
+            values.append(tuple(value.tolist()) if isinstance(value, np.ndarray) else value)
+    return tuple(values)
 
 
 @atexit.register
