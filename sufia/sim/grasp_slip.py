@@ -175,13 +175,14 @@ def clearly_holds(model, data, eq_id: int, frame: GraspFrame, object_body: int, 
     ax, ay, az = t[0] * c0 + t[1] * c1 + t[2] * c2, t[3] * c0 + t[4] * c1 + t[5] * c2, t[6] * c0 + t[7] * c1 + t[8] * c2
     fx, fy, fz = _weld_force_floats(data, eq_id)
     scale = abs(fx) + abs(fy) + abs(fz)
-    indices = list(contact_indices)
-    contact = data.contact
+    contact, ncon = data.contact, data.ncon
+    frames, geoms1 = contact.frame[:ncon].tolist(), contact.geom[:ncon, 0].tolist()  # slices: cheaper than picking rows
     wrench = np.zeros(6)
     normal_and_tangents = wrench[:3]
-    for i, f, geom1 in zip(indices, contact.frame[indices].tolist(), contact.geom[indices, 0].tolist(), strict=True):
+    for i in contact_indices:
         mujoco.mj_contactForce(model, data, i, wrench)
         n, s1, s2 = normal_and_tangents.tolist()
+        f, geom1 = frames[i], geoms1[i]
         # f's rows: the contact normal and its two tangents (world); the force geom1 exerts on geom2
         wx, wy, wz = f[0] * n + f[3] * s1 + f[6] * s2, f[1] * n + f[4] * s1 + f[7] * s2, f[2] * n + f[5] * s1 + f[8] * s2
         if geom_in_object[geom1]:
@@ -203,7 +204,8 @@ def clearly_holds(model, data, eq_id: int, frame: GraspFrame, object_body: int, 
     pz = oz + (r[6] * g0 + r[7] * g1 + r[8] * g2)
     rx, ry, rz = cx - px, cy - py, cz - pz
     mass = float(model.body_subtreemass[object_body]) * (1.0 - float(model.body_gravcomp[object_body]))
-    wx, wy, wz = (mass * v for v in model.opt.gravity.tolist())
+    gx, gy, gz = model.opt.gravity.tolist()
+    wx, wy, wz = mass * gx, mass * gy, mass * gz
     # axis . (r x w), the determinant load() takes
     moment = abs(ax * (ry * wz - rz * wy) + ay * (rz * wx - rx * wz) + az * (rx * wy - ry * wx))
     lengths = (abs(rx) + abs(ry) + abs(rz) + abs(cx) + abs(cy) + abs(cz) + abs(ox) + abs(oy) + abs(oz)
