@@ -217,8 +217,10 @@ class GraspManager:
     # --- internals ----------------------------------------------------------------------------
     def _jaw_contacts(self, data: mujoco.MjData) -> dict[tuple[int, int], list[tuple[int, int]]]:
         """(jaw slot, object index) -> [(contact index, jaw geom id)] for jaw-object contacts."""
+        return self._contacts_by_jaw(data.contact.geom[: data.ncon].tolist())
+
+    def _contacts_by_jaw(self, pairs: list[list[int]]) -> dict[tuple[int, int], list[tuple[int, int]]]:
         # Plain Python over a few dozen contacts: a dozen small numpy operations cost more (~0.1 ms a call).
-        pairs = data.contact.geom[: data.ncon].tolist()
         jaw_of, object_of = self._geom_jaw_list, self._geom_object_list
         # (slot, object, contact, jaw geom), the jaw as geom 1 first, then as geom 2, each in contact order
         first: list[tuple[int, int, int, int]] = []
@@ -282,12 +284,13 @@ class GraspManager:
                 if grip.held is not None and grip.frame is not None]
         if not held:
             return changes
-        touching = self._jaw_contacts(data) if data.ncon else {}
+        pairs = data.contact.geom[: data.ncon].tolist()
+        touching = self._contacts_by_jaw(pairs) if pairs else {}
         for arm, obj, frame in held:
             a = self.arms.index(arm)
             index = self._objects.index(obj)
             contacts = [i for k in (0, 1) for i, _ in touching.get((2 * a + k, index), [])]
-            if self._supported(data, index, set(contacts)):
+            if self._supported(pairs, index, set(contacts)):
                 continue  # resting on something else: the grasp carries no load
             where = (self.model, data, self._weld[(arm, obj)], frame, self._object_body[obj], self._tool_body[arm],
                      contacts, self._jaw_actuators[arm], self._geom_in_object[obj])
@@ -301,10 +304,10 @@ class GraspManager:
                     changes.append(change)
         return changes
 
-    def _supported(self, data: mujoco.MjData, index: int, jaw_contacts: set[int]) -> bool:
-        """Whether object ``index`` touches anything but the given jaw contacts."""
+    def _supported(self, pairs: list[list[int]], index: int, jaw_contacts: set[int]) -> bool:
+        """Whether object ``index`` touches anything but the given jaw contacts (``pairs``: the contacts' geoms)."""
         object_of = self._geom_object_list
-        for i, (geom1, geom2) in enumerate(data.contact.geom[: data.ncon].tolist()):
+        for i, (geom1, geom2) in enumerate(pairs):
             # a geom id of -1 (a flex contact) reads geom 0's object, as np.maximum(id, 0) did
             if (object_of[max(geom1, 0)] == index or object_of[max(geom2, 0)] == index) and i not in jaw_contacts:
                 return True
