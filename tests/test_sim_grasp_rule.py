@@ -145,6 +145,8 @@ def test_the_quick_slip_check_clears_only_loads_the_slip_rule_holds(monkeypatch)
     verdicts: list[tuple[bool, str | None]] = []
 
     def both(*where):
+        data, eq_id = where[1], where[2]
+        assert grasp_slip._weld_force_floats(data, eq_id) == tuple(grasp_slip.weld_force(data, eq_id).tolist())
         verdicts.append((quick(*where), exact_load(*where).slip_reason()))
         return verdicts[-1][0]
 

@@ -141,10 +141,15 @@ def load(model, data, eq_id: int, frame: GraspFrame, object_body: int, tool_body
 
 
 
-def _weld_force_floats(data, eq_id: int) -> tuple[float, float, float]:
-    """weld_force's values as floats: the equality rows are the first ``data.ne`` of the constraint
-    arrays, so only those are searched (the same rows, in the same order)."""
-    ids = data.efc_id[: data.ne].tolist()
+def _weld_force_floats(data, eq_id: int) -> tuple[float, float, float] | None:
+    """weld_force's values as floats, or None where the constraint rows are not laid out as MuJoCo
+    lays them out now: the equality rows first (``data.ne`` of them), so only those are searched
+    (the same rows, in the same order)."""
+    ne, nefc = data.ne, data.nefc
+    types = data.efc_type[: ne + 1].tolist()
+    if any(kind != _EQUALITY_ROW for kind in types[:ne]) or (nefc > ne and types[ne] == _EQUALITY_ROW):
+        return None
+    ids = data.efc_id[:ne].tolist()
     rows = [row for row, owner in enumerate(ids) if owner == eq_id][:3]
     if len(rows) < 3:
         return 0.0, 0.0, 0.0
@@ -173,7 +178,10 @@ def clearly_holds(model, data, eq_id: int, frame: GraspFrame, object_body: int, 
     t = data.xmat[tool_body].tolist()
     c0, c1, c2 = frame.closing_axis_local.tolist()
     ax, ay, az = t[0] * c0 + t[1] * c1 + t[2] * c2, t[3] * c0 + t[4] * c1 + t[5] * c2, t[6] * c0 + t[7] * c1 + t[8] * c2
-    fx, fy, fz = _weld_force_floats(data, eq_id)
+    weld = _weld_force_floats(data, eq_id)
+    if weld is None:
+        return False
+    fx, fy, fz = weld
     scale = abs(fx) + abs(fy) + abs(fz)
     contact, ncon = data.contact, data.ncon
     frames, geoms1 = contact.frame[:ncon].tolist(), contact.geom[:ncon, 0].tolist()  # slices: cheaper than picking rows
