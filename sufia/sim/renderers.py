@@ -41,7 +41,9 @@ def acquire(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
             return renderer
         except Exception:  # noqa: BLE001 - a renderer that cannot be rebound is replaced, never reused
             renderer.close()
-    return mujoco.Renderer(model, height, width)
+    renderer = mujoco.Renderer(model, height, width)
+    renderer._sufia_context_key = _context_key(model)  # what its MjrContext was made from (see _rebind)
+    return renderer
 
 
 def release(renderer: mujoco.Renderer) -> None:
@@ -71,7 +73,7 @@ def _rebind(renderer: mujoco.Renderer, model: mujoco.MjModel) -> None:
     previous, renderer._model = renderer._model, model
     if not (_scene_free_of_model_buffers(previous) and _scene_free_of_model_buffers(model)):
         renderer._scene = mujoco.MjvScene(model=model, maxgeom=_MAX_GEOM)
-    key, previous_key = _context_key(model), getattr(renderer, "_sufia_context_key", None) or _context_key(previous)
+    key, previous_key = _context_key(model), getattr(renderer, "_sufia_context_key", None)
     if key is None or key != previous_key:
         renderer._mjr_context.free()
         renderer._mjr_context = mujoco.MjrContext(model, _FONT_SCALE)
