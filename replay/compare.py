@@ -8,18 +8,24 @@ The first difference found is the divergence reported.
 A sensor record kept as its recorded messages (recording.LazyRecord) is first compared as bytes:
 the replayed record encoded as the recorder encodes it, on the recording's clock. Equal bytes hold
 equal values, so only records whose bytes differ are decoded and compared field by field, which
-finds the field that differs (or that only host-dependent bytes did).
+finds the field that differs (or that only host-dependent bytes did). A frame's CameraMeta (JSON)
+holds its wall time: it counts as the same where its text is the same but for the host-dependent
+fields, as comparable() leaves them out. The arm states and object poses of a recording read by
+columns (recording.RecordedColumns) are compared with the column entries, without a LazyRecord each.
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from sufia.records import ArmState, FrameRecord, ObjectPoses, sim_time_ns
-from sufia.replay.recording import LazyRecord, decoded
+from sufia.records.names import JSON
+from sufia.replay.recording import LazyRecord, RecordedColumns, Recording, decoded
 from sufia.store.codecs import encode_messages, record_sim_time
 
 # Host-dependent fields: never part of the trial's behaviour.
@@ -29,6 +35,8 @@ IGNORED_FIELDS = frozenset({"wall_time_s", "latency_s", "duration_s", "attempts"
 
 def stream_of(record: Any) -> str:
     """The stream a record is compared in: its kind (per arm for arm states)."""
+    if type(record) is ObjectPoses:  # the state-rate records first, without isinstance's ABC checks
+        return ObjectPoses.kind
     if isinstance(record, ArmState):
         return f"{record.kind}/{record.arm}"
     return str(record.kind)
@@ -116,56 +124,70 @@ def first_field_difference(recorded: dict[str, Any], replayed: dict[str, Any], p
 class ReplayComparator:
     """A RecordSink that checks each emitted record against the recording."""
 
-    def __init__(self, recorded_records: list[Any]):
-        """``recorded_records``: in emission order, decoded or as recording.LazyRecord."""
-        self._recorded: dict[str, list[Any]] = {}
-        for record in recorded_records:
+    def __init__(self, recorded: Recording | list[Any]):
+        """``recorded``: a recording, or its records in emission order (decoded or as recording.LazyRecord)."""
+        records = [r for _, r in recorded.ordered] if isinstance(recorded, Recording) else recorded
+        self._recorded: dict[str, Sequence[Any]] = {}
+        for record in records:
             if isinstance(record, LazyRecord):
-                self._recorded.setdefault(record.stream, []).append(record)
+                self._recorded.setdefault(record.stream, []).append(record)  # type: ignore[attr-defined]
                 continue
             if getattr(record, "kind", None) == "trial":
                 continue
-            self._recorded.setdefault(stream_of(record), []).append(record)
+            self._recorded.setdefault(stream_of(record), []).append(record)  # type: ignore[attr-defined]
+        if isinstance(recorded, Recording):
+            assert not self._recorded.keys() & recorded.columns.keys()
+            self._recorded.update(recorded.columns)
         self._seen: dict[str, int] = {}
         self.divergence: Divergence | None = None
         self.compared = 0
         # Whether the replay started from the recorded initial state, whatever happened later.
         self.first_checkpoint_identical: bool | None = None
+        self._next_event_time = self._event_time(0)
 
     def emit(self, record: Any) -> None:
         stream = stream_of(record)
         index = self._seen.get(stream, 0)
         self._seen[stream] = index + 1
         if stream == "sim_checkpoint" and index == 0:
-            recorded = self._recorded.get(stream, [])
-            self.first_checkpoint_identical = bool(recorded) and recorded[0].state.tobytes() == record.state.tobytes()
+            checkpoints = self._recorded.get(stream, ())
+            self.first_checkpoint_identical = bool(checkpoints) and checkpoints[0].state.tobytes() == record.state.tobytes()
+        elif stream == "event":
+            self._next_event_time = self._event_time(index + 1)
         if self.divergence is not None:
             return
         self.compared += 1
         sim_time = getattr(record, "sim_time_s", None)
-        if sim_time is not None and self._missed_event(sim_time):
+        if sim_time is not None and self._next_event_time is not None and self._next_event_time < sim_time:
+            self._missed_event()
             return
-        recorded_stream = self._recorded.get(stream, [])
+        recorded_stream = self._recorded.get(stream, ())
         if index >= len(recorded_stream):
             self.divergence = Divergence(stream, index, "<record>", "<absent>", "present", sim_time)
             return
-        recorded = recorded_stream[index]
-        if isinstance(recorded, LazyRecord) and encodes_as(record, recorded):
-            return
+        if type(recorded_stream) is RecordedColumns:
+            if encodes_as_part(record, recorded_stream, index):
+                return
+            recorded = recorded_stream[index]
+        else:
+            recorded = recorded_stream[index]
+            if isinstance(recorded, LazyRecord) and encodes_as(record, recorded):
+                return
         found = first_field_difference(comparable(decoded(recorded)), comparable(record))
         if found:
             self.divergence = Divergence(stream, index, found[0], found[1], found[2], sim_time)
 
-    def _missed_event(self, sim_time: float) -> bool:
-        """A recorded event (a grasp, a release...) earlier than ``sim_time`` that the replay never
-        emitted: the replay has passed the moment it happened, so that is where it diverged."""
-        events = self._recorded.get("event", [])
+    def _event_time(self, seen: int) -> float | None:
+        """The sim time of recorded event ``seen`` (the next one the replay should emit), if it has one."""
+        events = self._recorded.get("event", ())
+        return events[seen].sim_time_s if seen < len(events) else None
+
+    def _missed_event(self) -> None:
+        """A recorded event (a grasp, a release...) earlier than the record being compared, that the replay
+        never emitted: the replay has passed the moment it happened, so that is where it diverged."""
         seen = self._seen.get("event", 0)
-        if seen >= len(events) or events[seen].sim_time_s is None or not events[seen].sim_time_s < sim_time:
-            return False
-        missed = events[seen]
+        missed = self._recorded["event"][seen]
         self.divergence = Divergence("event", seen, "<record>", f"{missed.event}: {missed.message}", "<absent>", missed.sim_time_s)
-        return True
 
     def note_llm_divergence(self, divergence) -> None:
         """The recorded model found the conversation disagreeing with the recording (a changed
@@ -189,18 +211,54 @@ class ReplayComparator:
 
 def encodes_as(record: Any, recorded: LazyRecord) -> bool:
     """Whether ``record``, encoded as the recorder encodes it at the recording's clock, is the recorded
-    messages byte for byte, log times included: then every value comparable() holds is the same."""
+    messages byte for byte, log times included: then every value comparable() holds is the same (a frame's
+    CameraMeta may differ in its host-dependent fields, as comparable() leaves them out)."""
+    return _encodes_as(record, recorded.epoch_ns, [(m.record_kind, m.log_time_ns, m.data) for m in recorded.messages])
+
+
+def encodes_as_part(record: Any, recorded: RecordedColumns, index: int) -> bool:
+    """encodes_as for record ``index`` of a recorded state-rate stream (arm states, object poses: CDR only)."""
     try:
         log_time = recorded.epoch_ns + sim_time_ns(record_sim_time(record))
         messages = encode_messages(record, log_time)
     except Exception:  # noqa: BLE001 - not encodable: the field comparison says what differs
         return False
-    if len(messages) != len(recorded.messages):
+    if len(messages) != len(recorded.keys):
         return False
-    for (spec, data), message in zip(messages, recorded.messages):
-        if spec.record != message.record_kind or message.log_time_ns != log_time or data != message.data:
+    for (spec, data), key, part in zip(messages, recorded.keys, recorded.parts):
+        _, recorded_log_time, recorded_data = part[index]
+        if spec.record != key or recorded_log_time != log_time or data != recorded_data:
+            return False
+    return True
+
+
+def _encodes_as(record: Any, epoch_ns: int, recorded: list[tuple[str | None, int, bytes]]) -> bool:
+    try:
+        log_time = epoch_ns + sim_time_ns(record_sim_time(record))
+        messages = encode_messages(record, log_time)
+    except Exception:  # noqa: BLE001 - not encodable: the field comparison says what differs
+        return False
+    if len(messages) != len(recorded):
+        return False
+    for (spec, data), (key, recorded_log_time, recorded_data) in zip(messages, recorded):
+        if spec.record != key or recorded_log_time != log_time:
+            return False
+        if data != recorded_data and not (spec.message_encoding == JSON and _same_json_but_host(data, recorded_data)):
             return False
     return not isinstance(record, FrameRecord) or _meta_holds_frame(record)
+
+
+def _same_json_but_host(replayed: bytes, recorded: bytes) -> bool:
+    """Whether two JSON messages (a frame's CameraMeta) hold the same text but for host-dependent fields
+    (its wall_time_s): numbers are compared as their text, which for floats is bit for bit."""
+    def without_host(data: bytes) -> Any:
+        fields = json.loads(data, parse_float=str, parse_int=str, parse_constant=str)
+        return {k: v for k, v in fields.items() if k not in IGNORED_FIELDS} if isinstance(fields, dict) else fields
+
+    try:
+        return bool(without_host(replayed) == without_host(recorded))
+    except ValueError:
+        return False
 
 
 def _meta_holds_frame(record: FrameRecord) -> bool:

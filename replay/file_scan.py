@@ -7,13 +7,18 @@ inside each chunk (nearly all of a trial's records) are cut out with struct; the
 record classes parse the few others (chunk headers, schemas, channels, attachments, metadata,
 footer). CRCs are checked as StreamReader(validate_crcs=True) checks them: each chunk's and the
 data section's. Anything unexpected raises: the caller then reads the file with the store's reader.
+
+scan_columns keeps the messages of the channels it is asked for (the state-rate ones) apart, as
+(position, log time, data) per channel, without a RawMessage each; the schema and channel records
+each chunk repeats are parsed once.
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 
@@ -36,47 +41,78 @@ class ScanError(ValueError):
     """The file is not laid out as this scanner expects (the store's reader says what is wrong)."""
 
 
+Item = RawMessage | Attachment | Metadata | Footer
+Column = list[tuple[int, int, bytes]]
+"""A columnar channel's messages: (position in the file's message order, log time, data)."""
+
+
+@dataclass
+class ScannedFile:
+    """A trial file's items in file order (``items``: each with its position, the number of messages
+    before it), but for the messages of the channels asked for as columns (``columns``: by channel)."""
+
+    items: list[tuple[int, Item]] = field(default_factory=list)
+    columns: dict[int, Column] = field(default_factory=dict)
+    channels: dict[int, tuple[str, str, str, str | None]] = field(default_factory=dict)
+    """Each channel's topic, schema name, message encoding and canonical record key."""
+
+
 class _Channels:
     """What iter_raw knows of each channel: topic, schema name, message encoding, canonical record key."""
 
-    def __init__(self, viewer: bool) -> None:
+    def __init__(self, viewer: bool, columnar: Callable[[str], bool] | None, scanned: ScannedFile) -> None:
         self.viewer = viewer
+        self.columnar = columnar
         self.schemas: dict[int, str] = {}
-        self.channels: dict[int, tuple[str, str, str, str | None]] = {}
+        self.channels = scanned.channels
+        self.columns = scanned.columns
         self.left_out: set[int] = set()
+        self.seen: set[tuple[int, bytes]] = set()
+        self.decompressor = zstandard.ZstdDecompressor()
 
     def add(self, opcode: int, body: memoryview) -> None:
+        record = (opcode, bytes(body))
+        if record in self.seen:  # each chunk repeats the schemas and channels its messages use
+            return
+        self.seen.add(record)
         if opcode == Opcode.SCHEMA:
             schema = Schema.read(_stream(body))
             self.schemas[schema.id] = schema.name
         else:
             channel = Channel.read(_stream(body))
             key = channel.metadata.get(RECORD_KEY)
+            canonical = canonical_record_key(key) if key else None
             self.channels[channel.id] = (channel.topic, self.schemas.get(channel.schema_id, ""),
-                                         channel.message_encoding, canonical_record_key(key) if key else None)
+                                         channel.message_encoding, canonical)
             if not self.viewer and key and key.startswith(VIEWER_PREFIX):
                 self.left_out.add(channel.id)
-
-    def message(self, data: bytes, start: int, end: int) -> RawMessage | None:
-        channel_id, _sequence, log_time, _publish = _MESSAGE_HEAD.unpack_from(data, start)
-        if channel_id in self.left_out:
-            return None
-        topic, msgtype, encoding, key = self.channels[channel_id]
-        return RawMessage(topic, msgtype, encoding, key, log_time, data[start + _MESSAGE_HEAD.size:end])
+            elif canonical is not None and self.columnar is not None and self.columnar(canonical):
+                self.columns.setdefault(channel.id, [])  # a chunk may repeat the channel record
 
 
 def _stream(body: memoryview) -> ReadDataStream:
     return ReadDataStream(BytesIO(body))
 
 
-def scan(path: Path, viewer: bool = True) -> Iterator[RawMessage | Attachment | Metadata | Footer]:
+def scan(path: Path, viewer: bool = True) -> Iterator[Item]:
     """Messages, attachments, metadata and the footer, in file order. ``viewer=False`` leaves out the
     messages of the viewer channels (store/viewer.py: derived for viewers, never read back)."""
+    for _position, item in scan_columns(path, viewer).items:
+        yield item
+
+
+def scan_columns(path: Path, viewer: bool = True, columnar: Callable[[str], bool] | None = None) -> ScannedFile:
+    """The file as scan() reads it, the messages of each channel whose canonical record key ``columnar``
+    accepts kept apart, in columns (the state-rate channels: most of a file's messages, each cut out
+    here and nothing more)."""
     data = Path(path).read_bytes()
     if data[:len(MAGIC)] != MAGIC:
         raise ScanError("no MCAP magic")
     view = memoryview(data)
-    known = _Channels(viewer)
+    scanned = ScannedFile()
+    known = _Channels(viewer, columnar, scanned)
+    items = scanned.items
+    position = 0  # messages so far
     offset = len(MAGIC)
     while True:
         opcode, length = _RECORD_HEAD.unpack_from(data, offset)
@@ -85,17 +121,15 @@ def scan(path: Path, viewer: bool = True) -> Iterator[RawMessage | Attachment | 
             raise ScanError(f"record at byte {offset} runs past the end of the file")
         body = view[start:end]
         if opcode == Opcode.CHUNK:
-            yield from _chunk_messages(Chunk.read(_stream(body)), known)
+            position = _chunk_messages(Chunk.read(_stream(body)), known, items, position)
         elif opcode == Opcode.MESSAGE:
-            message = known.message(data, start, end)
-            if message is not None:
-                yield message
+            position = _messages(data, start, end, known, items, position)
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             known.add(opcode, body)
         elif opcode == Opcode.ATTACHMENT:
-            yield Attachment.read(_stream(body))
+            items.append((position, Attachment.read(_stream(body))))
         elif opcode == Opcode.METADATA:
-            yield Metadata.read(_stream(body))
+            items.append((position, Metadata.read(_stream(body))))
         elif opcode == Opcode.DATA_END:
             data_end = DataEnd.read(_stream(body))
             if data_end.data_section_crc != 0 and data_end.data_section_crc != zlib.crc32(view[:offset]):
@@ -103,14 +137,14 @@ def scan(path: Path, viewer: bool = True) -> Iterator[RawMessage | Attachment | 
         elif opcode == Opcode.FOOTER:
             if data[end:end + len(MAGIC)] != MAGIC:
                 raise ScanError("no MCAP magic after the footer")
-            yield Footer.read(_stream(body))
-            return
+            items.append((position, Footer.read(_stream(body))))
+            return scanned
         offset = end
 
 
-def _chunk_messages(chunk: Chunk, known: _Channels) -> Iterator[RawMessage]:
+def _chunk_messages(chunk: Chunk, known: _Channels, items: list[tuple[int, Item]], position: int) -> int:
     if chunk.compression == "zstd":
-        records = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        records = known.decompressor.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
     elif chunk.compression == "":
         records = bytes(chunk.data)
     else:
@@ -125,9 +159,20 @@ def _chunk_messages(chunk: Chunk, known: _Channels) -> Iterator[RawMessage]:
         if end > size:
             raise ScanError("chunk record runs past the chunk")
         if opcode == Opcode.MESSAGE:
-            message = known.message(records, start, end)
-            if message is not None:
-                yield message
+            position = _messages(records, start, end, known, items, position)
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             known.add(opcode, view[start:end])
         offset = end
+    return position
+
+
+def _messages(data: bytes, start: int, end: int, known: _Channels, items: list[tuple[int, Item]], position: int) -> int:
+    """One message record: into its column, or the items (unless left out); the next position."""
+    channel_id, _sequence, log_time, _publish = _MESSAGE_HEAD.unpack_from(data, start)
+    column = known.columns.get(channel_id)
+    if column is not None:
+        column.append((position, log_time, data[start + _MESSAGE_HEAD.size:end]))
+    elif channel_id not in known.left_out:
+        topic, msgtype, encoding, key = known.channels[channel_id]
+        items.append((position, RawMessage(topic, msgtype, encoding, key, log_time, data[start + _MESSAGE_HEAD.size:end])))
+    return position + 1

@@ -7,12 +7,19 @@ trial file costs, and an identical replay needs none of it: a replayed sensor re
 encoding is byte for byte the recorded messages (compare.py) holds the same values. Files this
 fast path does not read as it expects (cut short, damaged, from another trial) are read by the
 store's reader instead, which decodes everything and says what is wrong, as it always did.
+
+The state-rate streams (each arm's states, the object poses: most of a file's messages) are cut out
+of the chunks into one column per channel (file_scan.scan_columns) and grouped into records by
+index, checked to be in the order the recorder writes them; the other messages are grouped one by
+one, as RecordAssembler.feed groups them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from functools import cached_property
+from operator import itemgetter
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -20,13 +27,15 @@ from mcap.records import Attachment, Footer, Metadata
 
 from sufia.records import FORMAT_VERSION, Kind, Topic, TrialHeader
 from sufia.records.names import record_key_kind
-from sufia.replay.file_scan import scan
+from sufia.replay.file_scan import Column, ScannedFile, scan, scan_columns
 from sufia.store.codecs import RecordAssembler
 from sufia.store.reader import INTEGRITY_METADATA, RawMessage
 from sufia.store.ros_channels import CLOCK_METADATA, read_epoch
 
 R = TypeVar("R")
 _FRAME_PARTS = frozenset({"color", "depth", "segmentation", "camera_info"})
+_ARM_PARTS = ("js", "cp", "jaw")  # an ArmState's messages, in the order they are written
+_STATE_RATE_KINDS = frozenset({Kind.ARM_STATE, Kind.OBJECT_POSES})
 
 
 @dataclass
@@ -53,18 +62,56 @@ def decoded(entry: Any) -> Any:
 
 
 @dataclass
+class RecordedColumns(Sequence[LazyRecord]):
+    """A state-rate stream (an arm's states, or the object poses) as its messages, one column per part of
+    its records: record i is message i of each column. Item i is that record as a LazyRecord."""
+
+    stream: str
+    keys: tuple[str, ...]
+    """Each part's record key, in the order a record's messages are written."""
+    channels: tuple[tuple[str, str, str], ...]
+    """Each part's topic, schema name and message encoding."""
+    parts: tuple[Column, ...]
+    epoch_ns: int
+
+    def __len__(self) -> int:
+        return len(self.parts[0])
+
+    def __getitem__(self, index: int) -> LazyRecord:  # type: ignore[override]  # no slices
+        return LazyRecord(self.stream, tuple(
+            RawMessage(topic, msgtype, encoding, key, part[index][1], part[index][2])
+            for (topic, msgtype, encoding), key, part in zip(self.channels, self.keys, self.parts)), self.epoch_ns)
+
+    def positions(self) -> list[int]:
+        """Where each record is in the file's message order (at its last message, where the reader completes it)."""
+        return [position for position, _, _ in self.parts[-1]]
+
+
+@dataclass
 class Recording:
     """What an exact or counterfactual replay needs of a trial file."""
 
     header: TrialHeader
     attachments: dict[str, bytes]
-    records: list[Any]
-    """Every record in file (= emission) order: JSON records decoded, sensor records as LazyRecord
-    (decoded ones where the file was read by the store's reader)."""
+    ordered: list[tuple[int, Any]]
+    """The records not in ``columns``, in file (= emission) order, each with its position in the file's
+    messages: JSON records decoded, camera frames as LazyRecord (decoded ones where the file was read by
+    the store's reader, which leaves ``columns`` empty)."""
+    columns: dict[str, RecordedColumns] = field(default_factory=dict)
+    """The state-rate streams, by stream name (compare.stream_of)."""
+
+    @cached_property
+    def records(self) -> list[Any]:
+        """Every record in file (= emission) order, those of ``columns`` as LazyRecord."""
+        entries = list(self.ordered)
+        for column in self.columns.values():
+            entries.extend(zip(column.positions(), column))
+        entries.sort(key=itemgetter(0))
+        return [record for _, record in entries]
 
     def records_of(self, cls: type[R]) -> list[R]:
         """The decoded records of one type (a JSON record type), in emission order."""
-        return [r for r in self.records if isinstance(r, cls)]
+        return [r for _, r in self.ordered if isinstance(r, cls)]
 
 
 def read_recording(store, trial_id: str) -> Recording:
@@ -76,20 +123,37 @@ def read_recording(store, trial_id: str) -> Recording:
         recording = None
     if recording is None or recording.header.trial_id != trial_id:
         trial = store.read_trial(trial_id)
-        return Recording(trial.header, trial.attachments, list(trial.records))
+        return Recording(trial.header, trial.attachments, list(enumerate(trial.records)))
     return recording
 
 
 def read_complete_file(path: Path) -> Recording | None:
-    """One pass over the file; None where it is not a complete trial file this reader expects."""
+    """One pass over the file; None where it is not a complete trial file this reader expects.
+
+    The state-rate channels' messages are cut out into columns and grouped into records by index;
+    where their order is not the one the recorder writes (each arm's parts in turn, after the clock),
+    the file is read again message by message, as RecordAssembler.feed groups them."""
+    scanned = scan_columns(path, viewer=False, columnar=lambda key: record_key_kind(key) in _STATE_RATE_KINDS)
+    recording = _read_items(scanned.items)
+    if recording is None or not scanned.columns:
+        return recording
+    columns = _columns(scanned, recording)
+    if columns is None:
+        return _read_items(list(enumerate(scan(path, viewer=False))))
+    recording.columns = columns
+    return recording
+
+
+def _read_items(items: list[tuple[int, Any]]) -> Recording | None:
+    """The recording of a file's items (each with its position), or None where they are not a complete file."""
     json_decoder = RecordAssembler()  # fed JSON messages only, so it never holds parts of a record
     header: TrialHeader | None = None
     attachments: dict[str, bytes] = {}
-    records: list[Any] = []
+    ordered: list[tuple[int, Any]] = []
     arm_parts: dict[str, dict[str, RawMessage]] = {}
     frame_parts: dict[str, RawMessage] = {}
     sealed = footer = False
-    for item in scan(path, viewer=False):
+    for position, item in items:
         if isinstance(item, Attachment):
             attachments[item.name] = bytes(item.data)
         elif isinstance(item, Metadata):
@@ -104,44 +168,105 @@ def read_complete_file(path: Path) -> Recording | None:
             header = TrialHeader.model_validate_json(item.data)
             if header.version > FORMAT_VERSION:
                 return None
-            records.append(header)
+            ordered.append((position, header))
         else:
-            _add(item, records, json_decoder, arm_parts, frame_parts)
+            record = _add(item, json_decoder, arm_parts, frame_parts)
+            if record is not None:
+                ordered.append((position, record))
     if header is None or not (sealed and footer):  # cut short or unsealed: the store's reader says how
         return None
-    return Recording(header, attachments, records)
+    return Recording(header, attachments, ordered)
 
 
-def _add(message: RawMessage, records: list[Any], json_decoder: RecordAssembler,
-         arm_parts: dict[str, dict[str, RawMessage]], frame_parts: dict[str, RawMessage]) -> None:
-    """One message into ``records``, grouped into records as RecordAssembler.feed groups them."""
+def _columns(scanned: ScannedFile, recording: Recording) -> dict[str, RecordedColumns] | None:
+    """The state-rate streams of ``scanned``; None where grouping its columns by index would not give the
+    records the reader gives message by message."""
+    by_key: dict[str, int] = {}
+    for channel_id in scanned.columns:
+        key = scanned.channels[channel_id][3]
+        assert key is not None
+        if key in by_key:  # two channels of one record part: their messages interleave
+            return None
+        by_key[key] = channel_id
+    clocks = [position for position, item in scanned.items if isinstance(item, Metadata) and item.name == CLOCK_METADATA]
+    if len(clocks) > 1:
+        return None
+    header_position = recording.ordered[0][0]  # the reader takes the first message for the header
+    first = min((column[0][0] for column in scanned.columns.values() if column), default=None)
+    if first is not None and (first < header_position or (clocks and first < clocks[0])):
+        return None
+    epoch_ns = read_epoch(dict(clock.metadata)) if (clock := _clock(scanned)) is not None else 0
+
+    def stream(name: str, keys: tuple[str, ...]) -> RecordedColumns:
+        ids = [by_key[key] for key in keys]
+        return RecordedColumns(name, keys, tuple(scanned.channels[i][:3] for i in ids),
+                               tuple(scanned.columns[i] for i in ids), epoch_ns)
+
+    columns: dict[str, RecordedColumns] = {}
+    arms: dict[str, set[str]] = {}
+    for key in by_key:
+        if record_key_kind(key) == Kind.OBJECT_POSES:
+            if key != Kind.OBJECT_POSES:
+                return None
+            columns[Kind.OBJECT_POSES] = stream(Kind.OBJECT_POSES, (key,))
+        else:
+            _, part, arm = key.split(":", 2)
+            arms.setdefault(arm, set()).add(part)
+    for arm, parts in arms.items():
+        if parts != set(_ARM_PARTS):
+            return None
+        column = stream(f"{Kind.ARM_STATE}/{arm}", tuple(f"{Kind.ARM_STATE}:{part}:{arm}" for part in _ARM_PARTS))
+        if not _in_turn(column.parts):
+            return None
+        columns[column.stream] = column
+    return columns
+
+
+def _clock(scanned: ScannedFile) -> Metadata | None:
+    return next((item for _, item in scanned.items if isinstance(item, Metadata) and item.name == CLOCK_METADATA), None)
+
+
+def _in_turn(parts: tuple[Column, ...]) -> bool:
+    """Whether the columns' messages come in turn (part 0, 1, 2 of record 0, then of record 1, ...)."""
+    if len({len(part) for part in parts}) != 1:
+        return False
+    previous = -1
+    for messages in zip(*parts):
+        for position, _, _ in messages:
+            if position <= previous:
+                return False
+            previous = position
+    return True
+
+
+def _add(message: RawMessage, json_decoder: RecordAssembler, arm_parts: dict[str, dict[str, RawMessage]],
+         frame_parts: dict[str, RawMessage]) -> Any:
+    """The record that ``message`` completes (None while one is partial), grouped as RecordAssembler.feed groups them."""
     key = message.record_kind
     kind = record_key_kind(key) if key else None
     epoch = json_decoder.epoch_ns
     if kind == Kind.OBJECT_POSES:
-        records.append(LazyRecord(Kind.OBJECT_POSES, (message,), epoch))
-    elif kind == Kind.ARM_STATE:
+        return LazyRecord(Kind.OBJECT_POSES, (message,), epoch)
+    if kind == Kind.ARM_STATE:
         assert key is not None
         _, part, arm = key.split(":", 2)
         parts = arm_parts.setdefault(arm, {})
         parts[part] = message
         if part == "jaw" and {"js", "cp"} <= parts.keys():
             del arm_parts[arm]
-            records.append(LazyRecord(f"{Kind.ARM_STATE}/{arm}", (parts["js"], parts["cp"], parts["jaw"]), epoch))
-    elif kind == Kind.CAMERA_FRAME:
+            return LazyRecord(f"{Kind.ARM_STATE}/{arm}", (parts["js"], parts["cp"], parts["jaw"]), epoch)
+        return None
+    if kind == Kind.CAMERA_FRAME:
         assert key is not None
         frame_parts[key.split(":", 1)[1]] = message
-    elif kind == Kind.CAMERA_META and frame_parts:
+        return None
+    if kind == Kind.CAMERA_META and frame_parts:
         parts = dict(frame_parts)
         frame_parts.clear()
         if parts.keys() >= _FRAME_PARTS:
-            records.append(LazyRecord(Kind.CAMERA_FRAME, (*parts.values(), message), epoch))
-        else:  # as the assembler does: a meta without all its images is a CameraMeta record
-            records.append(_decode(json_decoder, message))
-    else:
-        record = _decode(json_decoder, message)
-        if record is not None:
-            records.append(record)
+            return LazyRecord(Kind.CAMERA_FRAME, (*parts.values(), message), epoch)
+        return _decode(json_decoder, message)  # as the assembler does: a meta without all its images is a CameraMeta record
+    return _decode(json_decoder, message)
 
 
 def _decode(decoder: RecordAssembler, m: RawMessage) -> Any:

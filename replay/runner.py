@@ -166,7 +166,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
                sweep=None) -> ReplayReport:
     from sufia.runner import TrialSpec, run_trial
 
-    header, records, trial_id = trial.header, trial.records, summary.id
+    header, trial_id = trial.header, summary.id
     exact = (model in (None, "recorded")) and prompt_path is None and perception is None
     changes: dict[str, Any] = {}
     if model not in (None, "recorded"):
@@ -186,7 +186,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     comparator: ReplayComparator | _InitialStateProbe
     if exact:
         template = _recorded_template(trial, header)
-        comparator = ReplayComparator(records)
+        comparator = ReplayComparator(trial)
         backend = RecordedModel(
             header.model,
             trial.records_of(LLMRequest),
@@ -226,7 +226,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         sweep=sweep,
     )
     if not exact:
-        comparator = _InitialStateProbe(records)
+        comparator = _InitialStateProbe(trial.records_of(SimCheckpoint))
     scene_backend = None
     recorded_scene = header.config.get("scene_context")
     if recorded_scene is not None:
@@ -283,8 +283,8 @@ def _recorded_template(trial, header):
 class _InitialStateProbe:
     """Counterfactual replays only promise the same start: compare the first checkpoint."""
 
-    def __init__(self, records):
-        self.recorded = next((r for r in records if isinstance(r, SimCheckpoint)), None)
+    def __init__(self, checkpoints: list[SimCheckpoint]):
+        self.recorded = checkpoints[0] if checkpoints else None
         self.identical: bool | None = None
 
     def emit(self, record) -> None:

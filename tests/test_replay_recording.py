@@ -12,10 +12,17 @@ from pathlib import Path
 import pytest
 from trial_helpers import open_store, rewrite_trial
 
-from sufia.records import ArmState, ObjectPoses
-from sufia.replay.compare import comparable, first_field_difference
+from sufia.records import ArmState, FrameRecord, ObjectPoses
+from sufia.replay.compare import ReplayComparator, comparable, encodes_as, first_field_difference
 from sufia.replay.file_scan import scan
-from sufia.replay.recording import LazyRecord, decoded, read_complete_file, read_recording
+from sufia.replay.recording import (
+    LazyRecord,
+    _in_turn,
+    _read_items,
+    decoded,
+    read_complete_file,
+    read_recording,
+)
 from sufia.replay.runner import replay_trial
 from sufia.runner import TrialSpec, run_trial
 from sufia.store.errors import CorruptTrialFile
@@ -48,6 +55,7 @@ def _as_tuple(item):
 def test_the_recording_holds_what_the_store_reader_reads(recorded):
     store, trial_id = recorded
     recording = read_recording(store, trial_id)
+    assert set(recording.columns) == {"arm_state/PSM1", "arm_state/PSM2", "object_poses"}
     lazy = [r for r in recording.records if isinstance(r, LazyRecord)]
     assert len(lazy) > 1000  # the sensor records were kept as bytes, not decoded
     full = store.read_trial(trial_id)
@@ -63,6 +71,54 @@ def test_files_of_0_1_0_read_as_the_store_reader_reads_them(path):
     assert recording is not None and recording.header == full.header
     assert len(recording.records) == len(full.records)
     assert all(_same(decoded(a), b) for a, b in zip(recording.records, full.records))
+
+
+def _messages_of(entry):
+    return entry.stream, [dataclasses.astuple(m) for m in entry.messages]
+
+
+@pytest.mark.parametrize("path", [*LEGACY_FILES, None], ids=lambda p: p.stem if p else "fresh")
+def test_state_rate_columns_group_the_records_as_reading_message_by_message_does(path, recorded):
+    """Arm states and object poses are cut out into one column per part and grouped by index: the same
+    records, in the same place in the file's order, as grouping the file's messages one by one."""
+    if path is None:
+        store, trial_id = recorded
+        path = store.trial_file(trial_id)
+    by_columns = read_complete_file(path)
+    one_by_one = _read_items(list(enumerate(scan(path, viewer=False))))
+    assert by_columns is not None and one_by_one is not None and by_columns.columns and not one_by_one.columns
+    assert len(by_columns.records) == len(one_by_one.records)
+    for a, b in zip(by_columns.records, one_by_one.records):
+        if isinstance(b, LazyRecord):
+            assert isinstance(a, LazyRecord) and _messages_of(a) == _messages_of(b)
+        else:
+            assert a == b
+
+
+def test_columns_out_of_turn_are_not_grouped_by_index():
+    js, cp, jaw = [(0, 0, b"")], [(1, 0, b"")], [(2, 0, b"")]
+    assert _in_turn((js, cp, jaw))
+    assert not _in_turn((cp, js, jaw))  # a record's parts out of order
+    assert not _in_turn((js + [(3, 0, b"")], cp, jaw))  # a part without the others
+    assert not _in_turn(([(0, 0, b""), (4, 0, b"")], [(1, 0, b""), (3, 0, b"")], [(2, 0, b""), (5, 0, b"")]))
+
+
+def test_a_frame_is_compared_as_bytes_whatever_its_wall_time(recorded):
+    """A replayed frame's CameraMeta holds the replay's own wall time: the frame still compares as its
+    recorded bytes, undecoded; any other field of it that differs is found field by field."""
+    store, trial_id = recorded
+    recording = read_recording(store, trial_id)
+    lazy = next(r for r in recording.records if isinstance(r, LazyRecord) and r.stream == "camera_frame")
+    frame = read_recording(store, trial_id).records[recording.records.index(lazy)].record
+    assert isinstance(frame, FrameRecord)
+    later = dataclasses.replace(frame, meta=frame.meta.model_copy(update={"wall_time_s": frame.meta.wall_time_s + 1.5}))
+    assert encodes_as(later, lazy) and "record" not in vars(lazy)  # not decoded
+    other_query = dataclasses.replace(later, meta=later.meta.model_copy(update={"query": "tissue"}))
+    assert not encodes_as(other_query, lazy)
+    comparator = ReplayComparator([lazy])
+    comparator.emit(other_query)
+    d = comparator.divergence
+    assert d is not None and (d.stream, d.index, d.field, d.replayed) == ("camera_frame", 0, "query", "tissue")
 
 
 @pytest.mark.parametrize("path", LEGACY_FILES[:2], ids=lambda p: p.stem)
