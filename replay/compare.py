@@ -162,12 +162,13 @@ class ReplayComparator:
             self._missed_event()
             return
         recorded_stream = self._recorded.get(stream, ())
+        if (type(recorded_stream) is RecordedColumns and index < recorded_stream.size
+                and encodes_as_part(record, recorded_stream, index)):
+            return  # the state-rate records, nearly all of a trial's
         if index >= len(recorded_stream):
             self.divergence = Divergence(stream, index, "<record>", "<absent>", "present", sim_time)
             return
         if type(recorded_stream) is RecordedColumns:
-            if encodes_as_part(record, recorded_stream, index):
-                return
             recorded = recorded_stream[index]
         else:
             recorded = recorded_stream[index]

@@ -84,10 +84,10 @@ class _Channels:
             canonical = canonical_record_key(key) if key else None
             self.channels[channel.id] = (channel.topic, self.schemas.get(channel.schema_id, ""),
                                          channel.message_encoding, canonical)
-            if not self.viewer and key and key.startswith(VIEWER_PREFIX):
-                self.left_out.add(channel.id)
-            elif canonical is not None and self.columnar is not None and self.columnar(canonical):
+            if canonical is not None and self.columnar is not None and self.columnar(canonical):
                 self.columns.setdefault(channel.id, [])  # a chunk may repeat the channel record
+            elif not self.viewer and key and key.startswith(VIEWER_PREFIX):
+                self.left_out.add(channel.id)
 
 
 def _stream(body: memoryview) -> ReadDataStream:
@@ -104,7 +104,7 @@ def scan(path: Path, viewer: bool = True) -> Iterator[Item]:
 def scan_columns(path: Path, viewer: bool = True, columnar: Callable[[str], bool] | None = None) -> ScannedFile:
     """The file as scan() reads it, the messages of each channel whose canonical record key ``columnar``
     accepts kept apart, in columns (the state-rate channels: most of a file's messages, each cut out
-    here and nothing more)."""
+    here and nothing more; a viewer channel too, if asked for, even with ``viewer=False``)."""
     data = Path(path).read_bytes()
     if data[:len(MAGIC)] != MAGIC:
         raise ScanError("no MCAP magic")
@@ -153,13 +153,24 @@ def _chunk_messages(chunk: Chunk, known: _Channels, items: list[tuple[int, Item]
         raise CRCValidationError(chunk.uncompressed_crc, zlib.crc32(records), chunk)
     view = memoryview(records)
     offset, size = 0, len(records)
+    # The loop over a file's messages: _messages inlined, names bound locally.
+    read_record, read_message, columns, left_out = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from, known.columns, known.left_out
+    head, message_head, message_opcode = _RECORD_HEAD.size, _MESSAGE_HEAD.size, int(Opcode.MESSAGE)
     while offset < size:
-        opcode, length = _RECORD_HEAD.unpack_from(records, offset)
-        start, end = offset + _RECORD_HEAD.size, offset + _RECORD_HEAD.size + length
+        opcode, length = read_record(records, offset)
+        start = offset + head
+        end = start + length
         if end > size:
             raise ScanError("chunk record runs past the chunk")
-        if opcode == Opcode.MESSAGE:
-            position = _messages(records, start, end, known, items, position)
+        if opcode == message_opcode:
+            channel_id, _sequence, log_time, _publish = read_message(records, start)
+            column = columns.get(channel_id)
+            if column is not None:
+                column.append((position, log_time, records[start + message_head:end]))
+            elif channel_id not in left_out:
+                topic, msgtype, encoding, key = known.channels[channel_id]
+                items.append((position, RawMessage(topic, msgtype, encoding, key, log_time, records[start + message_head:end])))
+            position += 1
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             known.add(opcode, view[start:end])
         offset = end

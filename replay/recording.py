@@ -30,12 +30,13 @@ from sufia.records.names import record_key_kind
 from sufia.replay.file_scan import Column, ScannedFile, scan, scan_columns
 from sufia.store.codecs import RecordAssembler
 from sufia.store.reader import INTEGRITY_METADATA, RawMessage
-from sufia.store.ros_channels import CLOCK_METADATA, read_epoch
+from sufia.store.ros_channels import CLOCK_METADATA, VIEWER_PREFIX, read_epoch
 
 R = TypeVar("R")
 _FRAME_PARTS = frozenset({"color", "depth", "segmentation", "camera_info"})
 _ARM_PARTS = ("js", "cp", "jaw")  # an ArmState's messages, in the order they are written
 _STATE_RATE_KINDS = frozenset({Kind.ARM_STATE, Kind.OBJECT_POSES})
+VIDEO_KEY = VIEWER_PREFIX + "video"  # the recorder's endoscope video channel (store/video.py)
 
 
 @dataclass
@@ -74,8 +75,11 @@ class RecordedColumns(Sequence[LazyRecord]):
     parts: tuple[Column, ...]
     epoch_ns: int
 
+    def __post_init__(self) -> None:
+        self.size = len(self.parts[0])  # the columns are complete once read
+
     def __len__(self) -> int:
-        return len(self.parts[0])
+        return self.size
 
     def __getitem__(self, index: int) -> LazyRecord:  # type: ignore[override]  # no slices
         return LazyRecord(self.stream, tuple(
@@ -99,6 +103,11 @@ class Recording:
     the store's reader, which leaves ``columns`` empty)."""
     columns: dict[str, RecordedColumns] = field(default_factory=dict)
     """The state-rate streams, by stream name (compare.stream_of)."""
+    video: list[tuple[int, bytes]] = field(default_factory=list)
+    """The endoscope video's messages (log time, CDR of sensor_msgs/CompressedImage), in order; none where
+    the file was read by the store's reader (or has no video)."""
+    epoch_ns: int = 0
+    """The recording's clock: log times are this plus sim time in ns."""
 
     @cached_property
     def records(self) -> list[Any]:
@@ -133,15 +142,32 @@ def read_complete_file(path: Path) -> Recording | None:
     The state-rate channels' messages are cut out into columns and grouped into records by index;
     where their order is not the one the recorder writes (each arm's parts in turn, after the clock),
     the file is read again message by message, as RecordAssembler.feed groups them."""
-    scanned = scan_columns(path, viewer=False, columnar=lambda key: record_key_kind(key) in _STATE_RATE_KINDS)
+    scanned = scan_columns(path, viewer=False,
+                           columnar=lambda key: record_key_kind(key) in _STATE_RATE_KINDS or key == VIDEO_KEY)
+    video = _video(scanned)  # viewer data, not records: the columns below are the records'
     recording = _read_items(scanned.items)
-    if recording is None or not scanned.columns:
+    if recording is None:
+        return None
+    clock = _clock(scanned)
+    recording.epoch_ns = read_epoch(dict(clock.metadata)) if clock is not None else 0
+    recording.video = video
+    if not scanned.columns:
         return recording
     columns = _columns(scanned, recording)
     if columns is None:
-        return _read_items(list(enumerate(scan(path, viewer=False))))
+        one_by_one = _read_items(list(enumerate(scan(path, viewer=False))))
+        if one_by_one is not None:
+            one_by_one.epoch_ns, one_by_one.video = recording.epoch_ns, video
+        return one_by_one
     recording.columns = columns
     return recording
+
+
+def _video(scanned: ScannedFile) -> list[tuple[int, bytes]]:
+    """The video channel's messages, taken out of ``scanned.columns`` (empty unless there is one such channel)."""
+    ids = [i for i in scanned.columns if scanned.channels[i][3] == VIDEO_KEY]
+    messages = [scanned.columns.pop(i) for i in ids]
+    return [(log_time, data) for _, log_time, data in messages[0]] if len(messages) == 1 else []
 
 
 def _read_items(items: list[tuple[int, Any]]) -> Recording | None:
@@ -195,7 +221,7 @@ def _columns(scanned: ScannedFile, recording: Recording) -> dict[str, RecordedCo
     first = min((column[0][0] for column in scanned.columns.values() if column), default=None)
     if first is not None and (first < header_position or (clocks and first < clocks[0])):
         return None
-    epoch_ns = read_epoch(dict(clock.metadata)) if (clock := _clock(scanned)) is not None else 0
+    epoch_ns = recording.epoch_ns
 
     def stream(name: str, keys: tuple[str, ...]) -> RecordedColumns:
         ids = [by_key[key] for key in keys]

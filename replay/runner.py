@@ -11,6 +11,7 @@ from sufia.planner.api import LEGACY_VERIFY_METHOD
 from sufia.records import LLMRequest, LLMResponse, ModelInfo, SimCheckpoint
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
+from sufia.replay.recorded_video import RecordedVideo
 from sufia.replay.recording import read_recording
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
@@ -243,8 +244,10 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
                        scene_context_parameters=dict(recorded_scene["parameters"]))
     report = ReplayReport(original_id=trial_id, replay_id=None, mode="exact" if exact else "counterfactual",
                           changes=changes, warnings=warnings)
+    # An identical exact replay writes the recorded video frames again (the same bytes as rendering them).
+    video = RecordedVideo(trial.video, trial.epoch_ns, comparator) if isinstance(comparator, ReplayComparator) else None
     new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace,
-                            scene_backend=scene_backend)
+                            scene_backend=scene_backend, recorded_video=video)
     report.replay_id = new_summary.id
     report.replay_outcome = new_summary.outcome
     report.replay_reason = new_summary.reason

@@ -138,9 +138,11 @@ def run_trial(
     extra_sink=None,
     workspace=None,
     scene_backend=None,
+    recorded_video=None,
 ):
     """Run one trial and record it; returns the index summary. ``scene_backend``: the vision model
-    of ``spec.scene_context`` to use instead of the registry's (replay serves the recorded answer)."""
+    of ``spec.scene_context`` to use instead of the registry's (replay serves the recorded answer).
+    ``recorded_video``: VideoTap's source of recorded frames (exact replay writes those it matches)."""
     from sufia.llm.prompt import prompt_info
     from sufia.perception.base import perception_provenance
     from sufia.planner.api import DEFAULT_VERIFY_METHOD
@@ -205,7 +207,7 @@ def run_trial(
             sink = recorder if extra_sink is None else _Tee(recorder, extra_sink)
             sink = _WallStamp(sink, lambda: time.perf_counter() - started)
             if spec.video_rate_hz > 0 and hasattr(recorder, "write_video_frame"):
-                sink = VideoTap(sink, recorder, workspace, spec.video_rate_hz)
+                sink = VideoTap(sink, recorder, workspace, spec.video_rate_hz, recorded=recorded_video)
             loop = PlannerLoop(
                 workspace=workspace,
                 task=task,

@@ -10,6 +10,7 @@ tee never see them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from sufia.records import ObjectPoses, SimCheckpoint
@@ -17,10 +18,14 @@ from sufia.store.video import VIDEO_SIZE, encode_jpeg
 
 
 class VideoTap:
-    def __init__(self, sink: Any, recorder: Any, workspace: Any, rate_hz: float):
+    def __init__(self, sink: Any, recorder: Any, workspace: Any, rate_hz: float,
+                 recorded: Callable[[int, float, str], bytes | None] | None = None):
+        """``recorded(index, sim_time_s, camera)``: the JPEG of frame ``index`` as it was recorded, to write
+        instead of rendering it, or None to render it (an exact replay: replay/recorded_video.py)."""
         self.sink, self.recorder, self.workspace = sink, recorder, workspace
         self.period_s = 1.0 / rate_hz
         self.frames = 0
+        self.recorded = recorded
 
     def emit(self, record: Any) -> None:
         self.sink.emit(record)
@@ -29,6 +34,9 @@ class VideoTap:
             self.write_frame(record.sim_time_s)
 
     def write_frame(self, sim_time_s: float) -> None:
-        rgb = self.workspace.render_preview(VIDEO_SIZE)
-        self.recorder.write_video_frame(sim_time_s, self.workspace.camera.camera, "jpeg", encode_jpeg(rgb))
+        camera = self.workspace.camera.camera
+        jpeg = self.recorded(self.frames, sim_time_s, camera) if self.recorded is not None else None
+        if jpeg is None:
+            jpeg = encode_jpeg(self.workspace.render_preview(VIDEO_SIZE))
+        self.recorder.write_video_frame(sim_time_s, camera, "jpeg", jpeg)
         self.frames += 1

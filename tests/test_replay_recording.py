@@ -199,3 +199,47 @@ def test_a_file_named_after_another_trial_is_refused(recorded):
     shutil.copyfile(store.trial_file(trial_id), store.trial_file(other))  # the file of trial_id under other's name
     with pytest.raises(CorruptTrialFile, match="renamed or swapped"):
         replay_trial(store, other)
+
+
+def _video_frames(path):
+    """The video messages of a trial file: (sim time in ns, frame id, format, JPEG bytes)."""
+    from sufia.store.codecs import TYPESTORE
+    from sufia.store.video import COMPRESSED_IMAGE
+
+    recording = read_complete_file(path)
+    assert recording is not None
+    frames = []
+    for log_time, data in recording.video:
+        message = TYPESTORE.deserialize_cdr(data, COMPRESSED_IMAGE)
+        stamp = message.header.stamp
+        assert stamp.sec * 1_000_000_000 + stamp.nanosec == log_time
+        frames.append((log_time - recording.epoch_ns, message.header.frame_id, message.format, bytes(message.data)))
+    return frames
+
+
+def test_an_identical_replay_writes_the_recorded_video_again_on_its_own_clock(recorded):
+    store, trial_id = recorded
+    report = replay_trial(store, trial_id)
+    assert report.identical
+    original, replayed = _video_frames(store.trial_file(trial_id)), _video_frames(store.trial_file(report.replay_id))
+    assert len(original) >= 5 and replayed == original
+
+
+def test_recorded_video_is_served_while_the_replay_is_identical_at_the_frame_s_time_and_camera(recorded):
+    from sufia.replay.recorded import RequestDivergence
+    from sufia.replay.recorded_video import RecordedVideo
+    from sufia.store.ros_channels import camera_name_of
+
+    store, trial_id = recorded
+    recording = read_recording(store, trial_id)
+    frames = _video_frames(store.trial_file(trial_id))
+    comparator = ReplayComparator(recording)
+    video = RecordedVideo(recording.video, recording.epoch_ns, comparator)
+    sim_ns, frame_id, _, jpeg = frames[1]
+    camera = camera_name_of(frame_id)
+    assert video(1, sim_ns / 1e9, camera) == jpeg
+    assert video(1, sim_ns / 1e9 + 1e-3, camera) is None  # not the moment it was recorded at
+    assert video(1, sim_ns / 1e9, "other_camera") is None
+    assert video(len(frames), sim_ns / 1e9, camera) is None  # more frames than were recorded
+    comparator.note_llm_divergence(RequestDivergence(0, None, "recorded", "replayed"))
+    assert video(1, sim_ns / 1e9, camera) is None  # diverged: the replay renders its own
