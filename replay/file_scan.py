@@ -4,8 +4,8 @@ time (a reference needle handover's file: 41 ms -> 23 ms of CPU, CRCs checked in
 mcap's StreamReader parses every record field by field through a Python stream object, and that is
 most of what reading a trial file costs. Here the file is read at once and the message records
 inside each chunk (nearly all of a trial's records) are cut out with struct; the library's own
-record classes parse the few others (chunk headers, schemas, channels, attachments, metadata,
-footer). CRCs are checked as StreamReader(validate_crcs=True) checks them: each chunk's and the
+record classes parse the few others (schemas, channels, attachments, metadata, footer; chunk
+headers are cut out with struct too). CRCs are checked as StreamReader(validate_crcs=True) checks them: each chunk's and the
 data section's. Anything unexpected raises: the caller then reads the file with the store's reader.
 
 scan_columns keeps the messages of the channels it is asked for (the state-rate ones) apart, as
@@ -25,7 +25,7 @@ from pathlib import Path
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Metadata, Schema
+from mcap.records import Attachment, Channel, DataEnd, Footer, Metadata, Schema
 from mcap.stream_reader import CRCValidationError
 
 from sufia.records.names import RECORD_KEY, canonical_record_key
@@ -35,6 +35,8 @@ from sufia.store.ros_channels import VIEWER_PREFIX
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start and end time, uncompressed size and CRC, compression's length
+_U64 = struct.Struct("<Q")
 
 
 class ScanError(ValueError):
@@ -121,7 +123,7 @@ def scan_columns(path: Path, viewer: bool = True, columnar: Callable[[str], bool
             raise ScanError(f"record at byte {offset} runs past the end of the file")
         body = view[start:end]
         if opcode == Opcode.CHUNK:
-            position = _chunk_messages(Chunk.read(_stream(body)), known, items, position)
+            position = _chunk_messages(body, known, items, position)
         elif opcode == Opcode.MESSAGE:
             position = _messages(data, start, end, known, items, position)
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
@@ -142,15 +144,24 @@ def scan_columns(path: Path, viewer: bool = True, columnar: Callable[[str], bool
         offset = end
 
 
-def _chunk_messages(chunk: Chunk, known: _Channels, items: list[tuple[int, Item]], position: int) -> int:
-    if chunk.compression == "zstd":
-        records = known.decompressor.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-    elif chunk.compression == "":
-        records = bytes(chunk.data)
+def _chunk_messages(body: memoryview, known: _Channels, items: list[tuple[int, Item]], position: int) -> int:
+    """The records of one Chunk record's body (its header parsed with struct, as mcap's Chunk.read reads it)."""
+    _start, _end, uncompressed_size, uncompressed_crc, name_length = _CHUNK_HEAD.unpack_from(body, 0)
+    at = _CHUNK_HEAD.size + name_length
+    compression = bytes(body[_CHUNK_HEAD.size:at]).decode()
+    (length,) = _U64.unpack_from(body, at)
+    at += _U64.size
+    if at + length > len(body):
+        raise ScanError("chunk records run past the chunk record")
+    data = body[at:at + length]
+    if compression == "zstd":
+        records = known.decompressor.decompress(data, max_output_size=uncompressed_size)
+    elif compression == "":
+        records = bytes(data)
     else:
-        raise ScanError(f"chunk compression {chunk.compression!r}")
-    if chunk.uncompressed_crc != 0 and zlib.crc32(records) != chunk.uncompressed_crc:
-        raise CRCValidationError(chunk.uncompressed_crc, zlib.crc32(records), chunk)
+        raise ScanError(f"chunk compression {compression!r}")
+    if uncompressed_crc != 0 and zlib.crc32(records) != uncompressed_crc:
+        raise ScanError(f"chunk CRC {zlib.crc32(records):#x}, its record says {uncompressed_crc:#x}")
     view = memoryview(records)
     offset, size = 0, len(records)
     # The loop over a file's messages: _messages inlined, names bound locally.
