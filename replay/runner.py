@@ -11,6 +11,7 @@ from sufia.planner.api import LEGACY_VERIFY_METHOD
 from sufia.records import LLMRequest, LLMResponse, ModelInfo, SimCheckpoint
 from sufia.replay.compare import Divergence, ReplayComparator
 from sufia.replay.recorded import RecordedModel
+from sufia.replay.recorded_video import RecordedVideo
 from sufia.replay.recording import read_recording
 from sufia.store.video import DEFAULT_VIDEO_RATE_HZ
 
@@ -166,7 +167,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
                sweep=None) -> ReplayReport:
     from sufia.runner import TrialSpec, run_trial
 
-    header, records, trial_id = trial.header, trial.records, summary.id
+    header, trial_id = trial.header, summary.id
     exact = (model in (None, "recorded")) and prompt_path is None and perception is None
     changes: dict[str, Any] = {}
     if model not in (None, "recorded"):
@@ -186,7 +187,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
     comparator: ReplayComparator | _InitialStateProbe
     if exact:
         template = _recorded_template(trial, header)
-        comparator = ReplayComparator(records)
+        comparator = ReplayComparator(trial)
         backend = RecordedModel(
             header.model,
             trial.records_of(LLMRequest),
@@ -226,7 +227,7 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
         sweep=sweep,
     )
     if not exact:
-        comparator = _InitialStateProbe(records)
+        comparator = _InitialStateProbe(trial.records_of(SimCheckpoint))
     scene_backend = None
     recorded_scene = header.config.get("scene_context")
     if recorded_scene is not None:
@@ -243,8 +244,10 @@ def _replay_on(workspace, store, trial, summary, model, prompt_path, perception,
                        scene_context_parameters=dict(recorded_scene["parameters"]))
     report = ReplayReport(original_id=trial_id, replay_id=None, mode="exact" if exact else "counterfactual",
                           changes=changes, warnings=warnings)
+    # An identical exact replay writes the recorded video frames again (the same bytes as rendering them).
+    video = RecordedVideo(trial.video, trial.epoch_ns, comparator) if isinstance(comparator, ReplayComparator) else None
     new_summary = run_trial(spec, store, backend=backend, extra_sink=comparator, workspace=workspace,
-                            scene_backend=scene_backend)
+                            scene_backend=scene_backend, recorded_video=video)
     report.replay_id = new_summary.id
     report.replay_outcome = new_summary.outcome
     report.replay_reason = new_summary.reason
@@ -283,8 +286,8 @@ def _recorded_template(trial, header):
 class _InitialStateProbe:
     """Counterfactual replays only promise the same start: compare the first checkpoint."""
 
-    def __init__(self, records):
-        self.recorded = next((r for r in records if isinstance(r, SimCheckpoint)), None)
+    def __init__(self, checkpoints: list[SimCheckpoint]):
+        self.recorded = checkpoints[0] if checkpoints else None
         self.identical: bool | None = None
 
     def emit(self, record) -> None:
