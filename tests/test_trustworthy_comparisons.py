@@ -53,7 +53,12 @@ def test_a_closed_port_is_an_infrastructure_outcome_not_a_model_failure(tmp_path
     assert run.returncode == 1, run.stderr
     document = json.loads(run.stdout)  # the JSON of the trials is still printed
     assert [t["outcome"] for t in document["trials"]] == ["error", "error"]
-    assert all(t["failure_mode"] is None and t["wall_time_s"] < 2.0 for t in document["trials"]), document
+    assert all(t["failure_mode"] is None for t in document["trials"]), document
+    # A refused connection is not retried: one recorded attempt a trial, its error kept (a wall-time bound
+    # said the same thing, but failed on a loaded machine).
+    for trial in document["trials"]:
+        [answer] = responses(store, trial["id"])
+        assert answer.attempts == 1 and "connection refused" in (answer.error or ""), answer
     assert all("connection refused" in t["reason"] for t in document["trials"])
     assert document["summary"]["n"] == 0 and document["summary"]["infrastructure_errors"] == 2
     assert "connection refused" in run.stderr and "Traceback" not in run.stderr
