@@ -52,6 +52,7 @@ _SENTINEL_SEC = 0x5EC0_0001
 
 
 _ARM = "\0"  # prefix of an arm's name among the objects' names (kept rows, patch targets)
+Tips = tuple[np.ndarray, np.ndarray, float]  # an arm's tip position, quaternion (wxyz) and jaw angle
 Rows = tuple[np.ndarray, ...]  # float64 pose values of an object's or an arm's markers, one array per patch target
 MarkerKey = tuple[str, int, int, tuple]  # (ns, marker id, kind, rgba): what a marker is, apart from its pose
 
@@ -387,6 +388,59 @@ class SceneMarkers:
             patch.write(_ARM + arm, self._kept_rows(_ARM + arm, key, self._jaw_rows, tip, quat, jaw))
         return patch.data()
 
+    def messages(self, items: list[tuple[int, dict[str, tuple[np.ndarray, np.ndarray]], dict[str, Tips]]]) -> list[bytes]:
+        """``message(log_time_ns, poses)`` of each (log_time_ns, poses, tips) in order, ``tips`` the arm states
+        (arm_state's values, arm -> (tip, quat, jaw)) it follows: the same bytes. A run of items with one set
+        of markers is laid out and filled at once, its objects' rows computed for the whole run in one numpy
+        pass (the same float operations, in the same order, as _object_rows)."""
+        out: list[bytes] = []
+        sets = [(tuple(name for name in self.geometry.objects if name in poses), tuple(sorted(tips)))
+                for _, poses, tips in items]
+        start = 0
+        for key, run in itertools.groupby(sets):
+            count = sum(1 for _ in run)
+            out += self._run_messages(key, items[start:start + count])
+            start += count
+        return out
+
+    def _run_messages(self, key: tuple[tuple[str, ...], tuple[str, ...]], items: list) -> list[bytes]:
+        present, arms = key
+        patch = self._patches.get(key)
+        if patch is None:
+            patch = self._patches[key] = _ScenePatch(self.geometry, present, arms)
+        stamps = np.frombuffer(b"".join([_STAMP.pack(t // 1_000_000_000, t % 1_000_000_000) for t, _, _ in items]),
+                               "<u4").reshape(-1, 2)  # struct checks the ranges, as message() does
+        rows = patch.run(len(items))
+        rows.stamps(stamps)
+        for name in present:
+            positions = np.array([poses[name][0] for _, poses, _ in items], dtype=np.float64)
+            quats = np.array([poses[name][1] for _, poses, _ in items], dtype=np.float64)
+            rows.write(name, self._object_rows_run(name, positions, quats))
+        for arm in arms:
+            jaws = []
+            for _, _, tips in items:
+                tip, quat, jaw = tips[arm]
+                jaws.append(self._kept_rows(_ARM + arm, tip.tobytes() + quat.tobytes() + _F64.pack(jaw),
+                                            self._jaw_rows, tip, quat, jaw)[0])
+            rows.write(_ARM + arm, (np.array(jaws),))
+        return rows.data()
+
+    def _object_rows_run(self, name: str, positions: np.ndarray, quats: np.ndarray) -> Rows:
+        """_object_rows of each (position, quat) row: (T, n, 3) positions and (T, n, 4) wxyz orientations, each
+        value what _object_rows computes (elementwise numpy is the same IEEE arithmetic as _unit's floats, and a
+        stacked matmul runs the same product per item)."""
+        _members, offset_p, offset_q = self.geometry.objects[name]
+        w, x, y, z = quats.T
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / n, x / n, y / n, z / n
+        rotation = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                             2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                             2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1).reshape(-1, 3, 3)
+        left = np.stack([w, -x, -y, -z, x, w, -z, y, y, z, w, -x, z, -y, x, w], axis=-1).reshape(-1, 4, 4)
+        world_p = offset_p @ rotation.transpose(0, 2, 1)
+        world_p += positions[:, None, :]
+        return world_p, offset_q @ left.transpose(0, 2, 1)
+
     def _kept_rows(self, name: str, key: bytes, compute: Callable[..., Rows], *args: Any) -> Rows:
         """The rows last computed for ``name`` if its input bytes ``key`` are unchanged, else ``compute(*args)``."""
         kept = self._last_rows.get(name)
@@ -454,3 +508,35 @@ class _ScenePatch(_Patch):
         for positions, values in zip(self._targets[name], rows):
             self._f64.put(positions, values)
         self._written[name] = rows
+
+    def run(self, count: int) -> _PatchRun:
+        """``count`` copies of this patch's message, to fill at once (this patch's own copy is left as it is)."""
+        return _PatchRun(self, count)
+
+
+class _PatchRun:
+    """``count`` MarkerArrays of one _ScenePatch's layout as the rows of one array, 8-aligned as in _Patch (a
+    row's float64 element i + 1 is the patch's element i), filled column by column for the whole run."""
+
+    def __init__(self, patch: _ScenePatch, count: int) -> None:
+        size = patch._size
+        self._size, self._targets = size, patch._targets
+        self._stamp_index = patch._stamp_index
+        width = -(-(4 + size) // 8) * 8
+        self._buffer = np.empty((count, width), np.uint8)
+        self._buffer[:, :4 + size] = patch._buffer[:4 + size]  # the static rows are in place; the rest is overwritten
+        self._f64 = self._buffer.view("<f8")
+        self._u32 = self._buffer.view("<u4")
+
+    def stamps(self, stamps: np.ndarray) -> None:
+        """Each message's (sec, nanosec) in every marker's header."""
+        self._u32[:, self._stamp_index] = np.tile(stamps, len(self._stamp_index) // 2)
+
+    def write(self, name: str, rows: Rows) -> None:
+        """Object or arm ``name``'s rows of every message (arrays of a leading run axis)."""
+        for positions, values in zip(self._targets[name], rows):
+            self._f64[:, positions + 1] = values.reshape(len(values), -1)
+
+    def data(self) -> list[bytes]:
+        body = self._buffer[:, 4:4 + self._size]
+        return [row.tobytes() for row in body]

@@ -110,6 +110,57 @@ class TrialWriter(Writer):
             sequence += 1
         buffer.write(b"".join(parts))
 
+    def add_records(self, records: list[tuple[list[tuple[int, bytes]], int]], first_sequence: int) -> None:
+        """``add_messages(messages, log_time, sequence)`` for each (messages, log_time) in order, the sequence
+        numbers going on from ``first_sequence``: the same bytes, the records between chunk ends in one write."""
+        sequence = first_sequence
+        if not self.fast:
+            for messages, log_time in records:
+                self.add_messages(messages, log_time, sequence)
+                sequence += len(messages)
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        limit = self._Writer__chunk_size  # type: ignore[attr-defined]
+        buffer = chunk.record_writer._buffer
+        offset = buffer.tell()
+        counts, pack = stats.channel_message_counts, _MESSAGE_HEAD.pack
+        parts: list[bytes] = []
+        for messages, log_time in records:
+            size = 0
+            for _, data in messages:
+                size += 9 + _MESSAGE_FIXED + len(data)
+            if offset + size > limit:  # this record ends the chunk: as add_messages does, message by message
+                buffer.write(b"".join(parts))
+                parts = []
+                for channel_id, data in messages:
+                    self.add_message(channel_id, log_time, data, log_time, sequence)
+                    sequence += 1
+                chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+                buffer = chunk.record_writer._buffer
+                offset = buffer.tell()
+                continue
+            _widen_time_ranges(stats, chunk, log_time)
+            stats.message_count += len(messages)
+            chunk.num_messages += len(messages)
+            indices = chunk.message_indices
+            for channel_id, data in messages:
+                counts[channel_id] += 1
+                index = indices.get(channel_id)
+                if index is None:
+                    index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+                index.records.append((log_time, offset))
+                parts += (pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time, log_time), data)
+                offset += 9 + _MESSAGE_FIXED + len(data)
+                sequence += 1
+        buffer.write(b"".join(parts))
+
+    def chunk_bytes(self) -> int:
+        """Bytes of messages in the chunk in progress (0 where this writer cannot tell)."""
+        if not self.fast:
+            return 0
+        return self._Writer__chunk_builder.record_writer._buffer.tell()  # type: ignore[attr-defined]
+
     def _Writer__finalize_chunk(self) -> None:
         """mcap's __finalize_chunk (1.x), with the reused compressor; the chunk's compression and writes
         run through ``defer`` when it is set (the recorder's writer thread), else here."""

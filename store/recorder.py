@@ -7,7 +7,8 @@ with the writer thread, what it has not written yet): chunks are modest, the wri
 queue is bounded (store/write_queue.py), an LLM/code/event record is in the file when its emit returns, and the
 recorder flushes after each and at least every ``flush_every_sim_s`` of simulated time. Flush points
 depend only on the records (never on wall time), and one thread writes in submission order, so the
-same records always give the same file, byte for byte (with or without the writer thread).
+same records always give the same file, byte for byte (with or without the writer thread). Records that
+do not flush are encoded when emitted and written a run at a time (``_hold``), the same bytes.
 
 log_time is the trial's start (header.started_at, metadata ``sufia.clock``) plus sim time in ns,
 made monotonic (a record stamped earlier than the previous one is logged at the previous time);
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
 from mcap.writer import CompressionType
 
-from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
+from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, ObjectPoses, RecordError, TrialHeader, TrialOutcome
 from sufia.records import sim_time_ns as records_sim_time_ns
 from sufia.store import signing
 from sufia.store.chain import HashChain
@@ -55,6 +56,8 @@ log = logging.getLogger(__name__)
 DEFAULT_CHUNK_SIZE = 512 * 1024
 WRITER_THREAD_ENV = "SUFIA_RECORDER_THREAD"
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
+HELD_SLACK = 4096  # bytes of held records' viewer messages beside their MarkerArrays, at most (/rosout lines)
+_MESSAGE_RECORD_BYTES = 31  # an MCAP message record beside its data: opcode, length, channel, sequence, two times
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
                ".toml": "application/toml", ".py": "text/x-python"}
 MCAP_PROFILE = "sufia"
@@ -172,6 +175,9 @@ class TrialRecorder:
         self.writer_thread = writer_thread_default() if writer_thread is None else writer_thread
         self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
         self._unchained: list[tuple[list[str], int, list[bytes]]] = []  # for the chain, with the next deferred chunk
+        self._held: list[tuple[Any, int, list[tuple[ChannelSpec, bytes]]]] = []  # state records, encoded, not written
+        self._held_bytes = 0  # their message records' bytes, with the viewer messages' estimated
+        self._viewer_bytes = 0  # the largest viewer message record of an ObjectPoses so far (its MarkerArray)
 
     # ------------------------------------------------------------ life cycle
     def __enter__(self) -> TrialRecorder:
@@ -258,7 +264,10 @@ class TrialRecorder:
             if self._io_error is not None:
                 raise self._io_error
             try:
-                self._write(record)
+                if flush:
+                    self._write(record)
+                else:
+                    self._hold(record)
                 if flush or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
                     self._flush()
                     if flush:  # an LLM turn, code block or event is in the file when emit returns, as before
@@ -271,17 +280,86 @@ class TrialRecorder:
     # (self._queue), a finished chunk's compression, every write to the file and the chain's hashing run there,
     # in order (TrialWriter.defer): the work that releases the GIL, so that it overlaps the simulator.
     def _write(self, record: Any) -> None:
+        if self._held:
+            self._write_held()
         sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
         log_time = self.epoch_ns + sim_ns
+        messages = self._encode(record, log_time)
+        self._write_record(record, messages, log_time)
+        self._last_log_time = sim_ns
+        self._builder.add(record, sim_ns)
+
+    def _encode(self, record: Any, log_time: int) -> list[tuple[ChannelSpec, bytes]]:
         try:
-            messages = encode_messages(record, log_time)  # all parts first: a record is written whole or not at all
+            return encode_messages(record, log_time)  # all parts first: a record is written whole or not at all
         except RecorderError:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
-        self._write_record(record, messages, log_time)
+
+    # A record that does not flush (the state-rate ArmState and ObjectPoses: most of a file's messages; checkpoints,
+    # frames, API calls) is encoded when emitted, so that one that cannot be written fails its own emit, and held:
+    # the records held since the last flush point are written at once (their viewer messages made together, the
+    # MarkerArrays of a run in one numpy pass, their message records framed in one pass) at the next flush point,
+    # before a record that flushes, and when they would fill the chunk in progress. The file is the same, byte
+    # for byte, as writing each when emitted, and what a SIGKILL can lose is still the chunk in progress: held
+    # records are part of it, and a chunk they fill is written by the emit that fills it (within the estimate
+    # of their viewer messages' size: the largest MarkerArray so far, and HELD_SLACK for the rest).
+    def _hold(self, record: Any) -> None:
+        sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
+        log_time = self.epoch_ns + sim_ns
+        messages = self._encode(record, log_time)
+        self._held.append((record, log_time, messages))
+        size = self._viewer_bytes if type(record) is ObjectPoses else 0
+        for _, data in messages:
+            size += _MESSAGE_RECORD_BYTES + len(data)
+        self._held_bytes += size
         self._last_log_time = sim_ns
         self._builder.add(record, sim_ns)
+        if self._open_writer().chunk_bytes() + self._held_bytes + HELD_SLACK > self.chunk_size:
+            self._write_held()
+
+    def _write_held(self) -> None:
+        """Write the held state records and their viewer messages, in order; a record with a channel not yet
+        registered goes one by one (its channel records come just before its first message)."""
+        held, self._held, self._held_bytes = self._held, [], 0
+        if not held:
+            return
+        viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held])
+        by_identity = self._channel_by_identity
+        run: list[tuple[list[tuple[int, bytes]], int]] = []
+        chained: list[tuple[list[str], int, list[bytes]]] = []
+        for (_record, log_time, messages), extra in zip(held, viewer):
+            if extra:
+                messages = messages + extra
+                size = sum(_MESSAGE_RECORD_BYTES + len(data) for _, data in extra)
+                if size > self._viewer_bytes:
+                    self._viewer_bytes = size
+            framed = []
+            for spec, data in messages:
+                known = by_identity.get(id(spec))  # specs are cached objects (see _write_messages)
+                if known is None or known[0] is not spec:
+                    break
+                framed.append((known[1], data))
+            else:
+                run.append((framed, log_time))
+                chained.append(([spec.topic for spec, _ in messages], log_time, [data for _, data in messages]))
+                continue
+            self._write_run(run, chained)
+            run, chained = [], []
+            self._write_one_by_one(messages, log_time)
+        self._write_run(run, chained)
+
+    def _write_run(self, run: list[tuple[list[tuple[int, bytes]], int]],
+                   chained: list[tuple[list[str], int, list[bytes]]]) -> None:
+        if not run:
+            return
+        self._open_writer().add_records(run, self._sequence)
+        for topics, log_time, datas in chained:
+            self._chain_messages(topics, log_time, datas)
+            self._sequence += len(datas)
+            for data in datas:
+                self.bytes_written += len(data)
 
     def _write_record(self, record: Any, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
         """A record's messages, then the viewer messages derived from it."""
@@ -345,6 +423,8 @@ class TrialRecorder:
         task(*args)
 
     def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
+        if self._held:
+            self._write_held()
         log_time = self.epoch_ns + self._last_log_time if log_time is None else log_time
         self._last_log_time = log_time - self.epoch_ns
         self._write_messages(list(messages), log_time)
@@ -386,6 +466,8 @@ class TrialRecorder:
         """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""
         if self._writer is None:
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
+        if self._held:
+            self._write_held()
         log_time = max(int(log_time_ns), self._last_log_time)
         spec = ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", "")
         self._write_messages([(spec, cdr)], log_time)
@@ -404,6 +486,8 @@ class TrialRecorder:
                 raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
             log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
             try:
+                if self._held:
+                    self._write_held()
                 self._last_log_time = log_time - self.epoch_ns
                 self._write_video_frame(log_time, camera_name, fmt, data)
             except OSError as exc:
@@ -429,6 +513,7 @@ class TrialRecorder:
     def _disk_failed(self, exc: OSError) -> StoreIOError:
         """Remember the first I/O error: the trial stays 'incomplete' and every later write fails the same way."""
         self._io_error = StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete")
+        self._held, self._held_bytes = [], 0
         self._stop_writer_thread()
         self._writer = None
         self._close_file()
@@ -449,6 +534,8 @@ class TrialRecorder:
         return self._writer
 
     def _flush(self) -> None:
+        if self._held:
+            self._write_held()
         self._open_writer().flush()  # with a writer thread, the chunk is written there (TrialWriter.defer)
         self._last_flush_ns = self._last_log_time
 
@@ -476,6 +563,8 @@ class TrialRecorder:
             raise RecorderError("finish() needs a TrialOutcome (only imported trials finish without one)")
         if outcome is not None and not isinstance(outcome, TrialOutcome):
             raise RecorderError(f"finish() needs a TrialOutcome, got {type(outcome).__name__}")
+        if self._held:
+            self._write_held()
         if outcome is not None:
             if outcome.wall_time_s == 0.0:
                 outcome = outcome.model_copy(update={"wall_time_s": self._wall()})

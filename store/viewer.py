@@ -117,6 +117,43 @@ class ViewerChannels:
             level, name, text = line
             yield ros_channel(ROSOUT_TOPIC, LOG, VIEWER_PREFIX + "rosout"), _log_message(log_time_ns, level, name, text)
 
+    def held_messages(self, held: list[tuple[Any, int]]) -> list[list[tuple[ChannelSpec, bytes]]]:
+        """``list(messages(record, log_time_ns))`` of each (record, log_time_ns) in order, the MarkerArrays of the
+        ObjectPoses among them made at once (SceneMarkers.messages). Where that fails, each record's messages one
+        by one, a record that fails then without them (logged), as the recorder does for messages()."""
+        out: list[list[tuple[ChannelSpec, bytes]]] = [[] for _ in held]
+        markers = self._markers
+        saved = (dict(markers._tips) if markers is not None else {}, self._camera_pose)
+        try:
+            items, at = [], []
+            for i, (record, log_time_ns) in enumerate(held):
+                kind = type(record)
+                if kind is ArmState:
+                    if markers is not None:
+                        markers.arm_state(record.arm, record.tip_position, record.tip_quaternion, record.jaw_angle)
+                elif kind is ObjectPoses:
+                    if markers is not None:
+                        items.append((log_time_ns, record.poses, dict(markers._tips)))
+                        at.append(i)
+                else:
+                    out[i] = list(self.messages(record, log_time_ns))
+            if markers is not None and items:
+                spec = ros_channel(MARKERS_TOPIC, MARKER_ARRAY, VIEWER_PREFIX + "markers")
+                for i, data in zip(at, markers.messages(items)):
+                    out[i] = [(spec, data)]
+            return out
+        except Exception:  # noqa: BLE001 - redone record by record, so that only a failing record loses its messages
+            if markers is not None:
+                markers._tips = saved[0]
+            self._camera_pose = saved[1]
+        for i, (record, log_time_ns) in enumerate(held):
+            try:
+                out[i] = list(self.messages(record, log_time_ns))
+            except Exception:  # noqa: BLE001 - a viewer-only channel never stops a recording
+                log.exception("no viewer messages for %s", type(record).__name__)
+                out[i] = []
+        return out
+
     def _tf_static(self, record: FrameRecord, log_time_ns: int) -> Iterator[tuple[ChannelSpec, bytes]]:
         yield from self._camera_tf(record.frame.camera_name, np.asarray(record.meta.world_from_camera), log_time_ns)
 

@@ -96,8 +96,37 @@ def test_messages_are_rosbags_bytes_as_objects_come_and_go():
         assert markers.message(log_time, poses) == _expected(markers, log_time, poses, arms), n
 
 
+def test_a_run_of_messages_made_at_once_is_the_messages_made_one_by_one():
+    """SceneMarkers.messages (the recorder's held runs) against message() per item, as objects come and go,
+    rest and move, and the arm appears, moves and opens its jaw."""
+    model, attachments = _scene()
+    one_by_one, at_once = (mk.SceneMarkers.from_scene(model, attachments) for _ in range(2))
+    rng = np.random.default_rng(12)
+
+    def pose():
+        q = rng.normal(size=4)
+        return rng.normal(size=3) * 0.01, q / np.linalg.norm(q)
+
+    needle, tube, tips, items, expected = pose(), pose(), {}, [], []
+    for n in range(120):
+        if n % 3 == 1:
+            tip, jaw = pose(), float(rng.choice([0.0, 0.3, 0.6]))
+            one_by_one.arm_state("PSM1", *tip, jaw)
+            tips = {"PSM1": (np.asarray(tip[0]), np.asarray(tip[1]), jaw)}
+        needle = pose() if n % 4 == 0 else needle
+        tube = pose() if n % 7 == 0 else tube
+        poses = {"needle": needle} if (n // 30) % 2 else {"needle": needle, "tube": tube}
+        log_time = 1_797_148_800 * 10**9 + 20_000_000 * n
+        expected.append(one_by_one.message(log_time, poses))
+        items.append((log_time, poses, tips))
+    made = [data for start in range(0, len(items), 17) for data in at_once.messages(items[start:start + 17])]
+    assert made == expected
+
+
 def test_stamp_seconds_beyond_int32_raise_instead_of_wrapping():
     model, attachments = _scene()
     markers = mk.SceneMarkers.from_scene(model, attachments)
     with pytest.raises(struct.error):
         markers.message(2**31 * 10**9, {})
+    with pytest.raises(struct.error):
+        markers.messages([(2**31 * 10**9, {}, {})])

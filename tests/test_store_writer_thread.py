@@ -87,6 +87,36 @@ def test_trial_writer_batches_write_what_mcaps_writer_writes_message_by_message(
         assert _write_mcap_in_batches(messages, chunk_size) == reference
 
 
+def _write_mcap_in_record_runs(messages, chunk_size: int) -> bytes:
+    """What _write_mcap_in_batches writes, through add_records: the batches between flushes in one call."""
+    out, writer, channels = _started_writer(TrialWriter, chunk_size)
+    run = []
+    for n, end in _batches(messages):
+        if not run:
+            first = n
+        run.append(([(channels[channel], data) for channel, _, data in messages[n:end]], messages[n][1]))
+        if end % 5 == 0:
+            writer.add_records(run, first)
+            run = []
+            writer.flush()
+    writer.add_records(run, first)
+    writer.finish()
+    return out.getvalue()
+
+
+def test_trial_writer_runs_of_records_write_what_mcaps_writer_writes_message_by_message():
+    rng = np.random.default_rng(9)
+    messages = []
+    for _ in range(300):  # records of 1-5 messages at one time; times go back now and then
+        log_time = int(rng.integers(10**9, 10**9 + 10**6))
+        messages += [(int(rng.integers(3)), log_time, rng.bytes(int(rng.integers(0, 2500))))
+                     for _ in range(int(rng.integers(1, 6)))]
+    messages += [(0, 5, b""), (1, 5, b"x" * 70_000), (2, 5, b"y"), (0, 6, b"z" * 9000)]  # records that end chunks
+    for chunk_size in (4096, 1 << 20):
+        reference = _write_mcap_batched_reference(messages, chunk_size)
+        assert _write_mcap_in_record_runs(messages, chunk_size) == reference
+
+
 def _write_mcap_batched_reference(messages, chunk_size: int) -> bytes:
     """mcap's Writer, message by message, flushed where _write_mcap_in_batches flushes."""
     out, writer, channels = _started_writer(Writer, chunk_size)
@@ -210,6 +240,23 @@ def test_marker_rows_kept_for_an_object_at_rest_are_the_rows_computed_afresh():
         tip(fresh, arm, jaw)
         poses = {"needle": object_pose}
         assert kept.message(10**18 + n, poses) == fresh.message(10**18 + n, poses), n
+
+
+def test_a_chunk_that_held_state_records_fill_reaches_the_file_before_the_next_flush_point(tmp_path):
+    """Held records (recorder._hold) are written when they would fill the chunk in progress: with no flush point
+    for 100 s of sim time, the file grows while state records are emitted, as it does writing each at once."""
+    records = [r for r in record_stream(StreamConfig(duration_s=3.0, frame_rate_hz=0.0, resolution=32), seed=2)
+               if type(r).__name__ in ("ArmState", "ObjectPoses")]
+    with Store.open(tmp_path / "s", create=True) as store:
+        with store.recorder(make_header("held"), {"scene.xml": SCENE_XML}, chunk_size=16 * 1024,
+                            flush_every_sim_s=100.0, writer_thread=False) as rec:
+            start = rec.path.stat().st_size
+            sizes = []
+            for record in records:
+                rec.emit(record)
+                sizes.append(rec.path.stat().st_size)
+            rec.finish(make_outcome(records, 3.0))
+    assert sizes[-1] > start and len(set(sizes)) > 3  # chunk after chunk, not all at the end
 
 
 def _default_in_a_pool_worker() -> bool:
