@@ -31,6 +31,7 @@ from sqlalchemy import (
     String,
     Table,
     Text,
+    bindparam,
     cast,
     create_engine,
     delete,
@@ -209,6 +210,12 @@ class EventRow(Base):
 
 
 CHILD_TABLES = (LLMCallRow, ApiCallRow, EventRow)
+
+
+# A trial's rows, children first: built once (put_trial runs twice a trial, and building the statements cost
+# more than running them).
+_DELETE_TRIAL = (*(delete(table).where(table.trial_id == bindparam("trial_id")) for table in CHILD_TABLES),
+                 delete(TrialRow).where(TrialRow.id == bindparam("trial_id")))
 
 
 def _table(model: type[Base]) -> Table:
@@ -425,9 +432,8 @@ class Index:
 
     @staticmethod
     def _delete(conn: Connection, trial_id: str) -> None:
-        for table in CHILD_TABLES:
-            conn.execute(delete(table).where(table.trial_id == trial_id))
-        conn.execute(delete(TrialRow).where(TrialRow.id == trial_id))
+        for statement in _DELETE_TRIAL:
+            conn.execute(statement, {"trial_id": trial_id})
 
     def trial_rows(self, filters: dict[str, Any] | None = None) -> list[dict[str, Any]]:
         """Trial rows as plain dicts, oldest first. Runs the compiled statement on the driver directly:
