@@ -41,6 +41,23 @@ class HashChain:
         self._head = head
         self.count += len(datas)
 
+    def update_records(self, topics: list[str], datas: list[bytes], log_times_ns: list[int], counts: list[int]) -> None:
+        """``update_many`` for each record of a run: its ``counts[i]`` messages (of the flat ``topics`` and ``datas``,
+        in order) at ``log_times_ns[i]``."""
+        prefixes, head, sha256 = self._topics, self._head, _sha256
+        at = 0
+        for log_time_ns, count in zip(log_times_ns, counts):
+            time = int(log_time_ns).to_bytes(8, "big")
+            for k in range(at, at + count):
+                topic = topics[k]
+                prefix = prefixes.get(topic)
+                if prefix is None:
+                    prefix = prefixes[topic] = topic.encode() + b"\0"
+                head = sha256(b"".join((head, prefix, time, sha256(datas[k]).digest()))).digest()
+            at += count
+        self._head = head
+        self.count += at
+
     @property
     def head(self) -> str:
         return self._head.hex()

@@ -110,42 +110,50 @@ class TrialWriter(Writer):
             sequence += 1
         buffer.write(b"".join(parts))
 
-    def add_records(self, records: list[tuple[list[tuple[int, bytes]], int]], first_sequence: int) -> None:
-        """``add_messages(messages, log_time, sequence)`` for each (messages, log_time) in order, the sequence
-        numbers going on from ``first_sequence``: the same bytes, the records between chunk ends in one write."""
+    def add_records(self, channel_ids: list[int], datas: list[bytes], log_times: list[int], counts: list[int],
+                    first_sequence: int) -> None:
+        """``add_messages(messages, log_times[i], sequence)`` for each record of a run, its messages the next
+        ``counts[i]`` of (channel_ids, datas), the sequence numbers going on from ``first_sequence``: the same bytes,
+        the records between chunk ends in one write."""
         sequence = first_sequence
         if not self.fast:
-            for messages, log_time in records:
-                self.add_messages(messages, log_time, sequence)
-                sequence += len(messages)
+            at = 0
+            for log_time, count in zip(log_times, counts):
+                self.add_messages(list(zip(channel_ids[at:at + count], datas[at:at + count])), log_time, sequence)
+                sequence += count
+                at += count
             return
         stats = self._Writer__statistics  # type: ignore[attr-defined]
         chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
         limit = self._Writer__chunk_size  # type: ignore[attr-defined]
         buffer = chunk.record_writer._buffer
         offset = buffer.tell()
-        counts, pack = stats.channel_message_counts, _MESSAGE_HEAD.pack
+        counts_by_channel, pack = stats.channel_message_counts, _MESSAGE_HEAD.pack
         parts: list[bytes] = []
-        for messages, log_time in records:
-            size = 0
-            for _, data in messages:
-                size += 9 + _MESSAGE_FIXED + len(data)
+        at = 0
+        for log_time, count in zip(log_times, counts):
+            end = at + count
+            size = (9 + _MESSAGE_FIXED) * count
+            for k in range(at, end):
+                size += len(datas[k])
             if offset + size > limit:  # this record ends the chunk: as add_messages does, message by message
                 buffer.write(b"".join(parts))
                 parts = []
-                for channel_id, data in messages:
-                    self.add_message(channel_id, log_time, data, log_time, sequence)
+                for k in range(at, end):
+                    self.add_message(channel_ids[k], log_time, datas[k], log_time, sequence)
                     sequence += 1
                 chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
                 buffer = chunk.record_writer._buffer
                 offset = buffer.tell()
+                at = end
                 continue
             _widen_time_ranges(stats, chunk, log_time)
-            stats.message_count += len(messages)
-            chunk.num_messages += len(messages)
+            stats.message_count += count
+            chunk.num_messages += count
             indices = chunk.message_indices
-            for channel_id, data in messages:
-                counts[channel_id] += 1
+            for k in range(at, end):
+                channel_id, data = channel_ids[k], datas[k]
+                counts_by_channel[channel_id] += 1
                 index = indices.get(channel_id)
                 if index is None:
                     index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
@@ -153,6 +161,7 @@ class TrialWriter(Writer):
                 parts += (pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time, log_time), data)
                 offset += 9 + _MESSAGE_FIXED + len(data)
                 sequence += 1
+            at = end
         buffer.write(b"".join(parts))
 
     def chunk_bytes(self) -> int:

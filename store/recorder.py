@@ -136,6 +136,37 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+class _Run:
+    """Held records whose channels are registered, as the flat lists TrialWriter.add_records and
+    HashChain.update_records take (a list per record would be most of a run's allocations)."""
+
+    __slots__ = ("channel_ids", "counts", "datas", "log_times", "size", "topics")
+
+    def __init__(self) -> None:
+        self.channel_ids: list[int] = []
+        self.datas: list[bytes] = []
+        self.topics: list[str] = []
+        self.log_times: list[int] = []
+        self.counts: list[int] = []
+        self.size = 0
+
+    def add(self, messages: list[tuple[ChannelSpec, bytes]], log_time: int,
+            by_identity: dict[int, tuple[ChannelSpec, int]]) -> bool:
+        """Add a record's messages, or False (nothing added) where one's channel is not registered yet."""
+        for spec, _data in messages:
+            known = by_identity.get(id(spec))  # specs are cached objects (see TrialRecorder._write_messages)
+            if known is None or known[0] is not spec:
+                return False
+        for spec, data in messages:
+            self.channel_ids.append(by_identity[id(spec)][1])
+            self.datas.append(data)
+            self.topics.append(spec.topic)
+            self.size += len(data)
+        self.log_times.append(log_time)
+        self.counts.append(len(messages))
+        return True
+
+
 class TrialRecorder:
     def __init__(self, store: Store, header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5, writer_thread: bool | None = None):
@@ -174,7 +205,7 @@ class TrialRecorder:
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
         self.writer_thread = writer_thread_default() if writer_thread is None else writer_thread
         self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
-        self._unchained: list[tuple[list[str], int, list[bytes]]] = []  # for the chain, with the next deferred chunk
+        self._unchained: list[tuple[Any, tuple]] = []  # chain updates (method, arguments), with the next deferred chunk
         self._held: list[tuple[Any, int, list[tuple[ChannelSpec, bytes]]]] = []  # state records, encoded, not written
         self._held_bytes = 0  # their message records' bytes, with the viewer messages' estimated
         self._viewer_bytes = 0  # the largest viewer message record of an ObjectPoses so far (its MarkerArray)
@@ -320,46 +351,36 @@ class TrialRecorder:
             self._write_held()
 
     def _write_held(self) -> None:
-        """Write the held state records and their viewer messages, in order; a record with a channel not yet
-        registered goes one by one (its channel records come just before its first message)."""
+        """Write the held records and their viewer messages, in order; a record with a channel not yet registered
+        goes one by one (its channel records come just before its first message)."""
         held, self._held, self._held_bytes = self._held, [], 0
         if not held:
             return
         viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held])
         by_identity = self._channel_by_identity
-        run: list[tuple[list[tuple[int, bytes]], int]] = []
-        chained: list[tuple[list[str], int, list[bytes]]] = []
+        run = _Run()
         for (_record, log_time, messages), extra in zip(held, viewer):
             if extra:
                 messages = messages + extra
                 size = sum(_MESSAGE_RECORD_BYTES + len(data) for _, data in extra)
                 if size > self._viewer_bytes:
                     self._viewer_bytes = size
-            framed = []
-            for spec, data in messages:
-                known = by_identity.get(id(spec))  # specs are cached objects (see _write_messages)
-                if known is None or known[0] is not spec:
-                    break
-                framed.append((known[1], data))
-            else:
-                run.append((framed, log_time))
-                chained.append(([spec.topic for spec, _ in messages], log_time, [data for _, data in messages]))
-                continue
-            self._write_run(run, chained)
-            run, chained = [], []
-            self._write_one_by_one(messages, log_time)
-        self._write_run(run, chained)
+            if not run.add(messages, log_time, by_identity):
+                self._write_run(run)
+                run = _Run()
+                self._write_one_by_one(messages, log_time)
+        self._write_run(run)
 
-    def _write_run(self, run: list[tuple[list[tuple[int, bytes]], int]],
-                   chained: list[tuple[list[str], int, list[bytes]]]) -> None:
-        if not run:
+    def _write_run(self, run: _Run) -> None:
+        if not run.counts:
             return
-        self._open_writer().add_records(run, self._sequence)
-        for topics, log_time, datas in chained:
-            self._chain_messages(topics, log_time, datas)
-            self._sequence += len(datas)
-            for data in datas:
-                self.bytes_written += len(data)
+        self._open_writer().add_records(run.channel_ids, run.datas, run.log_times, run.counts, self._sequence)
+        if self._queue is None:
+            self._chain.update_records(run.topics, run.datas, run.log_times, run.counts)
+        else:
+            self._unchained.append((self._chain.update_records, (run.topics, run.datas, run.log_times, run.counts)))
+        self._sequence += len(run.datas)
+        self.bytes_written += run.size
 
     def _write_record(self, record: Any, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
         """A record's messages, then the viewer messages derived from it."""
@@ -408,7 +429,7 @@ class TrialRecorder:
         if self._queue is None:
             self._chain.update_many(topics, log_time, datas)
         else:
-            self._unchained.append((topics, log_time, datas))
+            self._unchained.append((self._chain.update_many, (topics, log_time, datas)))
 
     def _defer(self, task: Any, *args: Any) -> None:
         """TrialWriter.defer: run ``task(*args)`` (a chunk's compression and writes) on the writer thread, after
@@ -417,9 +438,9 @@ class TrialRecorder:
         nbytes = len(args[0]) if args and isinstance(args[0], bytes) else 0
         self._on_writer_thread(lambda queue: queue.submit(self._run_deferred, unchained, task, args, nbytes=nbytes))
 
-    def _run_deferred(self, unchained: list[tuple[list[str], int, list[bytes]]], task: Any, args: tuple) -> None:
-        for topics, log_time, datas in unchained:
-            self._chain.update_many(topics, log_time, datas)
+    def _run_deferred(self, unchained: list[tuple[Any, tuple]], task: Any, args: tuple) -> None:
+        for update, update_args in unchained:
+            update(*update_args)
         task(*args)
 
     def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
@@ -459,8 +480,8 @@ class TrialRecorder:
             if self._writer is not None:
                 self._writer.defer = None
             unchained, self._unchained = self._unchained, []
-            for topics, log_time, datas in unchained:  # written since the last chunk went to the thread
-                self._chain.update_many(topics, log_time, datas)
+            for update, update_args in unchained:  # written since the last chunk went to the thread
+                update(*update_args)
 
     def write_ros_message(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, msgdef: str) -> None:
         """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""

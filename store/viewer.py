@@ -26,6 +26,7 @@ from sufia.store.ros_channels import (
 )
 
 log = logging.getLogger(__name__)
+_NO_MESSAGES: list[tuple[ChannelSpec, bytes]] = []
 
 
 def _log_message(log_time_ns: int, level: int, name: str, text: str) -> bytes:
@@ -121,7 +122,7 @@ class ViewerChannels:
         """``list(messages(record, log_time_ns))`` of each (record, log_time_ns) in order, the MarkerArrays of the
         ObjectPoses among them made at once (SceneMarkers.messages). Where that fails, each record's messages one
         by one, a record that fails then without them (logged), as the recorder does for messages()."""
-        out: list[list[tuple[ChannelSpec, bytes]]] = [[] for _ in held]
+        out: list[list[tuple[ChannelSpec, bytes]]] = [_NO_MESSAGES] * len(held)  # replaced, never appended to
         markers = self._markers
         saved = (dict(markers._tips) if markers is not None else {}, self._camera_pose)
         try:

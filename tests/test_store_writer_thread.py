@@ -90,16 +90,20 @@ def test_trial_writer_batches_write_what_mcaps_writer_writes_message_by_message(
 def _write_mcap_in_record_runs(messages, chunk_size: int) -> bytes:
     """What _write_mcap_in_batches writes, through add_records: the batches between flushes in one call."""
     out, writer, channels = _started_writer(TrialWriter, chunk_size)
-    run = []
+    run: tuple[list, list, list, list] = ([], [], [], [])
+    first = 0
     for n, end in _batches(messages):
-        if not run:
+        if not run[3]:
             first = n
-        run.append(([(channels[channel], data) for channel, _, data in messages[n:end]], messages[n][1]))
+        run[0].extend(channels[channel] for channel, _, _ in messages[n:end])
+        run[1].extend(data for _, _, data in messages[n:end])
+        run[2].append(messages[n][1])
+        run[3].append(end - n)
         if end % 5 == 0:
-            writer.add_records(run, first)
-            run = []
+            writer.add_records(*run, first)
+            run = ([], [], [], [])
             writer.flush()
-    writer.add_records(run, first)
+    writer.add_records(*run, first)
     writer.finish()
     return out.getvalue()
 
