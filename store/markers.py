@@ -417,13 +417,34 @@ class SceneMarkers:
             quats = np.array([poses[name][1] for _, poses, _ in items], dtype=np.float64)
             rows.write(name, self._object_rows_run(name, positions, quats))
         for arm in arms:
-            jaws = []
-            for _, _, tips in items:
-                tip, quat, jaw = tips[arm]
-                jaws.append(self._kept_rows(_ARM + arm, tip.tobytes() + quat.tobytes() + _F64.pack(jaw),
-                                            self._jaw_rows, tip, quat, jaw)[0])
-            rows.write(_ARM + arm, (np.array(jaws),))
+            rows.write(_ARM + arm, (self._jaw_rows_run([tips[arm] for _, _, tips in items]),))
         return rows.data()
+
+    @staticmethod
+    def _jaw_rows_run(tips: list[Tips]) -> np.ndarray:
+        """_jaw_rows of each (tip, quat, jaw): (T, 2, 7), each value the float _jaw_rows computes (its trigonometry
+        with math, per item; the rest elementwise numpy, the same IEEE operations in the same order)."""
+        tip = np.array([t[0] for t in tips], dtype=np.float64)
+        w, x, y, z = np.array([t[1] for t in tips], dtype=np.float64).T
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / n, x / n, y / n, z / n
+        trig = []
+        for _, _, jaw in tips:
+            half = max(jaw, 0.0) / 2
+            trig.append((math.cos(half / 2), math.sin(half / 2), math.sin(half), math.cos(half)))
+        c, s, sin_half, cos_half = np.array(trig, dtype=np.float64).T
+        r00, r02 = 1 - 2 * (y * y + z * z), 2 * (x * z + y * w)
+        r10, r12 = 2 * (x * y + z * w), 2 * (y * z - x * w)
+        r20, r22 = 2 * (x * z - y * w), 1 - 2 * (x * x + y * y)
+        local_z = -JAW_LENGTH + cos_half * JAW_LENGTH / 2
+        sides = []
+        for sign in (1.0, -1.0):
+            local_x = sign * sin_half * JAW_LENGTH / 2
+            by = sign * s
+            sides.append(np.stack([tip[:, 0] + r00 * local_x + r02 * local_z, tip[:, 1] + r10 * local_x + r12 * local_z,
+                                   tip[:, 2] + r20 * local_x + r22 * local_z,
+                                   x * c - z * by, y * c + w * by, z * c + x * by, w * c - y * by], axis=-1))
+        return np.stack(sides, axis=1)
 
     def _object_rows_run(self, name: str, positions: np.ndarray, quats: np.ndarray) -> Rows:
         """_object_rows of each (position, quat) row: (T, n, 3) positions and (T, n, 4) wxyz orientations, each

@@ -110,7 +110,7 @@ def test_a_run_of_messages_made_at_once_is_the_messages_made_one_by_one():
     needle, tube, tips, items, expected = pose(), pose(), {}, [], []
     for n in range(120):
         if n % 3 == 1:
-            tip, jaw = pose(), float(rng.choice([0.0, 0.3, 0.6]))
+            tip, jaw = pose(), float(rng.choice([0.0, -0.0, -0.2, 0.3, 0.6]))  # signed zeros give other bytes
             one_by_one.arm_state("PSM1", *tip, jaw)
             tips = {"PSM1": (np.asarray(tip[0]), np.asarray(tip[1]), jaw)}
         needle = pose() if n % 4 == 0 else needle
