@@ -258,6 +258,17 @@ def _unit(q) -> tuple[float, float, float, float]:
     return w / n, x / n, y / n, z / n
 
 
+def _unit_rows(quats: np.ndarray) -> np.ndarray:
+    """_unit of each (T, 4) row, as its four (T,) components: the same floats, and a zero quaternion raises
+    ZeroDivisionError as _unit does (NaN and infinity go through quietly, as in Python's floats)."""
+    w, x, y, z = quats.T
+    with np.errstate(all="ignore"):
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        if not n.all():
+            raise ZeroDivisionError("float division by zero")
+        return np.stack([w / n, x / n, y / n, z / n])
+
+
 def _rotation(q: tuple[float, float, float, float]) -> np.ndarray:
     return np.array(_rotation_rows(q))
 
@@ -397,10 +408,11 @@ class SceneMarkers:
         sets = [(tuple(name for name in self.geometry.objects if name in poses), tuple(sorted(tips)))
                 for _, poses, tips in items]
         start = 0
-        for key, run in itertools.groupby(sets):
-            count = sum(1 for _ in run)
-            out += self._run_messages(key, items[start:start + count])
-            start += count
+        with np.errstate(all="ignore"):  # Python's floats do not warn of NaN and infinity either
+            for key, run in itertools.groupby(sets):
+                count = sum(1 for _ in run)
+                out += self._run_messages(key, items[start:start + count])
+                start += count
         return out
 
     def _run_messages(self, key: tuple[tuple[str, ...], tuple[str, ...]], items: list) -> list[bytes]:
@@ -425,9 +437,7 @@ class SceneMarkers:
         """_jaw_rows of each (tip, quat, jaw): (T, 2, 7), each value the float _jaw_rows computes (its trigonometry
         with math, per item; the rest elementwise numpy, the same IEEE operations in the same order)."""
         tip = np.array([t[0] for t in tips], dtype=np.float64)
-        w, x, y, z = np.array([t[1] for t in tips], dtype=np.float64).T
-        n = np.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / n, x / n, y / n, z / n
+        w, x, y, z = _unit_rows(np.array([t[1] for t in tips], dtype=np.float64))
         trig = []
         for _, _, jaw in tips:
             half = max(jaw, 0.0) / 2
@@ -451,9 +461,7 @@ class SceneMarkers:
         value what _object_rows computes (elementwise numpy is the same IEEE arithmetic as _unit's floats, and a
         stacked matmul runs the same product per item)."""
         _members, offset_p, offset_q = self.geometry.objects[name]
-        w, x, y, z = quats.T
-        n = np.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / n, x / n, y / n, z / n
+        w, x, y, z = _unit_rows(quats)
         rotation = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
                              2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
                              2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1).reshape(-1, 3, 3)

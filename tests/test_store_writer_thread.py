@@ -263,6 +263,33 @@ def test_a_chunk_that_held_state_records_fill_reaches_the_file_before_the_next_f
     assert sizes[-1] > start and len(set(sizes)) > 3  # chunk after chunk, not all at the end
 
 
+def test_a_held_record_whose_markers_fail_loses_only_its_own(tmp_path):
+    """A zero quaternion fails a MarkerArray (as _unit divides by its norm): the held run is redone record by
+    record, and only that ObjectPoses goes without markers, as when each record was written on its own."""
+    from dataclasses import replace
+
+    from mcap.reader import make_reader
+
+    from sufia.records import ObjectPoses
+
+    records = list(record_stream(StreamConfig(duration_s=1.0, frame_rate_hz=0.0, resolution=32), seed=4))
+    poses_at = [n for n, r in enumerate(records) if isinstance(r, ObjectPoses)]
+    bad = records[poses_at[7]]
+    records[poses_at[7]] = replace(bad, poses={**bad.poses, "needle": (bad.poses["needle"][0], np.zeros(4))})
+    xml = (b"<mujoco><worldbody><geom type='plane' size='1 1 0.1'/><body name='needle' pos='0 0 0.1'><freejoint/>"
+           b"<geom type='capsule' size='0.001 0.01'/></body></worldbody></mujoco>")
+    header = make_header("bad-pose").model_copy(update={"scene_sha256": hashlib.sha256(xml).hexdigest()})
+    attachments = {"scene.xml": xml, "scene_objects.json": b'{"needle": "needle"}'}
+    with Store.open(tmp_path / "s", create=True) as store:
+        with store.recorder(header, attachments, writer_thread=False) as rec:
+            for record in records:
+                rec.emit(record)
+            rec.finish(make_outcome(records, 1.0))
+        with open(rec.path, "rb") as f:
+            topics = [channel.topic for _, channel, _ in make_reader(f).iter_messages()]
+    assert topics.count("/tf") == len(poses_at) and topics.count("/scene/markers") == len(poses_at) - 1
+
+
 def _default_in_a_pool_worker() -> bool:
     from sufia.store.recorder import writer_thread_default
 
