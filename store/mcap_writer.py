@@ -110,6 +110,66 @@ class TrialWriter(Writer):
             sequence += 1
         buffer.write(b"".join(parts))
 
+    def add_records(self, channel_ids: list[int], datas: list[bytes], log_times: list[int], counts: list[int],
+                    first_sequence: int) -> None:
+        """``add_messages(messages, log_times[i], sequence)`` for each record of a run, its messages the next
+        ``counts[i]`` of (channel_ids, datas), the sequence numbers going on from ``first_sequence``: the same bytes,
+        the records between chunk ends in one write."""
+        sequence = first_sequence
+        if not self.fast:
+            at = 0
+            for log_time, count in zip(log_times, counts):
+                self.add_messages(list(zip(channel_ids[at:at + count], datas[at:at + count])), log_time, sequence)
+                sequence += count
+                at += count
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        limit = self._Writer__chunk_size  # type: ignore[attr-defined]
+        buffer = chunk.record_writer._buffer
+        offset = buffer.tell()
+        counts_by_channel, pack = stats.channel_message_counts, _MESSAGE_HEAD.pack
+        parts: list[bytes] = []
+        at = 0
+        for log_time, count in zip(log_times, counts):
+            end = at + count
+            size = (9 + _MESSAGE_FIXED) * count
+            for k in range(at, end):
+                size += len(datas[k])
+            if offset + size > limit:  # this record ends the chunk: as add_messages does, message by message
+                buffer.write(b"".join(parts))
+                parts = []
+                for k in range(at, end):
+                    self.add_message(channel_ids[k], log_time, datas[k], log_time, sequence)
+                    sequence += 1
+                chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+                buffer = chunk.record_writer._buffer
+                offset = buffer.tell()
+                at = end
+                continue
+            _widen_time_ranges(stats, chunk, log_time)
+            stats.message_count += count
+            chunk.num_messages += count
+            indices = chunk.message_indices
+            for k in range(at, end):
+                channel_id, data = channel_ids[k], datas[k]
+                counts_by_channel[channel_id] += 1
+                index = indices.get(channel_id)
+                if index is None:
+                    index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+                index.records.append((log_time, offset))
+                parts += (pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time, log_time), data)
+                offset += 9 + _MESSAGE_FIXED + len(data)
+                sequence += 1
+            at = end
+        buffer.write(b"".join(parts))
+
+    def chunk_bytes(self) -> int:
+        """Bytes of messages in the chunk in progress (0 where this writer cannot tell)."""
+        if not self.fast:
+            return 0
+        return self._Writer__chunk_builder.record_writer._buffer.tell()  # type: ignore[attr-defined]
+
     def _Writer__finalize_chunk(self) -> None:
         """mcap's __finalize_chunk (1.x), with the reused compressor; the chunk's compression and writes
         run through ``defer`` when it is set (the recorder's writer thread), else here."""

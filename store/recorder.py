@@ -7,7 +7,8 @@ with the writer thread, what it has not written yet): chunks are modest, the wri
 queue is bounded (store/write_queue.py), an LLM/code/event record is in the file when its emit returns, and the
 recorder flushes after each and at least every ``flush_every_sim_s`` of simulated time. Flush points
 depend only on the records (never on wall time), and one thread writes in submission order, so the
-same records always give the same file, byte for byte (with or without the writer thread).
+same records always give the same file, byte for byte (with or without the writer thread). Records that
+do not flush are encoded when emitted and written a run at a time (``_hold``), the same bytes.
 
 log_time is the trial's start (header.started_at, metadata ``sufia.clock``) plus sim time in ns,
 made monotonic (a record stamped earlier than the previous one is logged at the previous time);
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
 from mcap.writer import CompressionType
 
-from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, RecordError, TrialHeader, TrialOutcome
+from sufia.records import CodeBlock, Event, LLMRequest, LLMResponse, ObjectPoses, RecordError, TrialHeader, TrialOutcome
 from sufia.records import sim_time_ns as records_sim_time_ns
 from sufia.store import signing
 from sufia.store.chain import HashChain
@@ -55,6 +56,8 @@ log = logging.getLogger(__name__)
 DEFAULT_CHUNK_SIZE = 512 * 1024
 WRITER_THREAD_ENV = "SUFIA_RECORDER_THREAD"
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
+HELD_SLACK = 4096  # bytes of held records' viewer messages beside their MarkerArrays, at most (/rosout lines)
+_MESSAGE_RECORD_BYTES = 31  # an MCAP message record beside its data: opcode, length, channel, sequence, two times
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
                ".toml": "application/toml", ".py": "text/x-python"}
 MCAP_PROFILE = "sufia"
@@ -133,6 +136,37 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+class _Run:
+    """Held records whose channels are registered, as the flat lists TrialWriter.add_records and
+    HashChain.update_records take (a list per record would be most of a run's allocations)."""
+
+    __slots__ = ("channel_ids", "counts", "datas", "log_times", "size", "topics")
+
+    def __init__(self) -> None:
+        self.channel_ids: list[int] = []
+        self.datas: list[bytes] = []
+        self.topics: list[str] = []
+        self.log_times: list[int] = []
+        self.counts: list[int] = []
+        self.size = 0
+
+    def add(self, messages: list[tuple[ChannelSpec, bytes]], log_time: int,
+            by_identity: dict[int, tuple[ChannelSpec, int]]) -> bool:
+        """Add a record's messages, or False (nothing added) where one's channel is not registered yet."""
+        for spec, _data in messages:
+            known = by_identity.get(id(spec))  # specs are cached objects (see TrialRecorder._write_messages)
+            if known is None or known[0] is not spec:
+                return False
+        for spec, data in messages:
+            self.channel_ids.append(by_identity[id(spec)][1])
+            self.datas.append(data)
+            self.topics.append(spec.topic)
+            self.size += len(data)
+        self.log_times.append(log_time)
+        self.counts.append(len(messages))
+        return True
+
+
 class TrialRecorder:
     def __init__(self, store: Store, header: TrialHeader, attachments: dict[str, bytes] | None = None, *,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, flush_every_sim_s: float = 0.5, writer_thread: bool | None = None):
@@ -171,7 +205,10 @@ class TrialRecorder:
         self._lock = threading.Lock()  # emit may come from the planner's and the simulator's threads
         self.writer_thread = writer_thread_default() if writer_thread is None else writer_thread
         self._queue: WriteQueue | None = None  # the writer thread, between __enter__ and finish
-        self._unchained: list[tuple[list[str], int, list[bytes]]] = []  # for the chain, with the next deferred chunk
+        self._unchained: list[tuple[Any, tuple]] = []  # chain updates (method, arguments), with the next deferred chunk
+        self._held: list[tuple[Any, int, list[tuple[ChannelSpec, bytes]]]] = []  # state records, encoded, not written
+        self._held_bytes = 0  # their message records' bytes, with the viewer messages' estimated
+        self._viewer_bytes = 0  # the largest viewer message record of an ObjectPoses so far (its MarkerArray)
 
     # ------------------------------------------------------------ life cycle
     def __enter__(self) -> TrialRecorder:
@@ -258,7 +295,10 @@ class TrialRecorder:
             if self._io_error is not None:
                 raise self._io_error
             try:
-                self._write(record)
+                if flush:
+                    self._write(record)
+                else:
+                    self._hold(record)
                 if flush or self._last_log_time - self._last_flush_ns >= self.flush_every_ns:
                     self._flush()
                     if flush:  # an LLM turn, code block or event is in the file when emit returns, as before
@@ -271,17 +311,76 @@ class TrialRecorder:
     # (self._queue), a finished chunk's compression, every write to the file and the chain's hashing run there,
     # in order (TrialWriter.defer): the work that releases the GIL, so that it overlaps the simulator.
     def _write(self, record: Any) -> None:
+        if self._held:
+            self._write_held()
         sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
         log_time = self.epoch_ns + sim_ns
+        messages = self._encode(record, log_time)
+        self._write_record(record, messages, log_time)
+        self._last_log_time = sim_ns
+        self._builder.add(record, sim_ns)
+
+    def _encode(self, record: Any, log_time: int) -> list[tuple[ChannelSpec, bytes]]:
         try:
-            messages = encode_messages(record, log_time)  # all parts first: a record is written whole or not at all
+            return encode_messages(record, log_time)  # all parts first: a record is written whole or not at all
         except RecorderError:
             raise
         except Exception as exc:  # noqa: BLE001 - pydantic, numpy and rosbags each raise their own
             raise RecorderError(f"cannot serialize {type(record).__name__} of trial {self.trial_id!r}: {exc}") from exc
-        self._write_record(record, messages, log_time)
+
+    # A record that does not flush (the state-rate ArmState and ObjectPoses: most of a file's messages; checkpoints,
+    # frames, API calls) is encoded when emitted, so that one that cannot be written fails its own emit, and held:
+    # the records held since the last flush point are written at once (their viewer messages made together, the
+    # MarkerArrays of a run in one numpy pass, their message records framed in one pass) at the next flush point,
+    # before a record that flushes, and when they would fill the chunk in progress. The file is the same, byte
+    # for byte, as writing each when emitted, and what a SIGKILL can lose is still the chunk in progress: held
+    # records are part of it, and a chunk they fill is written by the emit that fills it (within the estimate
+    # of their viewer messages' size: the largest MarkerArray so far, and HELD_SLACK for the rest).
+    def _hold(self, record: Any) -> None:
+        sim_ns = max(sim_time_ns(record_sim_time(record)), self._last_log_time)
+        log_time = self.epoch_ns + sim_ns
+        messages = self._encode(record, log_time)
+        self._held.append((record, log_time, messages))
+        size = self._viewer_bytes if type(record) is ObjectPoses else 0
+        for _, data in messages:
+            size += _MESSAGE_RECORD_BYTES + len(data)
+        self._held_bytes += size
         self._last_log_time = sim_ns
         self._builder.add(record, sim_ns)
+        if self._open_writer().chunk_bytes() + self._held_bytes + HELD_SLACK > self.chunk_size:
+            self._write_held()
+
+    def _write_held(self) -> None:
+        """Write the held records and their viewer messages, in order; a record with a channel not yet registered
+        goes one by one (its channel records come just before its first message)."""
+        held, self._held, self._held_bytes = self._held, [], 0
+        if not held:
+            return
+        viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held])
+        by_identity = self._channel_by_identity
+        run = _Run()
+        for (_record, log_time, messages), extra in zip(held, viewer):
+            if extra:
+                messages = messages + extra
+                size = sum(_MESSAGE_RECORD_BYTES + len(data) for _, data in extra)
+                if size > self._viewer_bytes:
+                    self._viewer_bytes = size
+            if not run.add(messages, log_time, by_identity):
+                self._write_run(run)
+                run = _Run()
+                self._write_one_by_one(messages, log_time)
+        self._write_run(run)
+
+    def _write_run(self, run: _Run) -> None:
+        if not run.counts:
+            return
+        self._open_writer().add_records(run.channel_ids, run.datas, run.log_times, run.counts, self._sequence)
+        if self._queue is None:
+            self._chain.update_records(run.topics, run.datas, run.log_times, run.counts)
+        else:
+            self._unchained.append((self._chain.update_records, (run.topics, run.datas, run.log_times, run.counts)))
+        self._sequence += len(run.datas)
+        self.bytes_written += run.size
 
     def _write_record(self, record: Any, messages: list[tuple[ChannelSpec, bytes]], log_time: int) -> None:
         """A record's messages, then the viewer messages derived from it."""
@@ -330,7 +429,7 @@ class TrialRecorder:
         if self._queue is None:
             self._chain.update_many(topics, log_time, datas)
         else:
-            self._unchained.append((topics, log_time, datas))
+            self._unchained.append((self._chain.update_many, (topics, log_time, datas)))
 
     def _defer(self, task: Any, *args: Any) -> None:
         """TrialWriter.defer: run ``task(*args)`` (a chunk's compression and writes) on the writer thread, after
@@ -339,12 +438,14 @@ class TrialRecorder:
         nbytes = len(args[0]) if args and isinstance(args[0], bytes) else 0
         self._on_writer_thread(lambda queue: queue.submit(self._run_deferred, unchained, task, args, nbytes=nbytes))
 
-    def _run_deferred(self, unchained: list[tuple[list[str], int, list[bytes]]], task: Any, args: tuple) -> None:
-        for topics, log_time, datas in unchained:
-            self._chain.update_many(topics, log_time, datas)
+    def _run_deferred(self, unchained: list[tuple[Any, tuple]], task: Any, args: tuple) -> None:
+        for update, update_args in unchained:
+            update(*update_args)
         task(*args)
 
     def _write_viewer(self, messages: Any, log_time: int | None = None) -> None:
+        if self._held:
+            self._write_held()
         log_time = self.epoch_ns + self._last_log_time if log_time is None else log_time
         self._last_log_time = log_time - self.epoch_ns
         self._write_messages(list(messages), log_time)
@@ -379,13 +480,15 @@ class TrialRecorder:
             if self._writer is not None:
                 self._writer.defer = None
             unchained, self._unchained = self._unchained, []
-            for topics, log_time, datas in unchained:  # written since the last chunk went to the thread
-                self._chain.update_many(topics, log_time, datas)
+            for update, update_args in unchained:  # written since the last chunk went to the thread
+                update(*update_args)
 
     def write_ros_message(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, msgdef: str) -> None:
         """Write one CDR message that is not a sufia record (importers: a bag's topics as they are)."""
         if self._writer is None:
             raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
+        if self._held:
+            self._write_held()
         log_time = max(int(log_time_ns), self._last_log_time)
         spec = ChannelSpec(topic, msgtype, "ros2msg", msgdef.encode(), "cdr", "")
         self._write_messages([(spec, cdr)], log_time)
@@ -404,6 +507,8 @@ class TrialRecorder:
                 raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
             log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
             try:
+                if self._held:
+                    self._write_held()
                 self._last_log_time = log_time - self.epoch_ns
                 self._write_video_frame(log_time, camera_name, fmt, data)
             except OSError as exc:
@@ -429,6 +534,7 @@ class TrialRecorder:
     def _disk_failed(self, exc: OSError) -> StoreIOError:
         """Remember the first I/O error: the trial stays 'incomplete' and every later write fails the same way."""
         self._io_error = StoreIOError(self.path, exc, f"trial {self.trial_id} left incomplete")
+        self._held, self._held_bytes = [], 0
         self._stop_writer_thread()
         self._writer = None
         self._close_file()
@@ -449,6 +555,8 @@ class TrialRecorder:
         return self._writer
 
     def _flush(self) -> None:
+        if self._held:
+            self._write_held()
         self._open_writer().flush()  # with a writer thread, the chunk is written there (TrialWriter.defer)
         self._last_flush_ns = self._last_log_time
 
@@ -476,6 +584,8 @@ class TrialRecorder:
             raise RecorderError("finish() needs a TrialOutcome (only imported trials finish without one)")
         if outcome is not None and not isinstance(outcome, TrialOutcome):
             raise RecorderError(f"finish() needs a TrialOutcome, got {type(outcome).__name__}")
+        if self._held:
+            self._write_held()
         if outcome is not None:
             if outcome.wall_time_s == 0.0:
                 outcome = outcome.model_copy(update={"wall_time_s": self._wall()})
