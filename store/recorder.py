@@ -356,20 +356,31 @@ class TrialRecorder:
         held, self._held, self._held_bytes = self._held, [], 0
         if not held:
             return
-        viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held])
-        by_identity = self._channel_by_identity
-        run = _Run()
-        for (_record, log_time, messages), extra in zip(held, viewer):
-            if extra:
-                messages = messages + extra
-                size = sum(_MESSAGE_RECORD_BYTES + len(data) for _, data in extra)
-                if size > self._viewer_bytes:
-                    self._viewer_bytes = size
-            if not run.add(messages, log_time, by_identity):
-                self._write_run(run)
-                run = _Run()
-                self._write_one_by_one(messages, log_time)
-        self._write_run(run)
+        handed = 0  # held[:handed] have gone to the writer; an interrupt (Ctrl-C) before then leaves the rest held
+        try:
+            viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held])
+            by_identity = self._channel_by_identity
+            run = _Run()
+            for i, ((_record, log_time, messages), extra) in enumerate(zip(held, viewer)):
+                if extra:
+                    messages = messages + extra
+                    size = sum(_MESSAGE_RECORD_BYTES + len(data) for _, data in extra)
+                    if size > self._viewer_bytes:
+                        self._viewer_bytes = size
+                if not run.add(messages, log_time, by_identity):
+                    handed = i
+                    self._write_run(run)
+                    run = _Run()
+                    handed = i + 1
+                    self._write_one_by_one(messages, log_time)
+            handed = len(held)
+            self._write_run(run)
+        except BaseException:
+            # what had not reached the writer is held again, for finish (or the next flush point) to write: an
+            # interrupt puts at risk only the records being written, as it does when each is written when emitted
+            self._held = held[handed:] + self._held
+            self._held_bytes = sum(_MESSAGE_RECORD_BYTES + len(data) for _, _, messages in self._held for _, data in messages)
+            raise
 
     def _write_run(self, run: _Run) -> None:
         if not run.counts:

@@ -309,3 +309,36 @@ def test_the_writer_thread_default_follows_the_environment_and_is_off_in_a_batch
     monkeypatch.delenv(WRITER_THREAD_ENV)
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
         assert pool.submit(_default_in_a_pool_worker).result(timeout=120) is False  # a worker per core already
+
+
+def test_an_interrupt_while_held_records_are_written_loses_none_of_them(tmp_path, monkeypatch):
+    """A Ctrl-C that lands while a held run's markers are made (most of writing a run): the records not yet
+    handed to the writer stay held, and the interrupted trial's file has every record emitted up to the emit
+    that raised, as when each record was written when emitted."""
+    from mcap.reader import make_reader
+
+    from sufia.records import ObjectPoses
+    from sufia.store.viewer import ViewerChannels
+
+    records = list(record_stream(StreamConfig(duration_s=2.0, frame_rate_hz=0.0, resolution=32), seed=5))
+    original, calls = ViewerChannels.held_messages, []
+
+    def interrupted_once(self, held):
+        calls.append(len(held))
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return original(self, held)
+
+    monkeypatch.setattr(ViewerChannels, "held_messages", interrupted_once)
+    emitted = 0
+    with Store.open(tmp_path / "s", create=True) as store:
+        with pytest.raises(KeyboardInterrupt):
+            with store.recorder(make_header("ctrl-c"), {"scene.xml": SCENE_XML}, writer_thread=False) as rec:
+                for record in records:
+                    emitted += 1
+                    rec.emit(record)
+        assert store.get("ctrl-c").outcome == "interrupted"
+        with open(rec.path, "rb") as f:
+            topics = [channel.topic for _, channel, _ in make_reader(f).iter_messages()]
+    assert calls[0] > 1 and emitted < len(records)  # a run was being written, mid-trial
+    assert topics.count("/tf") == sum(isinstance(r, ObjectPoses) for r in records[:emitted])
