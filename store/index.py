@@ -31,13 +31,11 @@ from sqlalchemy import (
     String,
     Table,
     Text,
-    cast,
     create_engine,
     delete,
     event,
     func,
     inspect,
-    literal_column,
     select,
     text,
 )
@@ -50,6 +48,7 @@ from sqlalchemy.pool import StaticPool
 from sufia.store.derived import configuration_row, derived_columns
 from sufia.store.errors import StoreIOError, StoreReadOnly
 from sufia.store.layout import INDEX_SCHEMA_VERSION
+from sufia.store.listing import listing_json_parts
 from sufia.store.summary import TrialSummary
 
 BUSY_TIMEOUT_S = 60.0
@@ -63,7 +62,11 @@ class Base(DeclarativeBase):
 class TrialRow(Base):
     __tablename__ = "trials"
     # Oldest first, ties by id: `trial ls` on SQLite reads in this index's order instead of sorting every row.
-    __table_args__ = (SqlIndex("ix_trials_started_at_id", "started_at", "id"),)
+    # PostgreSQL orders the listing byte by byte (COLLATE "C", _listing_order), which an index in the database's
+    # collation does not serve: without its own index it sorts 100,000 rows of listing text (spilling to disk).
+    __table_args__ = (SqlIndex("ix_trials_started_at_id", "started_at", "id"),
+                      SqlIndex("ix_trials_started_at_id_bytes", text('started_at COLLATE "C"'), text('id COLLATE "C"'))
+                      .ddl_if(dialect="postgresql"))
 
     id: Mapped[str] = mapped_column(String, primary_key=True)
     task: Mapped[str] = mapped_column(String, index=True)
@@ -118,6 +121,20 @@ class TrialRow(Base):
     instruction_sha256: Mapped[str] = mapped_column(String, default="")
     configuration_key: Mapped[int | None] = mapped_column(BigInteger, default=None)
     """The trial's row in the configurations table (store/derived.py): what reports group by."""
+
+
+class TrialListingRow(Base):
+    """A trial's `trial ls --format json` object, before and after its status (store/listing.py's
+    listing_json_parts), written with its row. A table of its own: the reports scan every trials row, and
+    ~850 bytes more per row there made those scans read twice the pages."""
+
+    __tablename__ = "trial_listings"
+    # One b-tree keyed by trial_id (no rowid table beside it): the listing's join reads it alone.
+    __table_args__ = ({"sqlite_with_rowid": False},)
+
+    trial_id: Mapped[str] = mapped_column(ForeignKey("trials.id"), primary_key=True)
+    head: Mapped[str] = mapped_column(Text)
+    tail: Mapped[str] = mapped_column(Text)
 
 
 class ConfigurationRow(Base):
@@ -391,6 +408,7 @@ class Index:
         with self._write() as conn:
             self._delete(conn, summary.id)
             conn.execute(_table(TrialRow).insert(), [row])
+            conn.execute(_table(TrialListingRow).insert(), [_listing_row(row)])
             _add_configurations(conn, [configuration_row(summary)])
             for table, rows in zip(CHILD_TABLES, (llm, api, events)):
                 rows = [dict(r, trial_id=summary.id) for r in rows]
@@ -412,12 +430,13 @@ class Index:
         with self._write() as conn:
             for start in range(0, len(rows), 5000):
                 conn.execute(_table(TrialRow).insert(), rows[start:start + 5000])
+                conn.execute(_table(TrialListingRow).insert(), [_listing_row(row) for row in rows[start:start + 5000]])
             _add_configurations(conn, list(configurations.values()))
         if self.dialect == "postgresql":
             # Fresh planner statistics for what a bulk load added (autovacuum would get there within minutes): without
             # them the report's estimates are off by half and its plans worse (EXPLAIN ANALYZE).
             with self._write() as conn:
-                conn.exec_driver_sql("ANALYZE trials")
+                conn.exec_driver_sql("ANALYZE trials, trial_listings")
 
     def set_status(self, trial_id: str, status: str) -> None:
         with self._write() as conn:
@@ -425,7 +444,7 @@ class Index:
 
     @staticmethod
     def _delete(conn: Connection, trial_id: str) -> None:
-        for table in CHILD_TABLES:
+        for table in (*CHILD_TABLES, TrialListingRow):
             conn.execute(delete(table).where(table.trial_id == trial_id))
         conn.execute(delete(TrialRow).where(TrialRow.id == trial_id))
 
@@ -460,21 +479,14 @@ class Index:
         with self.engine.connect() as conn:
             return int(conn.execute(statement).scalar() or 0)
 
-    def listing_json_rows(self, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[tuple] | None:
-        """On PostgreSQL, each matching trial as (JSON text of the fields before 'status', status, file,
-        JSON text of the fields after), oldest first, built by the server (its float8 text is the shortest
-        that round-trips); None on other databases."""
+    def listing_json_rows(self, filters: dict[str, Any], newest: int | None = None) -> list[tuple] | None:
+        """On PostgreSQL, each matching trial as (its JSON object before its status, status, file, the object after
+        its status: TrialListingRow), oldest first; None on other databases (their listing builds the text)."""
         if self.dialect != "postgresql":
             return None
-        table = TrialRow.__table__
-        at = fields.index("status")
-
-        def json_text(names: tuple[str, ...]) -> Any:
-            pairs = [part for name in names for part in (literal_column(f"'{name}'"), table.c[name])]
-            return cast(func.json_build_object(*pairs), Text)
-
-        statement = _where_equal(select(json_text(fields[:at]), table.c.status, table.c.file, json_text(fields[at + 1:])),
-                                 filters)
+        table, listed = TrialRow.__table__, _table(TrialListingRow)
+        statement = _where_equal(select(listed.c.head, table.c.status, table.c.file, listed.c.tail)
+                                 .select_from(table.join(listed, listed.c.trial_id == table.c.id)), filters)
         with self.engine.connect() as conn:
             return _newest_rows(conn, statement, newest)
 
@@ -538,10 +550,15 @@ class Index:
         """Every row of every table in a stable order (for comparing a live index with a rebuilt one)."""
         out = {}
         with self.engine.connect() as conn:
-            for table in (TrialRow, *CHILD_TABLES):
+            for table in (TrialRow, *CHILD_TABLES, TrialListingRow):
                 keys = list(_table(table).primary_key.columns)
                 out[table.__tablename__] = [dict(r._mapping) for r in conn.execute(select(table.__table__).order_by(*keys))]
         return out
+
+
+def _listing_row(row: dict[str, Any]) -> dict[str, Any]:
+    head, tail = listing_json_parts(row)
+    return {"trial_id": row["id"], "head": head, "tail": tail}
 
 
 def _add_configurations(conn: Connection, rows: list[dict[str, Any]]) -> None:

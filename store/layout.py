@@ -7,4 +7,4 @@ STORE_VERSION = 1
 INDEX_FILE = "index.sqlite"
 TRIALS_DIR = "trials"
 INDEX_URL_ENV = "SUFIA_INDEX_URL"
-INDEX_SCHEMA_VERSION = 4  # bump when the index tables change: older indexes are rebuilt from the files on open
+INDEX_SCHEMA_VERSION = 5  # bump when the index tables change: older indexes are rebuilt from the files on open

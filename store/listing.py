@@ -29,11 +29,49 @@ LISTING_FIELDS = (
 )
 JSON_FIELDS = ("changes", "versions")
 BOOL_FIELDS = ("scripted", "success", "imported")
-FLOAT_FIELDS = ("llm_latency_s", "sim_time_s", "wall_time_s")  # consecutive in LISTING_FIELDS
+FLOAT_FIELDS = ("llm_latency_s", "sim_time_s", "wall_time_s")
 # What the plain and rich tables show (plus file, for the 'missing' status).
 TABLE_FIELDS = ("id", "task", "model", "variant", "seed", "outcome", "failure_mode", "planning_steps", "llm_calls",
                 "sim_time_s", "status", "imported", "file")
 FILTER_FIELDS = frozenset(("task", "model", "outcome", "variant", "perception", "parent_id"))
+STATUS_AT = LISTING_FIELDS.index("status")
+LISTED_JSON = "trials JOIN trial_listings ON trial_listings.trial_id = trials.id"
+"""Each trial's JSON object (listing_json_parts) around its status, written when the trial is indexed (the index's
+trial_listings table): `trial ls --format json` reads that text instead of building 35 values into JSON per row,
+which cost SQLite ~0.8 s and PostgreSQL ~1.2 s of CPU over 100,000 trials (json_build_object looks each
+argument's type up again on every row)."""
+
+
+def listing_json_parts(row: dict[str, Any]) -> tuple[str, str]:
+    """A trial's JSON object (LISTING_FIELDS in order, from its index ``row``) as the text before its status
+    value and the text after it, byte for byte what SQLite's json_object wrote: compact, strings as they are
+    (control characters escaped), bools as JSON booleans, floats by Python's repr (null where not finite), and
+    the JSON columns as their stored text minified (json.dumps' ASCII escapes kept)."""
+    head = _json_members(row, LISTING_FIELDS[:STATUS_AT])
+    tail = _json_members(row, LISTING_FIELDS[STATUS_AT + 1:])
+    return "{" + head + ',"status":', "," + tail + "}"
+
+
+def _json_members(row: dict[str, Any], names: tuple[str, ...]) -> str:
+    """``"name":value`` of each of ``names``, comma-separated; runs of plain values written by one json.dumps."""
+    parts: list[str] = []
+    plain: dict[str, Any] = {}
+    for name in names:
+        value = row[name]
+        if name in JSON_FIELDS:
+            if plain:
+                parts.append(json.dumps(plain, ensure_ascii=False, separators=(",", ":"))[1:-1])
+                plain = {}
+            parts.append(f'"{name}":' + json.dumps(value, separators=(",", ":")))
+            continue
+        if name in BOOL_FIELDS and value is not None:
+            value = bool(value)
+        elif name in FLOAT_FIELDS and value is not None:
+            value = float(value) + 0.0 if math.isfinite(value) else None  # + 0.0: -0.0 reads back from SQLite as 0.0
+        plain[name] = value
+    if plain:
+        parts.append(json.dumps(plain, ensure_ascii=False, separators=(",", ":"))[1:-1])
+    return ",".join(parts)
 
 
 def listing(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any], newest: int | None = None) -> list[dict[str, Any]]:
@@ -77,74 +115,46 @@ def _finish(values: list[tuple], wanted: tuple[str, ...], fields: tuple[str, ...
 
 
 def json_objects(store_path: Path, filters: dict[str, Any], newest: int | None = None) -> list[str]:
-    """Each matching trial's JSON object (LISTING_FIELDS, in order), oldest first, built by SQLite itself
-    on a store's own current SQLite index (a Python loop over 100,000 rows of 35 values costs seconds);
-    PostgreSQL builds them too (Index.listing_json_rows); other databases get listing()'s rows written
-    by orjson. SQLite writes reals to 15 digits only, so the float columns are
-    fetched as floats and written by Python's repr (shortest round-trip)."""
+    """Each matching trial's JSON object (LISTING_FIELDS, in order), oldest first, as the index stored it when
+    the trial was indexed (LISTED_JSON), its status spliced in ('missing' where the file is gone): by
+    SQLite itself on a store's own current SQLite index, by Python on PostgreSQL; other databases get
+    listing()'s rows written by orjson."""
     unknown = set(filters) - FILTER_FIELDS
     if unknown:
         raise ValueError(f"not a listing filter: {sorted(unknown)}")
-    first = LISTING_FIELDS.index(FLOAT_FIELDS[0])
-    assert LISTING_FIELDS[first:first + len(FLOAT_FIELDS)] == FLOAT_FIELDS and len(FLOAT_FIELDS) == 3
-    head, tail = LISTING_FIELDS[:first], LISTING_FIELDS[first + len(FLOAT_FIELDS):]
     existing = _existing_files(store_path) if (store_path / TRIALS_DIR).is_dir() else set()
-    columns = (f"json_object({_json_pairs(head)})", *FLOAT_FIELDS, f"json_object({_json_pairs(tail)})")
-    rows = _sqlite_rows(store_path, columns, filters, {"sufia_present": existing.__contains__}, newest)
+    status = "json_quote(CASE WHEN sufia_present(file) THEN status ELSE 'missing' END)"
+    rows = _sqlite_rows(store_path, (f"head || {status} || tail",), filters, {"sufia_present": existing.__contains__},
+                        newest, source=LISTED_JSON)
     if rows is None:
         return _server_json_objects(store_path, filters, existing, newest)
-    a, b, c = FLOAT_FIELDS
-    finite, number = math.isfinite, float.__repr__
-    # One f-string per row (measured: a third of the loop it replaces, which joined a list of parts).
-    return [f'{head[:-1]},"{a}":{number(x) if x.__class__ is float and finite(x) else "null"}'
-            f',"{b}":{number(y) if y.__class__ is float and finite(y) else "null"}'
-            f',"{c}":{number(z) if z.__class__ is float and finite(z) else "null"},{tail[1:]}'
-            for head, x, y, z, tail in rows]
+    return [text for (text,) in rows]
 
 
 def _server_json_objects(store_path: Path, filters: dict[str, Any], existing: set[str], newest: int | None) -> list[str]:
-    """The objects built by PostgreSQL (Index.listing_json_rows), status spliced in; elsewhere (an index
+    """The objects as the index stored them (Index.listing_json_rows), status spliced in; elsewhere (an index
     rebuilt in memory, another database) listing()'s rows written by orjson."""
     from sufia.store.store import Store
 
     with Store.open(store_path) as store:
-        rows = store.index.listing_json_rows(LISTING_FIELDS, filters, newest)
+        rows = store.index.listing_json_rows(filters, newest)
         if rows is None:
             import orjson
 
             values = store.index.listing_rows(LISTING_FIELDS, filters, newest)
             existing = _existing_files(store_path)
             return [orjson.dumps(item).decode() for item in _finish(values, LISTING_FIELDS, LISTING_FIELDS, existing)]
-    status_text = {status: json.dumps(status) for status in ("complete", "incomplete", "repaired", "missing")}
-    out = []
-    for head, status, file, tail in rows:
-        status = status if file in existing else "missing"
-        out.append(f'{head[:-1]}, "status" : {status_text.get(status) or json.dumps(status)}, {tail[1:]}')
-    return out
-
-
-def _json_pairs(fields: tuple[str, ...]) -> str:
-    """json_object arguments of ``fields``: bools as JSON booleans, JSON columns as JSON, the status
-    'missing' where the file is gone."""
-    pairs = []
-    for name in fields:
-        if name in BOOL_FIELDS:
-            value = f"json(CASE WHEN {name} IS NULL THEN 'null' WHEN {name} THEN 'true' ELSE 'false' END)"
-        elif name in JSON_FIELDS:
-            value = f"json({name})"
-        elif name == "status":
-            value = "CASE WHEN sufia_present(file) THEN status ELSE 'missing' END"
-        else:
-            value = name
-        pairs.append(f"'{name}', {value}")
-    return ", ".join(pairs)
+    status_text = {status: json.dumps(status, ensure_ascii=False) for status in ("complete", "incomplete", "repaired", "missing")}
+    missing = status_text["missing"]
+    return [f"{head}{status_text.get(status) or json.dumps(status, ensure_ascii=False) if file in existing else missing}{tail}"
+            for head, status, file, tail in rows]
 
 
 def _select(fields: tuple[str, ...], filters: dict[str, Any], placeholder: str, collate: str,
-            newest: int | None = None) -> tuple[str, list[Any]]:
+            newest: int | None = None, source: str = "trials") -> tuple[str, list[Any]]:
     """The listing's SELECT; with ``newest``, newest first and limited (the caller turns the rows round)."""
     order = "" if newest is None else " DESC"
-    sql = (f"SELECT {', '.join(fields)} FROM trials{_where(filters, placeholder)}"
+    sql = (f"SELECT {', '.join(fields)} FROM {source}{_where(filters, placeholder)}"
            + f" ORDER BY started_at{collate}{order}, id{collate}{order}")
     parameters = list(filters.values())
     if newest is not None:
@@ -170,7 +180,8 @@ def count(store_path: Path, filters: dict[str, Any]) -> int:
 
 
 def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, Any],
-                 functions: dict[str, Any] | None = None, newest: int | None = None, count: bool = False) -> list[tuple] | None:
+                 functions: dict[str, Any] | None = None, newest: int | None = None, count: bool = False,
+                 source: str = "trials") -> list[tuple] | None:
     """Rows through sqlite3 when the store's own index file is current; None where Store.open must decide."""
     if os.environ.get(INDEX_URL_ENV) or not _marker_accepted(store_path):
         return None
@@ -190,7 +201,7 @@ def _sqlite_rows(store_path: Path, fields: tuple[str, ...], filters: dict[str, A
             db.create_function(name, 1, function, deterministic=True)
         if count:
             return db.execute(f"SELECT count(*) FROM trials{_where(filters, '?')}", list(filters.values())).fetchall()
-        sql, parameters = _select(fields, filters, "?", "", newest)
+        sql, parameters = _select(fields, filters, "?", "", newest, source)
         rows = db.execute(sql, parameters).fetchall()
         if newest is not None:
             rows.reverse()

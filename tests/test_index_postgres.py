@@ -78,6 +78,8 @@ def test_trial_ls_on_postgres_prints_what_the_summaries_say(known_store, postgre
     listed = _sufia("trial", "ls", "--store", str(copy), "--format", "json", env={"SUFIA_INDEX_URL": url})
     assert listed.returncode == 0, listed.stderr
     assert json.loads(listed.stdout)["trials"] == expected and expected[3]["status"] == "missing"
+    # Both databases print the text stored when each trial was indexed: the same bytes.
+    assert listed.stdout == _sufia("trial", "ls", "--store", str(copy), "--format", "json").stdout
     filtered = _sufia("trial", "ls", "--store", str(copy), "--task", "needle_lift", "--outcome", "failure", "--format", "json",
                       env={"SUFIA_INDEX_URL": url})
     assert json.loads(filtered.stdout)["trials"] == failures and failures

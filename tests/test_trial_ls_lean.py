@@ -76,6 +76,28 @@ def test_an_index_of_an_older_layout_is_rebuilt_then_listed(known_store, tmp_pat
         assert db.execute("PRAGMA user_version").fetchone()[0] > 1
 
 
+def test_ls_json_writes_any_text_and_number_as_the_summary_says(tmp_path):
+    """The JSON stored for `trial ls` when a trial is indexed: quotes, backslashes, control characters and
+    non-ASCII text in the text and JSON columns, floats that need 17 digits, an infinite one (null), a missing bool."""
+    from report_trials import TrialSpec
+
+    texts = ['quote " back \\ slash', "control \x00\x01\b\t\n\f\r\x1f\x7f end", "ünïcødé ✓ 😀 \u2028", ""]
+    summaries = []
+    for i, text in enumerate(texts):
+        summary = TrialSpec(f"odd-{i}", "needle_lift", "gpt-4", i, reason=text, started_at=f"2026-01-01T00:00:0{i}+00:00").summary()
+        summaries.append(summary.model_copy(update={
+            "host": text, "instruction": text, "file_sha256": text or None, "success": [True, False, None, True][i],
+            "changes": {"k" + text: [text, 0.1 + 0.2, None, True]}, "versions": {"é": text},
+            "llm_latency_s": [0.1 + 0.2, float("inf"), 1e-7, 1e22][i], "sim_time_s": [1 / 3, -0.0, 5e-324, 123456789.123][i]}))
+    path = tmp_path / "store"
+    with Store.open(path, create=True) as store:
+        store.index.put_trials((summary, {}) for summary in summaries)
+    listed = json.loads(sufia("trial", "ls", "--store", path, "--format", "json").stdout)["trials"]
+    expected = [dict(s.model_dump(mode="json"), status="missing") for s in summaries]
+    expected[1]["llm_latency_s"] = None  # JSON has no infinity
+    assert listed == expected and listed[0]["llm_latency_s"] == 0.1 + 0.2
+
+
 @pytest.fixture(scope="module")
 def many_trials(tmp_path_factory):
     """250 indexed trials (rows only: their files are missing), more than a terminal table shows."""
