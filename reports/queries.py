@@ -391,39 +391,43 @@ class ReportQueries:
             kept_trials = self._counting(conn)
             labels_of = self._configuration_labels(conn)
             k = kept_trials.c
-            counted = k.counted == 1
+            # Grouped by whether a trial is kept and counted too, so that each aggregate is a plain one over its
+            # group (a CASE per aggregate and row cost SQLite ~0.2 s more over 100,000 trials) and a configuration's
+            # counted trials are one group: its median wall time is that group's.
             statement = select(
-                k.configuration, k.excluded, k.excluded_cause, func.count().label("all_trials"),
-                func.sum(k.kept).label("trials"), func.sum(k.counted).label("n"),
-                _count_if(and_(counted, k.final == "success")).label("successes"),
-                _count_if(and_(counted, k.final == "planning")).label("planning"),
-                _count_if(and_(counted, k.final == "execution")).label("execution"),
-                _count_if(and_(counted, k.final == "handed_back")).label("handed_back"),
-                func.min(case((counted, k.planning_steps))).label("steps_min"),
-                func.max(case((counted, k.planning_steps))).label("steps_max"),
-                _sum_if(counted, k.llm_calls).label("llm_calls"), _sum_if(counted, k.tokens).label("tokens"),
-                _sum_if(counted, k.llm_latency_s, 0.0).label("latency_s"),
-                _count_if(and_(k.kept == 1, k.verdict.is_not(None))).label("reviewed"),
-                _sum_if(counted, k.errors).label("errors"), _count_if(and_(counted, k.error_limit)).label("error_limit"),
-                self._median(case((counted, k.wall_time_s))).label("wall_median_s"),
+                k.configuration, k.kept, k.counted, k.excluded_cause, func.count().label("all_trials"),
+                _count_if(k.final == "success").label("successes"),
+                _count_if(k.final == "planning").label("planning"),
+                _count_if(k.final == "execution").label("execution"),
+                _count_if(k.final == "handed_back").label("handed_back"),
+                func.min(k.planning_steps).label("steps_min"), func.max(k.planning_steps).label("steps_max"),
+                func.sum(k.llm_calls).label("llm_calls"), func.sum(k.tokens).label("tokens"),
+                func.sum(k.llm_latency_s).label("latency_s"), _count_if(k.verdict.is_not(None)).label("reviewed"),
+                func.sum(k.errors).label("errors"), _count_if(k.error_limit).label("error_limit"),
+                self._median(k.wall_time_s).label("wall_median_s"),
                 self._latest_key(k).label("latest_prompt"),
-            ).group_by(k.configuration, k.excluded, k.excluded_cause)
+            ).group_by(k.configuration, k.kept, k.counted, k.excluded_cause)
             groups: dict[tuple[str, ...], GroupCounts] = {}
             latest: dict[str, str] = {}  # prompt label -> latest key
             repeats = everything = 0
             for found in conn.execute(statement).mappings():
                 key = labels_of[found["configuration"]]
                 group = groups.setdefault(key, GroupCounts())
-                # A configuration's counted trials are all in its row with excluded = 0: the median is that row's.
-                median = group.wall_median_s if group.wall_median_s is not None else found["wall_median_s"]
-                group.add(GroupCounts(**{name: found[name] for name in (
-                    "trials", "n", "successes", "planning", "execution", "handed_back", "steps_min", "steps_max",
-                    "llm_calls", "tokens", "latency_s", "reviewed", "errors", "error_limit")}))
-                group.wall_median_s = median
-                if found["excluded"]:  # trials left out of the counts (few): why
-                    group.excluded_causes[found["excluded_cause"]] += found["all_trials"]
-                repeats += found["all_trials"] - found["trials"]
-                everything += found["all_trials"]
+                trials = found["all_trials"]
+                if found["counted"]:
+                    median = found["wall_median_s"]
+                    group.add(GroupCounts(trials=trials, n=trials, **{name: found[name] for name in (
+                        "successes", "planning", "execution", "handed_back", "steps_min", "steps_max", "llm_calls",
+                        "tokens", "latency_s", "reviewed", "errors", "error_limit")}))
+                    group.wall_median_s = median
+                elif found["kept"]:  # kept, not counted: trials left out of the counts (few), and why
+                    median = group.wall_median_s
+                    group.add(GroupCounts(trials=trials, reviewed=found["reviewed"]))
+                    group.wall_median_s = median
+                    group.excluded_causes[found["excluded_cause"]] += trials
+                else:
+                    repeats += trials
+                everything += trials
                 label = key[CONFIGURATION.index("prompt_label")]
                 if label not in latest or found["latest_prompt"] > latest[label]:
                     latest[label] = found["latest_prompt"]
@@ -435,8 +439,8 @@ class ReportQueries:
                 row_of = {key: rows.index(tuple(labels[CONFIGURATION.index(name)] for name in row))
                           for key, labels in labels_of.items()}
                 row_key = select(case(row_of, value=k.configuration).label("row"), k.counted, k.wall_time_s).subquery("rows")
-                by_row = select(row_key.c.row, self._median(case((row_key.c.counted == 1, row_key.c.wall_time_s)))
-                                ).group_by(row_key.c.row)
+                by_row = (select(row_key.c.row, self._median(row_key.c.wall_time_s)).where(row_key.c.counted == 1)
+                          .group_by(row_key.c.row))
                 row_medians = {rows[found[0]]: found[1] for found in conn.execute(by_row)}
             if taxonomy:
                 for configuration, counter in self._taxonomy(conn, kept_trials).items():
