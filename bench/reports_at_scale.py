@@ -10,7 +10,8 @@ process, on SQLite and on a PostgreSQL server started in a temporary directory:
 latex formats print), the model comparison (--by model), the paired comparison (--compare gpt-4
 mixtral) and the JSON document (as_json, which lists every trial). Each figure is the median of
 ``--repeat`` runs after one warm-up run (imports, the task registry); wall and CPU seconds of this
-process (on PostgreSQL the server's CPU is not in it). The machine is shared: quote medians and ratios.
+process (on PostgreSQL the server's CPU is not in it), and the load average (1, 5, 15 min) before the
+cases and after them. The machine is shared: quote medians and ratios.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def query_times(rows: int, index_url: str | None, repeat: int) -> dict:
         start = time.perf_counter()
         store.index.put_trials(synthetic_trials(rows))
         fill = time.perf_counter() - start
-        out: dict = {"fill_s": round(fill, 2)}
+        out: dict = {"fill_s": round(fill, 2), "load_average_before": [round(x, 2) for x in os.getloadavg()]}
         cases = {
             # What `sufia trial ls --format json` runs (store/listing.py); whole processes: bench/ls.py.
             "trial_ls_json": lambda: listing_json(store.path, index_url),
@@ -81,6 +82,7 @@ def query_times(rows: int, index_url: str | None, repeat: int) -> dict:
         table = report_from_store(store).tables[0]
         compare = report_from_store(store, compare=("gpt-4", "mixtral")).tables[0]
         out["table1_rows"], out["compare_pairs"] = len(table.rows), compare.rows[-1]["pairs"]
+        out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         store.close()
     return out
 
