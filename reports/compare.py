@@ -11,7 +11,6 @@ on them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from operator import itemgetter
 from typing import Any
 
 from sqlalchemy import func
@@ -95,8 +94,7 @@ def comparison_table(found: PairCounts, a: Side, b: Side) -> Table:
     total = {k: sum(counts[k] for counts in found.by_task.values())
              for k in ("both_success", "both_failure", "a_success_b_failure", "a_failure_b_success")}
     rows.append({"task": "all", **_stats(total)})
-    pair_fields = itemgetter(*PAIR_FIELDS)
-    rows[-1]["flips"] = [dict(zip(PAIR_FIELDS, pair_fields(flip))) for flip in found.flips]
+    rows[-1]["flips"] = [{k: flip[k] for k in PAIR_FIELDS} for flip in found.flips]
     rows[-1]["unpaired"] = {"only_a": found.only_a, "only_b": found.only_b, "excluded": sum(found.excluded_causes.values()),
                             "excluded_causes": dict(sorted(found.excluded_causes.items())), "mismatched": found.mismatched}
 
@@ -125,10 +123,11 @@ def comparison_table(found: PairCounts, a: Side, b: Side) -> Table:
 
 def flips_table(found: PairCounts, a: Side, b: Side) -> Table:
     """Every scenario whose result differs between A and B, with both trial ids."""
-    pair_fields = itemgetter(*PAIR_FIELDS)
-    rows = [dict(zip(PAIR_FIELDS, pair_fields(flip)), direction="A ✓ → B ✗" if flip["a_success"] else "A ✗ → B ✓",
-                 a_classification=flip["a_classification"], b_classification=flip["b_classification"])
-            for flip in found.flips]
+    rows = [
+        {**{k: flip[k] for k in PAIR_FIELDS}, "direction": "A ✓ → B ✗" if flip["a_success"] else "A ✗ → B ✓",
+         "a_classification": flip["a_classification"], "b_classification": flip["b_classification"]}
+        for flip in found.flips
+    ]
     pairs = sum(sum(counts.values()) for counts in found.by_task.values())
     columns = [Column(k, label, align="left") for k, label in (
         ("direction", "Flip"), ("task", "Task"), ("seed", "Seed"), ("variant", "Variant"), ("a_id", f"A trial ({a})"),

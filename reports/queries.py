@@ -525,32 +525,23 @@ class ReportQueries:
             scripted = {"a": True, "b": True}
             any_pair = False
             flipped = []
-            result = conn.execute(statement)
-            at = {name: i for i, name in enumerate(result.keys())}
-            # The driver's tuples: the flips are one row each (thousands over 100,000 trials), and a RowMapping per
-            # row with a lookup per value cost more than the pairing's arithmetic.
-            found_rows = result.cursor.fetchall()
-            kind, status_at = at["kind"], at["status"]
-            flip_a_id, flip_b_id, flip_task, flip_seed, flip_variant, flip_a_final, flip_b_final = (at[f"flip_{name}"] for name in (
-                "a_id", "b_id", "a_task", "a_seed", "a_variant", "a_final", "b_final"))
-            for found in found_rows:
-                status = found[status_at]
-                if found[kind] == "flip":
-                    a_final, b_final = found[flip_a_final], found[flip_b_final]
+            for found in conn.execute(statement).mappings():
+                if found["kind"] == "flip":
+                    a_final, b_final = found["flip_a_final"], found["flip_b_final"]
                     flipped.append({
-                        "a_id": found[flip_a_id], "b_id": found[flip_b_id], "task": found[flip_task],
-                        "seed": found[flip_seed], "variant": found[flip_variant],
+                        "a_id": found["flip_a_id"], "b_id": found["flip_b_id"], "task": found["flip_a_task"],
+                        "seed": found["flip_a_seed"], "variant": found["flip_a_variant"],
                         "a_success": a_final == "success", "b_success": b_final == "success",
                         "a_classification": a_final, "b_classification": b_final})
-                elif status == "pair":
+                elif found["status"] == "pair":
                     any_pair = True
-                    by_task[found[at["task"]]] = {name: found[at[name]] for name in PAIR_OUTCOMES}
+                    by_task[found["task"]] = {name: found[name] for name in PAIR_OUTCOMES}
                     for name in scripted:
-                        scripted[name] = scripted[name] and bool(found[at[f"{name}_scripted"]])
-                elif status.startswith("excluded"):
-                    causes[found[at["cause"]] or "excluded"] += found[at["scenarios"]]
+                        scripted[name] = scripted[name] and bool(found[f"{name}_scripted"])
+                elif found["status"].startswith("excluded"):
+                    causes[found["cause"] or "excluded"] += found["scenarios"]
                 else:
-                    only[status] += found[at["scenarios"]]
+                    only[found["status"]] += found["scenarios"]
         return PairCounts(by_task, only["only_a"], only["only_b"], only["mismatched"], causes,
                           any_pair and scripted["a"], any_pair and scripted["b"], flipped)
 

@@ -430,6 +430,9 @@ class Index:
         with self._write() as conn:
             for start in range(0, len(rows), 5000):
                 conn.execute(_table(TrialRow).insert(), rows[start:start + 5000])
+            # After every trials row, not chunk by chunk between them: the trials table's pages stay together in
+            # the SQLite file (the reports scan them; interleaved, Table I took ~15 % more CPU over 100,000 trials).
+            for start in range(0, len(rows), 5000):
                 conn.execute(_table(TrialListingRow).insert(), [_listing_row(row) for row in rows[start:start + 5000]])
             _add_configurations(conn, list(configurations.values()))
         if self.dialect == "postgresql":
