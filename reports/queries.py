@@ -475,75 +475,93 @@ class ReportQueries:
     def pairs(self, a: Side, b: Side) -> PairCounts:
         """compare.py's pairing: in each scenario, the earliest trial of side A with the earliest of side B."""
         with self._connect() as conn:
-            c = self._classified(conn).c
-            side = case((a(c), "A"), (b(c), "B"))
-            later = self._later_in_scenario(conn, lambda t: [case((a(t), "A"), (b(t), "B"))], lambda t: [or_(a(t), b(t))])
-            first_of_side = [] if later is None else [c.id.not_in(later)]
-            sides = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
-                           case((c.scripted, 1), else_=0).label("scripted")
-                           ).where(or_(a(c), b(c)), *first_of_side).subquery("sides")
-            r = sides.c
-
-            def first(name: str, of: str) -> Any:
-                return func.max(case((r.side == of, r[name]))).label(f"{of.lower()}_{name}")
-
-            picked = [first(name, of) for of in ("A", "B") for name in ("id", "task", "seed", "variant", "final", "cause", "scripted")]
-            scenarios = select(r.scenario, *picked).group_by(r.scenario).subquery("scenario_sides")
-            s = scenarios.c
-            status = case(
-                (s.b_id.is_(None), "only_a"), (s.a_id.is_(None), "only_b"),
-                (or_(s.a_task != s.b_task, s.a_seed != s.b_seed, s.a_variant.is_distinct_from(s.b_variant)), "mismatched"),
-                (s.a_final.in_(NOT_COUNTED), "excluded_a"), (s.b_final.in_(NOT_COUNTED), "excluded_b"),
-                else_="pair")
-            # Computed once for both of its readers (a CTE read twice is materialized by SQLite and PostgreSQL alike;
-            # MATERIALIZED says so): the counts per outcome and the flipped pairs, one UNION ALL.
-            paired = select(*s, status.label("status")).cte("paired").prefix_with("MATERIALIZED")
-            p = paired.c
-            a_won, b_won, is_pair = p.a_final == "success", p.b_final == "success", p.status == "pair"
-            task = case((is_pair, p.a_task)).label("task")
-            cause = case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause")
-            flip_columns = [p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final]
-            counts = select(
-                literal_column("'counts'", String).label("kind"), p.status, task, cause, func.count().label("scenarios"),
-                _count_if(and_(a_won, b_won)).label("both_success"),
-                _count_if(and_(~a_won, ~b_won)).label("both_failure"),
-                _count_if(and_(a_won, ~b_won)).label("a_success_b_failure"),
-                _count_if(and_(~a_won, b_won)).label("a_failure_b_success"),
-                func.min(p.a_scripted).label("a_scripted"), func.min(p.b_scripted).label("b_scripted"),
-                *(cast(null(), column.type).label(f"flip_{column.name}") for column in flip_columns),
-                cast(null(), String).label("flip_scenario"),
-            ).group_by(p.status, task, cause)
-            flips = select(
-                literal_column("'flip'", String), p.status, cast(null(), String), cast(null(), String),
-                *(cast(null(), Integer) for _ in range(5)), cast(null(), Integer), cast(null(), Integer),
-                *flip_columns, self._bytes(p.scenario),
-            ).where(is_pair, p.a_final != p.b_final, or_(a_won, b_won))
-            statement = union_all(counts, flips).order_by(literal_column("kind"), literal_column("flip_scenario"))
+            found = None
+            if self._chains_are_shallow(conn):
+                # Paired first as if no scenario held two trials of one side (the usual case), which the statement
+                # counts: where it finds some, the pairing runs again with the window that keeps each side's
+                # earliest. This spares the GROUP BY that _later_in_scenario would run to look for them first.
+                found = self._pairing_rows(conn, a, b, None)
+                if any(row["kind"] == "counts" and max(row["a_most"], row["b_most"]) > 1 for row in found):
+                    found = None
+            if found is None:
+                later = self._later_in_scenario(conn, lambda t: [case((a(t), "A"), (b(t), "B"))], lambda t: [or_(a(t), b(t))])
+                found = self._pairing_rows(conn, a, b, later)
             by_task: dict[str, dict[str, int]] = {}
             only: Counter = Counter()
             causes: Counter = Counter()
             scripted = {"a": True, "b": True}
             any_pair = False
             flipped = []
-            for found in conn.execute(statement).mappings():
-                if found["kind"] == "flip":
-                    a_final, b_final = found["flip_a_final"], found["flip_b_final"]
+            for row in found:
+                if row["kind"] == "flip":
+                    a_final, b_final = row["flip_a_final"], row["flip_b_final"]
                     flipped.append({
-                        "a_id": found["flip_a_id"], "b_id": found["flip_b_id"], "task": found["flip_a_task"],
-                        "seed": found["flip_a_seed"], "variant": found["flip_a_variant"],
+                        "a_id": row["flip_a_id"], "b_id": row["flip_b_id"], "task": row["flip_a_task"],
+                        "seed": row["flip_a_seed"], "variant": row["flip_a_variant"],
                         "a_success": a_final == "success", "b_success": b_final == "success",
                         "a_classification": a_final, "b_classification": b_final})
-                elif found["status"] == "pair":
+                elif row["status"] == "pair":
                     any_pair = True
-                    by_task[found["task"]] = {name: found[name] for name in PAIR_OUTCOMES}
+                    by_task[row["task"]] = {name: row[name] for name in PAIR_OUTCOMES}
                     for name in scripted:
-                        scripted[name] = scripted[name] and bool(found[f"{name}_scripted"])
-                elif found["status"].startswith("excluded"):
-                    causes[found["cause"] or "excluded"] += found["scenarios"]
+                        scripted[name] = scripted[name] and bool(row[f"{name}_scripted"])
+                elif row["status"].startswith("excluded"):
+                    causes[row["cause"] or "excluded"] += row["scenarios"]
                 else:
-                    only[found["status"]] += found["scenarios"]
+                    only[row["status"]] += row["scenarios"]
         return PairCounts(by_task, only["only_a"], only["only_b"], only["mismatched"], causes,
                           any_pair and scripted["a"], any_pair and scripted["b"], flipped)
+
+    def _pairing_rows(self, conn: Any, a: Side, b: Side, later: Any | None) -> list[Any]:
+        """The pairing's counts per outcome and its flipped pairs, one UNION ALL; ``later``: the ids that are not the
+        earliest of their side in their scenario (None: none left out), and each counts row's a_most / b_most: the
+        most trials of side A / B one scenario has."""
+        c = self._classified(conn).c
+        side = case((a(c), "A"), (b(c), "B"))
+        first_of_side = [] if later is None else [c.id.not_in(later)]
+        sides = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
+                       case((c.scripted, 1), else_=0).label("scripted")
+                       ).where(or_(a(c), b(c)), *first_of_side).subquery("sides")
+        r = sides.c
+
+        def first(name: str, of: str) -> Any:
+            return func.max(case((r.side == of, r[name]))).label(f"{of.lower()}_{name}")
+
+        picked = [first(name, of) for of in ("A", "B") for name in ("id", "task", "seed", "variant", "final", "cause", "scripted")]
+        trials_of = [_count_if(r.side == of).label(f"{of.lower()}_trials") for of in ("A", "B")]
+        scenarios = select(r.scenario, *picked, *trials_of).group_by(r.scenario).subquery("scenario_sides")
+        s = scenarios.c
+        status = case(
+            (s.b_id.is_(None), "only_a"), (s.a_id.is_(None), "only_b"),
+            (or_(s.a_task != s.b_task, s.a_seed != s.b_seed, s.a_variant.is_distinct_from(s.b_variant)), "mismatched"),
+            (s.a_final.in_(NOT_COUNTED), "excluded_a"), (s.b_final.in_(NOT_COUNTED), "excluded_b"),
+            else_="pair")
+        # Computed once for both of its readers (a CTE read twice is materialized by SQLite and PostgreSQL alike;
+        # MATERIALIZED says so): the counts per outcome and the flipped pairs, one UNION ALL.
+        paired = select(*s, status.label("status")).cte("paired").prefix_with("MATERIALIZED")
+        p = paired.c
+        a_won, b_won, is_pair = p.a_final == "success", p.b_final == "success", p.status == "pair"
+        task = case((is_pair, p.a_task)).label("task")
+        cause = case((p.status == "excluded_a", p.a_cause), (p.status == "excluded_b", p.b_cause)).label("cause")
+        flip_columns = [p.a_id, p.b_id, p.a_task, p.a_seed, p.a_variant, p.a_final, p.b_final]
+        counts = select(
+            literal_column("'counts'", String).label("kind"), p.status, task, cause, func.count().label("scenarios"),
+            _count_if(and_(a_won, b_won)).label("both_success"),
+            _count_if(and_(~a_won, ~b_won)).label("both_failure"),
+            _count_if(and_(a_won, ~b_won)).label("a_success_b_failure"),
+            _count_if(and_(~a_won, b_won)).label("a_failure_b_success"),
+            func.min(p.a_scripted).label("a_scripted"), func.min(p.b_scripted).label("b_scripted"),
+            *(cast(null(), column.type).label(f"flip_{column.name}") for column in flip_columns),
+            cast(null(), String).label("flip_scenario"),
+            func.max(p.a_trials).label("a_most"), func.max(p.b_trials).label("b_most"),
+        ).group_by(p.status, task, cause)
+        flips = select(
+            literal_column("'flip'", String), p.status, cast(null(), String), cast(null(), String),
+            *(cast(null(), Integer) for _ in range(5)), cast(null(), Integer), cast(null(), Integer),
+            *flip_columns, self._bytes(p.scenario), cast(null(), Integer), cast(null(), Integer),
+        ).where(is_pair, p.a_final != p.b_final, or_(a_won, b_won))
+        statement = union_all(counts, flips).order_by(literal_column("kind"), literal_column("flip_scenario"))
+        return conn.execute(statement).mappings().all()
 
     # ---------------------------------------------------------------- the trials themselves
     def trials(self, annotations: dict[str, Any]) -> list[ClassifiedTrial]:
