@@ -1,6 +1,6 @@
 """Benchmark of sweeps at scale: prints JSON (one run; the machine is shared, so quote ratios).
 
-    python bench/sweep.py [--quick] [--cells 8] [--repeat 1] [--rows 100000] [--skip-ray] [--skip-postgres] [--skip-queries]
+    python bench/sweep.py [--quick] [--cells 8] [--repeat 1] [--rows 100000] [--skip-ray] [--skip-spawn] [--skip-postgres] [--skip-queries]
 
 1. Throughput: the same sweep (needle_lift, scripted reference, ``--cells`` seeds) run into a fresh
    store with the local executor at 1 worker (in this process), at 2 workers spawned as fresh
@@ -15,8 +15,12 @@
    code sandbox (median of the cells after a process's first), the extra of a worker's first cell
    (its GL context, first frames and code sandbox start, paid inside the run), the driver's CPU, and
    the core-seconds no cell used (another process held the core, the pool's start, an idle end).
-   The load average before and after is printed: at a load above 1 on 2 cores the ratio says
-   little. ``--repeat N`` runs local_1 and local_2 N times in turn and lists each pair's ratio.
+   ``timeline`` says when: per worker, the wait for its first cell, the gaps between cells and the
+   end after its last (another worker's tail, then the pool's shutdown), from each cell's start and
+   end. The load average before and after is printed, and ``others_core_s``, the core-seconds that
+   other processes of the machine used during the run (/proc/stat less ours): at a load above 1 on
+   2 cores the ratio says little. ``--repeat N`` runs local_1 and local_2 N times in turn and lists
+   each pair's ratio; ``--skip-spawn`` leaves local_2_spawn out.
 2. Queries at scale: an index filled with ``--rows`` synthetic trials (4 tasks × 5 models × 5
    variants × 2 perception modules, half of them replays of the other half under another model)
    through the real index code (Index.put_trials), on SQLite and on a PostgreSQL server started in a
@@ -29,6 +33,7 @@ from __future__ import annotations
 import argparse
 import functools
 import hashlib
+import itertools
 import json
 import os
 import resource
@@ -130,9 +135,38 @@ def measured_cell(run_cell, *args) -> dict:
         return _process_cpu_s(pid) + _process_cpu_s(pid, children=True)
 
     cpu, sandbox = time.process_time(), sandbox_cpu()
+    start = time.monotonic()  # CLOCK_MONOTONIC: one clock for every process of the machine
     result = run_cell(*args)
-    result["_cpu"] = {"pid": os.getpid(), "process_s": time.process_time() - cpu, "sandbox_s": sandbox_cpu() - sandbox}
+    result["_cpu"] = {"pid": os.getpid(), "process_s": time.process_time() - cpu, "sandbox_s": sandbox_cpu() - sandbox,
+                      "start": start, "end": time.monotonic()}
     return result
+
+
+def _machine_busy_core_s() -> float:
+    """Core-seconds every process of the machine has used since boot (/proc/stat: all but idle and iowait)."""
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:8]]
+    user, nice, system, _idle, _iowait, irq, softirq = fields
+    return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
+
+
+def timeline(cells: list[dict], run_start: float, run_end: float) -> dict:
+    """When each worker ran cells in the run (``cells``: measured_cell's ``_cpu`` entries): per worker, the
+    wait before its first cell (the pool's start), the gaps between cells (handing out the next), the time
+    from its last cell's end to the run's (another worker's tail, then the pool's shutdown), its time in
+    cells; and the spread of the cells' wall times."""
+    by_worker: dict[int, list[dict]] = {}
+    for cell in cells:
+        by_worker.setdefault(cell["pid"], []).append(cell)
+    workers = []
+    for runs in by_worker.values():
+        runs.sort(key=lambda c: c["start"])
+        gaps = sum(b["start"] - a["end"] for a, b in itertools.pairwise(runs))
+        workers.append({"cells": len(runs), "first_start_s": round(runs[0]["start"] - run_start, 2),
+                        "gaps_s": round(gaps, 2), "idle_end_s": round(run_end - runs[-1]["end"], 2),
+                        "busy_s": round(sum(c["end"] - c["start"] for c in runs), 2)})
+    walls = sorted(c["end"] - c["start"] for c in cells)
+    return {"workers": workers, "cell_wall_s": {"min": round(walls[0], 2), "median": round(statistics.median(walls), 2),
+                                                "max": round(walls[-1], 2)}}
 
 
 def cpu_split(results: list[dict], workers: int, wall: float, driver_cpu: float | None, warm: bool) -> dict:
@@ -143,7 +177,7 @@ def cpu_split(results: list[dict], workers: int, wall: float, driver_cpu: float 
     seen: set[int] = set()
     first, later = [], []
     for result in results:
-        cpu = result.pop("_cpu")
+        cpu = result["_cpu"]
         total = cpu["process_s"] + cpu["sandbox_s"]
         (later if warm or cpu["pid"] in seen else first).append(total)
         seen.add(cpu["pid"])
@@ -155,7 +189,7 @@ def cpu_split(results: list[dict], workers: int, wall: float, driver_cpu: float 
             "core_s_not_in_cells": round(workers * wall - cells_cpu - (driver_cpu or 0.0), 2)}
 
 
-def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1) -> dict:
+def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1, skip_spawn: bool = False) -> dict:
     """Trials per second and per CPU-second of the same sweep at 1 and 2 local workers (and Ray),
     with the split: the trials' own wall time (from their summaries) and what the run spent besides
     (worker start-up: GL context, code sandbox, scene compile, and waiting for a core), and each
@@ -180,7 +214,7 @@ def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1) -> dict:
         Store.open(Path(tmp) / "store", create=True).close()
         run_cell(warm.cells[0], warm.id, str(Path(tmp) / "store"), None)
     out["in_process_warm_up_s"] = round(time.perf_counter() - start, 2)
-    runs = [("local_1", "local", 1), ("local_2_spawn", "local", 2), ("local_2", "local", 2)]
+    runs = [("local_1", "local", 1)] + ([] if skip_spawn else [("local_2_spawn", "local", 2)]) + [("local_2", "local", 2)]
     runs += [] if skip_ray else [("ray_2", "ray", 2)]
     runs += [(f"{name}_again{i}", "local", w) for i in range(1, repeat) for name, w in (("local_1", 1), ("local_2", 2))]
     # Every local run's cells go through measured_cell: in this process (local_1: run_sweep calls run_cell
@@ -200,11 +234,12 @@ def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1) -> dict:
             elif name == "local_2":
                 out.update(start_worker_pool())
             execute_module.run_cell = functools.partial(measured_cell, run_cell) if workers == 1 else run_cell
-            cpu_before, driver_before = _cpu_s(), time.process_time()
-            start = time.perf_counter()
+            cpu_before, driver_before, machine_before = _cpu_s(), time.process_time(), _machine_busy_core_s()
+            start, run_start = time.perf_counter(), time.monotonic()
             run = run_sweep(plan, store, executor=executor, workers=workers, pool=measured_pool)
-            wall = time.perf_counter() - start
+            wall, run_end = time.perf_counter() - start, time.monotonic()
             cpu, driver_cpu = _cpu_s() - cpu_before, time.process_time() - driver_before
+            machine_busy = _machine_busy_core_s() - machine_before
             execute_module.run_cell = run_cell
             if executor == "ray":
                 ray.shutdown()
@@ -222,6 +257,13 @@ def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1) -> dict:
                 # In local_1 this process ran the cells: its CPU is theirs, not a driver's.
                 out[f"{name}_split"].update(cpu_split(run.results, workers, wall, None if workers == 1 else driver_cpu,
                                                       warm=workers == 1))
+                cells = [r.pop("_cpu") for r in run.results]
+                out[f"{name}_split"]["timeline"] = timeline(cells, run_start, run_end)
+                # The machine's busy core-seconds in the run besides this sweep's (other users of the machine):
+                # ours are this process's, its workers' and their code sandboxes' (servers, not reaped, are not in cpu).
+                ours = cpu + sum(c["sandbox_s"] for c in cells)
+                out[f"{name}_split"]["machine_busy_core_s"] = round(machine_busy, 2)
+                out[f"{name}_split"]["others_core_s"] = round(machine_busy - ours, 2)
             store.close()
     workers_module.worker_context = preloaded
     out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
@@ -231,7 +273,8 @@ def sweep_throughput(cells: int, skip_ray: bool, repeat: int = 1) -> dict:
         ratios = [out[f"local_2{b}_trials_per_s"] / out[f"local_1{a}_trials_per_s"] for a, b in pairs]
         out["local_2_over_local_1_runs"] = [round(r, 3) for r in ratios]
         out["local_2_over_local_1_median"] = round(statistics.median(ratios), 3)
-    out["local_2_spawn_over_local_1"] = round(out["local_2_spawn_trials_per_s"] / out["local_1_trials_per_s"], 3)
+    if not skip_spawn:
+        out["local_2_spawn_over_local_1"] = round(out["local_2_spawn_trials_per_s"] / out["local_1_trials_per_s"], 3)
     if not skip_ray:
         out["ray_2_over_local_2"] = round(out["ray_2_trials_per_s"] / out["local_2_trials_per_s"], 3)
     return out
@@ -274,6 +317,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1, help="run local_1 and local_2 this many times, in turn")
     parser.add_argument("--rows", type=int, default=100_000)
     parser.add_argument("--skip-ray", action="store_true")
+    parser.add_argument("--skip-spawn", action="store_true", help="leave out local_2_spawn (the pool without its fork server)")
     parser.add_argument("--skip-postgres", action="store_true")
     parser.add_argument("--skip-sweep", action="store_true")
     parser.add_argument("--skip-queries", action="store_true")
@@ -281,7 +325,7 @@ def main() -> None:
     cells, rows = (4, 20_000) if args.quick else (args.cells, args.rows)
     results: dict = {"note": "one run on a shared machine: compare ratios, not absolute times"}
     if not args.skip_sweep:
-        results["sweep"] = sweep_throughput(cells, args.skip_ray, args.repeat)
+        results["sweep"] = sweep_throughput(cells, args.skip_ray, args.repeat, args.skip_spawn)
     if args.skip_queries:
         print(json.dumps(results, indent=2))
         return
