@@ -5,7 +5,8 @@ hook, sufia/sweep/ray_executor.py).
 ``warm_up`` is a first trial's one-time work that workers can share: plugin discovery (the
 entry-point metadata scan of each kind), the JSON Schema of every JSON record channel and the CDR
 serializers that rosbags generates per message type, the installed versions a trial header
-records, and Pillow's image plugins, each kept by its module (~0.5 CPU-s).
+records, the built-in prompt template compiled (jinja2, ~10 ms) and Pillow's image plugins, each
+kept by its module (~0.5 CPU-s).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def rasterizer_threads(cpus: int) -> str:
 
 
 def warm_up() -> None:
+    from sufia.llm.prompt import _compiled, load_template
     from sufia.llm.providers import PROVIDERS
     from sufia.perception.base import PERCEPTION
     from sufia.records import JSON_TOPICS
@@ -69,6 +71,7 @@ def warm_up() -> None:
     for typename in RECORDED_ROS_TYPES:
         TYPESTORE.get_msgdef(typename)
     software_versions()
+    _compiled(load_template().body)  # the template every trial of a default prompt renders
     try:
         from PIL import Image
     except ImportError:

@@ -6,6 +6,7 @@ has loaded), not as a timing."""
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
@@ -100,6 +101,22 @@ def test_pool_workers_start_with_the_trial_modules_and_the_current_environment(m
     monkeypatch.setenv("SUFIA_POOL_PROBE", "changed after the fork server started")
     later = run_in_processes(_modules_at_job_start, [("SUFIA_POOL_PROBE",)] * 2, 2)
     assert [r["env"] for r in later] == ["changed after the fork server started"] * 2
+
+
+def _first_trial_work_in_a_worker() -> dict:
+    """In a pool worker, before any job: what the collector leaves alone and which prompt templates are compiled."""
+    from sufia.llm import prompt
+
+    return {"frozen": gc.get_freeze_count(), "templates": prompt._compiled.cache_info().currsize}
+
+
+@pytest.mark.skipif(worker_context().get_start_method() != "forkserver", reason="workers are spawned here")
+def test_pool_workers_inherit_the_preload_frozen_and_the_prompt_template_compiled():
+    (worker,) = run_in_processes(_first_trial_work_in_a_worker, [()], 1)
+    # The fork server's objects (its modules: far more than any worker makes before its first job) are out
+    # of the collector's generations, so a worker's full collections neither walk nor copy them.
+    assert worker["frozen"] > 50_000
+    assert worker["templates"] == 1  # the built-in template, compiled once by the fork server
 
 
 # A driver script that puts its own directory first on the path, as bench/ scripts do: a pool worker runs

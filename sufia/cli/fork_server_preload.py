@@ -8,7 +8,8 @@ Then the one-time work of a process's first trial that forked workers can share
 (sufia/worker_preload.warm_up), so a worker's first trial finds it done, and the code sandbox's
 template server, whose warm clones the workers' trials use instead of each starting an interpreter
 (sufia/planner/sandbox_server.py). Nothing here opens a file, a GL context or a thread; the
-template is a process of its own, started with no environment.
+template is a process of its own, started with no environment. Last, the preloaded objects are
+frozen (gc.freeze), as the gc documentation advises before forking workers.
 
 That work runs on the driver's ``sys.path``, the one every worker gets: the plugin scan is kept
 per path (sufia/plugins.py), and on the fork server's own path (``-c``'s ``''`` first, not the
@@ -19,6 +20,7 @@ it is taken here from the fork server's ``main`` call, as later versions apply i
 
 from __future__ import annotations
 
+import gc
 import sys
 from multiprocessing import forkserver
 from types import FrameType
@@ -46,3 +48,8 @@ if _path is not None:
     sys.path[:] = _path
 warm_up()
 start_template()
+# What the preload made is kept for good: moved out of the collector's generations, it is no longer
+# walked by a worker's full collections (~155,000 objects, ~0.07 CPU-s each, and each one wrote the
+# pages it shares with the fork server, copying them: a worker's first cell paid ~0.1 CPU-s for it).
+gc.collect()
+gc.freeze()
