@@ -17,10 +17,11 @@
    the core-seconds no cell used (another process held the core, the pool's start, an idle end).
    ``timeline`` says when: per worker, the wait for its first cell, the gaps between cells and the
    end after its last (another worker's tail, then the pool's shutdown), from each cell's start and
-   end. The load average before and after is printed, and ``others_core_s``, the core-seconds that
-   other processes of the machine used during the run (/proc/stat less ours): at a load above 1 on
-   2 cores the ratio says little. ``--repeat N`` runs local_1 and local_2 N times in turn and lists
-   each pair's ratio; ``--skip-spawn`` leaves local_2_spawn out.
+   end, and how long its threads waited for a core in its cells (schedstat's run delay: another
+   process held it). The load average before and after is printed, and ``others_core_s``, the
+   core-seconds that other processes of the machine used during the run (/proc/stat less ours): at
+   a load above 1 on 2 cores the ratio says little. ``--repeat N`` runs local_1 and local_2 N times
+   in turn and lists each pair's ratio; ``--skip-spawn`` leaves local_2_spawn out.
 2. Queries at scale: an index filled with ``--rows`` synthetic trials (4 tasks × 5 models × 5
    variants × 2 perception modules, half of them replays of the other half under another model)
    through the real index code (Index.put_trials), on SQLite and on a PostgreSQL server started in a
@@ -134,12 +135,24 @@ def measured_cell(run_cell, *args) -> dict:
         pid = server.process.pid if server.process is not None else server.pid  # a clone has no process handle
         return _process_cpu_s(pid) + _process_cpu_s(pid, children=True)
 
-    cpu, sandbox = time.process_time(), sandbox_cpu()
+    cpu, sandbox, waited = time.process_time(), sandbox_cpu(), _waited_for_a_core_s()
     start = time.monotonic()  # CLOCK_MONOTONIC: one clock for every process of the machine
     result = run_cell(*args)
     result["_cpu"] = {"pid": os.getpid(), "process_s": time.process_time() - cpu, "sandbox_s": sandbox_cpu() - sandbox,
-                      "start": start, "end": time.monotonic()}
+                      "start": start, "end": time.monotonic(), "waited_s": _waited_for_a_core_s() - waited}
     return result
+
+
+def _waited_for_a_core_s() -> float:
+    """Seconds this process's live threads have been runnable but waiting for a core (the run_delay of
+    /proc/PID/task/*/schedstat; 0 where the kernel keeps none): on a quiet machine, ~0 with a worker per core."""
+    total = 0
+    for stat in Path("/proc/self/task").glob("*/schedstat"):
+        try:
+            total += int(stat.read_text().split()[1])
+        except (OSError, IndexError, ValueError):  # a thread that ended meanwhile
+            continue
+    return total / 1e9
 
 
 def _machine_busy_core_s() -> float:
@@ -153,7 +166,8 @@ def timeline(cells: list[dict], run_start: float, run_end: float) -> dict:
     """When each worker ran cells in the run (``cells``: measured_cell's ``_cpu`` entries): per worker, the
     wait before its first cell (the pool's start), the gaps between cells (handing out the next), the time
     from its last cell's end to the run's (another worker's tail, then the pool's shutdown), its time in
-    cells; and the spread of the cells' wall times."""
+    cells and how much of that its threads waited for a core (held by another process); and the spread
+    of the cells' wall times."""
     by_worker: dict[int, list[dict]] = {}
     for cell in cells:
         by_worker.setdefault(cell["pid"], []).append(cell)
@@ -163,7 +177,8 @@ def timeline(cells: list[dict], run_start: float, run_end: float) -> dict:
         gaps = sum(b["start"] - a["end"] for a, b in itertools.pairwise(runs))
         workers.append({"cells": len(runs), "first_start_s": round(runs[0]["start"] - run_start, 2),
                         "gaps_s": round(gaps, 2), "idle_end_s": round(run_end - runs[-1]["end"], 2),
-                        "busy_s": round(sum(c["end"] - c["start"] for c in runs), 2)})
+                        "busy_s": round(sum(c["end"] - c["start"] for c in runs), 2),
+                        "waited_for_a_core_s": round(sum(c["waited_s"] for c in runs), 2)})
     walls = sorted(c["end"] - c["start"] for c in cells)
     return {"workers": workers, "cell_wall_s": {"min": round(walls[0], 2), "median": round(statistics.median(walls), 2),
                                                 "max": round(walls[-1], 2)}}
