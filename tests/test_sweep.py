@@ -217,3 +217,36 @@ def test_ctrl_c_exits_130_and_a_rerun_finishes_each_cell_once(tmp_path):
     assert status["complete"] == status["count"] == len(plan["cells"]) and status["states"] == {"complete": len(plan["cells"])}
     ran = {r["cell"]: r["trial_id"] for r in json.loads(resumed.stdout)["results"]}
     assert {c["cell"]: c["trial_id"] for c in status["cells"]} == ran
+
+
+def _cell_in_a_pool_worker(cell, sweep_id, store_path):
+    from sufia.sweep import execute
+
+    result = execute.run_cell(cell, sweep_id, store_path, None)
+    kept = execute._pool_worker_store
+    return {"result": result, "worker": os.getpid(), "kept_store": None if kept is None else id(kept[1])}
+
+
+def test_a_pool_worker_keeps_its_store_for_its_cells_and_sees_cells_recorded_by_others(tmp_path):
+    from sufia.cli.workers import run_in_processes
+    from sufia.sweep import execute
+    from sufia.sweep.plan import plan_from_table
+
+    plan = plan_from_table({"sweep": {"name": "kept", "tasks": ["needle_lift"], "seeds": [0, 1]}}, tmp_path / "kept.toml")
+    store_path = str(tmp_path / "store")
+    Store.open(store_path, create=True).close()
+    first, second = plan.cells
+
+    def record_second_in_the_driver(_job, _result, finished):
+        if finished == 1:  # before the worker is handed the second cell
+            assert execute.run_cell(second, plan.id, store_path, None)["outcome"] == "success"
+            assert execute._pool_worker_store is None  # the driver's own cells open and close the store
+
+    a, b = run_in_processes(_cell_in_a_pool_worker, [(first, plan.id, store_path), (second, plan.id, store_path)], 1,
+                            on_done=record_second_in_the_driver)
+    assert a["worker"] == b["worker"] and a["kept_store"] is not None and a["kept_store"] == b["kept_store"]
+    assert a["result"]["outcome"] == "success" and "already_recorded" not in a["result"]
+    # The kept store reads the index afresh: the cell the driver recorded meanwhile is not run again.
+    assert b["result"]["already_recorded"] and b["result"]["trial_id"] != a["result"]["trial_id"]
+    complete, rows = _complete_per_cell(store_path, plan.id)
+    assert complete == {first.key: 1, second.key: 1} and len(rows) == 2

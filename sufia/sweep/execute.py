@@ -18,10 +18,13 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sufia.store.errors import StoreIOError
 from sufia.sweep.plan import Cell, SweepPlan
+
+if TYPE_CHECKING:
+    from sufia.store.store import Store
 
 COMPLETE_OUTCOMES = ("success", "failure", "transferred")
 COMPLETE_STATUSES = ("complete", "repaired")
@@ -109,16 +112,50 @@ def _die_with_parent() -> None:
         os._exit(1)
 
 
+_pool_worker_store: tuple[tuple[str, str | None], Store] | None = None
+"""(store path, index URL) and the store a local pool worker keeps open for its next cells."""
+
+
+def _cell_store(store_path: str, index_url: str | None) -> tuple[Store, bool]:
+    """The store a cell records into, and whether it is kept open after the cell.
+
+    A local pool worker (a child of this sweep's driver, living as long as its pool) opens it once:
+    opening checks the index's tables in a write transaction, and with two workers starting cells at
+    once those transactions queued on each other's lock (SQLite's busy handler sleeps 1, 2, 5 ms...).
+    The driver's own cells and a Ray worker (which outlives a sweep; the index may be rebuilt
+    meanwhile) open it per cell."""
+    import multiprocessing
+
+    from sufia.store.store import Store
+
+    global _pool_worker_store
+    if multiprocessing.parent_process() is None:
+        return Store.open(Path(store_path), create=True, index_url=index_url), False
+    key = (store_path, index_url)
+    if _pool_worker_store is None or _pool_worker_store[0] != key:
+        if _pool_worker_store is not None:
+            _pool_worker_store[1].close()
+            _pool_worker_store = None
+        _pool_worker_store = (key, Store.open(Path(store_path), create=True, index_url=index_url))
+    return _pool_worker_store[1], True
+
+
+def _forget_pool_worker_store() -> None:
+    """Close a pool worker's kept store (after the disk or the index failed: the next cell opens it anew)."""
+    global _pool_worker_store
+    if _pool_worker_store is not None:
+        kept, _pool_worker_store = _pool_worker_store[1], None
+        kept.close()
+
+
 def run_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) -> dict[str, Any]:
     """Run one cell into the store and return its result; runs in a worker (process or Ray task).
 
     A StoreIOError (the disk or the index failed) is raised: the driver stops starting cells. Any
     other failure of the trial comes back as outcome 'crashed' with its reason."""
-    from sufia.store.store import Store
-
     _die_with_parent()
 
-    store = Store.open(Path(store_path), create=True, index_url=index_url)
+    store, kept = _cell_store(store_path, index_url)
     try:
         done = complete_cells(store.index, sweep_id).get(cell.key)
         if done is not None:  # another attempt at this cell got as far as recording it
@@ -141,8 +178,13 @@ def run_cell(cell: Cell, sweep_id: str, store_path: str, index_url: str | None) 
         except Exception as exc:  # noqa: BLE001 - one cell's failure is reported, the sweep goes on
             return cell_result(cell, outcome=CRASHED, reason=f"{type(exc).__name__}: {exc}")
         return cell_result(cell, summary)
+    except BaseException:  # the disk or the index failed, or the worker is interrupted: open it anew next time
+        if kept:
+            _forget_pool_worker_store()
+        raise
     finally:
-        store.close()
+        if not kept:
+            store.close()
 
 
 @dataclass
