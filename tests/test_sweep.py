@@ -250,3 +250,19 @@ def test_a_pool_worker_keeps_its_store_for_its_cells_and_sees_cells_recorded_by_
     assert b["result"]["already_recorded"] and b["result"]["trial_id"] != a["result"]["trial_id"]
     complete, rows = _complete_per_cell(store_path, plan.id)
     assert complete == {first.key: 1, second.key: 1} and len(rows) == 2
+
+
+def test_pool_workers_run_the_installed_sufia_not_a_checkout_in_the_working_directory(tmp_path):
+    """The fork server is started as ``python -c``, which puts the working directory first on its path: a
+    sufia package there (another checkout) would be what the workers import. Started with a safe path, they
+    import the driver's, and the package in the working directory is never imported."""
+    imported = tmp_path / "imported-from-the-working-directory"
+    (tmp_path / "sufia").mkdir()
+    (tmp_path / "sufia" / "__init__.py").write_text(f"open({str(imported)!r}, 'w').close()\n")
+    script = os.path.join(os.path.dirname(sys.executable), "sufia")  # the console script: its path has no cwd
+    run = subprocess.run([script, "trial", "run", "--trials", "2", "--workers", "2", "--store", "store",
+                          "--format", "json"], cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    assert run.returncode == 0, run.stderr
+    assert [t["outcome"] for t in json.loads(run.stdout)["trials"]] == ["success", "success"]
+    assert not imported.exists()

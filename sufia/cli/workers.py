@@ -37,18 +37,32 @@ def worker_context() -> BaseContext:
     if "forkserver" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(list(WORKER_PRELOAD))
+        _ensure_fork_server()
         return context
     return multiprocessing.get_context("spawn")
+
+
+def _ensure_fork_server() -> None:
+    """Start the fork server, where it is not running, with PYTHONSAFEPATH=1: its ``-c`` would put the
+    working directory first on its path, so a sufia checkout there (another tree's code) would be what
+    it preloads and every worker runs, before fork_server_preload puts the driver's path back."""
+    from multiprocessing import forkserver
+
+    saved = os.environ.get("PYTHONSAFEPATH")
+    os.environ["PYTHONSAFEPATH"] = "1"
+    try:
+        forkserver.ensure_running()
+    finally:
+        if saved is None:
+            del os.environ["PYTHONSAFEPATH"]
+        else:
+            os.environ["PYTHONSAFEPATH"] = saved
 
 
 def start_pool_early() -> None:
     """Start the fork server now, without waiting: its preload (seconds) then runs while this process
     checks options and opens the store, instead of after. A no-op where workers are spawned."""
-    context = worker_context()
-    if context.get_start_method() == "forkserver":
-        from multiprocessing import forkserver
-
-        forkserver.ensure_running()
+    worker_context()
 
 
 def _cpus() -> int:
