@@ -1,8 +1,10 @@
 """Benchmark of sweeps at scale: prints JSON (one run; the machine is shared, so quote ratios).
 
-    python bench/sweep.py [--quick] [--cells 8] [--repeat 1] [--rows 100000] [--skip-ray] [--skip-spawn] [--skip-postgres] [--skip-queries]
+    python bench/sweep.py [--quick] [--cells 40] [--repeat 1] [--rows 100000] [--skip-ray] [--skip-spawn] [--skip-postgres] [--skip-queries]
 
-1. Throughput: the same sweep (needle_lift, scripted reference, ``--cells`` seeds) run into a fresh
+1. Throughput: the same sweep (needle_lift, scripted reference, ``--cells`` seeds: 40 by default, the
+   size of the paper's smallest grid, 4 tasks x 10 trials; each worker's start, ~0.35 CPU-s, weighs on a
+   smaller sweep: 2 workers / 1 measured ~1.6 at 8 cells, ~1.8-1.9 at 12) run into a fresh
    store with the local executor at 1 worker (in this process), at 2 workers spawned as fresh
    interpreters (``local_2_spawn``, the pool before the fork server) and at 2 workers forked from the
    preloaded fork server (``local_2``, sufia/cli/workers.py), and with Ray at 2 CPUs. Start-up is
@@ -328,7 +330,7 @@ def query_times(rows: int, index_url: str | None) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="4 cells and 20,000 rows")
-    parser.add_argument("--cells", type=int, default=8)
+    parser.add_argument("--cells", type=int, default=40)
     parser.add_argument("--repeat", type=int, default=1, help="run local_1 and local_2 this many times, in turn")
     parser.add_argument("--rows", type=int, default=100_000)
     parser.add_argument("--skip-ray", action="store_true")
