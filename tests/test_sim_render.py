@@ -206,3 +206,51 @@ def test_a_context_kept_for_another_scene_draws_what_a_fresh_renderer_draws():
     for reused, alone in frames:
         for part in ("rgb", "depth", "segmentation"):
             assert getattr(reused, part).tobytes() == getattr(alone, part).tobytes(), part
+
+
+def test_a_preview_framebuffer_kept_for_another_scene_draws_what_a_fresh_renderer_draws():
+    """The video preview's framebuffer stays with the pooled renderer (sufia.sim.renderers.side_context):
+    a needle-lift workspace's, then a shunt-insertion one's, then another needle-lift one's previews
+    are drawn with the one kept framebuffer, and are the pixels of a renderer made for that scene
+    alone (the perception frames between them too)."""
+    import mujoco
+
+    from sufia.sim.preview import PREVIEW_SLICES, PREVIEW_STACKS
+    from sufia.store.video import VIDEO_SIZE
+
+    def preview_alone(ws):
+        quality = ws.model.vis.quality
+        saved = quality.offsamples, quality.numslices, quality.numstacks
+        quality.offsamples, quality.numslices, quality.numstacks = 0, PREVIEW_SLICES, PREVIEW_STACKS
+        try:
+            renderer = mujoco.Renderer(ws.model, VIDEO_SIZE, VIDEO_SIZE)
+        finally:
+            quality.offsamples, quality.numslices, quality.numstacks = saved
+        try:
+            renderer.update_scene(ws.data, camera=ws.camera.camera_id, scene_option=ws.camera._option)
+            return renderer.render().copy()
+        finally:
+            renderer.close()
+
+    contexts, previews = [], []
+    for name, seed in (("needle_lift", 1), ("shunt_insertion", 0), ("needle_lift", 2)):
+        task = get_task(name)
+        with task.build(task.sample_scenario(seed)) as ws:
+            first = ws.render_preview(VIDEO_SIZE)  # a trial's first frame comes before its first perception frame
+            frame = ws.render()
+            second = ws.render_preview(VIDEO_SIZE)
+            contexts.append(ws.camera._preview._context)
+            expected = preview_alone(ws)
+            assert first.tobytes() == expected.tobytes() and second.tobytes() == expected.tobytes(), name
+            fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
+            try:
+                ws.camera._renderer, pooled = fresh, ws.camera._renderer
+                frame_alone = ws.render()
+            finally:
+                ws.camera._renderer = pooled
+                fresh.close()
+            for part in ("rgb", "depth", "segmentation"):
+                assert getattr(frame, part).tobytes() == getattr(frame_alone, part).tobytes(), (name, part)
+            previews.append(first.tobytes())
+    assert contexts[1] is contexts[0] and contexts[2] is contexts[0]  # kept, not made again
+    assert len(set(previews)) == 3  # three different pictures

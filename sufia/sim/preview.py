@@ -9,7 +9,8 @@ coarser spheres, capsules and cylinders (the framebuffer's own meshes: at 256 pi
 the same as 28, and a frame's cost is mjr_render's per-geom work far more than its pixels:
 mjr_render's CPU is 0.63 ms at 12 x 6 and 0.48 ms at 8 x 4). After each preview the renderer's own
 framebuffer is bound again, so its frames are the same pixels as without previews
-(tests/test_sim_render.py). This touches mujoco.Renderer's private fields as renderers.py does;
+(tests/test_sim_render.py). The framebuffer stays with the pooled renderer for the next workspace
+(sufia.sim.renderers.side_context), so a trial's first frame costs what the later ones do. This touches mujoco.Renderer's private fields as renderers.py does;
 where they are missing (another mujoco), the preview falls back to a renderer of its own.
 """
 
@@ -18,7 +19,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-_FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
+from sufia.sim import renderers
+
 _OFFSCREEN = mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value
 PREVIEW_SLICES, PREVIEW_STACKS = 8, 4  # tessellation of the preview's built-in shapes (model default 28 x 16)
 
@@ -34,6 +36,7 @@ class PreviewPass:
         self.renderer, self.size = renderer, size
         model = renderer.model
         self._context: mujoco.MjrContext | None = None
+        self._owns_context = False  # False: the renderer keeps it (renderers.side_context)
         self._own: mujoco.Renderer | None = None
         quality = model.vis.quality
         saved = (model.vis.global_.offwidth, model.vis.global_.offheight, quality.offsamples, quality.numslices,
@@ -42,11 +45,8 @@ class PreviewPass:
         quality.offsamples, quality.numslices, quality.numstacks = 0, PREVIEW_SLICES, PREVIEW_STACKS
         try:
             if _shares_context(renderer):
-                renderer._gl_context.make_current()
-                try:
-                    self._context = mujoco.MjrContext(model, _FONT_SCALE)
-                finally:
-                    mujoco.mjr_setBuffer(_OFFSCREEN, renderer._mjr_context)
+                self._context, kept = renderers.side_context(renderer, model, "preview")
+                self._owns_context = not kept
             else:
                 self._own = mujoco.Renderer(model, size, size)
         finally:
@@ -73,11 +73,12 @@ class PreviewPass:
         return np.flipud(pixels).copy()  # GL rows run bottom-up (as in mujoco.Renderer.render)
 
     def close(self) -> None:
-        """Free the framebuffer; call it before the renderer is closed or handed to another model."""
-        if self._context is not None:
+        """Let go of the framebuffer (freed, unless the renderer keeps it); call it before the renderer
+        is closed or handed to another workspace."""
+        if self._context is not None and self._owns_context:
             self.renderer._gl_context.make_current()
             self._context.free()
-            self._context = None
+        self._context = None
         if self._own is not None:
             self._own.close()
             self._own = None

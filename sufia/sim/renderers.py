@@ -4,8 +4,10 @@ A fresh ``mujoco.Renderer`` makes a new GL context, and on a CPU GL (llvmpipe) t
 new context costs two to three ordinary ones (~0.3-0.4 s here) before the context is warm. A batch
 of trials builds one workspace per trial, so a closed workspace hands its renderer back here and
 the next workspace of the same image size takes it, bound to its own model: a new MjvScene and
-MjrContext (the model's meshes and textures), the warm GL context kept. The pixels are the same as
-a fresh renderer's (tests/test_sim_render.py). This touches mujoco.Renderer's private fields; when
+MjrContext (the model's meshes and textures) unless the old ones serve (_rebind), the warm GL context
+kept. Side contexts drawn in the same GL context (the video previews: sufia/sim/preview.py) are kept
+with it the same way (side_context). The pixels are the same as a fresh renderer's
+(tests/test_sim_render.py). This touches mujoco.Renderer's private fields; when
 they are not there (another mujoco), every workspace simply gets a fresh renderer.
 """
 
@@ -20,8 +22,52 @@ import numpy as np
 MAX_IDLE = 2  # idle renderers kept per process (a batch needs one; tests hold a few workspaces open)
 _FONT_SCALE = mujoco.mjtFontScale.mjFONTSCALE_150.value
 _MAX_GEOM = 10000  # mujoco.Renderer's default
+_OFFSCREEN = mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value
 _idle: list[tuple[int, mujoco.Renderer]] = []  # (owning thread, renderer): GL contexts are per thread
 _lock = threading.Lock()
+
+
+class PooledRenderer(mujoco.Renderer):
+    """A mujoco.Renderer that also owns the side MjrContexts made in its GL context (side_context) and
+    frees them, in that context, before its own: an MjrContext freed after its GL context is gone
+    (at garbage collection) would run GL calls with no context current."""
+
+    def close(self) -> None:
+        side = self.__dict__.pop("_sufia_side_contexts", None)
+        gl_context = getattr(self, "_gl_context", None)
+        if side and gl_context:
+            with gl_context.as_current():  # as mujoco.Renderer.close frees its own (a no-op once EGL is shut down at exit)
+                for _key, context in side.values():
+                    context.free()
+        super().close()
+
+
+def side_context(renderer: mujoco.Renderer, model: mujoco.MjModel, slot: str) -> tuple[mujoco.MjrContext, bool]:
+    """An MjrContext of ``model`` (as its visual settings are now) in ``renderer``'s GL context, e.g. a
+    smaller framebuffer beside the renderer's own; ``slot`` names its use. Returns (context, owned_by_renderer).
+
+    On a PooledRenderer the context stays with the renderer when the workspace lets go of it, and the
+    next caller of the same slot gets it back when its model gives the same context (_context_key,
+    as _rebind keeps the renderer's own): making one costs ~1 ms of CPU (~1.5 with freeing it) on a CPU GL,
+    per trial. Else (a plain mujoco.Renderer) the caller owns the new context and frees it itself."""
+    key = _context_key(model)
+    side = renderer.__dict__.setdefault("_sufia_side_contexts", {}) if isinstance(renderer, PooledRenderer) else None
+    held = side.pop(slot, None) if side is not None else None
+    renderer._gl_context.make_current()
+    if held is not None:
+        held_key, context = held
+        if key is not None and key == held_key:
+            side[slot] = held  # type: ignore[index]
+            return context, True
+        context.free()
+    try:
+        context = mujoco.MjrContext(model, _FONT_SCALE)
+    finally:
+        mujoco.mjr_setBuffer(_OFFSCREEN, renderer._mjr_context)  # making a context binds its framebuffer
+    if side is None:
+        return context, False
+    side[slot] = (key, context)
+    return context, True
 
 
 def acquire(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
@@ -41,7 +87,7 @@ def acquire(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
             return renderer
         except Exception:  # noqa: BLE001 - a renderer that cannot be rebound is replaced, never reused
             renderer.close()
-    renderer = mujoco.Renderer(model, height, width)
+    renderer = PooledRenderer(model, height, width)
     renderer._sufia_context_key = _context_key(model)  # what its MjrContext was made from (see _rebind)
     return renderer
 
@@ -78,7 +124,7 @@ def _rebind(renderer: mujoco.Renderer, model: mujoco.MjModel) -> None:
         renderer._mjr_context.free()
         renderer._mjr_context = mujoco.MjrContext(model, _FONT_SCALE)
     renderer._sufia_context_key = key
-    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, renderer._mjr_context)
+    mujoco.mjr_setBuffer(_OFFSCREEN, renderer._mjr_context)
     renderer._mjr_context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
 
 
