@@ -1,14 +1,13 @@
 """The endoscope video stream: sensor_msgs/CompressedImage frames at a steady sim-time rate.
 
 A viewer channel (the reader skips it; perception-query frames stay raw and exact on their own
-topics). Frames are the endoscope's RGB rendered at VIDEO_SIZE and JPEG-encoded by Pillow with
-fixed settings (no EXIF, no optimisation passes), so the same pixels give the same bytes.
-numpy and Pillow are imported by the encoder, so the CLI can read the defaults without them.
+topics). Frames are the endoscope's RGB rendered at VIDEO_SIZE and JPEG-encoded with fixed settings
+(baseline, 4:2:0, no optimisation passes, no EXIF), so the same pixels give the same bytes.
+OpenCV is imported by the encoder, so the CLI can read the defaults without it.
 """
 
 from __future__ import annotations
 
-import io
 import struct
 from typing import TYPE_CHECKING
 
@@ -29,13 +28,18 @@ _CDR_LE_HEADER = b"\x00\x01\x00\x00"  # store/cdr_pack.py's, without importing n
 
 
 def encode_jpeg(rgb: np.ndarray) -> bytes:
-    import numpy as np
-    from PIL import Image
+    """JPEG of an RGB uint8 image, by OpenCV's libjpeg-turbo: the same bytes as Pillow's save(format="JPEG",
+    quality=JPEG_QUALITY, optimize=False, progressive=False, subsampling=2), which encoded frames before
+    (all 376 frames of 12 trials compared, and tests/test_foxglove_channels.py), for ~0.3 ms of CPU a
+    frame in a trial instead of ~0.5 (Pillow adds Python set-up and a copy into its own image storage)."""
+    import cv2
 
-    out = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB").save(
-        out, format="JPEG", quality=JPEG_QUALITY, optimize=False, progressive=False, subsampling=2)
-    return out.getvalue()
+    params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY, cv2.IMWRITE_JPEG_PROGRESSIVE, 0, cv2.IMWRITE_JPEG_OPTIMIZE, 0,
+              cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420]  # OpenCV's defaults, stated
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
+    if not ok:
+        raise ValueError(f"OpenCV could not encode an image of shape {rgb.shape} and dtype {rgb.dtype} as JPEG")
+    return jpeg.tobytes()
 
 
 def compressed_image(log_time_ns: int, frame_id: str, fmt: str, data: bytes) -> bytes:

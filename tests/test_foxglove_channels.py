@@ -205,6 +205,27 @@ def test_video_frames_are_the_same_bytes_in_another_process(trials):
     assert result.stdout.strip() == hashlib.sha256(bytes(first.data)).hexdigest()
 
 
+
+def test_video_frames_are_pillows_jpeg_bytes():
+    """Frames were encoded by Pillow before OpenCV (store/video.py): the same pixels must still give
+    Pillow's bytes at its settings then, so the same trial gives the same file as before."""
+    import io
+
+    from PIL import Image
+
+    from sufia.store.video import JPEG_QUALITY, VIDEO_SIZE, encode_jpeg
+    from sufia.tasks.base import get_task
+
+    for name in TASKS:
+        task = get_task(name)
+        with task.build(task.sample_scenario(2)) as ws:
+            rgb = ws.render_preview(VIDEO_SIZE)
+        out = io.BytesIO()
+        Image.fromarray(rgb, "RGB").save(out, format="JPEG", quality=JPEG_QUALITY, optimize=False, progressive=False,
+                                         subsampling=2)
+        assert encode_jpeg(rgb) == out.getvalue(), name
+
+
 def test_rosbag2_export_of_a_default_trial_carries_its_video(trials, tmp_path):
     import io
 
