@@ -58,6 +58,7 @@ WRITER_THREAD_ENV = "SUFIA_RECORDER_THREAD"
 FLUSH_AFTER = (LLMRequest, LLMResponse, CodeBlock, Event)
 HELD_SLACK = 4096  # bytes of held records' viewer messages beside their MarkerArrays, at most (/rosout lines)
 _MESSAGE_RECORD_BYTES = 31  # an MCAP message record beside its data: opcode, length, channel, sequence, two times
+_VIDEO_FRAME = object()  # stands for a video frame among the held records (it has no record, and no viewer messages)
 MEDIA_TYPES = {".xml": "application/xml", ".md": "text/markdown", ".json": "application/json", ".txt": "text/plain",
                ".toml": "application/toml", ".py": "text/x-python"}
 MCAP_PROFILE = "sufia"
@@ -358,7 +359,10 @@ class TrialRecorder:
             return
         handed = 0  # held[:handed] have gone to the writer; an interrupt (Ctrl-C) before then leaves the rest held
         try:
-            viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held])
+            viewer = self._viewer.held_messages([(record, log_time) for record, log_time, _ in held if record is not _VIDEO_FRAME])
+            if len(viewer) < len(held):  # video frames among them: no viewer messages of their own
+                made = iter(viewer)
+                viewer = [[] if record is _VIDEO_FRAME else next(made) for record, _, _ in held]
             by_identity = self._channel_by_identity
             run = _Run()
             for i, ((_record, log_time, messages), extra) in enumerate(zip(held, viewer)):
@@ -518,16 +522,19 @@ class TrialRecorder:
                 raise RecorderError(f"recorder of trial {self.trial_id!r} is not open")
             log_time = self.epoch_ns + max(sim_time_ns(sim_time_s), self._last_log_time)
             try:
-                if self._held:
-                    self._write_held()
                 self._last_log_time = log_time - self.epoch_ns
-                self._write_video_frame(log_time, camera_name, fmt, data)
+                self._hold_video_frame(log_time, camera_name, fmt, data)
             except OSError as exc:
                 raise self._disk_failed(exc) from exc
 
-    def _write_video_frame(self, log_time: int, camera_name: str, fmt: str, data: bytes) -> None:
-        self._write_messages([(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"),
-                               compressed_image(log_time, optical_frame(camera_name), fmt, data))], log_time)
+    def _hold_video_frame(self, log_time: int, camera_name: str, fmt: str, data: bytes) -> None:
+        """Held with the state records (written with them, in order: the same file), rather than writing them
+        first: a frame then no longer splits a flush interval's run in two (~1 ms of CPU a frame, in a trial)."""
+        message = compressed_image(log_time, optical_frame(camera_name), fmt, data)
+        self._held.append((_VIDEO_FRAME, log_time, [(ros_channel(VIDEO_TOPIC, COMPRESSED_IMAGE, VIEWER_PREFIX + "video"), message)]))
+        self._held_bytes += _MESSAGE_RECORD_BYTES + len(message)
+        if self._open_writer().chunk_bytes() + self._held_bytes + HELD_SLACK > self.chunk_size:
+            self._write_held()
 
     def _channel_id(self, spec: ChannelSpec) -> int:
         channel_id = self._channels.get(spec)

@@ -152,6 +152,25 @@ def test_the_writer_thread_writes_the_bytes_written_inline(tmp_path):
     assert hashlib.sha256(threaded).hexdigest() == hashlib.sha256(inline).hexdigest()
 
 
+
+@pytest.mark.parametrize("writer_thread", [False, True])
+def test_held_video_frames_keep_their_place_in_the_file(tmp_path, writer_thread):
+    """Video frames are held with the state records (store/recorder.py) instead of making them be written
+    first: each frame must still come, in the file, after every message of the records emitted before it
+    and before every message of those emitted after it, and none may be left out at finish."""
+    from mcap.reader import make_reader
+
+    store = Store.open(tmp_path / "s", create=True)
+    data = _record(store, "frames", writer_thread)
+    order = [(channel.topic, message.log_time)
+             for _schema, channel, message in make_reader(io.BytesIO(data)).iter_messages(log_time_order=False)]
+    frames = [i for i, (topic, _t) in enumerate(order) if topic == "/camera/video/compressed"]
+    assert len(frames) == len(range(0, len(list(record_stream(StreamConfig(duration_s=1.5, resolution=64), seed=3))), 25))
+    for i in frames:
+        frame_time = order[i][1]
+        assert all(t <= frame_time for _topic, t in order[:i]) and all(t >= frame_time for _topic, t in order[i + 1:])
+
+
 def test_write_queue_runs_in_order_within_its_bound_and_keeps_the_first_error():
     ran: list[int] = []
     pending_seen: list[int] = []
