@@ -222,8 +222,14 @@ class TrialRecorder:
             raise TrialExists(f"trial {self.trial_id!r} already has a file {self.path}") from None
         except OSError as exc:
             raise StoreIOError(self.path, exc) from exc
-        self._started = time.monotonic()
+        except BaseException:
+            # A Ctrl-C that arrives while the file is made is raised as open returns (the interpreter checks
+            # for signals after each call), with the file made but no handle to it: list it as incomplete.
+            if self.path.exists():
+                self._index_incomplete()
+            raise
         try:
+            self._started = time.monotonic()
             self._writer = TrialWriter(file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
             self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
             for name, data in self.attachments.items():

@@ -199,6 +199,25 @@ def test_exception_inside_the_recorder_finishes_the_trial_as_interrupted(store):
     assert len(trial.records_of(ArmState)) == 2 * 20  # 0.4 s at 50 Hz, two arms
 
 
+def test_a_ctrl_c_raised_as_the_trial_file_is_made_leaves_it_listed_as_incomplete(store, monkeypatch):
+    """A SIGINT that arrives while open() makes the file is raised as open returns (the interpreter checks
+    for signals after each call): the file is there, with no handle to it. `trial ls` lists it (it once did
+    not, in .ci/run, where the batch Ctrl-C test signals as the first file appears)."""
+    import builtins
+
+    import sufia.store.recorder as recorder_module
+
+    def open_then_interrupted(path, mode="r", *args, **kwargs):
+        builtins.open(path, mode, *args, **kwargs).close()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recorder_module, "open", open_then_interrupted, raising=False)
+    with pytest.raises(KeyboardInterrupt), store.recorder(make_header("ctrl-c-at-open"), {"scene.xml": SCENE_XML}):
+        pass
+    assert store.trial_file("ctrl-c-at-open").exists()
+    assert [t.id for t in store.trials()] == ["ctrl-c-at-open"] and store.get("ctrl-c-at-open").outcome == "incomplete"
+
+
 def test_recorder_refuses_wrong_use(store):
     header = make_header("misuse")
     with pytest.raises(RecorderError, match="scene_sha256"):
