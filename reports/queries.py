@@ -161,7 +161,9 @@ class ReportQueries:
         return ReportQueries(self.index, selection)
 
     @contextmanager
-    def _connect(self) -> Iterator[Any]:
+    def _connect(self, oldest_first: bool = False) -> Iterator[Any]:
+        """A connection for the report's statements; ``oldest_first``: for a statement that lists every selected
+        trial oldest first (_oldest_first), which PostgreSQL then reads in the order of its byte-order index."""
         with self.index.engine.connect() as conn:
             if self.dialect == "sqlite":
                 raw: Any = conn.connection.driver_connection
@@ -173,6 +175,13 @@ class ReportQueries:
                 # The default 4 MB makes the GROUP BY sort of 100,000 trials spill to disk (EXPLAIN ANALYZE: an
                 # external merge of 13 MB); this transaction's sorts stay in memory.
                 conn.exec_driver_sql("SET LOCAL work_mem = '64MB'")
+                if oldest_first:
+                    # At the default random_page_cost (4) the planner reads every trial and sorts them (~45 ms of the
+                    # ~125 ms the JSON report's trial list takes over 100,000 trials, EXPLAIN ANALYZE) rather than read
+                    # them in ix_trials_started_at_id_bytes's order (~80 ms, no sort): the trials are written in about
+                    # that order, so the index scan reads the table nearly in sequence. Only for these statements: the
+                    # GROUP BYs, given a cheap index scan, pick ones that cost them ~40 % more.
+                    conn.exec_driver_sql("SET LOCAL random_page_cost = 1.1")
             yield conn
 
     # ---------------------------------------------------------------- building blocks
@@ -492,15 +501,20 @@ class ReportQueries:
             scripted = {"a": True, "b": True}
             any_pair = False
             flipped = []
+            # The flips in scenario order, sorted here: Python orders strings by code point, which is the byte order
+            # of their UTF-8 text (SQLite's and COLLATE "C"'s). PostgreSQL's sort of the 20,000 flipped rows of
+            # 100,000 trials cost ~55 ms of the statement's ~360 ms (EXPLAIN ANALYZE); sorted() here ~5 ms.
+            for row in sorted((row for row in found if row["kind"] == "flip"), key=lambda row: row["flip_scenario"]):
+                a_final, b_final = row["flip_a_final"], row["flip_b_final"]
+                flipped.append({
+                    "a_id": row["flip_a_id"], "b_id": row["flip_b_id"], "task": row["flip_a_task"],
+                    "seed": row["flip_a_seed"], "variant": row["flip_a_variant"],
+                    "a_success": a_final == "success", "b_success": b_final == "success",
+                    "a_classification": a_final, "b_classification": b_final})
             for row in found:
                 if row["kind"] == "flip":
-                    a_final, b_final = row["flip_a_final"], row["flip_b_final"]
-                    flipped.append({
-                        "a_id": row["flip_a_id"], "b_id": row["flip_b_id"], "task": row["flip_a_task"],
-                        "seed": row["flip_a_seed"], "variant": row["flip_a_variant"],
-                        "a_success": a_final == "success", "b_success": b_final == "success",
-                        "a_classification": a_final, "b_classification": b_final})
-                elif row["status"] == "pair":
+                    continue
+                if row["status"] == "pair":
                     any_pair = True
                     by_task[row["task"]] = {name: row[name] for name in PAIR_OUTCOMES}
                     for name in scripted:
@@ -558,15 +572,15 @@ class ReportQueries:
         flips = select(
             literal_column("'flip'", String), p.status, cast(null(), String), cast(null(), String),
             *(cast(null(), Integer) for _ in range(5)), cast(null(), Integer), cast(null(), Integer),
-            *flip_columns, self._bytes(p.scenario), cast(null(), Integer), cast(null(), Integer),
+            *flip_columns, p.scenario, cast(null(), Integer), cast(null(), Integer),
         ).where(is_pair, p.a_final != p.b_final, or_(a_won, b_won))
-        statement = union_all(counts, flips).order_by(literal_column("kind"), literal_column("flip_scenario"))
+        statement = union_all(counts, flips)  # in no order: pairs() sorts the flips
         return conn.execute(statement).mappings().all()
 
     # ---------------------------------------------------------------- the trials themselves
     def trials(self, annotations: dict[str, Any]) -> list[ClassifiedTrial]:
         """Every selected trial with its classification, oldest first (the html report's lists and plots)."""
-        with self._connect() as conn:
+        with self._connect(oldest_first=True) as conn:
             classified = self._classified(conn)
             c, t = classified.c, TRIALS.alias("summary")
             statement = (select(*(t.c[name] for name in SUMMARY_FIELDS), c.automatic, c.rule, c.final)
@@ -582,7 +596,7 @@ class ReportQueries:
 
     def trial_entries(self, annotations: dict[str, Any]) -> list[dict[str, Any]]:
         """The report document's "trials": one object per selected trial, oldest first, built from driver rows."""
-        with self._connect() as conn:
+        with self._connect(oldest_first=True) as conn:
             c = self._classified(conn).c
             statement = select(c.id, c.task, c.model_label, c.scripted, c.seed, c.variant, c.perception, c.outcome,
                                c.final, c.automatic, c.rule).order_by(*self._oldest_first(c))
