@@ -533,9 +533,15 @@ class ReportQueries:
         c = self._classified(conn).c
         side = case((a(c), "A"), (b(c), "B"))
         first_of_side = [] if later is None else [c.id.not_in(later)]
-        sides = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
-                       case((c.scripted, 1), else_=0).label("scripted")
-                       ).where(or_(a(c), b(c)), *first_of_side).subquery("sides")
+        side_rows = select(c.scenario, side.label("side"), c.id, c.task, c.seed, c.variant, c.final, c.cause,
+                           case((c.scripted, 1), else_=0).label("scripted")
+                           ).where(or_(a(c), b(c)), *first_of_side)
+        if self.dialect == "postgresql":
+            # OFFSET 0 keeps PostgreSQL from pulling the subquery up into the GROUP BY, where it computed the side and
+            # the classification again for each of the 16 aggregates that read them: ~40 ms less of the ~300 ms
+            # statement over 100,000 trials (EXPLAIN ANALYZE).
+            side_rows = side_rows.offset(0)
+        sides = side_rows.subquery("sides")
         r = sides.c
 
         def first(name: str, of: str) -> Any:
