@@ -27,6 +27,19 @@ def _back_project(frame, mask):
     return camera @ frame.world_from_camera[:3, :3].T + frame.world_from_camera[:3, 3]
 
 
+def _rendered_by_a_fresh_renderer(ws):
+    """``ws.render()`` through a renderer made for its model alone (not the pooled one it holds)."""
+    import mujoco
+
+    fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
+    try:
+        ws.camera._renderer, pooled = fresh, ws.camera._renderer
+        return ws.render()
+    finally:
+        ws.camera._renderer = pooled
+        fresh.close()
+
+
 def test_frame_shapes_intrinsics_and_labels(frame_and_workspace):
     frame, _ws = frame_and_workspace
     assert frame.rgb.shape == (512, 512, 3) and frame.rgb.dtype == np.uint8
@@ -115,7 +128,6 @@ def test_one_pass_depth_and_segmentation_equal_mujocos_separate_passes(frame_and
 def test_a_renderer_handed_on_to_another_scene_draws_what_a_fresh_one_draws():
     """Closed workspaces hand their warm GL context to the next one (sufia.sim.renderers); the frames of
     the next scene must be those of a renderer made for it alone."""
-    import mujoco
 
     task = get_task("needle_lift")
     with task.build(task.sample_scenario(1)) as first:
@@ -126,13 +138,7 @@ def test_a_renderer_handed_on_to_another_scene_draws_what_a_fresh_one_draws():
         reused = ws.render()
         assert ws.camera._renderer is handed_on  # the same GL context, bound to this scene's model
         assert ws.camera._renderer.scene is abstract_scene  # no skins or flexes: the MjvScene is kept too
-        fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
-        try:
-            ws.camera._renderer, pooled = fresh, ws.camera._renderer
-            alone = ws.render()
-        finally:
-            ws.camera._renderer = pooled
-            fresh.close()
+        alone = _rendered_by_a_fresh_renderer(ws)
     for part in ("rgb", "depth", "segmentation"):
         assert getattr(reused, part).tobytes() == getattr(alone, part).tobytes(), part
 
@@ -177,7 +183,6 @@ def test_a_context_kept_for_another_scene_draws_what_a_fresh_renderer_draws():
     geoms only, the same visual settings: sufia.sim.renderers._context_key), here from a needle scene
     to a vessel scene; a model with other visual settings gets a context of its own. Either way the
     frames are those of a renderer made for the scene alone."""
-    import mujoco
 
     from sufia.sim import renderers
 
@@ -195,13 +200,7 @@ def test_a_context_kept_for_another_scene_draws_what_a_fresh_renderer_draws():
             assert ws.camera._renderer is handed_on
             assert (ws.camera._renderer._mjr_context is context) == (samples is None)
             assert renderers._context_key(ws.model) is not None
-            fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
-            try:
-                ws.camera._renderer, pooled = fresh, ws.camera._renderer
-                alone = ws.render()
-            finally:
-                ws.camera._renderer = pooled
-                fresh.close()
+            alone = _rendered_by_a_fresh_renderer(ws)
             frames.append((reused, alone))
     for reused, alone in frames:
         for part in ("rgb", "depth", "segmentation"):
@@ -242,13 +241,7 @@ def test_a_preview_framebuffer_kept_for_another_scene_draws_what_a_fresh_rendere
             contexts.append(ws.camera._preview._context)
             expected = preview_alone(ws)
             assert first.tobytes() == expected.tobytes() and second.tobytes() == expected.tobytes(), name
-            fresh = mujoco.Renderer(ws.model, ws.camera.height, ws.camera.width)
-            try:
-                ws.camera._renderer, pooled = fresh, ws.camera._renderer
-                frame_alone = ws.render()
-            finally:
-                ws.camera._renderer = pooled
-                fresh.close()
+            frame_alone = _rendered_by_a_fresh_renderer(ws)
             for part in ("rgb", "depth", "segmentation"):
                 assert getattr(frame, part).tobytes() == getattr(frame_alone, part).tobytes(), (name, part)
             previews.append(first.tobytes())
