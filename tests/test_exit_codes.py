@@ -91,23 +91,30 @@ def test_bad_input_exits_2_with_one_line(recorded):
         assert done.returncode == 2 and "Traceback" not in done.stderr, (args, done.stderr)
 
 
-def test_ctrl_c_as_a_trial_starts_exits_130_and_lists_every_file_it_left(tmp_path):
-    """A Ctrl-C that falls while a trial's recorder opens (its file made, its index row not yet written)
-    once left a file that `trial ls` did not list; every file a batch leaves is listed."""
-    store = tmp_path / "store"
+def _batch_interrupted_when(store: Path, ready, poll_s: float) -> tuple[int, str]:
+    """(exit code, stderr) of `trial run --trials 5` into ``store``, sent one SIGINT once ``ready()``."""
     env = {**os.environ, "SUFIA_STORE": str(store), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "trial", "run", "--trials", "5", "--format", "json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_at_default)
     try:
         deadline = time.monotonic() + 240
-        while time.monotonic() < deadline and not list((store / "trials").glob("*.mcap")):
-            time.sleep(0.01)
-        process.send_signal(signal.SIGINT)  # as soon as the first file is there: mostly while its recorder opens
+        while time.monotonic() < deadline and not ready():
+            time.sleep(poll_s)
+        process.send_signal(signal.SIGINT)
         _out, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
             process.kill()
-    assert process.returncode == 130, err
+    return process.returncode, err
+
+
+def test_ctrl_c_as_a_trial_starts_exits_130_and_lists_every_file_it_left(tmp_path):
+    """A Ctrl-C that falls while a trial's recorder opens (its file made, its index row not yet written)
+    once left a file that `trial ls` did not list; every file a batch leaves is listed."""
+    store = tmp_path / "store"
+    # as soon as the first file is there: mostly while its recorder opens
+    returncode, err = _batch_interrupted_when(store, lambda: bool(list((store / "trials").glob("*.mcap"))), poll_s=0.01)
+    assert returncode == 130, err
     files = {path.stem for path in (store / "trials").glob("*.mcap")}
     listed = sufia("trial", "ls", "--format", "json", store=store)
     assert listed.returncode == 0, listed.stderr
@@ -128,21 +135,10 @@ def _trial_in_progress(store: Path) -> bool:
 
 def test_ctrl_c_in_a_batch_exits_130_and_keeps_what_was_recorded(tmp_path):
     store = tmp_path / "store"
-    env = {**os.environ, "SUFIA_STORE": str(store), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    process = subprocess.Popen([sys.executable, "-m", "sufia.cli", "trial", "run", "--trials", "5", "--format", "json"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_at_default)
-    try:
-        deadline = time.monotonic() + 240
-        # Inside the first trial: its recorder has indexed it as in progress, and it runs on for some 0.4 s
-        # (a fixed second after its file appeared once let it finish, and the signal fell between trials).
-        while time.monotonic() < deadline and not _trial_in_progress(store):
-            time.sleep(0.02)
-        process.send_signal(signal.SIGINT)
-        _out, err = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 130, err
+    # Inside the first trial: its recorder has indexed it as in progress, and it runs on for some 0.4 s
+    # (a fixed second after its file appeared once let it finish, and the signal fell between trials).
+    returncode, err = _batch_interrupted_when(store, lambda: _trial_in_progress(store), poll_s=0.02)
+    assert returncode == 130, err
     assert "Traceback" not in err
     listed = sufia("trial", "ls", "--format", "json", store=store)
     assert listed.returncode == 0 and '"interrupted"' in listed.stdout

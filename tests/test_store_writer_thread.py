@@ -63,6 +63,18 @@ def _batches(messages):
         n = end
 
 
+def _random_groups(seed: int, groups: int) -> list[tuple[int, int, bytes]]:
+    """(channel, log time, data): groups of 1-5 messages at one time on random channels; times go back now
+    and then."""
+    rng = np.random.default_rng(seed)
+    messages = []
+    for _ in range(groups):
+        log_time = int(rng.integers(10**9, 10**9 + 10**6))
+        messages += [(int(rng.integers(3)), log_time, rng.bytes(int(rng.integers(0, 2500))))
+                     for _ in range(int(rng.integers(1, 6)))]
+    return messages
+
+
 def _write_mcap_in_batches(messages, chunk_size: int) -> bytes:
     """What _write_mcap writes, through add_messages: consecutive messages at one log time form a batch."""
     out, writer, channels = _started_writer(TrialWriter, chunk_size)
@@ -75,12 +87,7 @@ def _write_mcap_in_batches(messages, chunk_size: int) -> bytes:
 
 
 def test_trial_writer_batches_write_what_mcaps_writer_writes_message_by_message():
-    rng = np.random.default_rng(8)
-    messages = []
-    for _ in range(150):  # batches of 1-5 messages at one time; times go back now and then
-        log_time = int(rng.integers(10**9, 10**9 + 10**6))
-        messages += [(int(rng.integers(3)), log_time, rng.bytes(int(rng.integers(0, 2500))))
-                     for _ in range(int(rng.integers(1, 6)))]
+    messages = _random_groups(seed=8, groups=150)
     messages += [(0, 5, b""), (1, 5, b"x" * 70_000), (2, 5, b"y")]  # a batch that ends a chunk part-way
     for chunk_size in (4096, 1 << 20):
         reference = _write_mcap_batched_reference(messages, chunk_size)
@@ -109,12 +116,7 @@ def _write_mcap_in_record_runs(messages, chunk_size: int) -> bytes:
 
 
 def test_trial_writer_runs_of_records_write_what_mcaps_writer_writes_message_by_message():
-    rng = np.random.default_rng(9)
-    messages = []
-    for _ in range(300):  # records of 1-5 messages at one time; times go back now and then
-        log_time = int(rng.integers(10**9, 10**9 + 10**6))
-        messages += [(int(rng.integers(3)), log_time, rng.bytes(int(rng.integers(0, 2500))))
-                     for _ in range(int(rng.integers(1, 6)))]
+    messages = _random_groups(seed=9, groups=300)
     messages += [(0, 5, b""), (1, 5, b"x" * 70_000), (2, 5, b"y"), (0, 6, b"z" * 9000)]  # records that end chunks
     for chunk_size in (4096, 1 << 20):
         reference = _write_mcap_batched_reference(messages, chunk_size)
