@@ -31,15 +31,7 @@ class HashChain:
 
     def update_many(self, topics: list[str], log_time_ns: int, datas: list[bytes]) -> None:
         """``update(topic, log_time_ns, data)`` for each topic and data in order (one record's messages)."""
-        prefixes, head, sha256 = self._topics, self._head, _sha256
-        time = int(log_time_ns).to_bytes(8, "big")
-        for topic, data in zip(topics, datas):
-            prefix = prefixes.get(topic)
-            if prefix is None:
-                prefix = prefixes[topic] = topic.encode() + b"\0"
-            head = sha256(b"".join((head, prefix, time, sha256(data).digest()))).digest()
-        self._head = head
-        self.count += len(datas)
+        self.update_records(topics, datas, [log_time_ns], [len(datas)])
 
     def update_records(self, topics: list[str], datas: list[bytes], log_times_ns: list[int], counts: list[int]) -> None:
         """``update_many`` for each record of a run: its ``counts[i]`` messages (of the flat ``topics`` and ``datas``,

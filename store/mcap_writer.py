@@ -75,52 +75,24 @@ class TrialWriter(Writer):
 
     def add_messages(self, messages: list[tuple[int, bytes]], log_time: int, first_sequence: int) -> None:
         """``add_message(channel_id, log_time, data, log_time, first_sequence + i)`` for each (channel_id, data)
-        in order; the messages of one record, which share a log time. The same bytes: where the batch
-        would end the chunk in progress, each message goes through add_message, which ends it where
-        mcap's Writer would."""
-        if not self.fast:
-            for i, (channel_id, data) in enumerate(messages):
-                super().add_message(channel_id, log_time, data, log_time, first_sequence + i)
-            return
-        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
-        buffer = chunk.record_writer._buffer
-        offset = buffer.tell()
-        size = 0
-        for _, data in messages:
-            size += 9 + _MESSAGE_FIXED + len(data)
-        if offset + size > self._Writer__chunk_size:  # type: ignore[attr-defined]
-            for i, (channel_id, data) in enumerate(messages):
-                self.add_message(channel_id, log_time, data, log_time, first_sequence + i)
-            return
-        stats = self._Writer__statistics  # type: ignore[attr-defined]
-        _widen_time_ranges(stats, chunk, log_time)
-        stats.message_count += len(messages)
-        chunk.num_messages += len(messages)
-        counts, indices, pack = stats.channel_message_counts, chunk.message_indices, _MESSAGE_HEAD.pack
-        parts: list[bytes] = []
-        sequence = first_sequence
-        for channel_id, data in messages:
-            counts[channel_id] += 1
-            index = indices.get(channel_id)
-            if index is None:
-                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
-            index.records.append((log_time, offset))
-            parts += (pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time, log_time), data)
-            offset += 9 + _MESSAGE_FIXED + len(data)
-            sequence += 1
-        buffer.write(b"".join(parts))
+        in order; the messages of one record, which share a log time: a run of one record (add_records)."""
+        self.add_records([channel_id for channel_id, _ in messages], [data for _, data in messages], [log_time],
+                         [len(messages)], first_sequence)
 
     def add_records(self, channel_ids: list[int], datas: list[bytes], log_times: list[int], counts: list[int],
                     first_sequence: int) -> None:
-        """``add_messages(messages, log_times[i], sequence)`` for each record of a run, its messages the next
-        ``counts[i]`` of (channel_ids, datas), the sequence numbers going on from ``first_sequence``: the same bytes,
-        the records between chunk ends in one write."""
+        """``add_message(channel_id, log_times[i], data, log_times[i], sequence)`` for each record of a run, its
+        messages the next ``counts[i]`` of (channel_ids, datas), the sequence numbers going on from
+        ``first_sequence``: the same bytes, the records between chunk ends in one write. A record that would end
+        the chunk in progress goes message by message through add_message, which ends it where mcap's Writer
+        would."""
         sequence = first_sequence
         if not self.fast:
             at = 0
             for log_time, count in zip(log_times, counts):
-                self.add_messages(list(zip(channel_ids[at:at + count], datas[at:at + count])), log_time, sequence)
-                sequence += count
+                for k in range(at, at + count):
+                    super().add_message(channel_ids[k], log_time, datas[k], log_time, sequence)
+                    sequence += 1
                 at += count
             return
         stats = self._Writer__statistics  # type: ignore[attr-defined]
